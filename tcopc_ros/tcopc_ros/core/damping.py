@@ -1,0 +1,177 @@
+"""Closed-form damping solves of the passivity controllers (scalars only).
+
+These functions are the numerical heart of the controllers; they take and
+return plain floats so that every driver (the stateful controller, the fast
+simulator, the ROS hub node) runs the very same arithmetic.
+
+Notation for one hub step (notes §5): ``e = E_prev/ΔT`` (W), the hub's
+free-response output ``p_F`` with ``P = p_Fᵀp_F`` ((m/s)²), the received
+force sum ``F`` with ``G = Fᵀp_F`` (W), feedthrough ``d`` (m/(N·s)) and the
+hub index ``ξ`` (N·s/m). With total damping ``c`` the output is
+``y = p_F/(1 + d c)`` and the closed-loop energy after the step is
+
+    E = ΔT·(e + (ξ + c)·P/(1+dc)² + G/(1+dc)).
+"""
+
+from __future__ import annotations
+
+import math
+
+__all__ = ["BRAKE", "solve_exact_total_damping", "energy_after", "solve_explicit_total_damping",
+           "solve_link_damping_exact"]
+
+#: Sentinel total damping meaning "infinite damping": the hub is held (y = 0).
+BRAKE = math.inf
+
+
+def energy_after(e: float, p2: float, g: float, d: float, xi: float, c: float) -> float:
+    """Closed-loop power budget ``E/ΔT`` after a step with total damping ``c`` (W).
+
+    ``c = BRAKE`` gives ``e``: a held hub exchanges no energy.
+    """
+    if c == BRAKE:
+        return e
+    s = 1.0 / (1.0 + d * c)
+    return e + (xi + c) * p2 * s * s + g * s
+
+
+def solve_exact_total_damping(e: float, p2: float, g: float, d: float, xi: float,
+                              c_max: float = math.inf) -> float:
+    """Smallest total damping ``c >= 0`` with ``E ≥ 0`` after the step (joint solve).
+
+    Multiplying the energy condition by ``(1+dc)²`` gives the quadratic
+    ``A2 c² + A1 c + A0 ≥ 0`` with ``A2 = e d²``, ``A1 = 2ed + P + dG`` and
+    ``A0 = e + ξP + G``. Its positive root is taken in the form that does not
+    cancel (``2A0/(−A1 − √D)`` for ``A1 ≥ 0``).
+
+    Parameters
+    ----------
+    e : float
+        Closed-loop energy before the step divided by ΔT, W.
+    p2 : float
+        Squared norm of the free-response output, (m/s)².
+    g : float
+        Received force sum dotted with the free response, W.
+    d : float
+        Hub feedthrough, m/(N·s).
+    xi : float
+        Hub passivity index, N·s/m.
+    c_max : float
+        Upper bound of the total damping, N·s/m (``inf``: unbounded).
+
+    Returns
+    -------
+    float
+        ``c`` in N·s/m; :data:`BRAKE` when only infinite damping (a held hub)
+        keeps the energy non-negative; ``c_max`` when the bound binds (the
+        remaining deficit is then carried forward).
+    """
+    a0 = e + xi * p2 + g
+    if a0 >= 0.0 or p2 <= 0.0:
+        return 0.0
+    a2 = e * d * d
+    a1 = 2.0 * e * d + p2 + d * g
+    if a2 > 0.0:
+        disc = a1 * a1 - 4.0 * a2 * a0
+        root = math.sqrt(disc)
+        c = 2.0 * a0 / (-a1 - root) if a1 >= 0.0 else (-a1 + root) / (2.0 * a2)
+    elif a2 == 0.0 and a1 > 0.0:
+        c = -a0 / a1
+    elif a2 < 0.0:
+        # A deficit is being carried (only after a saturated step): the
+        # quadratic is concave; take its smaller positive root if any.
+        disc = a1 * a1 - 4.0 * a2 * a0
+        if disc < 0.0 or a1 <= 0.0:
+            return min(BRAKE, c_max)
+        c = 2.0 * a0 / (-a1 - math.sqrt(disc))
+    else:
+        return min(BRAKE, c_max)
+    if not math.isfinite(c) or c < 0.0:
+        return min(BRAKE, c_max)
+    # Round-off guard: make the computed energy non-negative in floating point.
+    for _ in range(4):
+        if energy_after(e, p2, g, d, xi, c) >= 0.0:
+            break
+        c = c * (1.0 + 1e-12) + 1e-300
+    else:
+        c = BRAKE
+    return min(c, c_max)
+
+
+def solve_explicit_total_damping(e_observed: float, y2: float, c_max: float = math.inf) -> float:
+    """The paper's rule on a measured output: ``c = −E_obs/(ΔT·yᵀy)`` when ``E_obs < 0``.
+
+    Parameters
+    ----------
+    e_observed : float
+        Observed energy including this step's exchange, divided by ΔT, W.
+    y2 : float
+        ``yᵀy`` of the measured hub output, (m/s)².
+    c_max : float
+        Upper bound, N·s/m.
+
+    Returns
+    -------
+    float
+        Total damping ``c`` in N·s/m (0 when nothing can or need be dissipated).
+    """
+    if e_observed >= 0.0 or not y2 > 0.0:
+        return 0.0
+    return min(-e_observed / y2, c_max)
+
+
+def solve_link_damping_exact(link_e: list[float], link_g: list[float], p2: float, d: float,
+                             alpha_max: list[float]) -> tuple[list[float], float]:
+    """Per-link (decentralized) joint solve: every link keeps its own energy ≥ 0.
+
+    Link ``i`` needs ``e_i + s·g_i + α_i s² P ≥ 0`` with ``s = 1/(1 + d Σα)``.
+    The largest feasible ``s`` (least total damping) is found by bisection;
+    the slack is handed to the links in need, so ``Σα = (1/s − 1)/d`` exactly.
+
+    Parameters
+    ----------
+    link_e : list of float
+        Each link's energy before the step divided by ΔT, W.
+    link_g : list of float
+        Each link's received force dotted with the free response, W.
+    p2, d : float
+        As in :func:`solve_exact_total_damping`.
+    alpha_max : list of float
+        Per-link damping bounds, N·s/m.
+
+    Returns
+    -------
+    (alphas, c) : (list of float, float)
+        Per-link damping and the total; ``c = BRAKE`` for a held hub.
+    """
+    m = len(link_e)
+
+    def needs(s: float) -> list[float]:
+        return [max(0.0, -(link_e[i] + s * link_g[i]) / (s * s * p2)) for i in range(m)]
+
+    if p2 <= 0.0 or all(link_e[i] + link_g[i] >= 0.0 for i in range(m)):
+        return [0.0] * m, 0.0
+
+    def feasible(s: float) -> bool:
+        return sum(needs(s)) <= (1.0 / s - 1.0) / d
+
+    lo, hi = 1e-12, 1.0
+    if not feasible(lo):
+        return [0.0] * m, BRAKE
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        if feasible(mid):
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo <= 1e-15 * hi:
+            break
+    c = (1.0 / lo - 1.0) / d
+    need = needs(lo)
+    total = sum(need)
+    slack = c - total
+    alphas = [n + slack * n / total for n in need] if total > 0.0 else [c / m] * m
+    if any(a > amax for a, amax in zip(alphas, alpha_max)):
+        alphas = [min(a, amax) for a, amax in zip(alphas, alpha_max)]
+        c = sum(alphas)
+    return alphas, c

@@ -1,0 +1,213 @@
+"""Delay profiles and the delay line that releases samples by time.
+
+A profile gives the one-way delay (s) of a sample *sent* at time t. The
+paper's profile is a round-trip delay ``a(0.25 sin(ωt)) + a`` split between
+the forward (hub→node) and backward (node→hub) directions.
+
+Ordering policy (both the simulator and the ROS relay): every sample is
+released at ``t_send + delay(t_send)``. The receiver holds the newest sample
+(by send time) released so far; a sample released after a newer one has
+already been released is *stale* and is dropped and counted, never applied.
+"""
+
+from __future__ import annotations
+
+import bisect
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError
+
+__all__ = ["DelayProfile", "ConstantDelay", "SinusoidDelay", "TraceDelay", "DelayLine",
+           "delay_profile_from_config"]
+
+
+class DelayProfile:
+    """One-way delay as a function of the send time."""
+
+    def delay(self, t: float) -> float:  # pragma: no cover - interface
+        """Delay in s of a sample sent at ``t`` s."""
+        raise NotImplementedError
+
+    def delays(self, t: np.ndarray) -> np.ndarray:
+        """Vectorized :meth:`delay`."""
+        return np.array([self.delay(float(x)) for x in np.asarray(t, dtype=float)])
+
+
+@dataclass(frozen=True)
+class ConstantDelay(DelayProfile):
+    """A fixed delay ``value`` in s."""
+
+    value: float
+
+    def delay(self, t: float) -> float:
+        return self.value
+
+    def delays(self, t: np.ndarray) -> np.ndarray:
+        return np.full(np.shape(t), self.value, dtype=float)
+
+
+@dataclass(frozen=True)
+class SinusoidDelay(DelayProfile):
+    """``share · (a·(amplitude·sin(ω t)) + a)``: the paper's round trip, one direction's share.
+
+    Attributes
+    ----------
+    a : float
+        Mean round-trip delay, s.
+    amplitude : float
+        Relative amplitude (the paper: 0.25).
+    omega : float
+        Angular frequency, rad/s (the paper: 20).
+    share : float
+        Fraction of the round trip in this direction (0.5 for a 50/50 split).
+    """
+
+    a: float
+    amplitude: float = 0.25
+    omega: float = 20.0
+    share: float = 0.5
+
+    def delay(self, t: float) -> float:
+        return self.share * (self.a * self.amplitude * math.sin(self.omega * t) + self.a)
+
+    def delays(self, t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        return self.share * (self.a * self.amplitude * np.sin(self.omega * t) + self.a)
+
+
+class TraceDelay(DelayProfile):
+    """A recorded delay trace: piecewise-linear in send time, held past the ends.
+
+    Parameters
+    ----------
+    times, values : array_like
+        Strictly increasing send times (s) and delays (s, >= 0).
+    """
+
+    def __init__(self, times, values, share: float = 1.0) -> None:
+        self.times = np.asarray(times, dtype=float)
+        self.values = np.asarray(values, dtype=float) * share
+        if self.times.ndim != 1 or self.times.size < 1 or self.times.shape != self.values.shape:
+            raise ConfigError("delay.trace", "matching columns of time and delay", self.times.size)
+        if np.any(np.diff(self.times) <= 0):
+            raise ConfigError("delay.trace", "strictly increasing times", "non-increasing times")
+        if not (np.all(np.isfinite(self.values)) and np.all(self.values >= 0)):
+            raise ConfigError("delay.trace", "finite delays >= 0 s", "a negative or non-finite delay")
+
+    @classmethod
+    def from_csv(cls, path: str | Path, share: float = 1.0, field: str = "delay.file") -> TraceDelay:
+        """Read a CSV of ``time,delay`` rows (s); a non-numeric header row is skipped."""
+        times, values = [], []
+        try:
+            with open(path, newline="", encoding="utf-8") as handle:
+                for lineno, row in enumerate(csv.reader(handle), start=1):
+                    if not row or row[0].strip().startswith("#"):
+                        continue
+                    try:
+                        t, v = float(row[0]), float(row[1])
+                    except (ValueError, IndexError):
+                        if lineno == 1:
+                            continue
+                        raise ConfigError(field, "rows of 'time,delay' numbers",
+                                          f"line {lineno}: {','.join(row)}") from None
+                    times.append(t)
+                    values.append(v)
+        except OSError as exc:
+            raise ConfigError(field, "a readable CSV file", f"{path} ({exc.strerror})") from None
+        return cls(times, values, share)
+
+    def delay(self, t: float) -> float:
+        return float(np.interp(t, self.times, self.values))
+
+    def delays(self, t: np.ndarray) -> np.ndarray:
+        return np.interp(np.asarray(t, dtype=float), self.times, self.values)
+
+
+def delay_profile_from_config(cfg: dict, direction: str, field: str,
+                              base_dir: Path | None = None) -> DelayProfile:
+    """Build one direction's profile from a scenario's ``delay`` mapping.
+
+    ``cfg`` has ``type`` (``constant``, ``sinusoid`` or ``trace``) and its
+    parameters; ``split`` is the forward share of the round trip (default 0.5).
+    ``direction`` is ``"forward"`` or ``"backward"``.
+    """
+    if not isinstance(cfg, dict):
+        raise ConfigError(field, "a mapping with 'type'", cfg)
+    kind = cfg.get("type")
+    split = _number(cfg.get("split", 0.5), f"{field}.split", 0.0, 1.0)
+    share = split if direction == "forward" else 1.0 - split
+    if kind == "constant":
+        round_trip = _number(cfg.get("round_trip", None), f"{field}.round_trip", 0.0, 60.0)
+        return ConstantDelay(share * round_trip)
+    if kind == "sinusoid":
+        a = _number(cfg.get("a", None), f"{field}.a", 0.0, 60.0)
+        amplitude = _number(cfg.get("amplitude", 0.25), f"{field}.amplitude", 0.0, 1.0)
+        omega = _number(cfg.get("omega", 20.0), f"{field}.omega", 0.0, 1e6)
+        return SinusoidDelay(a, amplitude, omega, share)
+    if kind == "trace":
+        path = cfg.get("file")
+        if not isinstance(path, str):
+            raise ConfigError(f"{field}.file", "a CSV path of 'time,round-trip delay' rows", path)
+        full = Path(path) if base_dir is None or Path(path).is_absolute() else base_dir / path
+        return TraceDelay.from_csv(full, share, f"{field}.file")
+    raise ConfigError(f"{field}.type", "one of constant, sinusoid, trace", kind)
+
+
+def _number(value, field: str, lower: float, upper: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+            or not lower <= value <= upper:
+        raise ConfigError(field, f"a number in [{lower:g}, {upper:g}]", value)
+    return float(value)
+
+
+class DelayLine:
+    """Samples in, samples out after a time-varying delay, newest-wins at the receiver.
+
+    Parameters
+    ----------
+    profile : DelayProfile
+        One-way delay of each sample as a function of its send time.
+    initial : ndarray
+        Value held by the receiver before the first sample arrives (zeros).
+    """
+
+    def __init__(self, profile: DelayProfile, initial: np.ndarray) -> None:
+        self.profile = profile
+        self._sorted_keys: list[tuple[float, float]] = []
+        self._items: dict[tuple[float, float], tuple[float, np.ndarray]] = {}
+        self.held = np.array(initial, dtype=float)
+        self.held_send_time = -math.inf
+        self.stale_dropped = 0
+        self.released = 0
+
+    def send(self, t_send: float, value: np.ndarray) -> float:
+        """Queue ``value`` sent at ``t_send`` s; return its release time in s."""
+        release = t_send + self.profile.delay(t_send)
+        key = (release, t_send)
+        bisect.insort(self._sorted_keys, key)
+        self._items[key] = (t_send, np.array(value, dtype=float))
+        return release
+
+    def receive(self, t_now: float) -> np.ndarray:
+        """Release everything due by ``t_now`` and return the held value (a copy)."""
+        eps = 1e-9
+        while self._sorted_keys and self._sorted_keys[0][0] <= t_now + eps:
+            key = self._sorted_keys.pop(0)
+            t_send, value = self._items.pop(key)
+            if t_send > self.held_send_time:
+                self.held = value
+                self.held_send_time = t_send
+                self.released += 1
+            else:
+                self.stale_dropped += 1
+        return self.held.copy()
+
+    @property
+    def in_flight(self) -> int:
+        """Number of samples sent but not yet released."""
+        return len(self._sorted_keys)

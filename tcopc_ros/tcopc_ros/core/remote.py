@@ -1,0 +1,113 @@
+"""Remote node model: a follower with its own velocity loop touching an environment.
+
+The follower tracks the commanded velocity ``v_cmd`` (the hub's flow, as
+received) through a first-order velocity loop of bandwidth ``ω_f``,
+``V_f = ω_f/(s + ω_f) · V_cmd``, and the environment impedance ``Z(s)`` acts on
+the follower's actual velocity, ``F = Z(s) V_f``. ``Z`` may be improper by one
+degree (a mass term ``m s``): ``Z(s)·ω_f/(s + ω_f)`` is then still proper and
+physically realizable. The whole node is discretized exactly under a
+zero-order hold of ``v_cmd`` (python-control ``c2d(..., 'zoh')``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+
+from ..errors import ConfigError
+from .tf_parse import parse_tf, relative_degree
+
+__all__ = ["RemoteNodeModel", "RemoteNode", "DEFAULT_FOLLOWER_BANDWIDTH"]
+
+#: Default follower velocity-loop bandwidth ω_f in rad/s (see docs/models.md).
+DEFAULT_FOLLOWER_BANDWIDTH = 100.0
+
+
+@dataclass(frozen=True)
+class RemoteNodeModel:
+    """A remote node: environment impedance text plus follower bandwidth.
+
+    Attributes
+    ----------
+    name : str
+        Node name (unique in a scenario).
+    impedance : str
+        ``Z(s)`` as text, force (N) over velocity (m/s); relative degree >= -1.
+    follower_bandwidth : float
+        ``ω_f`` in rad/s (> 0).
+    """
+
+    name: str
+    impedance: str
+    follower_bandwidth: float = DEFAULT_FOLLOWER_BANDWIDTH
+
+    def __post_init__(self) -> None:
+        wf = self.follower_bandwidth
+        if not (isinstance(wf, (int, float)) and math.isfinite(wf) and wf > 0):
+            raise ConfigError(f"nodes[{self.name}].follower_bandwidth", "a bandwidth > 0 rad/s", wf)
+        z = parse_tf(self.impedance, f"nodes[{self.name}].impedance")
+        if relative_degree(z) < -1:
+            raise ConfigError(f"nodes[{self.name}].impedance",
+                              "an impedance of relative degree >= -1 (at most one 's' too many)",
+                              self.impedance)
+
+    def continuous_system(self) -> ct.StateSpace:
+        """State-space model: input ``v_cmd``; outputs ``[F, v_f, x_f]``."""
+        z = parse_tf(self.impedance, f"nodes[{self.name}].impedance")
+        wf = float(self.follower_bandwidth)
+        s = ct.tf("s")
+        loop = wf / (s + wf)
+        parts = [ct.tf2ss(ct.minreal(z * loop, verbose=False)), ct.tf2ss(loop),
+                 ct.tf2ss(loop / s)]
+        n_states = [p.nstates for p in parts]
+        a = np.zeros((sum(n_states), sum(n_states)))
+        b = np.zeros((sum(n_states), 1))
+        c = np.zeros((3, sum(n_states)))
+        dmat = np.zeros((3, 1))
+        offset = 0
+        for row, part in enumerate(parts):
+            sl = slice(offset, offset + part.nstates)
+            a[sl, sl] = part.A
+            b[sl, :] = part.B
+            c[row, sl] = part.C
+            dmat[row, 0] = part.D[0, 0]
+            offset += part.nstates
+        return ct.ss(a, b, c, dmat)
+
+
+class RemoteNode:
+    """Discrete remote node stepped once per sampling period.
+
+    Parameters
+    ----------
+    model : RemoteNodeModel
+    dt : float
+        Sampling period ΔT in s.
+    dof : int
+        Degrees of freedom (each is an independent copy of the model).
+    """
+
+    def __init__(self, model: RemoteNodeModel, dt: float, dof: int = 1) -> None:
+        self.model = model
+        self.dt = float(dt)
+        self.dof = int(dof)
+        sysd = ct.c2d(model.continuous_system(), self.dt, "zoh")
+        self.a = np.asarray(sysd.A, dtype=float)
+        self.b = np.asarray(sysd.B, dtype=float)[:, 0]
+        self.c = np.asarray(sysd.C, dtype=float)
+        self.d = np.asarray(sysd.D, dtype=float)[:, 0]
+        self.state = np.zeros((self.a.shape[0], self.dof))
+        self.follower_velocity = np.zeros(self.dof)
+        self.follower_position = np.zeros(self.dof)
+
+    def step(self, velocity_command: np.ndarray) -> np.ndarray:
+        """Apply ``v_cmd`` for one period; return the force on the hub side, N (shape (dof,))."""
+        u = np.asarray(velocity_command, dtype=float).reshape(self.dof)
+        out = self.c @ self.state + np.outer(self.d, u)
+        self.state = self.a @ self.state + np.outer(self.b, u)
+        self.follower_velocity = out[1].copy()
+        self.follower_position = out[2].copy()
+        return out[0].copy()

@@ -1,0 +1,120 @@
+"""Safe parsing of transfer-function text such as ``"10*s + 5 + 400/s"``.
+
+The text is parsed with :mod:`ast` and evaluated over python-control
+transfer functions; only numbers, the Laplace variable ``s``, the operators
+``+ - * /``, integer powers ``**``/``^`` and parentheses are accepted. Nothing
+in the text is ever executed as Python.
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+
+import control as ct
+import numpy as np
+
+from ..errors import ConfigError
+
+__all__ = ["parse_tf", "relative_degree", "tf_coefficients"]
+
+_MAX_POWER = 8
+
+
+def _evaluate(node: ast.AST, s: ct.TransferFunction, field: str, text: str):
+    if isinstance(node, ast.Expression):
+        return _evaluate(node.body, s, field, text)
+    if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(
+        node.value, bool
+    ):
+        if not math.isfinite(float(node.value)):
+            raise ConfigError(field, "finite coefficients", text)
+        return float(node.value)
+    if isinstance(node, ast.Name):
+        if node.id == "s":
+            return s
+        raise ConfigError(field, "a transfer function in the Laplace variable 's' only", text)
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.UAdd, ast.USub)):
+        value = _evaluate(node.operand, s, field, text)
+        return value if isinstance(node.op, ast.UAdd) else -value
+    if isinstance(node, ast.BinOp):
+        left = _evaluate(node.left, s, field, text)
+        if isinstance(node.op, (ast.Pow, ast.BitXor)):
+            exponent = node.right
+            if isinstance(exponent, ast.UnaryOp) and isinstance(exponent.op, ast.USub):
+                raise ConfigError(field, "non-negative integer powers of s", text)
+            if not (isinstance(exponent, ast.Constant) and isinstance(exponent.value, int)):
+                raise ConfigError(field, "integer powers (s**2)", text)
+            if not 0 <= exponent.value <= _MAX_POWER:
+                raise ConfigError(field, f"powers between 0 and {_MAX_POWER}", text)
+            return left**exponent.value
+        right = _evaluate(node.right, s, field, text)
+        if isinstance(node.op, ast.Add):
+            return left + right
+        if isinstance(node.op, ast.Sub):
+            return left - right
+        if isinstance(node.op, ast.Mult):
+            return left * right
+        if isinstance(node.op, ast.Div):
+            if isinstance(right, float) and right == 0.0:
+                raise ConfigError(field, "no division by zero", text)
+            return left / right
+    raise ConfigError(field, "a rational expression in s using numbers, + - * / ** and ()", text)
+
+
+def parse_tf(text: str, field: str = "transfer_function") -> ct.TransferFunction:
+    """Parse transfer-function text into a SISO python-control transfer function.
+
+    Parameters
+    ----------
+    text : str
+        Expression in ``s``, e.g. ``"s/(0.5*s^2+15*s+1)"`` or ``"10*s + 5 + 400/s"``.
+    field : str
+        Name of the configuration field, used in error messages.
+
+    Returns
+    -------
+    control.TransferFunction
+        The parsed transfer function (improper ones are allowed here).
+
+    Raises
+    ------
+    ConfigError
+        If the text is not a valid rational expression in ``s``.
+    """
+    if not isinstance(text, str) or not text.strip():
+        raise ConfigError(field, "transfer-function text such as '10*s + 5 + 400/s'", text)
+    if len(text) > 500:
+        raise ConfigError(field, "transfer-function text of at most 500 characters", text)
+    try:
+        tree = ast.parse(text.replace("^", "**").strip(), mode="eval")
+    except SyntaxError:
+        raise ConfigError(field, "a parsable rational expression in s", text) from None
+    s = ct.tf("s")
+    try:
+        value = _evaluate(tree, s, field, text)
+    except ZeroDivisionError:
+        raise ConfigError(field, "no division by zero", text) from None
+    if isinstance(value, float):
+        value = ct.tf([value], [1.0])
+    num, den = tf_coefficients(value)
+    if not np.all(np.isfinite(num)) or not np.all(np.isfinite(den)) or not np.any(den != 0.0):
+        raise ConfigError(field, "finite coefficients and a non-zero denominator", text)
+    if not np.any(num != 0.0):
+        raise ConfigError(field, "a non-zero transfer function", text)
+    return ct.tf(num, den)
+
+
+def tf_coefficients(sys: ct.TransferFunction) -> tuple[np.ndarray, np.ndarray]:
+    """Numerator and denominator coefficients (highest power first), leading zeros removed."""
+    num = np.trim_zeros(np.atleast_1d(np.asarray(sys.num[0][0], dtype=float)), "f")
+    den = np.trim_zeros(np.atleast_1d(np.asarray(sys.den[0][0], dtype=float)), "f")
+    if num.size == 0:
+        num = np.zeros(1)
+    return num, den
+
+
+def relative_degree(sys: ct.TransferFunction) -> int:
+    """Degree of the denominator minus degree of the numerator (negative: improper)."""
+    num, den = tf_coefficients(sys)
+    return (den.size - 1) - (num.size - 1)

@@ -1,0 +1,142 @@
+"""Offline simulator: the whole network stepped in one process with the pure core.
+
+Each step ``n`` (time ``t = n·ΔT``):
+
+1. every remote node reads its forward delay line (the newest velocity command
+   released by ``t``), steps its model and sends its force into its backward line;
+2. the hub reads every backward line and runs :meth:`HubCore.step`;
+3. the hub's output is sent into every forward line.
+
+The ROS 2 network runs the same three roles as separate processes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core.delay import DelayLine
+from ..core.hub import ImplicitEulerHub
+from ..core.hub_core import HubCore
+from ..core.remote import RemoteNode
+from ..scenario import Scenario
+
+__all__ = ["SimResult", "simulate", "build_network"]
+
+
+@dataclass
+class SimResult:
+    """Trajectories of one offline run (first axis: step)."""
+
+    scenario: Scenario
+    time: np.ndarray
+    operator_force: np.ndarray          # (N, dof) N
+    output: np.ndarray                  # (N, dof) m/s, hub flow y
+    hub_position: np.ndarray            # (N, dof) m
+    forces_received: np.ndarray         # (N, M, dof) N
+    forces_modified: np.ndarray         # (N, M, dof) N
+    alpha: np.ndarray                   # (N, M) N*s/m
+    energy: np.ndarray                  # (N,) J closed-loop observed energy
+    energy_uncontrolled: np.ndarray     # (N,) J
+    hub_energy: np.ndarray              # (N,) J
+    operator_work: np.ndarray           # (N,) J
+    dissipated: np.ndarray              # (N, M) J cumulative
+    follower_velocity: np.ndarray       # (N, M, dof) m/s
+    follower_position: np.ndarray       # (N, M, dof) m
+    braked: np.ndarray                  # (N,) bool
+    diverged: bool = False
+    stale_dropped: list[int] = field(default_factory=list)
+
+    @property
+    def steps(self) -> int:
+        return int(self.time.size)
+
+
+def build_network(scenario: Scenario) -> tuple[HubCore, list[RemoteNode], list[DelayLine],
+                                                list[DelayLine]]:
+    """Instantiate the core objects of a scenario: hub, nodes, forward and backward lines."""
+    dof = scenario.dof
+    hub = HubCore(ImplicitEulerHub(scenario.hub, scenario.dt), scenario.controller, dof)
+    nodes = [RemoteNode(spec.model, scenario.dt, dof) for spec in scenario.nodes]
+    forward = [DelayLine(spec.forward, np.zeros(dof)) for spec in scenario.nodes]
+    backward = [DelayLine(spec.backward, np.zeros(dof)) for spec in scenario.nodes]
+    return hub, nodes, forward, backward
+
+
+def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = None) -> SimResult:
+    """Run a scenario offline.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    progress : callable, optional
+        Called as ``progress(step, total)`` about every 2 % of the run.
+
+    Returns
+    -------
+    SimResult
+        Trajectories up to the end of the run, or up to the step at which
+        divergence was detected (``diverged`` is then True).
+    """
+    dt, dof = scenario.dt, scenario.dof
+    total = scenario.steps
+    m = len(scenario.nodes)
+    hub, nodes, forward, backward = build_network(scenario)
+    f_op = scenario.operator_input.forces(total, dt)
+
+    rec = {
+        "output": np.zeros((total, dof)), "hub_position": np.zeros((total, dof)),
+        "forces_received": np.zeros((total, m, dof)), "forces_modified": np.zeros((total, m, dof)),
+        "alpha": np.zeros((total, m)), "energy": np.zeros(total),
+        "energy_uncontrolled": np.zeros(total), "hub_energy": np.zeros(total),
+        "operator_work": np.zeros(total), "dissipated": np.zeros((total, m)),
+        "follower_velocity": np.zeros((total, m, dof)),
+        "follower_position": np.zeros((total, m, dof)), "braked": np.zeros(total, dtype=bool),
+    }
+    received = np.zeros((m, dof))
+    op = np.zeros(dof)
+    diverged = False
+    stride = max(1, total // 50)
+    n_done = 0
+    for n in range(total):
+        t = n * dt
+        for i in range(m):
+            force = nodes[i].step(forward[i].receive(t))
+            backward[i].send(t, force)
+            rec["follower_velocity"][n, i] = nodes[i].follower_velocity
+            rec["follower_position"][n, i] = nodes[i].follower_position
+        for i in range(m):
+            received[i] = backward[i].receive(t)
+        op[:] = f_op[n]
+        step = hub.step(op, received)
+        for i in range(m):
+            forward[i].send(t, step.output)
+        rec["output"][n] = step.output
+        rec["hub_position"][n] = hub.position
+        rec["forces_received"][n] = step.forces_received
+        rec["forces_modified"][n] = step.forces_modified
+        rec["alpha"][n] = step.alpha
+        rec["energy"][n] = step.energy
+        rec["energy_uncontrolled"][n] = step.energy_uncontrolled
+        rec["hub_energy"][n] = step.hub_energy
+        rec["operator_work"][n] = step.operator_work
+        rec["dissipated"][n] = step.dissipated
+        rec["braked"][n] = step.braked
+        n_done = n + 1
+        speed = math.sqrt(float(step.output @ step.output))
+        if not math.isfinite(speed) or speed > scenario.speed_limit or not math.isfinite(
+                step.energy) or not math.isfinite(step.hub_energy):
+            diverged = True
+            break
+        if progress is not None and n % stride == 0:
+            progress(n, total)
+    if progress is not None:
+        progress(n_done, total)
+    trimmed = {k: v[:n_done] for k, v in rec.items()}
+    op_force = np.repeat(f_op[:n_done, None], dof, axis=1)
+    return SimResult(scenario=scenario, time=np.arange(n_done) * dt, operator_force=op_force,
+                     diverged=diverged, stale_dropped=[b.stale_dropped for b in forward + backward],
+                     **trimmed)
