@@ -1,14 +1,22 @@
 """One hub step: the hub model, the centralized observer and the distributed controller.
 
-:class:`HubCore` is what both drivers run every sampling period: the offline
-simulator and the ROS 2 ``hub_node``. It owns the hub state and all energy
-accounting; time enters only as the step index (the hub's own discrete time).
+:class:`HubCore` is what every driver runs once per sampling period: the
+offline simulator (both engines) and the ROS 2 ``hub_node``. It owns the hub
+state and all energy accounting; time enters only as the step count (the
+hub's own discrete time), never as wall-clock time.
+
+The arithmetic is done on Python floats (the signals are a handful of
+numbers per step, where NumPy's per-call overhead would dominate);
+:meth:`HubCore.step` wraps the result in NumPy arrays, :meth:`HubCore.step_raw`
+returns the plain lists for drivers that record thousands of steps.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from math import isfinite
+from operator import mul
 
 import numpy as np
 
@@ -17,7 +25,12 @@ from .damping import (BRAKE, solve_exact_total_damping, solve_explicit_total_dam
                       solve_link_damping_exact)
 from .hub import ImplicitEulerHub
 
-__all__ = ["HubStep", "HubCore"]
+__all__ = ["HubStep", "HubCore", "RawStep"]
+
+
+#: ``(output, received, gain, direction, alpha, energy, energy_uncontrolled, braked)`` as
+#: plain lists/floats; see :meth:`HubCore.step_raw` and :class:`HubStep`.
+RawStep = tuple
 
 
 @dataclass
@@ -37,9 +50,9 @@ class HubStep:
     energy : float
         Closed-loop observed energy after the step, J (the invariant: >= 0).
     energy_uncontrolled : float
-        What the energy would have been with no damping this step, J.
+        The same without this step's damping, J.
     hub_energy : float
-        Stored energy of the hub, J.
+        Stored energy of the hub after the step, J.
     operator_work : float
         Cumulative work of the operator on the hub, J.
     dissipated : ndarray, shape (M,)
@@ -78,124 +91,229 @@ class HubCore:
         self.config = config
         self.dof = int(dof)
         m = config.n_nodes
-        self.position = np.zeros(self.dof)
-        self.velocity = np.zeros(self.dof)
+        self._m = m
+        self._x = [0.0] * self.dof
+        self._v = [0.0] * self.dof
         self.energy = 0.0
-        self.link_energy = np.zeros(m)
-        self.dissipated = np.zeros(m)
+        self._link_energy = [0.0] * m
+        self._dissipated = [0.0] * m
         self.operator_work = 0.0
-        self.held_forces = np.zeros((m, self.dof))
+        self._held = [[0.0] * self.dof for _ in range(m)]
         self.steps = 0
+        self._weights = [float(w) for w in config.weights]
+        self._alpha_max = [float(a) for a in config.alpha_max]
+        self._c_max = config.total_damping_max
+        self._dt = hub.dt
+        self._d = hub.feedthrough
+        model = hub.model
+        self._m_over_dt = model.mass / hub.dt
+        self._mass, self._k = model.mass, model.stiffness
+        self._xi = config.xi
+        self._exact = config.solver == "exact"
+        self._kind = config.kind
+        # dof = 1 with the exact solver is the common case; a scalar kernel
+        # computes it bit-for-bit like the general one, about 3x faster.
+        self._scalar = self.dof == 1 and self._exact and self._kind in ("tcopc", "none")
 
-    # ------------------------------------------------------------------ inputs
-    def hold(self, forces: np.ndarray) -> np.ndarray:
-        """Replace missing (non-finite) rows with the last valid sample of that link."""
-        forces = np.asarray(forces, dtype=float).reshape(self.config.n_nodes, self.dof)
-        good = np.all(np.isfinite(forces), axis=1)
-        self.held_forces[good] = forces[good]
-        return self.held_forces.copy()
+    # ------------------------------------------------------------- state views
+    @property
+    def position(self) -> np.ndarray:
+        """Hub position, m."""
+        return np.array(self._x)
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """Hub velocity, m/s."""
+        return np.array(self._v)
+
+    @property
+    def link_energy(self) -> np.ndarray:
+        """Per-link observed energy (used by ``tdpa``), J."""
+        return np.array(self._link_energy)
+
+    @property
+    def dissipated(self) -> np.ndarray:
+        """Cumulative dissipated energy per link, J."""
+        return np.array(self._dissipated)
+
+    @property
+    def held_forces(self) -> np.ndarray:
+        """Last valid received force per link, N."""
+        return np.array(self._held)
+
+    def hub_energy(self) -> float:
+        """Stored hub energy ``½ m vᵀv + ½ k xᵀx``, J."""
+        return 0.5 * self._mass * sum(v * v for v in self._v) + 0.5 * self._k * sum(
+            x * x for x in self._x)
 
     # -------------------------------------------------------------------- step
-    def step(self, operator_force: np.ndarray, forces: np.ndarray) -> HubStep:
+    def step(self, operator_force, forces) -> HubStep:
         """Advance the hub by one sampling period.
 
         Parameters
         ----------
-        operator_force : ndarray, shape (dof,)
+        operator_force : array_like, shape (dof,)
             Force of the operator on the hub, N.
-        forces : ndarray, shape (M, dof)
-            Latest force of each node as received at the hub, N; a row of NaN
-            means "no valid sample": the link's previous value is held.
+        forces : array_like, shape (M, dof)
+            Latest force of each node as received at the hub, N; a row with a
+            non-finite entry means "no valid sample": the link's previous value
+            is held (initially zero).
 
         Returns
         -------
         HubStep
         """
-        cfg = self.config
-        dt = self.hub.dt
-        f_op = np.asarray(operator_force, dtype=float).reshape(self.dof)
-        received = self.hold(forces)
-        f_sum = received.sum(axis=0)
-        d = self.hub.feedthrough
-        prediction = self.hub.prediction(self.position, self.velocity)
-        free = prediction + d * (f_op - f_sum)
-        energy_prev = self.energy
-
-        if cfg.solver == "exact":
-            alpha, output, damping_forces, braked = self._exact(free, f_sum, received, d)
-        else:
-            alpha, output, damping_forces, braked = self._explicit(received, f_sum)
-
-        y2 = float(output @ output)
-        self.energy = energy_prev + dt * (cfg.xi * y2 + float(f_sum @ output)
-                                          + float(damping_forces.sum(axis=0) @ output))
-        energy_uncontrolled = energy_prev + dt * (cfg.xi * y2 + float(f_sum @ output))
-        self.link_energy += dt * (received @ output + (damping_forces @ output))
-        self.dissipated += dt * (damping_forces @ output)
-
-        total_force = f_op - f_sum - damping_forces.sum(axis=0)
-        if cfg.solver == "exact":
-            new_velocity = output
-        else:
-            new_velocity = prediction + d * total_force
-        self.operator_work += dt * float(f_op @ new_velocity)
-        self.position, self.velocity = self.hub.advance(self.position, new_velocity)
-        self.steps += 1
+        f_op = np.asarray(operator_force, dtype=float).reshape(self.dof).tolist()
+        rows = np.asarray(forces, dtype=float).reshape(self._m, self.dof).tolist()
+        y, received, gain, direction, alpha, energy, energy_unc, braked = self.step_raw(f_op, rows)
+        received_arr = np.array(received)
         return HubStep(
-            output=output.copy(),
-            forces_received=received,
-            forces_modified=received + damping_forces,
-            alpha=alpha,
-            energy=self.energy,
-            energy_uncontrolled=energy_uncontrolled,
-            hub_energy=self.hub.energy(self.position, self.velocity),
-            operator_work=self.operator_work,
-            dissipated=self.dissipated.copy(),
-            braked=braked,
-        )
+            output=np.array(y), forces_received=received_arr,
+            forces_modified=received_arr + np.outer(gain, direction), alpha=np.array(alpha),
+            energy=energy, energy_uncontrolled=energy_unc, hub_energy=self.hub_energy(),
+            operator_work=self.operator_work, dissipated=np.array(self._dissipated),
+            braked=braked)
+
+    def step_raw(self, f_op: list[float], rows: list[list[float]]) -> RawStep:
+        """:meth:`step` on plain lists, for drivers that record many steps.
+
+        Returns
+        -------
+        tuple
+            ``(y, received, gain, direction, alpha, energy, energy_uncontrolled, braked)``:
+            the damping force on link ``i`` is ``gain[i]·direction`` (N), i.e.
+            ``α_i·y``, or, while the hub is held, ``w_i·p_F/d``. ``received`` is
+            a list of the held per-link rows; callers must not modify it.
+        """
+        if self._scalar:
+            return self._step_scalar(f_op, rows)
+        m, dt, d = self._m, self._dt, self._d
+        held = self._held
+        for i in range(m):
+            row = rows[i]
+            # A non-finite entry (or an absurd row whose sum overflows) is a lost sample.
+            if isfinite(sum(row)):
+                held[i] = list(row)
+        f_sum = [sum(col) for col in zip(*held)]
+        m_over_dt, k = self._m_over_dt, self._k
+        free = [d * (m_over_dt * v - k * x + fo - fs)
+                for v, x, fo, fs in zip(self._v, self._x, f_op, f_sum)]
+
+        if self._exact:
+            alpha, y, gain, direction, braked = self._solve_exact(free, f_sum, held)
+        else:
+            alpha, y, gain, direction, braked = self._solve_explicit(f_sum, held)
+
+        y2 = sum(map(mul, y, y))
+        energy_unc = self.energy + dt * (self._xi * y2 + sum(map(mul, f_sum, y)))
+        dir_y = sum(map(mul, direction, y))
+        link_energy, dissipated = self._link_energy, self._dissipated
+        dissipated_power = 0.0
+        for i in range(m):
+            dp = gain[i] * dir_y
+            dissipated[i] += dt * dp
+            link_energy[i] += dt * (sum(map(mul, held[i], y)) + dp)
+            dissipated_power += dp
+        self.energy = energy_unc + dt * dissipated_power
+
+        if self._exact:
+            new_v = y
+        else:
+            total_gain = sum(gain)
+            new_v = [f - d * total_gain * u for f, u in zip(free, direction)]
+        self.operator_work += dt * sum(map(mul, f_op, new_v))
+        self._x = [x + dt * v for x, v in zip(self._x, new_v)]
+        self._v = new_v
+        self.steps += 1
+        return y, held, gain, direction, alpha, self.energy, energy_unc, braked
+
+    def _step_scalar(self, f_op: list[float], rows: list[list[float]]) -> RawStep:
+        """:meth:`step_raw` for one degree of freedom, exact solver, ``tcopc``/``none``.
+
+        Same operations in the same order as the general path (so the results
+        are identical to the last bit; a test checks it), on floats instead of lists.
+        """
+        dt, d = self._dt, self._d
+        held = self._held
+        f_sum = 0
+        for i, row in enumerate(rows):
+            if isfinite(row[0]):
+                held[i] = [row[0]]
+            f_sum += held[i][0]
+        v, x = self._v[0], self._x[0]
+        free = d * (self._m_over_dt * v - self._k * x + f_op[0] - f_sum)
+        energy = self.energy
+        braked = False
+        if self._kind == "none":
+            gain = alpha = [0.0] * self._m
+            y = direction = free
+        else:
+            c = solve_exact_total_damping(energy / dt, 0 + free * free, 0 + f_sum * free, d,
+                                          self._xi, self._c_max)
+            if c == BRAKE:
+                gain = self._weights
+                alpha = [math.inf] * self._m
+                y = 0.0
+                direction = free / d
+                braked = True
+            else:
+                y = free * (1.0 / (1.0 + d * c))
+                gain = alpha = [c * w for w in self._weights]
+                direction = y
+        energy_unc = energy + dt * (self._xi * (0 + y * y) + (0 + f_sum * y))
+        dir_y = 0 + direction * y
+        link_energy, dissipated = self._link_energy, self._dissipated
+        dissipated_power = 0.0
+        for i, g in enumerate(gain):
+            dp = g * dir_y
+            dissipated[i] += dt * dp
+            link_energy[i] += dt * ((0 + held[i][0] * y) + dp)
+            dissipated_power += dp
+        self.energy = energy_unc + dt * dissipated_power
+        self.operator_work += dt * (0 + f_op[0] * y)
+        self._x = [x + dt * y]
+        self._v = [y]
+        self.steps += 1
+        return self._v, held, gain, [direction], alpha, self.energy, energy_unc, braked
 
     # ---------------------------------------------------------------- solvers
-    def _exact(self, free, f_sum, received, d):
-        cfg = self.config
-        dt = self.hub.dt
-        m = cfg.n_nodes
-        p2 = float(free @ free)
-        if cfg.kind == "none":
-            return np.zeros(m), free.copy(), np.zeros((m, self.dof)), False
-        if cfg.kind == "tcopc":
-            c = solve_exact_total_damping(self.energy / dt, p2, float(f_sum @ free), d, cfg.xi,
-                                          cfg.total_damping_max)
-            weights = cfg.weights
+    def _solve_exact(self, free, f_sum, held):
+        m, d, dt = self._m, self._d, self._dt
+        kind = self._kind
+        if kind == "none":
+            return [0.0] * m, free, [0.0] * m, free, False
+        p2 = sum(map(mul, free, free))
+        if kind == "tcopc":
+            c = solve_exact_total_damping(self.energy / dt, p2, sum(map(mul, f_sum, free)), d,
+                                          self._xi, self._c_max)
+            weights = self._weights
         else:
-            alphas, c = solve_link_damping_exact(
-                (self.link_energy / dt).tolist(), (received @ free).tolist(), p2, d,
-                cfg.alpha_max.tolist())
-            weights = np.asarray(alphas) / c if c not in (0.0, BRAKE) else np.full(m, 1.0 / m)
+            link_g = [sum(map(mul, h, free)) for h in held]
+            alphas, c = solve_link_damping_exact([e / dt for e in self._link_energy], link_g, p2,
+                                                 d, self._alpha_max)
+            weights = [a / c for a in alphas] if c not in (0.0, BRAKE) else [1.0 / m] * m
         if c == BRAKE:
-            # Infinite damping: the hub is held, y = 0; the damping force is the
-            # finite limit c·y → p_F/d, shared by the weights.
-            damping_forces = np.outer(weights, free / d)
-            return np.full(m, math.inf), np.zeros(self.dof), damping_forces, True
-        output = free / (1.0 + d * c)
-        alpha = c * weights
-        return alpha, output, np.outer(alpha, output), False
+            # Infinite damping holds the hub (y = 0); the damping force is the
+            # finite limit of c·y, i.e. p_F/d, shared by the weights.
+            return [math.inf] * m, [0.0] * self.dof, weights, [f / d for f in free], True
+        scale = 1.0 / (1.0 + d * c)
+        y = [f * scale for f in free]
+        alpha = [c * w for w in weights]
+        return alpha, y, alpha, y, False
 
-    def _explicit(self, received, f_sum):
-        cfg = self.config
-        dt = self.hub.dt
-        m = cfg.n_nodes
-        output = self.velocity.copy()
-        y2 = float(output @ output)
-        if cfg.kind == "none":
-            alpha = np.zeros(m)
-        elif cfg.kind == "tcopc":
-            e_obs = self.energy / dt + cfg.xi * y2 + float(f_sum @ output)
+    def _solve_explicit(self, f_sum, held):
+        m, dt = self._m, self._dt
+        y = self._v
+        y2 = sum(map(mul, y, y))
+        if self._kind == "none":
+            alpha = [0.0] * m
+        elif self._kind == "tcopc":
+            e_obs = self.energy / dt + self._xi * y2 + sum(map(mul, f_sum, y))
             c = solve_explicit_total_damping(e_obs, y2)
             # The paper's weighted pseudo-inverse; with a broadcast output it
-            # equals c·w (checked in the tests against weighted_pseudo_inverse).
-            alpha = np.minimum(c * cfg.weights, cfg.alpha_max)
+            # equals c·w (the tests check this against weighted_pseudo_inverse).
+            alpha = [min(c * w, a_max) for w, a_max in zip(self._weights, self._alpha_max)]
         else:
-            e_obs = self.link_energy / dt + received @ output
-            alpha = np.array([solve_explicit_total_damping(float(e), y2) for e in e_obs])
-            alpha = np.minimum(alpha, cfg.alpha_max)
-        return alpha, output, np.outer(alpha, output), False
+            alpha = [min(solve_explicit_total_damping(e / dt + sum(map(mul, h, y)), y2), a_max)
+                     for e, h, a_max in zip(self._link_energy, held, self._alpha_max)]
+        return alpha, y, alpha, y, False

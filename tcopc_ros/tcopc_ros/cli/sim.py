@@ -1,0 +1,73 @@
+"""``tcopc_sim``: run a scenario offline and write ``summary.json`` and the paper's figures.
+
+Exit codes: 0 written; 2 bad arguments or configuration (one-line error).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+from ..core.controller import CONTROLLERS, SOLVERS
+from ..errors import ConfigError
+from ..scenario import BUILTIN_SCENARIOS, load_scenario, parse_q_text
+from .common import OneLineParser, Progress, fail, make_output_dir, positive_float
+
+PROG = "tcopc_sim"
+
+
+def build_parser() -> OneLineParser:
+    parser = OneLineParser(prog=PROG, description="Run a TCoPC scenario offline (pure core, no ROS).")
+    parser.add_argument("--scenario", required=True,
+                        help=f"built-in name ({', '.join(BUILTIN_SCENARIOS)}) or a scenario YAML file")
+    parser.add_argument("--controller", choices=CONTROLLERS, help="override the stabilizer")
+    parser.add_argument("--solver", choices=SOLVERS, help="override the damping solver")
+    parser.add_argument("--q", help="diagonal of Q, comma-separated (e.g. 1,1e-4,1)")
+    parser.add_argument("--duration", type=positive_float("--duration"), help="run length, s")
+    parser.add_argument("--dt", type=positive_float("--dt"), help="sampling period, s")
+    parser.add_argument("--engine", choices=("fast", "reference"), default="fast",
+                        help="simulation engine (identical results; 'reference' steps the "
+                             "delay-line objects one sample at a time)")
+    parser.add_argument("--no-figures", action="store_true", help="write summary.json only")
+    parser.add_argument("--out", required=True, help="output folder (created if missing)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        q = parse_q_text(args.q) if args.q is not None else None
+        scenario = load_scenario(args.scenario).with_overrides(
+            controller=args.controller, solver=args.solver, q=q, duration=args.duration, dt=args.dt)
+        out = make_output_dir(args.out)
+    except ConfigError as exc:
+        fail(PROG, exc)
+    # Imported late: the CLI answers --help and argument errors without numpy/matplotlib start-up.
+    from ..sim.engine import run
+    from ..sim.summary import summarize, write_json
+
+    start = time.perf_counter()
+    result = run(scenario, engine=args.engine,
+                 progress=Progress(f"{PROG} {scenario.name}/{scenario.controller.kind}"))
+    elapsed = time.perf_counter() - start
+    summary = summarize(result)
+    summary["engine"] = args.engine
+    summary["wall_time_s"] = elapsed
+    if not args.no_figures:
+        from ..sim.figures import write_figures
+
+        write_figures(result, out)
+    tmp = out / ".summary.json.tmp"
+    write_json(tmp, summary)
+    os.replace(tmp, out / "summary.json")
+    verdict = "DIVERGED" if summary["diverged"] else "stable"
+    print(f"{PROG}: {scenario.name} {summary['controller']}/{summary['solver']}: {verdict}, "
+          f"min energy {summary['min_energy']:.3g} J, {summary['steps']} steps in {elapsed:.2f} s "
+          f"-> {Path(out) / 'summary.json'}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
