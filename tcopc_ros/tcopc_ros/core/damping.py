@@ -17,11 +17,16 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["BRAKE", "solve_exact_total_damping", "energy_after", "solve_explicit_total_damping",
+__all__ = ["BRAKE", "HOLD_RATIO", "solve_exact_total_damping", "energy_after", "solve_explicit_total_damping",
            "solve_link_damping_exact"]
 
 #: Sentinel total damping meaning "infinite damping": the hub is held (y = 0).
 BRAKE = math.inf
+
+#: A damping that divides the hub's free response by more than this (``1 + d·c``)
+#: holds the hub for every practical purpose; it is reported as :data:`BRAKE`, so
+#: that whether a step "held the hub" does not depend on round-off in ``E ≈ 0``.
+HOLD_RATIO = 1e12
 
 
 def energy_after(e: float, p2: float, g: float, d: float, xi: float, c: float) -> float:
@@ -95,6 +100,8 @@ def solve_exact_total_damping(e: float, p2: float, g: float, d: float, xi: float
         c = c * (1.0 + 1e-12) + 1e-300
     else:
         c = BRAKE
+    if d * c > HOLD_RATIO:
+        c = BRAKE
     return min(c, c_max)
 
 
@@ -147,7 +154,16 @@ def solve_link_damping_exact(link_e: list[float], link_g: list[float], p2: float
     m = len(link_e)
 
     def needs(s: float) -> list[float]:
-        return [max(0.0, -(link_e[i] + s * link_g[i]) / (s * s * p2)) for i in range(m)]
+        out = []
+        scale = s * s * p2
+        for i in range(m):
+            deficit = -(link_e[i] + s * link_g[i])
+            if deficit <= 0.0:
+                out.append(0.0)
+            else:
+                # scale can underflow to 0 for tiny motions: then no finite damping helps.
+                out.append(deficit / scale if scale > 0.0 else math.inf)
+        return out
 
     if p2 <= 0.0 or all(link_e[i] + link_g[i] >= 0.0 for i in range(m)):
         return [0.0] * m, 0.0
@@ -155,7 +171,7 @@ def solve_link_damping_exact(link_e: list[float], link_g: list[float], p2: float
     def feasible(s: float) -> bool:
         return sum(needs(s)) <= (1.0 / s - 1.0) / d
 
-    lo, hi = 1e-12, 1.0
+    lo, hi = 1.0 / (1.0 + HOLD_RATIO), 1.0
     if not feasible(lo):
         return [0.0] * m, BRAKE
     for _ in range(80):

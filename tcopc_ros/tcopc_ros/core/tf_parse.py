@@ -93,8 +93,12 @@ def parse_tf(text: str, field: str = "transfer_function") -> ct.TransferFunction
     s = ct.tf("s")
     try:
         value = _evaluate(tree, s, field, text)
-    except ZeroDivisionError:
-        raise ConfigError(field, "no division by zero", text) from None
+    except ConfigError:
+        raise
+    except (ZeroDivisionError, ValueError, OverflowError, FloatingPointError):
+        # python-control refuses e.g. "1/(s - s)" (a zero denominator).
+        raise ConfigError(field, "a rational expression with a non-zero denominator", text) \
+            from None
     if isinstance(value, float):
         value = ct.tf([value], [1.0])
     num, den = tf_coefficients(value)
