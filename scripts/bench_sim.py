@@ -40,7 +40,8 @@ def main() -> int:
           f"{len(scenario.nodes)} nodes, {args.repeat} runs each")
     medians = {}
     for engine in ("fast", "reference"):
-        wall, cpu = measure(scenario, engine, args.repeat if engine == "fast" else max(3, args.repeat // 3))
+        repeat = args.repeat if engine == "fast" else max(3, args.repeat // 3)
+        wall, cpu = measure(scenario, engine, repeat)
         medians[engine] = statistics.median(wall)
         print(f"  {engine:9s} wall median {statistics.median(wall) * 1e3:7.1f} ms "
               f"(min {min(wall) * 1e3:.1f}, max {max(wall) * 1e3:.1f}); "

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Reproduce the paper's offline results: every case, the comparison table, the Q overlay, the sweep.
+"""Reproduce the paper's offline results: cases, comparison table, Q overlay, sweep.
 
 Usage: reproduce_paper.py --out DIR [--no-sweep] [--docs DOCS_DIR]
 Writes DIR/<case>/{summary.json,*.png}, DIR/comparison.{md,json}, DIR/q_cases.png,

@@ -149,7 +149,8 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError("scenario", "a readable UTF-8 YAML file", f"{text_name} ({exc})") from None
+        raise ConfigError("scenario", "a readable UTF-8 YAML file",
+                          f"{text_name} ({exc})") from None
     return parse_scenario(_safe_yaml(text, text_name), base_dir=path.parent)
 
 
@@ -165,7 +166,8 @@ def _safe_yaml(text: str, origin: str) -> Any:
 
 def _check_keys(mapping: Any, allowed: set[str], field: str) -> dict:
     if not isinstance(mapping, dict):
-        raise ConfigError(field, "a mapping", mapping)
+        raise ConfigError(field or "scenario", "a mapping" + ("" if field else " of scenario fields"),
+                          mapping)
     unknown = sorted(set(map(str, mapping)) - allowed)
     if unknown:
         raise ConfigError(f"{field}.{unknown[0]}" if field else unknown[0],

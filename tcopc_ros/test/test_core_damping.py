@@ -218,10 +218,10 @@ def test_link_solve_keeps_every_link_nonnegative(data, m, p2, d):
 
 
 def test_link_solve_tiny_free_motion_does_not_crash():
-    # BUG (damping.py, solve_link_damping_exact, needs()): with a tiny but non-zero
-    # free response (|p_F| = 1e-150 m/s, e.g. a long-decayed impulse response) the
-    # bisection's lower end s = 1e-12 makes s*s*p2 underflow to 0.0 and
-    # needs() divides by zero (ZeroDivisionError) instead of returning a damping.
+    # Regression (damping.py, solve_link_damping_exact, needs(); fixed in 3f25563):
+    # with a tiny but non-zero free response (|p_F| = 1e-150 m/s, e.g. a
+    # long-decayed impulse response) s*s*p2 underflowed to 0.0 at the bisection's
+    # lower end and needs() raised ZeroDivisionError instead of returning a damping.
     p2 = 1e-300
     link_g = [-1.0 * math.sqrt(p2)]  # a 1 N force against the motion
     alphas, c = solve_link_damping_exact([0.0], link_g, p2, 1.0, [math.inf])
@@ -229,3 +229,17 @@ def test_link_solve_tiny_free_motion_does_not_crash():
     if c != BRAKE:
         s = 1.0 / (1.0 + c)
         assert link_g[0] * s + alphas[0] * s * s * p2 >= -1e-9 * abs(link_g[0])
+
+
+def test_capped_infeasible_step_does_not_worsen_the_deficit():
+    # Finding (damping.py, solve_exact_total_damping, concave branch `a2 < 0`): with
+    # a carried deficit (e < 0, only possible with a damping bound) and no c ≥ 0
+    # that restores E ≥ 0, the solver returns c_max (or BRAKE) even when damping
+    # *lowers* the energy: here the nodes absorb power (g > 0), and damping the
+    # hub reduces that absorption. e = -10, P = 1, g = 5, d = 1, ξ = 0, c_max = 1:
+    # E(0)/ΔT = -5 but E(c_max)/ΔT = -7.25 (and E(BRAKE)/ΔT = -10 without a bound).
+    # Expected: never end below what no damping gives (argmax of E over [0, c_max]).
+    e, p2, g, d, xi = -10.0, 1.0, 5.0, 1.0, 0.0
+    for cap in (1.0, math.inf):
+        c = solve_exact_total_damping(e, p2, g, d, xi, cap)
+        assert energy_after(e, p2, g, d, xi, c) >= energy_after(e, p2, g, d, xi, 0.0), (cap, c)

@@ -52,9 +52,9 @@ def test_hub_from_text_rejects_non_msd(text):
 
 
 def test_hub_from_text_zero_denominator_is_a_config_error():
-    # BUG (tf_parse.py, _evaluate, ast.Div): '1/(s-s)' divides by the zero
-    # polynomial; python-control raises a bare ValueError("... has a zero
-    # denominator") which escapes instead of a ConfigError naming the field.
+    # Regression (tf_parse.py, fixed in 3f25563): 's/(s-s)' divides by the zero
+    # polynomial; python-control's bare ValueError("... has a zero denominator")
+    # used to escape instead of a ConfigError naming the field.
     with pytest.raises(ConfigError) as info:
         HubModel.from_text("s/(s-s)", field="hub.model")
     assert info.value.field == "hub.model"

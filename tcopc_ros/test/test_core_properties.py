@@ -34,8 +34,10 @@ PROPS = settings(max_examples=EXAMPLES, deadline=None,
 #: Per-step signal magnitudes: exactly 0, tiny, ordinary and large.
 MAGNITUDE = st.one_of(st.just(0.0), st.sampled_from([1e-12, 1e-6, 1.0, 1e3, 1e6]),
                       st.floats(-12.0, 6.0).map(lambda x: 10.0 ** x))
-#: How a row of forces evolves: fresh random, sign flip of the previous, zero.
+#: How a row of forces evolves: fresh random, sign flip of the previous, zero, repeat.
 PATTERN = st.sampled_from(["fresh", "fresh", "flip", "zero", "hold"])
+#: Received rows may also be lost (NaN: the hub holds the link's last valid value).
+ROW_PATTERN = st.sampled_from(["fresh", "fresh", "flip", "zero", "hold", "lost"])
 
 
 @st.composite
@@ -59,14 +61,19 @@ def scenarios(draw, kind="tcopc"):
                 "flip": lambda: -prev_op, "zero": lambda: np.zeros(dof),
                 "hold": lambda: prev_op}[pattern]()
         rows = np.empty((m_nodes, dof))
+        sent = prev_f.copy()
         for i in range(m_nodes):
-            pattern = draw(PATTERN)
+            pattern = draw(ROW_PATTERN)
+            if pattern == "lost":
+                rows[i] = np.nan
+                continue
             rows[i] = {"fresh": lambda: rng.normal(size=dof) * draw(MAGNITUDE),
                        "flip": lambda: -prev_f[i], "zero": lambda: np.zeros(dof),
                        "hold": lambda: prev_f[i]}[pattern]()
+            sent[i] = rows[i]
         ops.append(f_op)
         forces.append(rows)
-        prev_op, prev_f = f_op, rows
+        prev_op, prev_f = f_op, sent
     return dict(kind=kind, m_nodes=m_nodes, dof=dof, mbk=(mass, damping, stiffness), dt=dt,
                 xi=xi, q=q, ops=ops, forces=forces)
 
@@ -85,8 +92,12 @@ def test_exact_tcopc_invariants(sc):
     weights = distribution_weights(core.config.q)
     energy_prev, hub_prev = 0.0, 0.0
     exchanged = 0.0  # Σ ΔT·|power terms|: the scale of the round-off in E
+    held = np.zeros((sc["m_nodes"], sc["dof"]))
     for f_op, forces in zip(sc["ops"], sc["forces"]):
         step = core.step(f_op, forces)
+        lost = np.any(~np.isfinite(forces), axis=1)
+        held[~lost] = forces[~lost]
+        np.testing.assert_array_equal(step.forces_received, held)  # zero-order hold
         y = step.output
         damping_forces = step.forces_modified - step.forces_received
         exchanged += dt * (xi * float(y @ y) + float(np.abs(step.forces_received @ y).sum())
@@ -103,7 +114,7 @@ def test_exact_tcopc_invariants(sc):
         else:
             assert np.all(np.isfinite(step.alpha))
             np.testing.assert_allclose(damping_forces, np.outer(step.alpha, y),
-                                       rtol=1e-9, atol=1e-12 * float(np.abs(forces).max() + 1))
+                                       rtol=1e-9, atol=1e-12 * float(np.abs(held).max() + 1))
 
         # The observer's bookkeeping, recomputed independently.
         observed = energy_prev + dt * (xi * float(y @ y)
@@ -207,13 +218,51 @@ def test_exact_tcopc_paper_nodes_q_split(q, node2):
 
 
 def test_exact_tdpa_tiny_free_motion_does_not_crash():
-    # BUG (damping.py solve_link_damping_exact, needs(), reached from
-    # HubCore._exact with kind tdpa): a hub velocity of 2e-151 m/s (a long-decayed
-    # motion) and a tiny force against it make s*s*p2 underflow to 0 at the
-    # bisection's lower end s = 1e-12: ZeroDivisionError escapes from step().
+    # Regression (damping.py solve_link_damping_exact, needs(), reached from
+    # HubCore with kind tdpa; fixed in 3f25563): a hub velocity of 2e-151 m/s (a
+    # long-decayed motion) and a tiny force against it made s*s*p2 underflow to 0
+    # at the bisection's lower end: ZeroDivisionError escaped from step().
     hub = ImplicitEulerHub(HubModel(0.5, 15.0, 1.0), 1e-3)
     core = HubCore(hub, ControllerConfig.build("tdpa", "exact", [1.0], 1, 15.0), 1)
     core.step([1e-148], [[0.0]])
     step = core.step([0.0], [[-1e-160]])
     assert np.all(step.alpha >= 0.0)
     assert core.link_energy[0] >= -1e-300
+
+
+@PROPS
+@given(sc=scenarios(), kind=st.sampled_from(["tcopc", "none"]))
+def test_scalar_kernel_equals_general_kernel(sc, kind):
+    """dof = 1, exact: the fast scalar path is bit-identical to the general one."""
+    sc = dict(sc, dof=1, ops=[o[:1] for o in sc["ops"]], forces=[f[:, :1] for f in sc["forces"]])
+    fast, general = build(sc, kind=kind), build(sc, kind=kind)
+    assert fast._scalar
+    general._scalar = False  # private switch: force the general list-based path
+    for f_op, forces in zip(sc["ops"], sc["forces"]):
+        a, b = fast.step(f_op, forces), general.step(f_op, forces)
+        for name in ("output", "forces_received", "forces_modified", "alpha", "dissipated"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+        for name in ("energy", "energy_uncontrolled", "hub_energy", "operator_work", "braked"):
+            assert getattr(a, name) == getattr(b, name), name
+
+
+@PROPS
+@given(sc=scenarios(), caps=st.lists(st.floats(-2.0, 4.0), min_size=5, max_size=5))
+def test_exact_tcopc_with_damping_bounds(sc, caps):
+    """With α bounds: α ≤ bound, never braked, and E ≥ 0 as long as no bound was hit."""
+    hub = ImplicitEulerHub(HubModel(*sc["mbk"]), sc["dt"])
+    bounds = [10.0 ** c for c in caps[:sc["m_nodes"]]]
+    cfg = ControllerConfig.build("tcopc", "exact", sc["q"], sc["m_nodes"], sc["xi"], bounds)
+    core = HubCore(hub, cfg, sc["dof"])
+    saturated = False
+    scale = 1.0
+    for f_op, forces in zip(sc["ops"], sc["forces"]):
+        step = core.step(f_op, forces)
+        assert np.all(step.alpha >= 0.0)
+        assert np.all(step.alpha <= np.asarray(bounds) * (1 + 1e-12))
+        assert not step.braked
+        saturated |= bool(np.any(step.alpha >= np.asarray(bounds) * (1 - 1e-9)))
+        scale = max(scale, abs(step.energy_uncontrolled), step.operator_work,
+                    float(np.abs(step.dissipated).sum()))
+        if not saturated:
+            assert step.energy >= -1e-9 * scale

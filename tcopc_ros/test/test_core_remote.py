@@ -108,10 +108,9 @@ def test_remote_rejects(text, why):
 
 
 def test_remote_zero_denominator_is_a_config_error():
-    # BUG (tf_parse.py, _evaluate, ast.Div branch): division by a polynomial that
-    # is identically zero ('1/(s-s)') is only guarded for float divisors; the
-    # python-control ValueError ("Input 1, output 1 has a zero denominator.")
-    # escapes instead of a ConfigError naming the field.
+    # Regression (tf_parse.py, fixed in 3f25563): division by a polynomial that is
+    # identically zero ('1/(s-s)') used to escape as python-control's ValueError
+    # ("Input 1, output 1 has a zero denominator.") instead of a ConfigError.
     with pytest.raises(ConfigError) as info:
         RemoteNodeModel("arm", "1/(s-s)")
     assert info.value.field == "nodes[arm].impedance"
@@ -173,6 +172,6 @@ def test_relative_degree():
 
 
 def test_parse_tf_zero_denominator_is_a_config_error():
-    # BUG (see test_remote_zero_denominator_is_a_config_error).
+    # Regression (see test_remote_zero_denominator_is_a_config_error).
     with pytest.raises(ConfigError):
         parse_tf("s/(s-s)", field="z")

@@ -38,7 +38,8 @@ def positive_float(field: str) -> Callable[[str], float]:
         try:
             value = float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{field}: expected a number > 0, got {text!r}") from None
+            raise argparse.ArgumentTypeError(
+                f"{field}: expected a number > 0, got {text!r}") from None
         if not (value > 0 and value < float("inf")):
             raise argparse.ArgumentTypeError(f"{field}: expected a number > 0, got {text!r}")
         return value
@@ -52,7 +53,8 @@ def make_output_dir(path: str | Path, field: str = "--out") -> Path:
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise ConfigError(field, "a folder that can be created", f"{path} ({exc.strerror})") from None
+        raise ConfigError(field, "a folder that can be created",
+                          f"{path} ({exc.strerror})") from None
     if not out.is_dir() or not os.access(out, os.W_OK | os.X_OK):
         raise ConfigError(field, "a writable folder", str(path))
     return out.resolve()

@@ -19,9 +19,11 @@ PROG = "tcopc_sim"
 
 
 def build_parser() -> OneLineParser:
-    parser = OneLineParser(prog=PROG, description="Run a TCoPC scenario offline (pure core, no ROS).")
+    parser = OneLineParser(prog=PROG,
+                           description="Run a TCoPC scenario offline (pure core, no ROS).")
     parser.add_argument("--scenario", required=True,
-                        help=f"built-in name ({', '.join(BUILTIN_SCENARIOS)}) or a scenario YAML file")
+                        help=f"built-in name ({', '.join(BUILTIN_SCENARIOS)}) "
+                             "or a scenario YAML file")
     parser.add_argument("--controller", choices=CONTROLLERS, help="override the stabilizer")
     parser.add_argument("--solver", choices=SOLVERS, help="override the damping solver")
     parser.add_argument("--q", help="diagonal of Q, comma-separated (e.g. 1,1e-4,1)")

@@ -68,7 +68,8 @@ class ControllerConfig:
             try:
                 bounds = np.broadcast_to(np.asarray(alpha_max, dtype=float), (n_nodes,)).copy()
             except (TypeError, ValueError):
-                raise ConfigError("alpha_max", f"a number or {n_nodes} numbers", alpha_max) from None
+                raise ConfigError("alpha_max", f"a number or {n_nodes} numbers",
+                                  alpha_max) from None
         return cls(kind, solver, q_matrix, float(xi), bounds)
 
     @property

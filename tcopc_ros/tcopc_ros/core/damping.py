@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["BRAKE", "HOLD_RATIO", "solve_exact_total_damping", "energy_after", "solve_explicit_total_damping",
+__all__ = ["BRAKE", "HOLD_RATIO", "solve_exact_total_damping", "energy_after",
+           "solve_explicit_total_damping",
            "solve_link_damping_exact"]
 
 #: Sentinel total damping meaning "infinite damping": the hub is held (y = 0).

@@ -94,13 +94,16 @@ class TraceDelay(DelayProfile):
         self.values = np.asarray(values, dtype=float) * share
         if self.times.ndim != 1 or self.times.size < 1 or self.times.shape != self.values.shape:
             raise ConfigError("delay.trace", "matching columns of time and delay", self.times.size)
-        if np.any(np.diff(self.times) <= 0):
-            raise ConfigError("delay.trace", "strictly increasing times", "non-increasing times")
+        if not np.all(np.isfinite(self.times)) or np.any(np.diff(self.times) <= 0):
+            raise ConfigError("delay.trace", "finite, strictly increasing times",
+                              "non-finite or non-increasing times")
         if not (np.all(np.isfinite(self.values)) and np.all(self.values >= 0)):
-            raise ConfigError("delay.trace", "finite delays >= 0 s", "a negative or non-finite delay")
+            raise ConfigError("delay.trace", "finite delays >= 0 s",
+                              "a negative or non-finite delay")
 
     @classmethod
-    def from_csv(cls, path: str | Path, share: float = 1.0, field: str = "delay.file") -> TraceDelay:
+    def from_csv(cls, path: str | Path, share: float = 1.0,
+                 field: str = "delay.file") -> TraceDelay:
         """Read a CSV of ``time,delay`` rows (s); a non-numeric header row is skipped."""
         times, values = [], []
         try:
@@ -178,8 +181,9 @@ class DelayLine:
 
     def __init__(self, profile: DelayProfile, initial: np.ndarray) -> None:
         self.profile = profile
-        self._sorted_keys: list[tuple[float, float]] = []
-        self._items: dict[tuple[float, float], tuple[float, np.ndarray]] = {}
+        self._sorted_keys: list[tuple[float, float, int]] = []
+        self._items: dict[tuple[float, float, int], tuple[float, np.ndarray]] = {}
+        self._sequence = 0
         self.held = np.array(initial, dtype=float)
         self.held_send_time = -math.inf
         self.stale_dropped = 0
@@ -188,7 +192,9 @@ class DelayLine:
     def send(self, t_send: float, value: np.ndarray) -> float:
         """Queue ``value`` sent at ``t_send`` s; return its release time in s."""
         release = t_send + self.profile.delay(t_send)
-        key = (release, t_send)
+        # The sequence number keeps samples with equal send times apart (and in order).
+        self._sequence += 1
+        key = (release, t_send, self._sequence)
         bisect.insort(self._sorted_keys, key)
         self._items[key] = (t_send, np.array(value, dtype=float))
         return release
@@ -199,7 +205,7 @@ class DelayLine:
         while self._sorted_keys and self._sorted_keys[0][0] <= t_now + eps:
             key = self._sorted_keys.pop(0)
             t_send, value = self._items.pop(key)
-            if t_send > self.held_send_time:
+            if t_send >= self.held_send_time:
                 self.held = value
                 self.held_send_time = t_send
                 self.released += 1

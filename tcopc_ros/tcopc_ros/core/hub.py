@@ -142,4 +142,5 @@ class ImplicitEulerHub:
     def energy(self, position: np.ndarray, velocity: np.ndarray) -> float:
         """Stored energy ``½ m vᵀv + ½ k xᵀx`` in J."""
         m = self.model
-        return 0.5 * m.mass * float(velocity @ velocity) + 0.5 * m.stiffness * float(position @ position)
+        return (0.5 * m.mass * float(velocity @ velocity)
+                + 0.5 * m.stiffness * float(position @ position))

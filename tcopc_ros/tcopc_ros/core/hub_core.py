@@ -21,8 +21,12 @@ from operator import mul
 import numpy as np
 
 from .controller import ControllerConfig
-from .damping import (BRAKE, solve_exact_total_damping, solve_explicit_total_damping,
-                      solve_link_damping_exact)
+from .damping import (
+    BRAKE,
+    solve_exact_total_damping,
+    solve_explicit_total_damping,
+    solve_link_damping_exact,
+)
 from .hub import ImplicitEulerHub
 
 __all__ = ["HubStep", "HubCore", "RawStep"]

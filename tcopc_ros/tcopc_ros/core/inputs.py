@@ -58,8 +58,8 @@ class TraceInput(OperatorInput):
     def __init__(self, times, values) -> None:
         self.times = np.asarray(times, dtype=float)
         self.values = np.asarray(values, dtype=float)
-        if self.times.size < 1 or np.any(np.diff(self.times) <= 0) or not np.all(
-                np.isfinite(self.values)):
+        if self.times.size < 1 or not np.all(np.isfinite(self.times)) or np.any(
+                np.diff(self.times) <= 0) or not np.all(np.isfinite(self.values)):
             raise ConfigError("input.file", "increasing times and finite forces", "invalid trace")
 
     def force(self, n: int, dt: float) -> float:
@@ -91,7 +91,8 @@ def input_from_config(cfg: dict, base_dir: Path | None = None) -> OperatorInput:
             raise ConfigError("input.file", "a readable CSV of 'time,force' numbers",
                               f"{path} ({exc})") from None
         if data.shape[1] < 2:
-            raise ConfigError("input.file", "two columns 'time,force'", f"{data.shape[1]} column(s)")
+            raise ConfigError("input.file", "two columns 'time,force'",
+                              f"{data.shape[1]} column(s)")
         return TraceInput(data[:, 0], data[:, 1])
     raise ConfigError("input.type", "one of impulse, sine, trace", kind)
 
@@ -99,6 +100,7 @@ def input_from_config(cfg: dict, base_dir: Path | None = None) -> OperatorInput:
 def _finite(value, field: str, lower: float = -math.inf) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
             or value < lower:
-        raise ConfigError(field, "a finite number" + (f" >= {lower:g}" if lower > -math.inf else ""),
+        bound = f" >= {lower:g}" if lower > -math.inf else ""
+        raise ConfigError(field, "a finite number" + bound,
                           value)
     return float(value)

@@ -17,7 +17,6 @@ to round-off (the parity tests check ``rtol = 1e-9``).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 
 import numpy as np

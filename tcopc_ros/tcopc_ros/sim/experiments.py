@@ -59,7 +59,8 @@ PAPER_CASES: tuple[Case, ...] = (
 
 
 def run_case(case: Case, out_dir: Path | None = None,
-             progress: Callable[[int, int], None] | None = None) -> tuple[SimResult, dict[str, Any]]:
+             progress: Callable[[int, int], None] | None = None,
+             ) -> tuple[SimResult, dict[str, Any]]:
     """Run one case; with ``out_dir`` write its figures and ``summary.json`` there."""
     result = run(case.build(), progress=progress)
     summary = summarize(result)
@@ -108,7 +109,8 @@ def comparison_markdown(rows: list[dict[str, Any]]) -> str:
         outcome = (f"diverged at {r['steps'] / 1000:.2f} s" if r["diverged"] else "stable")
         shares = ", ".join(f"{x:.4g}" for x in r["dissipation_share"])
         lines.append(
-            f"| {r['case']} | {r['controller']}/{r['solver']} | {outcome} | {_fmt(r['min_energy'])} "
+            f"| {r['case']} | {r['controller']}/{r['solver']} | {outcome} "
+            f"| {_fmt(r['min_energy'])} "
             f"| {_fmt(r['dissipated_total'])} | {shares} | {_fmt(r['peak_force_modification'])} "
             f"| {_fmt(r['hub_speed_final'])} | {_fmt(r['final_position'])} "
             f"| {100 * r['held_fraction']:.0f} % |")
@@ -193,7 +195,7 @@ def sweep(bases: tuple[str, ...] = ("paper-impulse", "paper-sine"),
 
 
 def write_sweep_figure(rows: list[dict[str, Any]], path: Path) -> Path:
-    """One column per swept choice; rows: settling, hub held, energy floor, uncontrolled divergence."""
+    """One column per swept choice; rows: settling, held hub, energy floor, divergence."""
     import matplotlib
 
     matplotlib.use("Agg")

@@ -28,7 +28,8 @@ FIGURES = ("states.png", "energy.png", "forces.png", "alpha.png", "dissipation.p
 def _title(result: SimResult) -> str:
     c = result.scenario.controller
     q = np.diag(c.q) if np.allclose(c.q, np.diag(np.diag(c.q))) else c.q
-    return (f"{result.scenario.name} — {c.kind}/{c.solver}, Q={np.array2string(np.asarray(q), precision=4)}"
+    q_text = np.array2string(np.asarray(q), precision=4)
+    return (f"{result.scenario.name} — {c.kind}/{c.solver}, Q={q_text}"
             + (" — DIVERGED" if result.diverged else ""))
 
 

@@ -111,7 +111,7 @@ def write_json(path: Path, data: dict[str, Any]) -> None:
 
 
 def _settling_time(time: np.ndarray, speed: np.ndarray) -> float | None:
-    """First time after which ``speed`` stays at or below 1 % of its peak (None if it never does)."""
+    """First time after which ``speed`` stays at or below 1 % of its peak (None: never)."""
     if speed.size == 0 or not np.all(np.isfinite(speed)):
         return None
     peak = float(np.max(speed))
