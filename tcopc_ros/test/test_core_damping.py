@@ -16,8 +16,13 @@ import pytest
 from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
-from tcopc_ros.core.damping import (BRAKE, energy_after, solve_exact_total_damping,
-                                    solve_explicit_total_damping, solve_link_damping_exact)
+from tcopc_ros.core.damping import (
+    BRAKE,
+    energy_after,
+    solve_exact_total_damping,
+    solve_explicit_total_damping,
+    solve_link_damping_exact,
+)
 
 EXAMPLES = int(os.environ.get("TCOPC_FUZZ_EXAMPLES", "0")) or 300
 PROPS = settings(max_examples=EXAMPLES, deadline=None,

@@ -7,8 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from tcopc_ros.core.delay import (ConstantDelay, DelayLine, SinusoidDelay, TraceDelay,
-                                  delay_profile_from_config)
+from tcopc_ros.core.delay import (
+    ConstantDelay,
+    DelayLine,
+    SinusoidDelay,
+    TraceDelay,
+    delay_profile_from_config,
+)
 from tcopc_ros.errors import ConfigError
 
 
@@ -59,9 +64,10 @@ def test_trace_rejects(times, values):
 
 
 def test_trace_rejects_non_finite_times():
-    # BUG (delay.py, TraceDelay.__init__): the check `np.any(np.diff(times) <= 0)`
-    # is False for NaN differences, so a trace with a NaN time is accepted (and
-    # np.interp then returns arbitrary delays).
+    # Regression, fixed in 39b29d4 (delay.py, TraceDelay.__init__): the check
+    # `np.any(np.diff(times) <= 0)`
+    # was False for NaN differences, so a trace with a NaN time was accepted
+    # (np.interp then returns arbitrary delays).
     with pytest.raises(ConfigError):
         TraceDelay([0.0, math.nan, 2.0], [0.1, 0.1, 0.1])
 
@@ -205,10 +211,10 @@ def test_line_drops_stale_samples_on_a_delay_drop():
 
 
 def test_line_handles_two_samples_with_the_same_send_time():
-    # BUG (delay.py, DelayLine.send): samples are keyed by (release, t_send) in a
-    # dict but inserted into the sorted key list twice, so a second send with the
-    # same t_send overwrites the first item and receive() then raises KeyError
-    # when it pops the duplicate key.
+    # Regression, fixed in 39b29d4 (delay.py, DelayLine.send): samples are keyed
+    # by (release, t_send) in a dict but inserted into the sorted key list twice, so a second send with the
+    # same t_send overwrote the first item and receive() raised KeyError when it
+    # popped the duplicate key.
     line = DelayLine(ConstantDelay(0.1), np.zeros(1))
     line.send(0.0, [1.0])
     line.send(0.0, [2.0])

@@ -60,7 +60,8 @@ def test_trace_input_rejects_bad_files(tmp_path):
 
 
 def test_trace_input_rejects_non_finite_times():
-    # BUG (inputs.py, TraceInput.__init__): like TraceDelay, `np.any(np.diff(times) <= 0)`
-    # is False for NaN, so a NaN time passes validation.
+    # Regression, fixed in 39b29d4 (inputs.py, TraceInput.__init__): like
+    # TraceDelay, `np.any(np.diff(times) <= 0)`
+    # was False for NaN, so a NaN time passed validation.
     with pytest.raises(ConfigError):
         TraceInput([0.0, math.nan, 2.0], [1.0, 1.0, 1.0])

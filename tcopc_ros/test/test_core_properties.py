@@ -40,6 +40,17 @@ PATTERN = st.sampled_from(["fresh", "fresh", "flip", "zero", "hold"])
 ROW_PATTERN = st.sampled_from(["fresh", "fresh", "flip", "zero", "hold", "lost"])
 
 
+def evolve(pattern, previous, rng, draw):
+    """Next value of a force vector following one of the PATTERN rules."""
+    if pattern == "fresh":
+        return rng.normal(size=previous.shape) * draw(MAGNITUDE)
+    if pattern == "flip":
+        return -previous
+    if pattern == "zero":
+        return np.zeros_like(previous)
+    return previous.copy()
+
+
 @st.composite
 def scenarios(draw, kind="tcopc"):
     m_nodes = draw(st.integers(1, 5))
@@ -57,9 +68,7 @@ def scenarios(draw, kind="tcopc"):
     prev_op, prev_f = np.zeros(dof), np.zeros((m_nodes, dof))
     for _ in range(n_steps):
         pattern = draw(PATTERN)
-        f_op = {"fresh": lambda: rng.normal(size=dof) * draw(MAGNITUDE),
-                "flip": lambda: -prev_op, "zero": lambda: np.zeros(dof),
-                "hold": lambda: prev_op}[pattern]()
+        f_op = evolve(pattern, prev_op, rng, draw)
         rows = np.empty((m_nodes, dof))
         sent = prev_f.copy()
         for i in range(m_nodes):
@@ -67,9 +76,7 @@ def scenarios(draw, kind="tcopc"):
             if pattern == "lost":
                 rows[i] = np.nan
                 continue
-            rows[i] = {"fresh": lambda: rng.normal(size=dof) * draw(MAGNITUDE),
-                       "flip": lambda: -prev_f[i], "zero": lambda: np.zeros(dof),
-                       "hold": lambda: prev_f[i]}[pattern]()
+            rows[i] = evolve(pattern, prev_f[i], rng, draw)
             sent[i] = rows[i]
         ops.append(f_op)
         forces.append(rows)

@@ -338,10 +338,10 @@ def test_parse_scenario_direct(raw):
 
 @pytest.mark.parametrize("text", ["", "- 1\n- 2\n", "just a string\n"])
 def test_top_level_not_a_mapping_names_a_field(tmp_path, text):
-    # BUG (scenario.py, parse_scenario → _check_keys(raw, _TOP_KEYS, "")): an empty
-    # file or a YAML list/string gives ConfigError with field "" and the message
-    # ": expected a mapping, got None" — it names no field. Expected e.g.
-    # "scenario: expected a mapping ...".
+    # Regression, fixed in 39b29d4 (scenario.py, parse_scenario →
+    # _check_keys(raw, _TOP_KEYS, "")): an empty
+    # file or a YAML list/string gave ConfigError with field "" and the message
+    # ": expected a mapping, got None", naming no field.
     with pytest.raises(ConfigError) as info:
         load_scenario(str(write(tmp_path, text)))
     assert info.value.field != ""

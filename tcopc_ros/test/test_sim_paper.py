@@ -72,3 +72,19 @@ def test_tdpa_exact_is_stable_but_ignores_q(name):
     assert s["hub_energy_max"] <= s["injected_energy"] + energy_tolerance(s["injected_energy"])
     # Each link fixes its own deficit: the split is set by the nodes, not by a designer's Q.
     assert max(s["dissipation_share"]) - min(s["dissipation_share"]) > 0.1
+
+
+def test_damping_bound_reports_the_deficit_instead_of_claiming_passivity():
+    scenario = load_scenario("paper-impulse").with_overrides(duration=3.0)
+    raw = dict(scenario.source)
+    raw["controller"] = dict(raw["controller"], alpha_max=50.0)
+    from tcopc_ros.scenario import parse_scenario
+
+    bounded = parse_scenario(raw)
+    result = run(bounded)
+    s = summarize(result)
+    assert np.all(result.alpha[np.isfinite(result.alpha)] <= 50.0 + 1e-12)
+    assert not s["passive"]
+    assert s["uncompensated_deficit"] > 0.0
+    unbounded = summarize(run(scenario))
+    assert unbounded["passive"] and unbounded["uncompensated_deficit"] < 1e-9

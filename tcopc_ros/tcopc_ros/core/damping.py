@@ -84,11 +84,12 @@ def solve_exact_total_damping(e: float, p2: float, g: float, d: float, xi: float
     elif a2 == 0.0 and a1 > 0.0:
         c = -a0 / a1
     elif a2 < 0.0:
-        # A deficit is being carried (only after a saturated step): the
-        # quadratic is concave; take its smaller positive root if any.
+        # A deficit is being carried (only after a bounded step): the quadratic
+        # is concave; take its smaller positive root, or, when no damping can
+        # restore E >= 0, the damping that leaves the largest energy.
         disc = a1 * a1 - 4.0 * a2 * a0
         if disc < 0.0 or a1 <= 0.0:
-            return min(BRAKE, c_max)
+            return _best_effort_damping(e, p2, g, d, xi, c_max)
         c = 2.0 * a0 / (-a1 - math.sqrt(disc))
     else:
         return min(BRAKE, c_max)
@@ -104,6 +105,26 @@ def solve_exact_total_damping(e: float, p2: float, g: float, d: float, xi: float
     if d * c > HOLD_RATIO:
         c = BRAKE
     return min(c, c_max)
+
+
+def _best_effort_damping(e: float, p2: float, g: float, d: float, xi: float,
+                         c_max: float) -> float:
+    """The ``c`` in ``[0, c_max]`` that maximizes the energy after the step.
+
+    In ``s = 1/(1 + d c)`` the energy is the quadratic ``e + a s² + b s`` with
+    ``a = P(ξ − 1/d)`` and ``b = P/d + G``; ``s`` ranges over ``[s_min, 1]``,
+    ``s_min = 1/(1 + d c_max)`` (0 when unbounded: the held hub).
+    """
+    s_min = 0.0 if c_max == math.inf else 1.0 / (1.0 + d * c_max)
+    a = p2 * (xi - 1.0 / d)
+    b = p2 / d + g
+    candidates = [1.0, s_min]
+    if a < 0.0:
+        candidates.append(min(1.0, max(s_min, -b / (2.0 * a))))
+    best = max(candidates, key=lambda s: e + a * s * s + b * s)
+    if best <= 0.0:
+        return BRAKE
+    return min((1.0 / best - 1.0) / d, c_max)
 
 
 def solve_explicit_total_damping(e_observed: float, y2: float, c_max: float = math.inf) -> float:

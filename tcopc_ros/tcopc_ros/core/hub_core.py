@@ -104,6 +104,10 @@ class HubCore:
         self.operator_work = 0.0
         self._held = [[0.0] * self.dof for _ in range(m)]
         self.steps = 0
+        #: Received force rows rejected as non-finite (the link's last value was held).
+        self.rejected_forces = 0
+        #: Steps whose operator force was non-finite (zero force applied instead).
+        self.rejected_operator = 0
         self._weights = [float(w) for w in config.weights]
         self._alpha_max = [float(a) for a in config.alpha_max]
         self._c_max = config.total_damping_max
@@ -189,6 +193,9 @@ class HubCore:
             ``α_i·y``, or, while the hub is held, ``w_i·p_F/d``. ``received`` is
             a list of the held per-link rows; callers must not modify it.
         """
+        if not isfinite(sum(f_op)):
+            self.rejected_operator += 1
+            f_op = [0.0] * self.dof
         if self._scalar:
             return self._step_scalar(f_op, rows)
         m, dt, d = self._m, self._dt, self._d
@@ -198,6 +205,8 @@ class HubCore:
             # A non-finite entry (or an absurd row whose sum overflows) is a lost sample.
             if isfinite(sum(row)):
                 held[i] = list(row)
+            else:
+                self.rejected_forces += 1
         f_sum = [sum(col) for col in zip(*held)]
         m_over_dt, k = self._m_over_dt, self._k
         free = [d * (m_over_dt * v - k * x + fo - fs)
@@ -243,6 +252,8 @@ class HubCore:
         for i, row in enumerate(rows):
             if isfinite(row[0]):
                 held[i] = [row[0]]
+            else:
+                self.rejected_forces += 1
             f_sum += held[i][0]
         v, x = self._v[0], self._x[0]
         free = d * (self._m_over_dt * v - self._k * x + f_op[0] - f_sum)

@@ -42,6 +42,11 @@ def summarize(result: SimResult) -> dict[str, Any]:
         Per node, J and fraction (the shares sum to 1 when anything was dissipated).
     peak_force_modification : float
         max over steps and nodes of ``|u'_i − u_i|``, N.
+    passive : bool
+        ``min_energy >= -energy_tolerance``: the observed closed loop stayed passive.
+    uncompensated_deficit : float
+        ``max(0, -min_energy)``, J: energy the controller could not compensate
+        (non-zero when a damping bound binds, or without a stabilizer).
     braked_steps : int
         Steps at which the controller held the hub (infinite damping).
     settling_time : float or None
@@ -58,6 +63,7 @@ def summarize(result: SimResult) -> dict[str, Any]:
     modification = result.forces_modified - result.forces_received
     modification = np.where(np.isfinite(modification), modification, np.nan)
     injected = float(np.max(result.operator_work)) if result.steps else 0.0
+    min_energy = float(np.min(result.energy)) if result.steps else 0.0
     return {
         "scenario": sc.name,
         "controller": sc.controller.kind,
@@ -71,7 +77,9 @@ def summarize(result: SimResult) -> dict[str, Any]:
         "xi": sc.xi,
         "diverged": bool(result.diverged),
         "divergence_criterion": f"|y| > {sc.speed_limit:g} m/s or a non-finite signal",
-        "min_energy": float(np.min(result.energy)) if result.steps else 0.0,
+        "min_energy": min_energy,
+        "passive": bool(min_energy >= -energy_tolerance(injected)),
+        "uncompensated_deficit": max(0.0, -min_energy),
         "final_energy": float(result.energy[-1]) if result.steps else 0.0,
         "hub_energy_max": float(np.max(result.hub_energy)) if result.steps else 0.0,
         "injected_energy": injected,
