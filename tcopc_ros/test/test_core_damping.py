@@ -237,10 +237,11 @@ def test_link_solve_tiny_free_motion_does_not_crash():
 
 
 def test_capped_infeasible_step_does_not_worsen_the_deficit():
-    # Finding (damping.py, solve_exact_total_damping, concave branch `a2 < 0`): with
+    # Regression, fixed in cbf11da (damping.py, solve_exact_total_damping, concave
+    # branch `a2 < 0`): with
     # a carried deficit (e < 0, only possible with a damping bound) and no c ≥ 0
-    # that restores E ≥ 0, the solver returns c_max (or BRAKE) even when damping
-    # *lowers* the energy: here the nodes absorb power (g > 0), and damping the
+    # that restores E ≥ 0, the solver returned c_max (or BRAKE) even when damping
+    # *lowered* the energy: here the nodes absorb power (g > 0), and damping the
     # hub reduces that absorption. e = -10, P = 1, g = 5, d = 1, ξ = 0, c_max = 1:
     # E(0)/ΔT = -5 but E(c_max)/ΔT = -7.25 (and E(BRAKE)/ΔT = -10 without a bound).
     # Expected: never end below what no damping gives (argmax of E over [0, c_max]).
@@ -248,3 +249,25 @@ def test_capped_infeasible_step_does_not_worsen_the_deficit():
     for cap in (1.0, math.inf):
         c = solve_exact_total_damping(e, p2, g, d, xi, cap)
         assert energy_after(e, p2, g, d, xi, c) >= energy_after(e, p2, g, d, xi, 0.0), (cap, c)
+
+
+@PROPS
+@given(e=magnitudes(), p2=magnitudes(denormal=False), r=signed, d=feedthrough,
+       xi=magnitudes(-3, 3), cap=st.one_of(st.just(math.inf), magnitudes(-3, 4)))
+def test_carried_deficit_damping_is_feasible_or_best_effort(e, p2, r, d, xi, cap):
+    """Under a carried deficit (e < 0): E ≥ 0 if reachable, else no c in [0, c_max] does better."""
+    e = -e
+    g = consistent_g(p2, r)
+    if not cap > 0.0:
+        cap = 1.0
+    c = solve_exact_total_damping(e, p2, g, d, xi, cap)
+    assert 0.0 <= c <= cap
+    got = energy_after(e, p2, g, d, xi, c)
+    if got >= 0.0:
+        return
+    finite_cap = cap if math.isfinite(cap) else 1e12 / d
+    grid = [0.0, cap] + [finite_cap * x for x in
+                         (1e-9, 1e-6, 1e-4, 1e-3, 0.01, 0.03, 0.1, 0.3, 0.5, 0.7, 0.9, 0.99)]
+    best = max(energy_after(e, p2, g, d, xi, x) for x in grid)
+    scale = abs(e) + xi * p2 + abs(g) + (c * p2 if math.isfinite(c) else 0.0)
+    assert got >= best - 1e-9 * scale, (c, got, best)

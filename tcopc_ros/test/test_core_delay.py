@@ -211,10 +211,10 @@ def test_line_drops_stale_samples_on_a_delay_drop():
 
 
 def test_line_handles_two_samples_with_the_same_send_time():
-    # Regression, fixed in 39b29d4 (delay.py, DelayLine.send): samples are keyed
-    # by (release, t_send) in a dict but inserted into the sorted key list twice, so a second send with the
-    # same t_send overwrote the first item and receive() raised KeyError when it
-    # popped the duplicate key.
+    # Regression, fixed in 39b29d4 (delay.py, DelayLine.send): samples were keyed
+    # by (release, t_send) in a dict but inserted into the sorted key list twice,
+    # so a second send with the same t_send overwrote the first item and
+    # receive() raised KeyError when it popped the duplicate key.
     line = DelayLine(ConstantDelay(0.1), np.zeros(1))
     line.send(0.0, [1.0])
     line.send(0.0, [2.0])
