@@ -1,0 +1,128 @@
+#!/usr/bin/env python3
+"""Benchmark the ROS 2 node network: hub rate, jitter, relay accuracy, loss, and how far M scales.
+
+    scripts/bench_network.py [--duration 10] [--ms 3,4,6,8,10,12] [--rt-priority 10] [--out DIR]
+
+1. M = 3 (the paper's nodes) at 1 kHz, everything running (recorder included): prints hub
+   ticks/s, hub period p99, relay release lateness p99, message loss %, and CPU per process.
+2. For 1000 Hz and 500 Hz: runs M = 3, 4, 6, ... (nodes cycle through the paper's three
+   impedances and delays) and reports the largest M that *holds* the rate, i.e.
+   ticks >= 99 % of the rate, period p99 <= 1.5 periods, relay lateness p99 <= 1 ms and 0 % loss.
+Figures are measured on whatever else the machine is doing; run it on a quiet machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+import yaml
+
+from tcopc_ros.ros.runner import build_parser, run
+from tcopc_ros.scenario import load_scenario
+
+
+def scenario_file(m: int, folder: Path) -> Path:
+    src = load_scenario("paper-impulse").source
+    base = src["nodes"]
+    nodes = []
+    for i in range(m):
+        n = dict(base[i % 3])
+        n["name"] = f"node{i + 1}"
+        nodes.append(n)
+    src = dict(src, nodes=nodes, name=f"bench-m{m}")
+    src["controller"] = dict(src["controller"], q=[1.0] * m)
+    path = folder / f"bench-m{m}.yaml"
+    path.write_text(yaml.safe_dump(src, sort_keys=False), encoding="utf-8")
+    return path
+
+
+def one(m: int, rate: float, duration: float, folder: Path, rt: int) -> dict:
+    out = folder / f"m{m}-{int(rate)}hz"
+    cli = ["--scenario", str(scenario_file(m, folder)), "--rate", str(rate), "--duration",
+           str(duration), "--out", str(out), "--rt-priority", str(rt), "--quiet"]
+    code = run(build_parser().parse_args(cli), argv0=f"bench[M={m},{rate:g}Hz]")
+    try:
+        info = json.loads((out / "run.json").read_text())
+    except (OSError, ValueError):
+        return {"m": m, "rate": rate, "ok": False, "exit_code": code}
+    net = info["network"]
+    cpu = {}
+    for f in sorted((out / "logs").glob("*.summary.json")):
+        d = json.loads(f.read_text())
+        cpu[f.name.split(".")[0]] = round(d.get("cpu_user_s", 0) + d.get("cpu_system_s", 0), 2)
+    hub = json.loads((out / "logs" / "hub.summary.json").read_text()) \
+        if (out / "logs" / "hub.summary.json").exists() else {}
+    res = {"m": m, "rate": rate, "exit_code": code, "status": info["status"],
+           "ticks_per_s": net["hub_ticks_per_s"], "period_p99_ms": _ms(net["hub_period_p99"]),
+           "relay_lateness_p99_ms": _ms(net["relay_lateness_p99"]),
+           "relay_lateness_max_ms": _ms(net["relay_lateness_max"]),
+           "loss_percent": net["loss_percent"], "hub_overruns": net["hub_overruns"],
+           "hub_slips": hub.get("slips"), "hub_work_p99_ms": _ms(hub.get("work_p99")),
+           "cpu_s": cpu}
+    res["ok"] = bool(info["status"] == "completed" and res["ticks_per_s"] >= 0.99 * rate
+                     and res["period_p99_ms"] <= 1.5 * 1000.0 / rate
+                     and res["relay_lateness_p99_ms"] <= 1.0 and res["loss_percent"] == 0.0)
+    return res
+
+
+def _ms(x):
+    return None if x is None else round(1000.0 * float(x), 3)
+
+
+def show(r: dict) -> None:
+    print(f"  M={r['m']:<3d} {r['rate']:6.0f} Hz: ticks/s {r.get('ticks_per_s', 0):8.1f}  "
+          f"period p99 {r.get('period_p99_ms')} ms  relay lateness p99 "
+          f"{r.get('relay_lateness_p99_ms')} ms (max {r.get('relay_lateness_max_ms')})  "
+          f"loss {r.get('loss_percent')} %  -> {'holds' if r['ok'] else 'does not hold'}",
+          flush=True)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="bench_network.py")
+    ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--sweep-duration", type=float, default=6.0)
+    ap.add_argument("--ms", default="4,6,8,10,12", help="M values to try beyond 3")
+    ap.add_argument("--rates", default="1000,500")
+    ap.add_argument("--rt-priority", type=int, default=10)
+    ap.add_argument("--out", default=None)
+    ap.add_argument("--no-sweep", action="store_true")
+    args = ap.parse_args(argv)
+    folder = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="tcopc-bench-"))
+    folder.mkdir(parents=True, exist_ok=True)
+    print(f"bench: M = 3 at 1000 Hz for {args.duration:g} s (recorder included, rt priority "
+          f"{args.rt_priority})", flush=True)
+    base = one(3, 1000.0, args.duration, folder, args.rt_priority)
+    show(base)
+    print(f"  hub ticks/s          {base.get('ticks_per_s', 0):.1f}")
+    print(f"  hub period p99       {base.get('period_p99_ms')} ms")
+    print(f"  relay lateness p99   {base.get('relay_lateness_p99_ms')} ms")
+    print(f"  message loss         {base.get('loss_percent')} %")
+    print(f"  hub work p99         {base.get('hub_work_p99_ms')} ms, overruns "
+          f"{base.get('hub_overruns')}, slips {base.get('hub_slips')}")
+    print(f"  CPU s per process    {base.get('cpu_s')}")
+    results = {"base": base, "sweep": {}}
+    if not args.no_sweep:
+        for rate in [float(r) for r in args.rates.split(",")]:
+            largest = None
+            rows = []
+            for m in [3] + [int(x) for x in args.ms.split(",")]:
+                r = base if (m == 3 and rate == 1000.0) else one(m, rate, args.sweep_duration,
+                                                                 folder, args.rt_priority)
+                show(r)
+                rows.append(r)
+                if not r["ok"]:
+                    break
+                largest = m
+            results["sweep"][str(int(rate))] = {"largest_m": largest, "runs": rows}
+            print(f"  largest M holding {rate:g} Hz: {largest}", flush=True)
+    (folder / "bench.json").write_text(json.dumps(results, indent=2), encoding="utf-8")
+    print(f"bench results in {folder / 'bench.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

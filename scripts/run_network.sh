@@ -1,0 +1,189 @@
+#!/usr/bin/env bash
+# Shell orchestration of a TCoPC network run: the same options, output layout and clean shutdown
+# as scripts/run_network.py, with each node started by `ros2 run tcopc_ros <exe>` when `ros2` is
+# on PATH (a ROS 2 Jazzy install), otherwise by the executable where `ros2 run` finds it:
+# <prefix>/lib/tcopc_ros/<exe> for a prefix on AMENT_PREFIX_PATH (a colcon install, or the venv).
+#
+#   scripts/run_network.sh --scenario paper-impulse --controller tcopc --duration 5 --out out/run1
+#
+# Options: --scenario NAME|FILE --controller tcopc|tdpa|none --q 1,1e-4,1 --duration S --rate HZ
+#          --out DIR [--namespace /tcopc] [--rt-priority N] [--no-links] [--connect-timeout S]
+#          [--stop-timeout S] [--quiet]
+# Exit: 0 completed or diverged (reported), 1 a process failed / no connection, 2 bad
+# configuration, 130 interrupted.
+set -uo pipefail
+
+usage() { sed -n '2,14p' "$0" | sed 's/^# \{0,1\}//'; }
+
+SCENARIO=paper-impulse CONTROLLER="" Q="" DURATION="" RATE="" OUT="" NS=/tcopc RT=10
+NO_LINKS="" CONNECT_TIMEOUT=60 STOP_TIMEOUT=5 QUIET=""
+while [[ $# -gt 0 ]]; do
+  case "$1" in
+    --scenario) SCENARIO="${2:?}"; shift 2 ;;
+    --controller) CONTROLLER="${2:?}"; shift 2 ;;
+    --q) Q="${2:?}"; shift 2 ;;
+    --duration) DURATION="${2:?}"; shift 2 ;;
+    --rate) RATE="${2:?}"; shift 2 ;;
+    --out) OUT="${2:?}"; shift 2 ;;
+    --namespace) NS="${2:?}"; shift 2 ;;
+    --rt-priority) RT="${2:?}"; shift 2 ;;
+    --no-links) NO_LINKS=1; shift ;;
+    --connect-timeout) CONNECT_TIMEOUT="${2:?}"; shift 2 ;;
+    --stop-timeout) STOP_TIMEOUT="${2:?}"; shift 2 ;;
+    --quiet) QUIET=1; shift ;;
+    -h|--help) usage; exit 0 ;;
+    *) echo "run_network.sh: error: unknown option: expected one of the options in --help, got '$1'" >&2; exit 2 ;;
+  esac
+done
+if [[ -z "$OUT" ]]; then
+  echo "run_network.sh: error: --out: expected an output folder, got nothing" >&2; exit 2
+fi
+case "$CONTROLLER" in ""|tcopc|tdpa|none) ;; *)
+  echo "run_network.sh: error: --controller: expected one of tcopc, tdpa, none, got '$CONTROLLER'" >&2; exit 2 ;;
+esac
+case "$RT" in ''|*[!0-9]*) echo "run_network.sh: error: --rt-priority: expected an integer 0..99, got '$RT'" >&2; exit 2 ;; esac
+
+# Loopback-only discovery and a run-specific domain id (unless the user gave one).
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+unset ROS_LOCALHOST_ONLY
+export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 101) + 1 ))}"
+export PYTHONUNBUFFERED=1 RCUTILS_COLORIZED_OUTPUT=0
+export RMW_FASTRTPS_PUBLICATION_MODE="${RMW_FASTRTPS_PUBLICATION_MODE:-SYNCHRONOUS}"
+PY="${TCOPC_PYTHON_RUN:-python3}"
+command -v "$PY" >/dev/null || { echo "run_network.sh: error: python: expected '$PY' on PATH" >&2; exit 2; }
+PREFIX_PY="$("$PY" -c 'import sys; print(sys.prefix)')"
+export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:-$PREFIX_PY}"
+
+# Parameter files and the run folder, by the same function the Python runner uses.
+PARAM_ARGS=(--scenario "$SCENARIO" --out "$OUT")
+[[ -n "$CONTROLLER" ]] && PARAM_ARGS+=(--controller "$CONTROLLER")
+[[ -n "$Q" ]] && PARAM_ARGS+=(--q "$Q")
+[[ -n "$DURATION" ]] && PARAM_ARGS+=(--duration "$DURATION")
+[[ -n "$RATE" ]] && PARAM_ARGS+=(--rate "$RATE")
+[[ -n "$NO_LINKS" ]] && PARAM_ARGS+=(--no-links)
+PLAN="$("$PY" -m tcopc_ros.ros.params "${PARAM_ARGS[@]}")" || exit 2
+OUT="$(cd "$OUT" && pwd)"
+
+if [[ -z "${FASTDDS_DEFAULT_PROFILES_FILE:-}${FASTRTPS_DEFAULT_PROFILES_FILE:-}" && "${TCOPC_FASTDDS_PROFILE:-1}" != 0 ]]; then
+  PROFILE="$("$PY" -c 'from tcopc_ros.ros.runner import fastdds_profile as f; p = f(); print(p or "")')"
+  # Fast DDS 2.x (Jazzy) reads FASTRTPS_..., Fast DDS 3.x FASTDDS_...
+  [[ -n "$PROFILE" ]] && export FASTRTPS_DEFAULT_PROFILES_FILE="$PROFILE" FASTDDS_DEFAULT_PROFILES_FILE="$PROFILE"
+fi
+
+resolve() {  # resolve EXE -> command words (ros2 run, or <prefix>/lib/tcopc_ros/EXE)
+  local exe="$1" prefix
+  if command -v ros2 >/dev/null 2>&1; then
+    echo "ros2 run tcopc_ros $exe"; return 0
+  fi
+  local IFS=:
+  for prefix in $AMENT_PREFIX_PATH; do
+    if [[ -x "$prefix/lib/tcopc_ros/$exe" ]]; then echo "$prefix/lib/tcopc_ros/$exe"; return 0; fi
+  done
+  return 1
+}
+
+declare -a ORDER=() EXES=() PARAMS=()
+STEPS_DURATION=""
+while read -r exe node file; do
+  if [[ "$exe" == duration ]]; then STEPS_DURATION="$node"; continue; fi
+  ORDER+=("$node"); EXES+=("$exe"); PARAMS+=("$file")
+done <<< "$PLAN"
+
+# start order: recorder, relay, remote nodes, hub
+declare -A PID=() CODE=() HOW=()
+START_IDX=()
+for i in "${!ORDER[@]}"; do [[ "${ORDER[$i]}" == recorder ]] && START_IDX+=("$i"); done
+for i in "${!ORDER[@]}"; do [[ "${ORDER[$i]}" == delay_relay ]] && START_IDX+=("$i"); done
+for i in "${!ORDER[@]}"; do [[ "${EXES[$i]}" == remote_node ]] && START_IDX+=("$i"); done
+for i in "${!ORDER[@]}"; do [[ "${ORDER[$i]}" == hub ]] && START_IDX+=("$i"); done
+
+INTERRUPTED=""
+stop_one() {  # stop_one NODE: SIGINT, then SIGTERM, then SIGKILL after STOP_TIMEOUT each
+  local node="$1" pid="${PID[$1]:-}" sig t
+  [[ -z "$pid" || -n "${CODE[$node]:-}" ]] && return 0
+  if ! kill -0 "$pid" 2>/dev/null; then
+    wait "$pid"; CODE[$node]=$?; HOW[$node]=exited; return 0
+  fi
+  for sig in INT TERM KILL; do
+    kill -s "$sig" "$pid" 2>/dev/null || true
+    for ((t = 0; t < STOP_TIMEOUT * 20; t++)); do
+      kill -0 "$pid" 2>/dev/null || break
+      sleep 0.05
+    done
+    if ! kill -0 "$pid" 2>/dev/null; then
+      wait "$pid"; CODE[$node]=$?; HOW[$node]="SIG$sig"; return 0
+    fi
+  done
+  wait "$pid"; CODE[$node]=$?; HOW[$node]=SIGKILL
+}
+stop_all() {
+  local n
+  stop_one hub
+  for i in "${!ORDER[@]}"; do [[ "${EXES[$i]}" == remote_node ]] && stop_one "${ORDER[$i]}"; done
+  stop_one delay_relay
+  stop_one recorder
+}
+on_signal() { INTERRUPTED=1; }
+trap on_signal INT TERM
+trap 'stop_all' EXIT
+
+for i in "${START_IDX[@]}"; do
+  node="${ORDER[$i]}" exe="${EXES[$i]}"
+  if ! cmd="$(resolve "$exe")"; then
+    echo "run_network.sh: error: $exe: expected an executable at <prefix>/lib/tcopc_ros/$exe for a prefix on AMENT_PREFIX_PATH ($AMENT_PREFIX_PATH) or ros2 on PATH, found none" >&2
+    exit 2
+  fi
+  penv=()
+  [[ "$RT" != 0 && "$node" != recorder ]] && penv=(env "TCOPC_RT_PRIORITY=$RT")
+  # shellcheck disable=SC2086
+  "${penv[@]}" $cmd --ros-args -r "__ns:=$NS" -r "__node:=$node" --params-file "${PARAMS[$i]}" \
+    > "$OUT/logs/$node.log" 2>&1 < /dev/null &
+  PID[$node]=$!
+done
+
+REASON=""
+NODES_CSV="$(IFS=,; echo "${ORDER[*]}")"
+"$PY" -m tcopc_ros.ros.graph --namespace "$NS" --nodes "$NODES_CSV" --timeout "$CONNECT_TIMEOUT" \
+  > "$OUT/logs/graph.log" 2>&1 &
+GPID=$!
+while kill -0 "$GPID" 2>/dev/null; do
+  [[ -n "$INTERRUPTED" ]] && { kill -INT "$GPID" 2>/dev/null; REASON=interrupted; break; }
+  for node in "${ORDER[@]}"; do
+    if ! kill -0 "${PID[$node]}" 2>/dev/null; then REASON="$node exited during start-up"; fi
+  done
+  [[ -n "$REASON" ]] && { kill -INT "$GPID" 2>/dev/null; break; }
+  sleep 0.1
+done
+wait "$GPID"; GRC=$?
+if [[ -z "$REASON" && $GRC -ne 0 ]]; then REASON="network did not connect: $(tail -n 1 "$OUT/logs/graph.log")"; fi
+
+if [[ -z "$REASON" ]]; then
+  echo "run_network.sh: network connected (${#ORDER[@]} processes, domain $ROS_DOMAIN_ID); running $SCENARIO for ${STEPS_DURATION} s"
+  START=$SECONDS
+  LIMIT=$(( ${STEPS_DURATION%.*} + 30 + ${CONNECT_TIMEOUT%.*} ))
+  LAST=-1
+  while kill -0 "${PID[hub]}" 2>/dev/null; do
+    [[ -n "$INTERRUPTED" ]] && { REASON=interrupted; break; }
+    (( SECONDS - START > LIMIT )) && { REASON="hub did not finish in time"; break; }
+    for node in "${ORDER[@]}"; do
+      [[ "$node" == hub ]] && continue
+      if ! kill -0 "${PID[$node]}" 2>/dev/null; then REASON="$node exited early"; break 2; fi
+    done
+    if [[ -z "$QUIET" && $(( SECONDS - START )) -ne $LAST && $(( (SECONDS - START) % 2 )) -eq 0 ]]; then
+      LAST=$(( SECONDS - START ))
+      echo "  running: ${LAST} s / ${STEPS_DURATION} s"
+    fi
+    sleep 0.2
+  done
+else
+  echo "run_network.sh: $REASON" >&2
+fi
+
+stop_all
+trap - EXIT
+CODES=""
+for node in "${ORDER[@]}"; do CODES+="${node}=${CODE[$node]:-1}:${HOW[$node]:-unknown},"; done
+REPORT=(--out "$OUT" --codes "$CODES" --domain-id "$ROS_DOMAIN_ID" --namespace "$NS" --runner run_network.sh)
+[[ -n "$REASON" && "$REASON" != interrupted ]] && REPORT+=(--reason "$REASON")
+[[ -n "$INTERRUPTED" || "$REASON" == interrupted ]] && REPORT+=(--interrupted)
+"$PY" -m tcopc_ros.ros.runner report "${REPORT[@]}"

@@ -1,0 +1,73 @@
+"""Read a network recording back into arrays (rosbags; no rclpy import).
+
+A small reader for tests, the benchmark and the runners' summaries; the full
+analysis tool is ``tcopc_analyze``. It decodes ``run/info``, stacks every
+``hub/state`` message into one array (split into fields with
+:func:`tcopc_ros.ros.topics.decode_state`) and every ``relay/log`` row.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from rosbags.rosbag2 import Reader
+
+from . import topics as T
+from .cdr import decode_f64
+
+__all__ = ["Recording", "read_recording"]
+
+
+@dataclass
+class Recording:
+    info: dict
+    state: dict                      # field -> (N, size) arrays, sorted by step
+    relay: np.ndarray                # (R, len(RELAY_LOG_FIELDS))
+    counts: dict = field(default_factory=dict)   # topic -> message count
+    links: dict = field(default_factory=dict)    # topic -> list of (timestamp_ns, data)
+
+    @property
+    def steps(self) -> int:
+        return int(self.state["step"].shape[0]) if self.state else 0
+
+
+def read_recording(bag: str | Path, with_links: bool = False) -> Recording:
+    bag = Path(bag)
+    info: dict = {}
+    states: list[np.ndarray] = []
+    rows: list[np.ndarray] = []
+    counts: dict[str, int] = {}
+    links: dict[str, list] = {}
+    ncols = len(T.RELAY_LOG_FIELDS)
+    with Reader(bag) as reader:
+        ns = ""
+        for conn in reader.connections:
+            if conn.topic.endswith("/" + T.RUN_INFO):
+                ns = conn.topic[: -len(T.RUN_INFO) - 1]
+        for conn, stamp, data in reader.messages():
+            topic = conn.topic
+            counts[topic] = counts.get(topic, 0) + 1
+            rel = topic[len(ns) + 1:] if ns and topic.startswith(ns + "/") else topic
+            if rel == T.RUN_INFO:
+                # std_msgs/String CDR: header, uint32 length, bytes (NUL-terminated)
+                n = int.from_bytes(data[4:8], "little")
+                info = json.loads(bytes(data[8:8 + n - 1]).decode("utf-8"))
+            elif rel == T.HUB_STATE:
+                states.append(decode_f64(data))
+            elif rel == T.RELAY_LOG:
+                arr = decode_f64(data)
+                rows.append(arr.reshape(-1, ncols))
+            elif with_links and rel.startswith("link/"):
+                links.setdefault(rel, []).append((stamp, decode_f64(data)))
+    state: dict = {}
+    if states and info:
+        m, dof = len(info["node_names"]), int(info["dof"])
+        size = T.state_size(m, dof)
+        stack = np.vstack([s for s in states if s.size == size])
+        stack = stack[np.argsort(stack[:, 0], kind="stable")]
+        state = T.decode_state(stack, m, dof)
+    relay = np.vstack(rows) if rows else np.zeros((0, ncols))
+    return Recording(info=info, state=state, relay=relay, counts=counts, links=links)

@@ -1,0 +1,345 @@
+"""The Python runner of a network run (``scripts/run_network.py``), in place of ROS 2 launch.
+
+Layout of ``--out DIR`` (the same for ``scripts/run_network.sh``)::
+
+    DIR/scenario.yaml          the scenario with the command-line overrides applied
+    DIR/params/<node>.yaml     --params-file of each process (tcopc_ros.ros.params)
+    DIR/logs/<node>.log        stdout+stderr of each process
+    DIR/logs/<node>.summary.json   what each process reports at exit
+    DIR/bag/                   the rosbag2 recording (MCAP)
+    DIR/run.json               status, exit codes, network figures
+
+Exit status: 0 when every process exited 0 (a diverged run is a *reported*
+result, ``status: diverged``); 1 if any process failed or the network did not
+connect; 2 for a configuration error; 130 when interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from ..errors import TcopcError
+from . import topics as T
+from .params import HUB, RECORDER, RELAY, prepare_run, prepare_scenario
+
+__all__ = ["main", "build_parser", "run", "stop_process", "network_figures", "fresh_domain_id"]
+
+EXECUTABLES = {HUB: "hub_node", RELAY: "delay_relay", RECORDER: "recorder"}
+MODULES = {"hub_node": "tcopc_ros.ros.hub_node", "remote_node": "tcopc_ros.ros.remote_node",
+           "delay_relay": "tcopc_ros.ros.delay_relay", "recorder": "tcopc_ros.ros.recorder"}
+
+
+def build_parser(prog: str = "run_network.py") -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog=prog, description="Run the TCoPC ROS 2 node network.")
+    ap.add_argument("--scenario", default="paper-impulse", help="built-in name or YAML file")
+    ap.add_argument("--controller", choices=("tcopc", "tdpa", "none"))
+    ap.add_argument("--q", help="diagonal of Q, e.g. 1,1e-4,1")
+    ap.add_argument("--duration", type=float, help="run length, s")
+    ap.add_argument("--rate", type=float, help="hub rate, Hz (dt = 1/rate)")
+    ap.add_argument("--out", required=True, help="output folder")
+    ap.add_argument("--namespace", default=T.DEFAULT_NAMESPACE)
+    ap.add_argument("--no-links", action="store_true",
+                    help="record only hub/state, relay/log, run/info, /diagnostics")
+    ap.add_argument("--connect-timeout", type=float, default=60.0)
+    ap.add_argument("--stop-timeout", type=float, default=5.0)
+    ap.add_argument("--rt-priority", type=int, default=10,
+                    help="SCHED_FIFO priority for hub, relay and remote nodes (default 10; "
+                    "0: normal scheduling; falls back to normal when not permitted)")
+    ap.add_argument("--quiet", action="store_true", help="no progress line")
+    return ap
+
+
+def fresh_domain_id() -> int:
+    return random.SystemRandom().randint(1, 101)
+
+
+def fastdds_profile() -> Path | None:
+    """The package's Fast DDS profile (config/fastdds_tcopc.xml), source tree or installed."""
+    here = Path(__file__).resolve()
+    for cand in (here.parents[2] / "config" / "fastdds_tcopc.xml",
+                 here.parents[5] / "share" / "tcopc_ros" / "config" / "fastdds_tcopc.xml"
+                 if len(here.parents) > 5 else None):
+        if cand is not None and cand.is_file():
+            return cand
+    return None
+
+
+def ros_env(domain_id: int | None = None) -> dict:
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    if domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(domain_id)
+    elif not env.get("ROS_DOMAIN_ID"):
+        env["ROS_DOMAIN_ID"] = str(fresh_domain_id())
+    if "FASTDDS_DEFAULT_PROFILES_FILE" not in env and "FASTRTPS_DEFAULT_PROFILES_FILE" not in env \
+            and env.get("TCOPC_FASTDDS_PROFILE", "1") != "0":
+        profile = fastdds_profile()
+        if profile is not None:
+            # Fast DDS 2.x (Jazzy) reads FASTRTPS_…, Fast DDS 3.x FASTDDS_…
+            env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
+            env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(profile)
+    env.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", "SYNCHRONOUS")
+    env["PYTHONUNBUFFERED"] = "1"
+    env["RCUTILS_COLORIZED_OUTPUT"] = "0"
+    return env
+
+
+def stop_process(proc: subprocess.Popen, timeout: float = 5.0) -> tuple[int, str]:
+    """SIGINT, then SIGTERM, then SIGKILL, each after ``timeout`` s; (returncode, how)."""
+    if proc.poll() is not None:
+        return proc.returncode, "exited"
+    for sig, how in ((signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM"),
+                     (signal.SIGKILL, "SIGKILL")):
+        try:
+            proc.send_signal(sig)
+        except ProcessLookupError:
+            break
+        try:
+            proc.wait(timeout=timeout)
+            return proc.returncode, how
+        except subprocess.TimeoutExpired:
+            continue
+    proc.wait()
+    return proc.returncode, "SIGKILL"
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+
+
+def network_figures(out: Path, names: list[str]) -> dict:
+    """Loss and timing figures from the processes' summaries."""
+    logs = out / "logs"
+    hub = _read_json(logs / f"{HUB}.summary.json")
+    relay = _read_json(logs / f"{RELAY}.summary.json")
+    fig: dict = {"hub_ticks_per_s": hub.get("ticks_per_s"),
+                 "hub_period_p99": hub.get("period_p99"),
+                 "hub_overruns": hub.get("overruns"),
+                 "relay_lateness_p99": relay.get("lateness_p99"),
+                 "relay_lateness_max": relay.get("lateness_max"),
+                 "links": {}}
+    sent_total = lost_total = 0
+    for i, name in enumerate(names):
+        rem = _read_json(logs / f"{name}.summary.json")
+        sent_f = int(hub.get("sent_per_link", 0) or 0)
+        recv_f = int(rem.get("received", 0) or 0)
+        stale_f = int((relay.get("stale_dropped") or [0] * (2 * len(names)))[2 * i])
+        stale_b = int((relay.get("stale_dropped") or [0] * (2 * len(names)))[2 * i + 1])
+        sent_b = int(rem.get("published", 0) or 0)
+        recv_b = int((hub.get("received_per_link") or [0] * len(names))[i]) + \
+            int((hub.get("received_after_end") or [0] * len(names))[i])
+        lost_f = max(0, sent_f - recv_f - stale_f)
+        lost_b = max(0, sent_b - recv_b - stale_b)
+        fig["links"][name] = {"forward_sent": sent_f, "forward_received": recv_f,
+                              "forward_stale": stale_f, "forward_lost": lost_f,
+                              "backward_sent": sent_b, "backward_received": recv_b,
+                              "backward_stale": stale_b, "backward_lost": lost_b}
+        sent_total += sent_f + sent_b
+        lost_total += lost_f + lost_b
+    fig["messages_sent"] = sent_total
+    fig["messages_lost"] = lost_total
+    fig["loss_percent"] = 100.0 * lost_total / sent_total if sent_total else None
+    return fig
+
+
+def run(args, argv0: str = "run_network") -> int:
+    out = Path(args.out)
+    try:
+        sc = prepare_scenario(args.scenario, args.controller, args.q, args.duration, args.rate)
+        paths = prepare_run(out, sc, record_links=not args.no_links)
+    except TcopcError as exc:
+        print(f"{argv0}: error: {exc}", file=sys.stderr)
+        return 2
+    env = ros_env()
+    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID",
+                                           "RMW_FASTRTPS_PUBLICATION_MODE") if k in env})
+    for key in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
+        if key in env:
+            os.environ[key] = env[key]
+    os.environ.pop("ROS_LOCALHOST_ONLY", None)
+    names = sc.node_names
+    order = [RECORDER, RELAY, *names, HUB]
+    procs: dict[str, subprocess.Popen] = {}
+    log_files = {}
+    interrupted = {"sig": None}
+
+    def on_signal(signum, _frame):
+        interrupted["sig"] = signum
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    status = "failed"
+    codes: dict[str, int] = {}
+    stopped_how: dict[str, str] = {}
+    reason = ""
+    monitor = None
+    t_start = time.monotonic()
+    try:
+        for node in order:
+            exe = EXECUTABLES.get(node, "remote_node")
+            cmd = [sys.executable, "-m", MODULES[exe], "--ros-args",
+                   "-r", f"__ns:={args.namespace}", "-r", f"__node:={node}",
+                   "--params-file", str(paths[node])]
+            penv = dict(env)
+            if args.rt_priority and node != RECORDER:
+                penv["TCOPC_RT_PRIORITY"] = str(args.rt_priority)
+            log_files[node] = open(out / "logs" / f"{node}.log", "wb")  # noqa: SIM115
+            procs[node] = subprocess.Popen(cmd, stdout=log_files[node], stderr=subprocess.STDOUT,
+                                           stdin=subprocess.DEVNULL, env=penv,
+                                           start_new_session=True)
+        from .graph import Monitor  # rclpy only now (after the environment is set)
+
+        monitor = Monitor(args.namespace)
+
+        def alive() -> str | None:
+            if interrupted["sig"]:
+                return "interrupted"
+            for node, proc in procs.items():
+                if proc.poll() is not None:
+                    return f"{node} exited with status {proc.returncode} during start-up " \
+                           f"(see {out / 'logs' / (node + '.log')})"
+            return None
+
+        why = monitor.wait_connected(order, args.connect_timeout, alive)
+        (out / "logs" / "graph.log").write_text(f"graph: {why}\n" if why else "graph: connected\n",
+                                                encoding="utf-8")
+        if why:
+            reason = why
+            print(f"{argv0}: network did not connect: {why}", file=sys.stderr)
+        else:
+            print(f"{argv0}: network connected ({len(procs)} processes, domain "
+                  f"{env['ROS_DOMAIN_ID']}, {time.monotonic() - t_start:.1f} s); running "
+                  f"{sc.name} with {sc.controller.kind} for {sc.duration:g} s at "
+                  f"{1 / sc.dt:g} Hz", flush=True)
+            deadline = time.monotonic() + sc.duration + 30.0 + args.connect_timeout
+            last_print = 0.0
+            tty = sys.stdout.isatty()
+            while procs[HUB].poll() is None:
+                if interrupted["sig"]:
+                    reason = "interrupted"
+                    break
+                if time.monotonic() > deadline:
+                    reason = "hub did not finish in time"
+                    break
+                monitor.spin(0.2)
+                other_dead = [n for n, p in procs.items() if n != HUB and p.poll() is not None]
+                if other_dead:
+                    reason = f"{other_dead[0]} exited early with status " \
+                             f"{procs[other_dead[0]].returncode}"
+                    break
+                now = time.monotonic()
+                if not args.quiet and now - last_print >= (0.5 if tty else 2.0):
+                    last_print = now
+                    h = monitor.hub
+                    line = (f"  step {h.get('step', '0')}/{sc.steps}  energy "
+                            f"{h.get('energy', '-')} J  min {h.get('min_energy', '-')} J  "
+                            f"[{h.get('status', 'starting')}]")
+                    print(("\r" + line + "   ") if tty else line, end="" if tty else "\n",
+                          flush=True)
+            if tty and not args.quiet:
+                print()
+    finally:
+        for node in [HUB, *names, RELAY, RECORDER]:
+            if node in procs:
+                codes[node], stopped_how[node] = stop_process(procs[node], args.stop_timeout)
+        for f in log_files.values():
+            f.close()
+        if monitor is not None:
+            monitor.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+    return finish(out, sc, codes, stopped_how, reason, bool(interrupted["sig"]),
+                  int(env["ROS_DOMAIN_ID"]), args.namespace, argv0)
+
+
+def finish(out: Path, sc, codes: dict, stopped_how: dict, reason: str, interrupted: bool,
+           domain_id: int, namespace: str, argv0: str) -> int:
+    """Write ``run.json``, print the result, return the runner's exit status."""
+    names = sc.node_names
+    hub_sum = _read_json(out / "logs" / f"{HUB}.summary.json")
+    failed = {n: c for n, c in codes.items() if c != 0}
+    if interrupted:
+        status = "interrupted"
+    elif reason:
+        status = "failed"
+    elif failed:
+        status = "failed"
+        reason = ", ".join(f"{n} exited {c}" for n, c in failed.items())
+    else:
+        status = hub_sum.get("status", "failed")
+        if status not in ("completed", "diverged"):
+            reason = reason or f"hub status {status!r}"
+            status = "failed"
+    figures = network_figures(out, names)
+    run_info = {"status": status, "reason": reason, "scenario": sc.name,
+                "controller": sc.controller.kind, "q": sc.controller.q.diagonal().tolist(),
+                "duration": sc.duration, "rate": 1 / sc.dt, "namespace": namespace,
+                "domain_id": domain_id, "runner": argv0,
+                "exit_codes": codes, "stopped_by": stopped_how,
+                "diverged": bool(hub_sum.get("diverged")),
+                "diverged_step": hub_sum.get("diverged_step"),
+                "energy_min": hub_sum.get("energy_min"), "steps": hub_sum.get("steps"),
+                "network": figures, "bag": str(out / "bag")}
+    (out / "run.json").write_text(json.dumps(run_info, indent=2), encoding="utf-8")
+    if status == "diverged":
+        print(f"{argv0}: run DIVERGED at step {hub_sum.get('diverged_step')} (controller "
+              f"{sc.controller.kind}); all processes stopped cleanly")
+    elif status == "completed":
+        lp = figures.get("loss_percent")
+        print(f"{argv0}: completed {hub_sum.get('steps')} steps, min energy "
+              f"{hub_sum.get('energy_min'):.4g} J, hub {figures['hub_ticks_per_s']:.1f} ticks/s, "
+              f"loss {lp if lp is None else round(lp, 3)} %")
+    else:
+        print(f"{argv0}: run {status}: {reason}", file=sys.stderr)
+    print(f"{argv0}: output in {out}")
+    if status == "interrupted":
+        return 130
+    return 0 if status in ("completed", "diverged") else 1
+
+
+def report_main(argv: list[str] | None = None) -> int:
+    """``python -m tcopc_ros.ros.runner report --out DIR --codes hub=0,... [...]`` (shell runner)."""
+    ap = argparse.ArgumentParser(prog="python -m tcopc_ros.ros.runner report")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--codes", default="", help="node=code[:how],...")
+    ap.add_argument("--reason", default="")
+    ap.add_argument("--interrupted", action="store_true")
+    ap.add_argument("--domain-id", type=int, default=0)
+    ap.add_argument("--namespace", default=T.DEFAULT_NAMESPACE)
+    ap.add_argument("--runner", default="run_network.sh")
+    a = ap.parse_args(argv)
+    out = Path(a.out)
+    from ..scenario import load_scenario
+
+    sc = load_scenario(str(out / "scenario.yaml"))
+    codes, how = {}, {}
+    for item in filter(None, a.codes.split(",")):
+        node, _, rest = item.partition("=")
+        code, _, h = rest.partition(":")
+        codes[node] = int(code)
+        how[node] = h or "exited"
+    return finish(out, sc, codes, how, a.reason, a.interrupted, a.domain_id, a.namespace,
+                  a.runner)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["report"]:
+        return report_main(argv[1:])
+    args = build_parser().parse_args(argv)
+    return run(args)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,180 @@
+"""Topic names, message layouts and QoS settings of the node network (no rclpy import).
+
+Every topic name here is *relative*: it resolves under the namespace the nodes
+are started in (``--ros-args -r __ns:=/tcopc``, the runners' default), so one
+remapping moves the whole network. ``/diagnostics`` is absolute on purpose:
+it is where ROS 2 tools look for diagnostics.
+
+Data flow for link ``<name>`` (see docs/ros.md)::
+
+    hub_node --link/<name>/cmd_out--> delay_relay --link/<name>/cmd_in--> remote_node
+    hub_node <--link/<name>/force_in-- delay_relay <--link/<name>/force_out-- remote_node
+
+Velocity and force messages are ``std_msgs/msg/Float64MultiArray`` with one
+element per DOF and an empty layout. The analysis streams (``hub/state``,
+``relay/log``) are ``Float64MultiArray`` too, with the fixed layouts below;
+``run/info`` (``std_msgs/msg/String``, JSON, transient local) describes the run
+so a recording is self-describing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = [
+    "DEFAULT_NAMESPACE", "DIAGNOSTICS", "RUN_INFO", "READY", "HUB_STATE", "RELAY_LOG", "OPERATOR_FORCE",
+    "cmd_out", "cmd_in", "force_out", "force_in", "link_topics", "network_topics",
+    "state_fields", "state_size", "state_slices", "decode_state", "RELAY_LOG_FIELDS",
+    "RELAY_FORWARD", "RELAY_BACKWARD", "RELAY_STATUS", "QosSpec", "QOS",
+    "FLOAT64_MULTI_ARRAY", "STRING", "DIAGNOSTIC_ARRAY", "STATUS_CODES",
+]
+
+DEFAULT_NAMESPACE = "/tcopc"
+
+#: ROS type names (as rosbags and ``ros2 topic`` spell them).
+FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"
+STRING = "std_msgs/msg/String"
+DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
+
+DIAGNOSTICS = "/diagnostics"
+RUN_INFO = "run/info"
+READY = "run/ready"
+HUB_STATE = "hub/state"
+RELAY_LOG = "relay/log"
+OPERATOR_FORCE = "hub/operator_force"
+
+
+def cmd_out(name: str) -> str:
+    """Hub → relay: velocity command for node ``name`` as sent by the hub."""
+    return f"link/{name}/cmd_out"
+
+
+def cmd_in(name: str) -> str:
+    """Relay → node: the same command after the forward delay."""
+    return f"link/{name}/cmd_in"
+
+
+def force_out(name: str) -> str:
+    """Node → relay: the node's force as sent."""
+    return f"link/{name}/force_out"
+
+
+def force_in(name: str) -> str:
+    """Relay → hub: the same force after the backward delay."""
+    return f"link/{name}/force_in"
+
+
+def link_topics(name: str) -> list[str]:
+    return [cmd_out(name), cmd_in(name), force_out(name), force_in(name)]
+
+
+def network_topics(names: list[str], links: bool = True) -> list[tuple[str, str]]:
+    """(topic, type) of everything a run publishes, in recording order."""
+    topics = [(RUN_INFO, STRING), (HUB_STATE, FLOAT64_MULTI_ARRAY),
+              (RELAY_LOG, FLOAT64_MULTI_ARRAY), (DIAGNOSTICS, DIAGNOSTIC_ARRAY)]
+    if links:
+        for name in names:
+            topics += [(t, FLOAT64_MULTI_ARRAY) for t in link_topics(name)]
+    return topics
+
+
+# ----------------------------------------------------------------- hub/state
+def state_fields(m: int, dof: int) -> list[tuple[str, int]]:
+    """Fields of one ``hub/state`` message, in order, with their sizes.
+
+    Arrays indexed by node are node-major: ``forces_received[i*dof + k]``.
+    """
+    return [
+        ("step", 1),                 # n, the hub's discrete time index
+        ("time", 1),                 # n*dt, s (the hub's own time base)
+        ("wall_time", 1),            # monotonic s since run start when the step ran
+        ("operator_force", dof),     # N
+        ("output", dof),             # y sent to every node, m/s
+        ("position", dof),           # hub position after the step, m
+        ("forces_received", m * dof),  # N, as used (held when no new sample)
+        ("forces_modified", m * dof),  # N, u_i + alpha_i*y
+        ("alpha", m),                # N*s/m (inf while braked)
+        ("energy", 1),               # closed-loop observed energy, J (>= 0 under TCoPC)
+        ("energy_uncontrolled", 1),  # J
+        ("hub_energy", 1),           # J
+        ("operator_work", 1),        # J
+        ("dissipated", m),           # cumulative J per link
+        ("braked", 1),               # 1.0 if the controller held the hub
+        ("fresh", m),                # 1.0 if a new valid sample of link i arrived for this step
+        ("rejected", m),             # cumulative rejected (bad) messages per link
+        ("diverged", 1),             # 1.0 on the step divergence was detected
+    ]
+
+
+def state_size(m: int, dof: int) -> int:
+    return sum(size for _, size in state_fields(m, dof))
+
+
+def state_slices(m: int, dof: int) -> dict[str, slice]:
+    out, offset = {}, 0
+    for name, size in state_fields(m, dof):
+        out[name] = slice(offset, offset + size)
+        offset += size
+    return out
+
+
+def decode_state(data, m: int, dof: int) -> dict:
+    """Split one flat ``hub/state`` array (or an (N, size) stack of them) into named fields."""
+    import numpy as np
+
+    arr = np.asarray(data, dtype=float)
+    return {name: arr[..., sl] for name, sl in state_slices(m, dof).items()}
+
+
+# ----------------------------------------------------------------- relay/log
+#: Columns of a ``relay/log`` row; a message holds ``rows × len(RELAY_LOG_FIELDS)``
+#: values, row-major (``layout.dim[0]`` = rows, ``dim[1]`` = fields).
+RELAY_LOG_FIELDS = (
+    "link",            # index of the link in the run's node list
+    "direction",       # 0 forward (hub→node, velocity), 1 backward (node→hub, force)
+    "seq",             # arrival counter of this link+direction at the relay (0, 1, ...)
+    "t_send",          # s since run start, when the relay received the sample
+    "target_delay",    # profile.delay(t_send), s
+    "t_release",       # actual release (publish) time, s since run start
+    "status",          # RELAY_STATUS: 1 forwarded, 0 dropped as stale
+)
+RELAY_FORWARD = 0
+RELAY_BACKWARD = 1
+RELAY_STATUS = {"stale": 0.0, "forwarded": 1.0}
+
+#: Diagnostic levels (diagnostic_msgs/DiagnosticStatus): OK, WARN, ERROR, STALE.
+STATUS_CODES = {"OK": 0, "WARN": 1, "ERROR": 2, "STALE": 3}
+
+
+# ----------------------------------------------------------------------- QoS
+@dataclass(frozen=True)
+class QosSpec:
+    """A QoS profile described without rclpy (converted in ros/_rosutil.py)."""
+
+    reliability: str   # "reliable" | "best_effort"
+    durability: str    # "volatile" | "transient_local"
+    depth: int         # KEEP_LAST depth
+    why: str
+
+
+QOS = {
+    # Reliable so loopback loses nothing; KEEP_LAST with a deep queue so a slow
+    # tick never blocks the writer; volatile: a late joiner gets no stale commands.
+    "stream": QosSpec("reliable", "volatile", 1000,
+                      "control streams (cmd/force): every sample counts for the energy "
+                      "accounting and delay verification; a 1000-sample queue (1 s at 1 kHz) absorbs scheduling stalls of a reader"),
+    # Analysis data: the recorder must get every step.
+    "analysis": QosSpec("reliable", "volatile", 1000,
+                        "hub/state and relay/log: every step must reach the recorder"),
+    # Run description: latched so a recorder or late tool gets it.
+    "latched": QosSpec("reliable", "transient_local", 1,
+                       "run/info: published once, delivered to late joiners"),
+    # Readiness handshake: each relay/remote node says once that all its publishers are
+    # matched with their expected subscribers; latched so the hub gets it whenever it joins.
+    "ready": QosSpec("reliable", "transient_local", 1,
+                     "run/ready: one latched message per relay/remote process"),
+    "ready_reader": QosSpec("reliable", "transient_local", 100,
+                            "run/ready as the hub reads it (one sample per writer)"),
+    "diagnostics": QosSpec("reliable", "volatile", 10,
+                           "/diagnostics: the ROS 2 default profile, as diagnostic tools expect"),
+}
