@@ -8,7 +8,7 @@
 #
 # Options: --scenario NAME|FILE --controller tcopc|tdpa|none --q 1,1e-4,1 --duration S --rate HZ
 #          --out DIR [--namespace /tcopc] [--rt-priority N] [--no-links] [--connect-timeout S]
-#          [--stop-timeout S] [--quiet]
+#          [--stop-timeout S] [--set NODE.PARAM=VALUE ...] [--quiet]
 # Exit: 0 completed or diverged (reported), 1 a process failed / no connection, 2 bad
 # configuration, 130 interrupted.
 set -uo pipefail
@@ -16,7 +16,7 @@ set -uo pipefail
 usage() { sed -n '2,14p' "$0" | sed 's/^# \{0,1\}//'; }
 
 SCENARIO=paper-impulse CONTROLLER="" Q="" DURATION="" RATE="" OUT="" NS=/tcopc RT=10
-NO_LINKS="" CONNECT_TIMEOUT=60 STOP_TIMEOUT=5 QUIET=""
+NO_LINKS="" CONNECT_TIMEOUT=60 STOP_TIMEOUT=5 QUIET="" SETS=()
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --scenario) SCENARIO="${2:?}"; shift 2 ;;
@@ -30,6 +30,7 @@ while [[ $# -gt 0 ]]; do
     --no-links) NO_LINKS=1; shift ;;
     --connect-timeout) CONNECT_TIMEOUT="${2:?}"; shift 2 ;;
     --stop-timeout) STOP_TIMEOUT="${2:?}"; shift 2 ;;
+    --set) SETS+=(--set "${2:?}"); shift 2 ;;
     --quiet) QUIET=1; shift ;;
     -h|--help) usage; exit 0 ;;
     *) echo "run_network.sh: error: unknown option: expected one of the options in --help, got '$1'" >&2; exit 2 ;;
@@ -61,6 +62,7 @@ PARAM_ARGS=(--scenario "$SCENARIO" --out "$OUT")
 [[ -n "$DURATION" ]] && PARAM_ARGS+=(--duration "$DURATION")
 [[ -n "$RATE" ]] && PARAM_ARGS+=(--rate "$RATE")
 [[ -n "$NO_LINKS" ]] && PARAM_ARGS+=(--no-links)
+[[ ${#SETS[@]} -gt 0 ]] && PARAM_ARGS+=("${SETS[@]}")
 PLAN="$("$PY" -m tcopc_ros.ros.params "${PARAM_ARGS[@]}")" || exit 2
 OUT="$(cd "$OUT" && pwd)"
 

@@ -70,6 +70,10 @@ class Params:
                                    read_only=read_only)
         if choices:
             desc.additional_constraints = "one of: " + ", ".join(choices)
+        if kind in (float, "double_array"):
+            # accept integers written in YAML (``rate: 500``) for double parameters; the
+            # type is checked below instead of by rclpy
+            desc.dynamic_typing = True
         if ptype == ParameterType.PARAMETER_DOUBLE and lower is not None and upper is not None \
                 and math.isfinite(lower) and math.isfinite(upper):
             desc.floating_point_range = [FloatingPointRange(from_value=float(lower),
@@ -79,13 +83,21 @@ class Params:
         try:
             value0 = default
             if isinstance(default, list) and not default:
-                value0 = (Parameter.Type.DOUBLE_ARRAY if kind == "double_array"
-                          else Parameter.Type.STRING_ARRAY)
+                # an empty list has no type: a dynamic double array starts unset (None)
+                value0 = (None if kind == "double_array" else Parameter.Type.STRING_ARRAY)
             param = self.node.declare_parameter(name, value0, desc)
         except Exception as exc:  # InvalidParameterTypeException, InvalidParameterValueException
             raise ConfigError(f"parameter {name}", f"a {_kind_name(kind)}"
                               + _bounds(lower, upper, choices), _short(exc)) from None
         value = param.value
+        if kind in (float, "double_array"):
+            items = value if kind == "double_array" and isinstance(value, (list, tuple)) \
+                else [value]
+            if kind == "double_array" and value is None:
+                items = []
+            if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in items):
+                raise ConfigError(f"parameter {name}", f"a {_kind_name(kind)}"
+                                  + _bounds(lower, upper, choices), value)
         if ptype == ParameterType.PARAMETER_DOUBLE_ARRAY:
             value = [float(v) for v in (value or [])]
         elif ptype == ParameterType.PARAMETER_STRING_ARRAY:
@@ -103,7 +115,8 @@ class Params:
 
 
 def _kind_name(kind) -> str:
-    return {bool: "bool", int: "integer", float: "double", str: "string"}.get(kind, str(kind))
+    return {bool: "bool", int: "integer", float: "number", str: "string",
+            "double_array": "list of numbers", "string_array": "list of strings"}.get(kind, str(kind))
 
 
 def _bounds(lower, upper, choices) -> str:

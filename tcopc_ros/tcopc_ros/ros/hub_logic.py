@@ -104,6 +104,11 @@ class HubDriver:
         self.diverged_step: int | None = None
         self.min_energy = math.inf
         self.last: object = None
+        # Fault injection for tests of the analysis tool (a hub whose reports lie):
+        # from step fault_step on, the *reported* energy is off by fault_energy_offset J.
+        # The control itself is unaffected. Off (0.0) by default.
+        self.fault_energy_offset = float(p.get("fault_energy_offset", 0.0))
+        self.fault_step = int(round(float(p.get("fault_after", 0.0)) / self.dt))
 
     def operator_force(self, n: int) -> np.ndarray:
         return np.full(self.dof, self.operator_input.force(n, self.dt))
@@ -137,6 +142,8 @@ class HubDriver:
         out[s["forces_modified"]] = st.forces_modified.reshape(-1)
         out[s["alpha"]] = st.alpha
         out[s["energy"]] = st.energy
+        if self.fault_energy_offset and n >= self.fault_step:
+            out[s["energy"]] += self.fault_energy_offset
         out[s["energy_uncontrolled"]] = st.energy_uncontrolled
         out[s["hub_energy"]] = st.hub_energy
         out[s["operator_work"]] = st.operator_work

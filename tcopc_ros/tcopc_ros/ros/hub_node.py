@@ -98,6 +98,11 @@ def declare_hub_params(node) -> dict:
                          "instead of catching up with a burst of steps", lower=0.0, upper=10.0)
     p["drain_time"] = P.get("drain_time", 0.5, "After the last step keep taking (and counting) "
                             "forces still in flight for this long, s", lower=0.0, upper=60.0)
+    p["fault_energy_offset"] = P.get("fault_energy_offset", 0.0, "TEST ONLY: add this (J) to the "
+                                     "reported energy from fault_after on (a lying hub, for "
+                                     "testing the analysis tool); the control is unaffected")
+    p["fault_after"] = P.get("fault_after", 0.0, "TEST ONLY: time of the reporting fault, s",
+                             lower=0.0)
     p["summary_file"] = P.get("summary_file", "", "Write a JSON summary here at exit")
     p["scenario_name"] = P.get("scenario_name", "custom", "Scenario name (for run/info)")
     p["scenario_json"] = P.get("scenario_json", "{}", "Scenario source as JSON (for run/info)")

@@ -29,7 +29,7 @@ from ..errors import ConfigError, TcopcError
 from ..scenario import Scenario, load_scenario, parse_q_text
 
 __all__ = ["HUB", "RELAY", "RECORDER", "scenario_to_params", "write_param_files",
-           "prepare_scenario", "prepare_run", "main"]
+           "prepare_scenario", "prepare_run", "parse_param_overrides", "main"]
 
 HUB = "hub"
 RELAY = "delay_relay"
@@ -152,15 +152,42 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
     return out
 
 
-def write_param_files(scenario: Scenario, params_dir: str | Path, **kwargs) -> dict[str, Path]:
+def parse_param_overrides(items: list[str] | None) -> dict[str, dict[str, Any]]:
+    """``["hub.fault_energy_offset=-0.5", ...]`` → ``{"hub": {"fault_energy_offset": -0.5}}``.
+
+    The value is read as YAML (so ``1e-3``, ``true``, ``[1, 2]`` keep their types).
+    """
+    out: dict[str, dict[str, Any]] = {}
+    for item in items or []:
+        key, eq, text = item.partition("=")
+        node, dot, name = key.partition(".")
+        if not eq or not dot or not node or not name:
+            raise ConfigError("--set", "NODE.PARAM=VALUE (e.g. hub.rate=500)", item)
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError:
+            raise ConfigError("--set", "a YAML scalar or list as the value", item) from None
+        out.setdefault(node, {})[name] = value
+    return out
+
+
+def write_param_files(scenario: Scenario, params_dir: str | Path, *,
+                      overrides: dict[str, dict[str, Any]] | None = None,
+                      **kwargs) -> dict[str, Path]:
     """Write one ``--params-file`` YAML per process; return ``{node_name: path}``.
 
-    ``kwargs`` go to :func:`scenario_to_params`.
+    ``overrides`` (from :func:`parse_param_overrides`) replace or add parameters of
+    the named processes; ``kwargs`` go to :func:`scenario_to_params`.
     """
     params_dir = Path(params_dir)
     params_dir.mkdir(parents=True, exist_ok=True)
     paths = {}
-    for node, values in scenario_to_params(scenario, **kwargs).items():
+    all_params = scenario_to_params(scenario, **kwargs)
+    for node in overrides or {}:
+        if node not in all_params:
+            raise ConfigError("--set", "a process name: " + ", ".join(all_params), node)
+    for node, values in all_params.items():
+        values = {**values, **(overrides or {}).get(node, {})}
         path = params_dir / f"{node}.yaml"
         text = yaml.safe_dump({f"/**/{node}": {"ros__parameters": values}}, sort_keys=False)
         path.write_text(text, encoding="utf-8")
@@ -210,10 +237,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rate", type=float)
     parser.add_argument("--out", required=True)
     parser.add_argument("--no-links", action="store_true", help="do not record link topics")
+    parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                        help="override one parameter of one process (repeatable)")
     args = parser.parse_args(argv)
     try:
         sc = prepare_scenario(args.scenario, args.controller, args.q, args.duration, args.rate)
-        paths = prepare_run(args.out, sc, record_links=not args.no_links)
+        paths = prepare_run(args.out, sc, record_links=not args.no_links,
+                            overrides=parse_param_overrides(args.set))
     except TcopcError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

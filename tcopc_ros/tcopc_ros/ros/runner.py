@@ -28,7 +28,7 @@ from pathlib import Path
 
 from ..errors import TcopcError
 from . import topics as T
-from .params import HUB, RECORDER, RELAY, prepare_run, prepare_scenario
+from .params import HUB, RECORDER, RELAY, parse_param_overrides, prepare_run, prepare_scenario
 
 __all__ = ["main", "build_parser", "run", "stop_process", "network_figures", "fresh_domain_id"]
 
@@ -53,6 +53,9 @@ def build_parser(prog: str = "run_network.py") -> argparse.ArgumentParser:
     ap.add_argument("--rt-priority", type=int, default=10,
                     help="SCHED_FIFO priority for hub, relay and remote nodes (default 10; "
                     "0: normal scheduling; falls back to normal when not permitted)")
+    ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                    help="override one parameter of one process, e.g. hub.force_limit=1e3 "
+                    "(repeatable; the value is read as YAML)")
     ap.add_argument("--quiet", action="store_true", help="no progress line")
     return ap
 
@@ -158,7 +161,8 @@ def run(args, argv0: str = "run_network") -> int:
     out = Path(args.out)
     try:
         sc = prepare_scenario(args.scenario, args.controller, args.q, args.duration, args.rate)
-        paths = prepare_run(out, sc, record_links=not args.no_links)
+        paths = prepare_run(out, sc, record_links=not args.no_links,
+                            overrides=parse_param_overrides(args.set))
     except TcopcError as exc:
         print(f"{argv0}: error: {exc}", file=sys.stderr)
         return 2
