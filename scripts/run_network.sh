@@ -136,7 +136,14 @@ for i in "${START_IDX[@]}"; do
     exit 2
   fi
   penv=()
-  [[ "$RT" != 0 && "$node" != recorder ]] && penv=(env "TCOPC_RT_PRIORITY=$RT")
+  # same rule as runner.rt_priority_for: hub RT+2, relay RT+1, remote nodes RT, recorder normal
+  if [[ "$RT" != 0 && "$node" != recorder ]]; then
+    prio=$RT
+    [[ "$node" == hub ]] && prio=$(( RT + 2 ))
+    [[ "$node" == delay_relay ]] && prio=$(( RT + 1 ))
+    (( prio > 99 )) && prio=99
+    penv=(env "TCOPC_RT_PRIORITY=$prio")
+  fi
   # shellcheck disable=SC2086
   "${penv[@]}" $cmd --ros-args -r "__ns:=$NS" -r "__node:=$node" --params-file "${PARAMS[$i]}" \
     > "$OUT/logs/$node.log" 2>&1 < /dev/null &

@@ -65,3 +65,11 @@ def test_trace_input_rejects_non_finite_times():
     # was False for NaN, so a NaN time passed validation.
     with pytest.raises(ConfigError):
         TraceInput([0.0, math.nan, 2.0], [1.0, 1.0, 1.0])
+
+
+@pytest.mark.parametrize("inp", [ImpulseInput(2.0, 0.0), ImpulseInput(1.0, 0.0123),
+                                 ImpulseInput(1.0, 99.0), SineSumInput()])
+def test_vectorized_forces_equal_per_step_forces(inp):
+    dt, steps = 1e-3, 500
+    expected = np.array([inp.force(n, dt) for n in range(steps)])
+    np.testing.assert_array_equal(inp.forces(steps, dt), expected)

@@ -148,11 +148,21 @@ def test_parity_params_driver_equals_offline_core():
             forces = rng.normal(0.0, 5.0, (3, 1))
             forces[rng.random(3) < 0.2] = np.nan          # lost samples are held
             fresh = np.isfinite(forces[:, 0]).astype(float)
-            state = decode_state(driver.step(n, forces.copy(), fresh, 0.0), 3, 1)
+            vector = driver.step(n, forces.copy(), fresh, 0.0)
+            assert vector.shape == (driver.size,)
+            state = decode_state(vector, 3, 1)
             ref = hub.step(np.array([f_op[n]]), forces.copy())
             assert np.array_equal(state["output"], ref.output)
             assert state["energy"][0] == ref.energy
             assert np.array_equal(state["alpha"], ref.alpha)
+            assert np.array_equal(state["forces_received"], ref.forces_received.reshape(-1))
+            assert np.array_equal(state["forces_modified"], ref.forces_modified.reshape(-1))
+            assert np.array_equal(state["dissipated"], ref.dissipated)
+            assert np.array_equal(state["position"], hub.position)
+            assert state["hub_energy"][0] == ref.hub_energy
+            assert state["operator_work"][0] == ref.operator_work
+            assert state["energy_uncontrolled"][0] == ref.energy_uncontrolled
+            assert np.array_equal(state["fresh"], fresh)
 
 
 def test_no_controller_diverges_reported_and_clean(tmp_path):

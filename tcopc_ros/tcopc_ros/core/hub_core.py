@@ -129,6 +129,14 @@ class HubCore:
         """Hub position, m."""
         return np.array(self._x)
 
+    def position_list(self) -> list[float]:
+        """Hub position as a plain list (for per-step drivers), m."""
+        return list(self._x)
+
+    def dissipated_list(self) -> list[float]:
+        """Cumulative dissipated energy per link as a plain list, J."""
+        return list(self._dissipated)
+
     @property
     def velocity(self) -> np.ndarray:
         """Hub velocity, m/s."""

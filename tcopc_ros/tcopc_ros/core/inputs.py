@@ -35,6 +35,13 @@ class ImpulseInput(OperatorInput):
     def force(self, n: int, dt: float) -> float:
         return self.magnitude / dt if n == int(round(self.time / dt)) else 0.0
 
+    def forces(self, steps: int, dt: float) -> np.ndarray:
+        out = np.zeros(steps)
+        k = int(round(self.time / dt))
+        if 0 <= k < steps:
+            out[k] = self.magnitude / dt
+        return out
+
 
 @dataclass(frozen=True)
 class SineSumInput(OperatorInput):

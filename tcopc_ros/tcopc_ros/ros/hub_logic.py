@@ -8,6 +8,8 @@ check that parameters → driver gives exactly the offline simulator's core.
 from __future__ import annotations
 
 import math
+from math import isfinite
+from typing import NamedTuple
 
 import numpy as np
 
@@ -18,7 +20,8 @@ from ..core.inputs import OperatorInput, input_from_config
 from ..errors import ConfigError
 from .topics import state_size, state_slices
 
-__all__ = ["HubDriver", "hub_core_from_params", "operator_input_from_params", "validate_sample"]
+__all__ = ["HubDriver", "LastStep", "hub_core_from_params", "operator_input_from_params",
+           "validate_sample", "validate_values"]
 
 
 def hub_core_from_params(p: dict) -> HubCore:
@@ -68,15 +71,36 @@ def operator_input_from_params(p: dict) -> OperatorInput:
                           exc.actual) from None
 
 
+def validate_values(values: list[float], dof: int, limit: float) -> str | None:
+    """Why a received sample (a plain list, N or m/s) is rejected, or None if it is valid.
+
+    The per-message check of the nodes: plain floats, no numpy (a few µs at 1 kHz).
+    """
+    if len(values) != dof:
+        return f"wrong length {len(values)} (expected {dof})"
+    for v in values:
+        if not isfinite(v):
+            return "non-finite value"
+        if abs(v) > limit:
+            return f"magnitude above the limit {limit:g}"
+    return None
+
+
 def validate_sample(values: np.ndarray, dof: int, limit: float) -> str | None:
-    """Why a received sample is rejected, or None if it is valid."""
+    """:func:`validate_values` for an array (any shape; it must be ``(dof,)``)."""
+    values = np.asarray(values)
     if values.shape != (dof,):
         return f"wrong length {values.size} (expected {dof})"
-    if not np.all(np.isfinite(values)):
-        return "non-finite value"
-    if np.any(np.abs(values) > limit):
-        return f"magnitude above force_limit {limit:g}"
-    return None
+    return validate_values(values.tolist(), dof, limit)
+
+
+class LastStep(NamedTuple):
+    """What the hub node reports of the latest step (plain floats and lists)."""
+
+    output: list[float]       # y, m/s
+    energy: float             # closed-loop observed energy, J
+    alpha: list[float]        # N*s/m per link
+    dissipated: list[float]   # cumulative J per link
 
 
 class HubDriver:
@@ -85,7 +109,13 @@ class HubDriver:
     Parameters
     ----------
     p : dict
-        Hub-node parameter values.
+        Hub-node parameter values (see :func:`tcopc_ros.ros.params.scenario_to_params`).
+
+    Notes
+    -----
+    :meth:`step_rows` is the node's per-tick path: it calls the same kernel as
+    :meth:`HubCore.step` (``step_raw``) on plain lists and packs the ``hub/state``
+    vector as a list, so one tick costs tens of microseconds, not hundreds.
     """
 
     def __init__(self, p: dict) -> None:
@@ -98,58 +128,78 @@ class HubDriver:
         self.speed_limit = float(p.get("speed_limit", 1000.0))
         self.slices = state_slices(self.m, self.dof)
         self.size = state_size(self.m, self.dof)
-        self.rejected = np.zeros(self.m)
-        self.fresh_count = np.zeros(self.m, dtype=np.int64)
+        self.rejected = [0.0] * self.m
+        self.fresh_count = [0] * self.m
         self.diverged = False
         self.diverged_step: int | None = None
         self.min_energy = math.inf
-        self.last: object = None
+        self.last: LastStep | None = None
         # Fault injection for tests of the analysis tool (a hub whose reports lie):
         # from step fault_step on, the *reported* energy is off by fault_energy_offset J.
         # The control itself is unaffected. Off (0.0) by default.
         self.fault_energy_offset = float(p.get("fault_energy_offset", 0.0))
         self.fault_step = int(round(float(p.get("fault_after", 0.0)) / self.dt))
 
-    def operator_force(self, n: int) -> np.ndarray:
-        return np.full(self.dof, self.operator_input.force(n, self.dt))
+    def operator_force(self, n: int) -> list[float]:
+        """Operator force of step ``n`` from the configured input, N (one value per DOF)."""
+        return [self.operator_input.force(n, self.dt)] * self.dof
 
-    def step(self, n: int, forces: np.ndarray, fresh: np.ndarray, wall_time: float,
-             operator_force: np.ndarray | None = None) -> np.ndarray:
-        """Run step ``n`` with ``forces`` (M, dof; NaN rows = no new valid sample).
+    def step_rows(self, n: int, rows: list[list[float]], fresh: list[float], wall_time: float,
+                  operator_force: list[float] | None = None) -> list[float]:
+        """Run step ``n``; return the flat ``hub/state`` vector (see :mod:`.topics`).
 
-        Returns the flat ``hub/state`` vector; ``self.last`` is the HubStep.
+        Parameters
+        ----------
+        n : int
+            Step index (the hub's own discrete time, t = n·dt).
+        rows : list of M lists of dof floats
+            Newest valid force per link, N; a row of NaN means no new sample (held).
+        fresh : list of M floats
+            1.0 where a new valid sample arrived for this step.
+        wall_time : float
+            Monotonic s since the run start (recorded for jitter analysis only).
+        operator_force : list of dof floats, optional
+            Operator force, N; default: the configured input at step ``n``.
         """
         f_op = self.operator_force(n) if operator_force is None else operator_force
-        st = self.core.step(f_op, forces)
-        self.last = st
-        self.fresh_count += fresh.astype(np.int64)
-        self.min_energy = min(self.min_energy, st.energy)
-        speed = math.sqrt(float(st.output @ st.output))
-        bad = (not math.isfinite(speed) or speed > self.speed_limit
-               or not math.isfinite(st.energy) or not math.isfinite(st.hub_energy))
+        core = self.core
+        y, held, gain, direction, alpha, energy, energy_unc, braked = core.step_raw(f_op, rows)
+        for i, f in enumerate(fresh):
+            if f:
+                self.fresh_count[i] += 1
+        if energy < self.min_energy:
+            self.min_energy = energy
+        speed2 = sum(v * v for v in y)
+        hub_energy = core.hub_energy()
+        dissipated = core.dissipated_list()
+        bad = (not (speed2 <= self.speed_limit ** 2) or not isfinite(energy)
+               or not isfinite(hub_energy))
         if bad and not self.diverged:
             self.diverged = True
             self.diverged_step = n
-        s = self.slices
-        out = np.empty(self.size)
-        out[s["step"]] = n
-        out[s["time"]] = n * self.dt
-        out[s["wall_time"]] = wall_time
-        out[s["operator_force"]] = f_op
-        out[s["output"]] = st.output
-        out[s["position"]] = self.core.position
-        out[s["forces_received"]] = st.forces_received.reshape(-1)
-        out[s["forces_modified"]] = st.forces_modified.reshape(-1)
-        out[s["alpha"]] = st.alpha
-        out[s["energy"]] = st.energy
+        self.last = LastStep(list(y), energy, list(alpha), dissipated)
+        reported = energy
         if self.fault_energy_offset and n >= self.fault_step:
-            out[s["energy"]] += self.fault_energy_offset
-        out[s["energy_uncontrolled"]] = st.energy_uncontrolled
-        out[s["hub_energy"]] = st.hub_energy
-        out[s["operator_work"]] = st.operator_work
-        out[s["dissipated"]] = st.dissipated
-        out[s["braked"]] = 1.0 if st.braked else 0.0
-        out[s["fresh"]] = fresh
-        out[s["rejected"]] = self.rejected
-        out[s["diverged"]] = 1.0 if bad else 0.0
+            reported += self.fault_energy_offset
+        out = [float(n), n * self.dt, wall_time, *f_op, *y, *core.position_list()]
+        for row in held:
+            out += row
+        for g, row in zip(gain, held):
+            out += [f + g * u for f, u in zip(row, direction)]
+        out += alpha
+        out += [reported, energy_unc, hub_energy, core.operator_work]
+        out += dissipated
+        out.append(1.0 if braked else 0.0)
+        out += fresh
+        out += self.rejected
+        out.append(1.0 if bad else 0.0)
         return out
+
+    def step(self, n: int, forces: np.ndarray, fresh: np.ndarray, wall_time: float,
+             operator_force: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`step_rows` on arrays: ``forces`` (M, dof; NaN rows = no new valid sample)."""
+        rows = np.asarray(forces, dtype=float).reshape(self.m, self.dof).tolist()
+        f_op = None if operator_force is None else \
+            np.asarray(operator_force, dtype=float).reshape(self.dof).tolist()
+        fresh_list = [float(f) for f in np.asarray(fresh).reshape(self.m)]
+        return np.array(self.step_rows(n, rows, fresh_list, wall_time, f_op))

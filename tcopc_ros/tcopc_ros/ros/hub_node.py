@@ -38,7 +38,7 @@ from ._rosutil import (
     write_summary,
 )
 from .cdr import DecodeError, decode_f64, encode_f64
-from .hub_logic import HubDriver, validate_sample
+from .hub_logic import HubDriver, validate_values
 
 __all__ = ["main"]
 
@@ -177,10 +177,11 @@ def _body(node, stop) -> int:
     pub_info.publish(String(data=json.dumps(info)))
 
     throttle = Throttle(1.0)
-    forces = np.full((m, dof), np.nan)
+    no_sample = [math.nan] * dof       # a NaN row: no new sample, the core holds the last
+    rows = [no_sample] * m
     received = [0] * m
-    fresh = np.zeros(m)
-    op_force = np.zeros(dof)
+    fresh = [0.0] * m
+    op_force = [0.0] * dof
     n_max = steps if steps != sys.maxsize else 0
     wake = np.zeros(min(steps, 10_000_000)) if n_max else np.zeros(0)
     work = np.zeros_like(wake)
@@ -231,8 +232,8 @@ def _body(node, stop) -> int:
                 if raw is None:
                     break
                 try:
-                    vals = decode_f64(raw)
-                    why = validate_sample(vals, dof, force_limit)
+                    vals = decode_f64(raw).tolist()
+                    why = validate_values(vals, dof, force_limit)
                 except DecodeError as exc:
                     why = f"undecodable ({exc})"
                 received[i] += 1
@@ -245,10 +246,10 @@ def _body(node, stop) -> int:
                         log.warning(f"link {names[i]}: rejected force: {why}"
                                     + (f" (+{k} more)" if k else ""))
             if got is None:
-                forces[i] = np.nan
+                rows[i] = no_sample
                 fresh[i] = 0.0
             else:
-                forces[i] = got
+                rows[i] = got
                 fresh[i] = 1.0
         if sub_op is not None:
             while True:
@@ -256,13 +257,14 @@ def _body(node, stop) -> int:
                 if raw is None:
                     break
                 try:
-                    vals = decode_f64(raw)
-                    if validate_sample(vals, dof, force_limit) is None:
+                    vals = decode_f64(raw).tolist()
+                    if validate_values(vals, dof, force_limit) is None:
                         op_force = vals
                 except DecodeError:
                     pass
         # 2. step
-        state = driver.step(n, forces, fresh, now - t_start, op_force if sub_op is not None else None)
+        state = driver.step_rows(n, rows, fresh, now - t_start,
+                                 op_force if sub_op is not None else None)
         # 3. outputs
         payload = encode_f64(driver.last.output)
         for pub in pub_cmd:
@@ -319,8 +321,8 @@ def _body(node, stop) -> int:
         "sleep_overshoot_p99": percentile(np.diff(ticks) - work[:ticks.size - 1], 99)
         if ticks.size > 1 else float("nan"), "node_names": names,
         "sent_per_link": n, "received_per_link": received, "received_after_end": after,
-        "fresh_per_link": driver.fresh_count.tolist(),
-        "rejected_per_link": driver.rejected.tolist(),
+        "fresh_per_link": list(driver.fresh_count),
+        "rejected_per_link": list(driver.rejected),
         "energy_final": float(driver.last.energy) if driver.last is not None else 0.0,
         "energy_min": float(driver.min_energy) if driver.last is not None else 0.0,
         "controller": p["controller"],
@@ -366,17 +368,17 @@ def _missing(node, p, names, pub_cmd, sub_force, pub_state) -> list[str]:
 def _publish_diag(node, pub, hw, driver, n, status, lateness, overruns, level=None) -> None:
     if level is None:
         level = 0
-        if driver.rejected.sum() > 0 or overruns > 0:
+        if sum(driver.rejected) > 0 or overruns > 0:
             level = 1
     st = driver.last
     values = {
         "status": status, "step": n,
         "energy": float(st.energy) if st is not None else 0.0,
         "min_energy": float(driver.min_energy) if st is not None else 0.0,
-        "alpha": st.alpha.tolist() if st is not None else [],
-        "dissipated": st.dissipated.tolist() if st is not None else [],
-        "fresh_per_link": driver.fresh_count.tolist(),
-        "rejected_per_link": driver.rejected.tolist(),
+        "alpha": list(st.alpha) if st is not None else [],
+        "dissipated": list(st.dissipated) if st is not None else [],
+        "fresh_per_link": list(driver.fresh_count),
+        "rejected_per_link": list(driver.rejected),
         "overruns": overruns,
         "lateness_p99_ms": percentile(lateness, 99) * 1e3 if lateness else float("nan"),
     }

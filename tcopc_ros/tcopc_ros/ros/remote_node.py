@@ -33,7 +33,7 @@ from ._rosutil import (
     write_summary,
 )
 from .cdr import DecodeError, decode_f64, encode_f64
-from .hub_logic import validate_sample
+from .hub_logic import validate_values
 
 __all__ = ["main"]
 
@@ -91,7 +91,7 @@ def _body(node, stop) -> int:
             received += 1
             try:
                 cmd = decode_f64(raw)
-                why = validate_sample(cmd, dof, limit)
+                why = validate_values(cmd.tolist(), dof, limit)
             except DecodeError as exc:
                 why = f"undecodable ({exc})"
             if why is not None:

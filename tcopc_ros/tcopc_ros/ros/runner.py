@@ -60,6 +60,18 @@ def build_parser(prog: str = "run_network.py") -> argparse.ArgumentParser:
     return ap
 
 
+def rt_priority_for(node: str, base: int) -> int:
+    """SCHED_FIFO priority of a process for ``--rt-priority base`` (0: normal scheduling).
+
+    The hub ticks at base+2 and the relay releases at base+1, so neither waits for a
+    remote node's step; remote nodes run at base; the recorder (bulk I/O, no deadline)
+    always runs with normal scheduling. Same rule in scripts/run_network.sh.
+    """
+    if base <= 0 or node == RECORDER:
+        return 0
+    return min(99, base + {HUB: 2, RELAY: 1}.get(node, 0))
+
+
 def fresh_domain_id() -> int:
     return random.SystemRandom().randint(1, 101)
 
@@ -196,8 +208,9 @@ def run(args, argv0: str = "run_network") -> int:
                    "-r", f"__ns:={args.namespace}", "-r", f"__node:={node}",
                    "--params-file", str(paths[node])]
             penv = dict(env)
-            if args.rt_priority and node != RECORDER:
-                penv["TCOPC_RT_PRIORITY"] = str(args.rt_priority)
+            prio = rt_priority_for(node, args.rt_priority)
+            if prio:
+                penv["TCOPC_RT_PRIORITY"] = str(prio)
             log_files[node] = open(out / "logs" / f"{node}.log", "wb")  # noqa: SIM115
             procs[node] = subprocess.Popen(cmd, stdout=log_files[node], stderr=subprocess.STDOUT,
                                            stdin=subprocess.DEVNULL, env=penv,

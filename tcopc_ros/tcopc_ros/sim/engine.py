@@ -17,7 +17,9 @@ to round-off (the parity tests check ``rtol = 1e-9``).
 
 from __future__ import annotations
 
+import gc
 from collections.abc import Callable
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -74,9 +76,32 @@ class LiftedNode:
         return out
 
 
+@contextmanager
+def _gc_paused():
+    """Pause the cyclic garbage collector (restored on exit, also on error).
+
+    The step loop allocates ~10 small containers per step and no reference
+    cycles; generation-0 collections over the growing record list were the
+    largest single cost of the loop (~40 % of the run).
+    """
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
 def simulate_fast(scenario: Scenario,
                   progress: Callable[[int, int], None] | None = None) -> SimResult:
     """Run a scenario with the fast engine; same result as :func:`simulate`."""
+    with _gc_paused():
+        return _simulate_fast(scenario, progress)
+
+
+def _simulate_fast(scenario: Scenario,
+                   progress: Callable[[int, int], None] | None) -> SimResult:
     dt, dof, total = scenario.dt, scenario.dof, scenario.steps
     m = len(scenario.nodes)
     hub = HubCore(ImplicitEulerHub(scenario.hub, dt), scenario.controller, dof)
