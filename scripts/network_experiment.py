@@ -45,6 +45,7 @@ def main(argv=None) -> int:
                     help="run length of every case, s (default: the scenario's, 20 s)")
     ap.add_argument("--rate", type=float, default=None)
     ap.add_argument("--rt-priority", type=int, default=10)
+    ap.add_argument("--quiet", action="store_true", help="no progress lines from the runs")
     args = ap.parse_args(argv)
     root = Path(__file__).resolve().parents[1]
     out = Path(args.out) if args.out else root / "out" / f"network-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -55,7 +56,7 @@ def main(argv=None) -> int:
         print(f"== {case}: {scenario}, controller {controller}" + (f", Q = diag({q})" if q else ""),
               flush=True)
         cli = ["--scenario", scenario, "--controller", controller, "--out", str(out / case),
-               "--rt-priority", str(args.rt_priority), "--quiet"]
+               "--rt-priority", str(args.rt_priority)] + (["--quiet"] if args.quiet else [])
         if q:
             cli += ["--q", q]
         if args.duration:

@@ -17,12 +17,15 @@ prediction ``p = d (m v/ΔT − k x)`` known before the step.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control as ct
 import numpy as np
 
 from ..errors import ConfigError
 from .tf_parse import parse_tf, tf_coefficients
+
+if TYPE_CHECKING:  # python-control is imported where it is used (start-up time)
+    import control as ct
 
 __all__ = ["HubModel", "ImplicitEulerHub", "output_feedback_passivity_index"]
 
@@ -66,6 +69,8 @@ class HubModel:
         ConfigError
             If the text does not describe a mass–spring–damper admittance.
         """
+        import control as ct
+
         sys = parse_tf(text, field)
         sys = ct.minreal(sys, verbose=False) if np.size(sys.num[0][0]) > 1 else sys
         num, den = tf_coefficients(sys)
@@ -85,6 +90,8 @@ class HubModel:
 
     def admittance(self) -> ct.TransferFunction:
         """The continuous admittance ``s/(m s² + b s + k)`` as a python-control object."""
+        import control as ct
+
         return ct.tf([1.0, 0.0], [self.mass, self.damping, self.stiffness])
 
 
@@ -100,6 +107,8 @@ def output_feedback_passivity_index(model: HubModel) -> float:
     float
         ξ in N·s/m.
     """
+    import control as ct
+
     try:
         value = float(ct.get_output_fb_index(model.admittance()))
     except (ImportError, ModuleNotFoundError, ValueError, ZeroDivisionError):

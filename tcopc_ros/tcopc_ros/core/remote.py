@@ -13,12 +13,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control as ct
 import numpy as np
 
 from ..errors import ConfigError
 from .tf_parse import parse_tf, relative_degree
+
+if TYPE_CHECKING:  # python-control is imported where it is used (start-up time)
+    import control as ct
 
 __all__ = ["RemoteNodeModel", "RemoteNode", "DEFAULT_FOLLOWER_BANDWIDTH"]
 
@@ -56,6 +59,8 @@ class RemoteNodeModel:
 
     def continuous_system(self) -> ct.StateSpace:
         """State-space model: input ``v_cmd``; outputs ``[F, v_f, x_f]``."""
+        import control as ct
+
         z = parse_tf(self.impedance, f"nodes[{self.name}].impedance")
         wf = float(self.follower_bandwidth)
         s = ct.tf("s")
@@ -91,6 +96,8 @@ class RemoteNode:
     """
 
     def __init__(self, model: RemoteNodeModel, dt: float, dof: int = 1) -> None:
+        import control as ct
+
         self.model = model
         self.dt = float(dt)
         self.dof = int(dof)

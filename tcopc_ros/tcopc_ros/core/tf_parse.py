@@ -10,11 +10,14 @@ from __future__ import annotations
 
 import ast
 import math
+from typing import TYPE_CHECKING
 
-import control as ct
 import numpy as np
 
 from ..errors import ConfigError
+
+if TYPE_CHECKING:  # python-control is imported where it is used (start-up time)
+    import control as ct
 
 __all__ = ["parse_tf", "relative_degree", "tf_coefficients"]
 
@@ -82,6 +85,8 @@ def parse_tf(text: str, field: str = "transfer_function") -> ct.TransferFunction
     ConfigError
         If the text is not a valid rational expression in ``s``.
     """
+    import control as ct
+
     if not isinstance(text, str) or not text.strip():
         raise ConfigError(field, "transfer-function text such as '10*s + 5 + 400/s'", text)
     if len(text) > 500:
