@@ -1,4 +1,4 @@
-"""colcon build of the ament_python package: executables where `ros2 run` finds them, and they start."""
+"""colcon build of the ament_python package: executables where `ros2 run` finds them, and start."""
 
 from __future__ import annotations
 
@@ -78,10 +78,10 @@ def test_installed_executables_start_and_stop_cleanly(install, tmp_path):
             time.sleep(0.2)
         assert not pending, f"did not start: {pending}"
     finally:
-        for exe, (proc, log) in procs.items():
+        for proc, _log in procs.values():
             if proc.poll() is None:
                 proc.send_signal(signal.SIGINT)
-        for exe, (proc, log) in procs.items():
+        for proc, log in procs.values():
             try:
                 proc.wait(timeout=20)
             except subprocess.TimeoutExpired:
@@ -92,5 +92,8 @@ def test_installed_executables_start_and_stop_cleanly(install, tmp_path):
         text = (tmp_path / f"{exe}.log").read_text()
         assert proc.returncode == 0, f"{exe}: {proc.returncode}\n{text}"
         assert "Traceback" not in text
-        # the installed copy ran, not the source tree
     assert (tmp_path / "bag" / "metadata.yaml").is_file()
+    # with this environment the package resolves to the colcon install, not the source tree
+    where = subprocess.run([sys.executable, "-c", "import tcopc_ros; print(tcopc_ros.__file__)"],
+                           capture_output=True, text=True, env=env, timeout=60, check=True)
+    assert Path(where.stdout.strip()).resolve().is_relative_to(prefix.resolve()), where.stdout

@@ -1,0 +1,150 @@
+"""Recompute the hub's energy accounting from the recorded output and forces.
+
+The hub (:class:`tcopc_ros.core.hub_core.HubCore`) accumulates, per step ``n``
+with output ``y``, held received forces ``u_i``, damping ``α_i`` and period ``ΔT``::
+
+    E_unc[n] = E[n−1] + ΔT·(ξ·yᵀy + (Σ_i u_i)ᵀy)
+    E[n]     = E_unc[n] + ΔT·Σ_i α_i·yᵀy          (α_i·yᵀy := 0 while the hub is held)
+    D_i[n]   = D_i[n−1] + ΔT·α_i·yᵀy
+    W[n]     = W[n−1] + ΔT·f_opᵀy                  (operator work; exact solver: v = y)
+    H[n]     = ½·m·yᵀy + ½·k·xᵀx                   (hub stored energy; exact solver)
+
+with ``E[−1] = D_i[−1] = W[−1] = 0``. This module evaluates the same
+expressions from the recorded ``output``, ``forces_received``, ``alpha``,
+``operator_force`` and ``position`` in the same floating-point order
+(sequential sums, one rounding per operation), so an honest recording is
+reproduced to the last bit; :func:`np.add.accumulate` is strictly sequential.
+
+Where the recording has a gap (missing steps), the sums restart from the
+hub's reported value at the first step after the gap (that step is not
+checked); :attr:`Recomputed.anchors` lists those steps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .recording import Recording
+
+__all__ = ["Recomputed", "recompute", "segments"]
+
+
+@dataclass
+class Recomputed:
+    """The accounting recomputed from recorded signals (one row per recorded step).
+
+    Attributes
+    ----------
+    energy, energy_uncontrolled : ndarray, shape (N,)
+        Closed-loop observed energy with and without the step's damping, J.
+    dissipated : ndarray, shape (N, M)
+        Cumulative dissipated energy per link, J.
+    power : ndarray, shape (N,)
+        Observed power ``(E[n] − E[n−1])/ΔT``, W.
+    operator_work : ndarray or None, shape (N,)
+        Cumulative operator work, J (None: not defined for the explicit solver).
+    hub_energy : ndarray or None, shape (N,)
+        Stored hub energy, J (None: explicit solver or hub model unknown).
+    anchors : list of int
+        Rows at which the sums restarted from the reported values (gaps).
+    """
+
+    energy: np.ndarray
+    energy_uncontrolled: np.ndarray
+    dissipated: np.ndarray
+    power: np.ndarray
+    operator_work: np.ndarray | None
+    hub_energy: np.ndarray | None
+    anchors: list[int]
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise ``Σ_k a_k·b_k`` summed left to right (as Python's ``sum(map(mul, a, b))``)."""
+    out = a[:, 0] * b[:, 0]
+    for k in range(1, a.shape[1]):
+        out = out + a[:, k] * b[:, k]
+    return out
+
+
+def segments(steps: np.ndarray) -> list[tuple[int, int]]:
+    """``[(start, stop), ...]`` row ranges of consecutive steps."""
+    if steps.size == 0:
+        return []
+    breaks = np.nonzero(np.diff(steps) != 1)[0] + 1
+    bounds = [0, *breaks.tolist(), int(steps.size)]
+    return list(zip(bounds[:-1], bounds[1:]))
+
+
+def _accumulate(increments: np.ndarray, segs: list[tuple[int, int]], first_values: np.ndarray,
+                steps: np.ndarray) -> np.ndarray:
+    """Cumulative sums per segment; a segment not starting at step 0 starts from the report."""
+    out = np.empty_like(increments)
+    for start, stop in segs:
+        if start == 0 and steps[0] == 0:
+            out[start:stop] = np.add.accumulate(increments[start:stop], axis=0)
+        else:
+            base = first_values[start]
+            out[start] = base
+            if stop > start + 1:
+                tail = np.concatenate([np.asarray(base)[None, ...], increments[start + 1:stop]])
+                out[start:stop] = np.add.accumulate(tail, axis=0)
+    return out
+
+
+def recompute(rec: Recording) -> Recomputed:
+    """Recompute the accounting of a recording (see the module docstring)."""
+    st = rec.state
+    dt, xi, m, dof = rec.dt, rec.xi, rec.m, rec.dof
+    n = rec.n
+    y = st["output"]
+    forces = st["forces_received"].reshape(n, m, dof)
+    alpha = st["alpha"]
+    braked = st["braked"][:, 0] != 0.0
+    y2 = _dot(y, y)
+    f_sum = forces[:, 0, :]
+    for i in range(1, m):
+        f_sum = f_sum + forces[:, i, :]
+    inc_unc = dt * (xi * y2 + _dot(f_sum, y))
+    with np.errstate(invalid="ignore"):
+        dp = alpha * y2[:, None]
+    dp[braked] = 0.0
+    total_dp = 0.0 + dp[:, 0]
+    for i in range(1, m):
+        total_dp = total_dp + dp[:, i]
+    inc_d = dt * total_dp
+
+    segs = segments(rec.steps)
+    anchors = [s for s, _ in segs if not (s == 0 and rec.steps[0] == 0)]
+    reported_e = st["energy"][:, 0]
+    reported_unc = st["energy_uncontrolled"][:, 0]
+    # E_unc[n] = E[n-1] + a[n]; E[n] = E_unc[n] + b[n]: one accumulate over a, b interleaved.
+    energy = np.empty(n)
+    energy_unc = np.empty(n)
+    for start, stop in segs:
+        if start in anchors:
+            # Restart from the reported values; the first step of the segment is not checked.
+            energy_unc[start], energy[start] = reported_unc[start], reported_e[start]
+            lo, base = start + 1, [reported_e[start]]
+        else:
+            lo, base = start, []
+        inter = np.empty(len(base) + 2 * (stop - lo))
+        inter[:len(base)] = base
+        inter[len(base)::2] = inc_unc[lo:stop]
+        inter[len(base) + 1::2] = inc_d[lo:stop]
+        acc = np.add.accumulate(inter)
+        energy_unc[lo:stop] = acc[len(base)::2]
+        energy[lo:stop] = acc[len(base) + 1::2]
+    dissipated = _accumulate(dt * dp, segs, st["dissipated"], rec.steps)
+    power = np.diff(energy, prepend=0.0) / dt
+
+    operator_work = hub_energy = None
+    if rec.solver == "exact":
+        work_inc = dt * (0 + _dot(st["operator_force"], y))
+        operator_work = _accumulate(work_inc, segs, st["operator_work"][:, 0], rec.steps)
+        if rec.hub_model is not None:
+            mass, _damping, stiffness = rec.hub_model
+            x = st["position"]
+            hub_energy = 0.5 * mass * _dot(y, y) + 0.5 * stiffness * _dot(x, x)
+    return Recomputed(energy, energy_unc, dissipated, power, operator_work, hub_energy, anchors)

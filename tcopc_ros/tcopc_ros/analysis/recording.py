@@ -1,0 +1,340 @@
+"""Reconstruct a recorded run on the hub's time base.
+
+The hub's time base is its step index ``n`` (time ``n·ΔT``): every ``hub/state``
+field is one row per step. The other streams are placed on it through the
+wall clock: ``hub/state``'s ``wall_time`` (s since the run start ``t0`` on the
+hub's monotonic clock) and the recorder's timestamps converted to s since
+the same start (``stamp·1e-9 − t0_epoch`` from ``run/info``). Each link
+message gets the index of the hub step that was current when it was recorded
+(:attr:`LinkStream.hub_step`) and :meth:`Recording.on_hub_steps` resamples a
+stream onto the steps (zero-order hold: the newest message recorded by the
+time the step ran).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..core.controller import ControllerConfig
+from ..core.delay import DelayProfile
+from ..errors import ConfigError
+from ..ros import topics as T
+from .bagio import BagError, RawBag, TopicData
+from .decode import DecodeError, decode_each_f64, decode_json_string, stack_f64
+from .scenario_info import (
+    delay_profiles,
+    hub_parameters,
+    hub_parameters_file,
+    scenario_source,
+    speed_limit,
+)
+
+__all__ = ["LINK_KINDS", "LinkStream", "Recording", "reconstruct", "run_label", "full_scenario"]
+
+#: Link topics per node, in data-flow order.
+LINK_KINDS = ("cmd_out", "cmd_in", "force_out", "force_in")
+_RELAY_INFO = getattr(T, "RELAY_INFO", "relay/info")
+_TOPIC_OF = {"cmd_out": T.cmd_out, "cmd_in": T.cmd_in, "force_out": T.force_out,
+             "force_in": T.force_in}
+
+
+@dataclass
+class LinkStream:
+    """One recorded link topic.
+
+    Attributes
+    ----------
+    link, kind : str
+        Node (link) name and one of :data:`LINK_KINDS`.
+    t : ndarray, shape (K,)
+        Recorder timestamp, s since the run start.
+    values : ndarray, shape (K, dof)
+        Velocity (m/s, ``cmd_*``) or force (N, ``force_*``).
+    hub_step : ndarray of int, shape (K,)
+        Row of the hub step current at ``t`` (-1: before the first recorded step).
+    malformed : int
+        Messages left out (undecodable or of the wrong length).
+    """
+
+    link: str
+    kind: str
+    t: np.ndarray
+    values: np.ndarray
+    hub_step: np.ndarray
+    malformed: int = 0
+
+    @property
+    def count(self) -> int:
+        return int(self.t.size)
+
+
+@dataclass
+class Recording:
+    """A recorded run, decoded and placed on the hub's time base.
+
+    Attributes
+    ----------
+    label : str
+        Short name of the run (the run folder's name).
+    source : Path
+        The path that was given.
+    raw : RawBag
+        Storage kind, namespace, recovery details and warnings (payloads are dropped).
+    info : dict
+        ``run/info`` as published by the hub.
+    names : list of str
+        Remote node (link) names; ``m`` nodes, ``dof`` degrees of freedom.
+    dt : float
+        Hub period, s. ``xi`` (N·s/m), ``controller``, ``solver``: as the hub ran.
+    q, weights : ndarray
+        Q (M×M) and the distribution weights ``Q⁻¹1/(1ᵀQ⁻¹1)``.
+    scenario_source : dict or None
+        The run's scenario mapping (run/info's, else the run folder's
+        scenario.yaml); ``scenario_note`` says where it came from or why it is missing.
+    hub_model : tuple or None
+        ``(mass, damping, stiffness)`` of the hub: the run folder's
+        ``params/hub.yaml`` (what the hub ran with), else the scenario's model.
+    profiles : dict
+        link name → (forward, backward) delay profile from the scenario.
+    speed_limit : float
+        Divergence limit on the hub speed, m/s.
+    state : dict
+        ``hub/state`` field → (N, size) array, one row per recorded step, by step.
+    steps : ndarray of int64, shape (N,)
+    duplicates, malformed_state : int
+        ``hub/state`` messages dropped as a repeated step / as malformed.
+    relay : ndarray, shape (R, 7)
+        ``relay/log`` rows (:data:`tcopc_ros.ros.topics.RELAY_LOG_FIELDS`), sorted
+        by link, direction and seq. ``relay_malformed``: messages left out.
+    links : dict
+        link name → kind → :class:`LinkStream` (only recorded topics).
+    counts : dict
+        Relative topic name → messages in the bag.
+    relay_info : dict or None
+        The relay's ``relay/info`` (delay profiles, injected faults), when recorded.
+    """
+
+    label: str
+    source: Path
+    raw: RawBag
+    info: dict
+    names: list[str]
+    m: int
+    dof: int
+    dt: float
+    xi: float
+    controller: str
+    solver: str
+    q: np.ndarray
+    weights: np.ndarray
+    scenario_source: dict | None
+    scenario_note: str
+    scenario_dir: Path | None
+    hub_model: tuple[float, float, float] | None
+    profiles: dict[str, tuple[DelayProfile, DelayProfile]]
+    speed_limit: float
+    state: dict[str, np.ndarray]
+    steps: np.ndarray
+    duplicates: int
+    malformed_state: int
+    relay: np.ndarray
+    relay_malformed: int
+    links: dict[str, dict[str, LinkStream]] = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)
+    relay_info: dict | None = None
+
+    @property
+    def n(self) -> int:
+        """Recorded hub steps."""
+        return int(self.steps.size)
+
+    @property
+    def time(self) -> np.ndarray:
+        """Hub time ``n·ΔT`` of each recorded step, s."""
+        return self.steps * self.dt
+
+    @property
+    def wall(self) -> np.ndarray:
+        """Wall time at which each step ran, s since the run start."""
+        return self.state["wall_time"][:, 0]
+
+    @property
+    def steps_planned(self) -> int:
+        planned = int(self.info.get("steps") or 0)
+        return planned if planned > 0 else self.n
+
+    def stream(self, link: str, kind: str) -> LinkStream | None:
+        return self.links.get(link, {}).get(kind)
+
+    def on_hub_steps(self, stream: LinkStream) -> np.ndarray:
+        """Zero-order hold of a link stream onto the hub steps, (N, dof) (NaN before the first)."""
+        idx = np.searchsorted(stream.t, self.wall, side="right") - 1
+        out = np.full((self.n, self.dof), np.nan)
+        have = idx >= 0
+        out[have] = stream.values[idx[have]]
+        return out
+
+
+def run_label(source: str | Path) -> str:
+    """Name of a run from its path: the run folder (``RUN/bag`` → ``RUN``)."""
+    p = Path(source).resolve()
+    if p.is_file():
+        p = p.parent
+    if p.name == "bag" and p.parent.name:
+        p = p.parent
+    return p.name or "run"
+
+
+def _require(info: dict, key: str, shown: str):
+    if key not in info:
+        raise BagError(f"{shown}: run/info lacks the field '{key}'")
+    return info[key]
+
+
+def full_scenario(rec: Recording):
+    """The run's :class:`~tcopc_ros.scenario.Scenario` with the hub's own settings applied.
+
+    Builds the models (imports python-control). Raises ConfigError when the
+    scenario is unknown, invalid or does not match the recording's nodes.
+    """
+    from ..scenario import parse_scenario, replace_scenario
+
+    if rec.scenario_source is None:
+        raise ConfigError("scenario", "a scenario in run/info or scenario.yaml next to the bag",
+                          f"<{rec.scenario_note}>")
+    sc = parse_scenario(rec.scenario_source, base_dir=rec.scenario_dir)
+    if sc.node_names != rec.names or sc.dof != rec.dof:
+        raise ConfigError("scenario.nodes", f"the recorded nodes {rec.names} (dof {rec.dof})",
+                          f"<{sc.node_names} (dof {sc.dof})>")
+    bounds = sc.controller.alpha_max
+    cfg = ControllerConfig.build(rec.controller, rec.solver, rec.q, rec.m, rec.xi,
+                                 None if np.all(np.isinf(bounds)) else bounds)
+    return replace_scenario(sc, dt=rec.dt, duration=rec.n * rec.dt, xi=rec.xi, controller=cfg)
+
+
+def reconstruct(raw: RawBag, source: str | Path, label: str | None = None) -> Recording:
+    """Decode a bag's topics into a :class:`Recording`.
+
+    Raises
+    ------
+    BagError
+        ``run/info`` or ``hub/state`` missing, undecodable or inconsistent.
+    """
+    shown = str(source)
+    topics = raw.topics
+    present = ", ".join(sorted(topics)) or "none"
+    for needed in (T.RUN_INFO, T.HUB_STATE):
+        if needed not in topics or topics[needed].count == 0:
+            what = "missing topic" if needed not in topics else "no messages on topic"
+            raise BagError(f"{shown}: {what} {needed} (topics in the bag: {present})")
+    try:
+        info = decode_json_string(topics[T.RUN_INFO].payload(-1))
+    except DecodeError as exc:
+        raise BagError(f"{shown}: run/info is not a valid run description ({exc})") from None
+    names = _require(info, "node_names", shown)
+    if not isinstance(names, list) or not names or not all(isinstance(x, str) for x in names):
+        raise BagError(f"{shown}: run/info node_names is not a list of names: {names!r}")
+    m = len(names)
+    try:
+        dof = int(_require(info, "dof", shown))
+        dt = float(info["dt"]) if "dt" in info else 1.0 / float(_require(info, "rate", shown))
+        xi = float(_require(info, "xi", shown))
+        controller = str(_require(info, "controller", shown))
+        solver = str(_require(info, "solver", shown))
+        t0_epoch = float(_require(info, "t0_epoch", shown))
+    except (TypeError, ValueError) as exc:
+        raise BagError(f"{shown}: run/info has a bad value ({exc})") from None
+    if dof < 1 or not (math.isfinite(dt) and dt > 0):
+        raise BagError(f"{shown}: run/info has dof {dof} and dt {dt}")
+    q_raw = info.get("q") or [1.0] * m
+    try:
+        q_arr = np.asarray(q_raw, dtype=float)
+        cfg = ControllerConfig.build(controller, solver,
+                                     q_arr.reshape(m, m) if q_arr.size == m * m else q_arr, m, xi)
+    except (ConfigError, ValueError) as exc:
+        raise BagError(f"{shown}: run/info controller settings are invalid ({exc})") from None
+
+    state, steps, duplicates, malformed = _decode_state(topics[T.HUB_STATE], m, dof, shown)
+    relay, relay_bad = _decode_relay(topics.get(T.RELAY_LOG))
+
+    run_dir = raw.path if raw.path.is_dir() else raw.path.parent
+    if run_dir.name == "bag":
+        run_dir = run_dir.parent
+    source_map, note, base_dir = scenario_source(info, run_dir)
+
+    rec = Recording(
+        label=label or run_label(source), source=Path(source),
+        raw=RawBag(raw.path, raw.storage, raw.namespace, {}, raw.message_count, raw.recovered,
+                   list(raw.warnings)),
+        info=info, names=list(names), m=m, dof=dof, dt=dt, xi=xi, controller=controller,
+        solver=solver, q=cfg.q, weights=cfg.weights, scenario_source=source_map,
+        scenario_note=note, scenario_dir=base_dir,
+        hub_model=hub_parameters_file(run_dir) or hub_parameters(source_map),
+        profiles=delay_profiles(source_map, list(names), base_dir),
+        speed_limit=speed_limit(source_map),
+        state=state, steps=steps, duplicates=duplicates, malformed_state=malformed,
+        relay=relay, relay_malformed=relay_bad,
+        counts={name: td.count for name, td in topics.items()})
+    relay_td = topics.get(_RELAY_INFO)
+    if relay_td is not None and relay_td.count:
+        try:
+            rec.relay_info = decode_json_string(relay_td.payload(-1))
+        except DecodeError:
+            rec.raw.warnings.append("relay/info is not valid JSON (ignored)")
+    wall = rec.wall
+    t0_ns = np.int64(round(t0_epoch * 1e9))
+    for name in names:
+        for kind in LINK_KINDS:
+            td = topics.get(_TOPIC_OF[kind](name))
+            if td is None:
+                continue
+            values, ok = stack_f64(td.payloads, dof)
+            t = (td.stamps[ok] - t0_ns) * 1e-9
+            hub_step = np.searchsorted(wall, t, side="right") - 1
+            rec.links.setdefault(name, {})[kind] = LinkStream(
+                name, kind, t, values, hub_step, int(ok.size - ok.sum()))
+    return rec
+
+
+def _decode_state(td: TopicData, m: int, dof: int, shown: str):
+    size = T.state_size(m, dof)
+    values, ok = stack_f64(td.payloads, size)
+    malformed = int(ok.size - ok.sum())
+    if values.shape[0] == 0:
+        raise BagError(f"{shown}: no hub/state message matches the layout of run/info "
+                       f"({size} values for {m} nodes, dof {dof})")
+    step_col = values[:, 0]
+    if not np.all(np.isfinite(step_col)):
+        keep = np.isfinite(step_col)
+        malformed += int((~keep).sum())
+        values = values[keep]
+        step_col = values[:, 0]
+    order = np.argsort(step_col, kind="stable")
+    values = values[order]
+    steps = values[:, 0].astype(np.int64)
+    first = np.ones(steps.size, dtype=bool)
+    first[1:] = steps[1:] != steps[:-1]
+    duplicates = int((~first).sum())
+    values, steps = values[first], steps[first]
+    return T.decode_state(values, m, dof), steps, duplicates, malformed
+
+
+def _decode_relay(td: TopicData | None) -> tuple[np.ndarray, int]:
+    ncols = len(T.RELAY_LOG_FIELDS)
+    if td is None or td.count == 0:
+        return np.zeros((0, ncols)), 0
+    arrays, bad = decode_each_f64(td.payloads)
+    rows = []
+    for arr in arrays:
+        if arr.size % ncols:
+            bad += 1
+            continue
+        rows.append(arr.reshape(-1, ncols))
+    relay = np.vstack(rows) if rows else np.zeros((0, ncols))
+    if relay.size:
+        relay = relay[np.lexsort((relay[:, 2], relay[:, 1], relay[:, 0]))]
+    return relay, bad

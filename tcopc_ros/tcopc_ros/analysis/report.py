@@ -1,0 +1,262 @@
+"""``report.json`` and ``report.md``: assemble and write the analysis of one or more runs.
+
+Single bag: ``report.json``'s top level has every ``tcopc_sim`` ``summary.json``
+key plus ``label``, ``bag``, ``run``, ``accounting``, ``network``,
+``invariants``, ``figures``, ``exit_code`` (and ``compare_sim`` when asked).
+Several bags: ``{"kind": "tcopc_ros.analysis.multi", "runs": [<single-run
+report>, ...], ...}``, each run also written to ``runs/<label>/``. See docs/analyze.md.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..sim.summary import write_json
+from .accounting import Recomputed
+from .invariants import Check
+from .recording import Recording
+
+__all__ = ["run_report", "multi_report", "write_report", "markdown_single", "markdown_multi"]
+
+KIND = "tcopc_ros.analysis"
+#: Summary keys shown side by side in the multi-run table and report.md.
+HEADLINE_KEYS = ("controller", "solver", "steps", "diverged", "passive", "min_energy",
+                 "injected_energy", "hub_energy_max", "hub_speed_peak", "hub_speed_final",
+                 "settling_time", "dissipated_total", "dissipation_share", "braked_steps")
+
+
+def run_report(rec: Recording, rc: Recomputed, summary: dict, network: dict,
+               checks: list[Check], figures: list[str], compare: dict | None) -> dict:
+    """The report of one run (see the module docstring)."""
+    st = rec.state
+    diff = np.abs(rc.energy - st["energy"][:, 0])
+    diff[rc.anchors] = 0.0
+    energy_check = next(c for c in checks if c.name == "energy_matches_report")
+    failed = [c.name for c in checks if c.status == "fail"]
+    report: dict[str, Any] = dict(summary)
+    report.update({
+        "kind": KIND,
+        "label": rec.label,
+        "bag": {
+            "path": str(rec.raw.path), "storage": rec.raw.storage,
+            "namespace": rec.raw.namespace, "messages": rec.raw.message_count,
+            "topics": dict(sorted(rec.counts.items())), "recovered": rec.raw.recovered,
+            "warnings": list(rec.raw.warnings),
+        },
+        "run": {
+            "scenario_name": rec.info.get("scenario_name"), "scenario_from": rec.scenario_note,
+            "controller": rec.controller, "solver": rec.solver, "q": rec.q.tolist(),
+            "weights": rec.weights.tolist(), "xi": rec.xi, "dt": rec.dt,
+            "rate": rec.info.get("rate"), "host": rec.info.get("host"),
+            "t0_epoch": rec.info.get("t0_epoch"), "steps_recorded": rec.n,
+            "steps_planned": rec.steps_planned,
+            "hub_model": None if rec.hub_model is None else
+            dict(zip(("mass", "damping", "stiffness"), rec.hub_model)),
+            "relay_info": rec.relay_info,
+        },
+        "accounting": {
+            "tolerance": energy_check.tolerance,
+            "energy_max_abs_diff": float(np.nanmax(diff)) if diff.size else 0.0,
+            "energy_first_mismatch_step": energy_check.first_step,
+            "energy_first_mismatch_time": energy_check.first_time,
+            "reported_min_energy": float(np.nanmin(st["energy"][:, 0])),
+            "recomputed_min_energy": float(np.nanmin(rc.energy)),
+            "reported_final_energy": float(st["energy"][-1, 0]),
+            "recomputed_final_energy": float(rc.energy[-1]),
+            "anchored_steps": [int(rec.steps[a]) for a in rc.anchors],
+        },
+        "network": network,
+        "invariants": {"hold": not failed, "failed": failed,
+                       "checks": [c.as_dict() for c in checks]},
+        "figures": figures,
+        "exit_code": 1 if failed else 0,
+    })
+    if compare is not None:
+        report["compare_sim"] = compare
+    return report
+
+
+def multi_report(reports: list[dict], dirs: list[str], overlay: list[str]) -> dict:
+    """The report of several runs."""
+    failed = {r["label"]: r["invariants"]["failed"] for r in reports if r["invariants"]["failed"]}
+    table = {key: [r.get(key) for r in reports] for key in HEADLINE_KEYS}
+    return {
+        "kind": KIND + ".multi",
+        "labels": [r["label"] for r in reports],
+        "run_dirs": dirs,
+        "invariants_hold": not failed,
+        "failed": failed,
+        "comparison": table,
+        "overlay_figures": overlay,
+        "runs": reports,
+        "exit_code": 1 if failed else 0,
+    }
+
+
+def write_report(out: Path, report: dict, markdown: str) -> None:
+    """Write ``report.json`` and ``report.md`` atomically."""
+    for name, writer in (("report.json", lambda p: write_json(p, report)),
+                         ("report.md", lambda p: p.write_text(markdown, encoding="utf-8"))):
+        tmp = out / f".{name}.tmp"
+        writer(tmp)
+        os.replace(tmp, out / name)
+
+
+# ------------------------------------------------------------------------------ markdown
+def _v(value: Any) -> str:
+    if value is None:
+        return "–"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.6g}" if math.isfinite(value) else str(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(_v(v) for v in value) + "]"
+    return str(value)
+
+
+def _ms(value: Any) -> str:
+    return "–" if value is None else f"{1e3 * value:.3f}"
+
+
+def _checks_md(report: dict) -> list[str]:
+    inv = report["invariants"]
+    lines = ["## Invariants", "",
+             ("**All invariants hold.**" if inv["hold"] else
+              "**FAILED: " + ", ".join(f"`{n}`" for n in inv["failed"]) + "**"), "",
+             "| check | status | first step | detail |", "|---|---|---|---|"]
+    for c in inv["checks"]:
+        where = "–" if c["first_step"] is None else \
+            f"{c['first_step']} (t = {c['first_time']:.3f} s)" if c["first_time"] is not None \
+            else str(c["first_step"])
+        status = c["status"].upper() if c["status"] == "fail" else c["status"]
+        detail = c["detail"].replace("|", "\\|")
+        lines.append(f"| `{c['name']}` | {status} | {where} | {detail} |")
+    return lines + [""]
+
+
+def _network_md(net: dict) -> list[str]:
+    lines = ["## Network", "", "### Rate and period jitter", "",
+             "| node | source | messages | rate [Hz] | period p50 [ms] | p99 [ms] | max [ms] "
+             "| jitter p99 [ms] |", "|---|---|---|---|---|---|---|---|"]
+    rows = [(k, v) for k, v in net["nodes"].items() if k != "delay_relay"]
+    rows += [(f"delay_relay {k}", v) for k, v in net["nodes"]["delay_relay"]["streams"].items()]
+    for name, s in rows:
+        rate = s.get("rate_hz")
+        lines.append(f"| {name} | {s.get('source')} | {s.get('messages', '–')} | "
+                     f"{'–' if rate is None else f'{rate:.1f}'} | {_ms(s.get('period_p50'))} | "
+                     f"{_ms(s.get('period_p99'))} | {_ms(s.get('period_max'))} | "
+                     f"{_ms(s.get('jitter_p99'))} |")
+    lines += ["", "### Injected delay against target (error = actual − target)", "",
+              "| link | direction | source | samples | target mean [ms] | error mean [ms] | "
+              "p99 [ms] | max [ms] |", "|---|---|---|---|---|---|---|---|"]
+    for link, dirs in net["delays"].items():
+        for direction, entry in dirs.items():
+            for source in ("relay_log", "topics"):
+                e = entry.get(source)
+                if e is None:
+                    note = entry.get("topics_note", "not recorded") if source == "topics" \
+                        else "no relay/log"
+                    lines.append(f"| {link} | {direction} | {source} | – | – | – | – | {note} |")
+                    continue
+                lines.append(f"| {link} | {direction} | {source} | {e['samples']} | "
+                             f"{_ms(e['target_mean'])} | {_ms(e['error_mean'])} | "
+                             f"{_ms(e['error_p99'])} | {_ms(e['error_max'])} |")
+    lines += ["", "### Messages", "",
+              "| link | direction | sent | delivered | stale (relay) | lost | loss |",
+              "|---|---|---|---|---|---|---|"]
+    for link, dirs in net["loss"].items():
+        for direction, e in dirs.items():
+            frac = e["loss_fraction"]
+            lines.append(f"| {link} | {direction} | {_v(e['sent'])} | {_v(e['received'])} | "
+                         f"{e['stale']} | {_v(e['lost'])} | "
+                         f"{'–' if frac is None else f'{100 * frac:.3f} %'} |")
+    rej = net["rejected"]
+    lines += ["", f"Rejected by the hub (bad samples): {rej['total']} "
+              f"({', '.join(f'{k}: {v}' for k, v in rej['per_link'].items())}). "
+              f"Samples used by the hub: "
+              f"{', '.join(f'{k}: {v}' for k, v in net['samples_used_by_hub'].items())}.", ""]
+    return lines
+
+
+def _compare_md(cmp: dict) -> list[str]:
+    lines = ["## Recorded vs offline simulation (--compare-sim)", "",
+             "| key | recorded | simulated | difference |", "|---|---|---|---|"]
+    for key, e in cmp["summary"].items():
+        d = e.get("diff", e.get("equal"))
+        lines.append(f"| {key} | {_v(e.get('recorded'))} | {_v(e.get('sim'))} | {_v(d)} |")
+    lines += ["", "| signal | max abs diff | RMS diff | sim peak | max diff / peak |",
+              "|---|---|---|---|---|"]
+    for key, e in cmp["signals"].items():
+        if not isinstance(e, dict):
+            continue
+        lines.append(f"| {key} | {_v(e['max_abs_diff'])} | {_v(e['rms_diff'])} | "
+                     f"{_v(e['sim_peak'])} | {_v(e['relative'])} |")
+    lines += ["", "Overlay figures: " + ", ".join(f"[{Path(f).name}]({f})"
+                                                   for f in cmp.get("figures", [])), ""]
+    return lines
+
+
+def markdown_single(report: dict) -> str:
+    """report.md of one run."""
+    acc = report["accounting"]
+    bag = report["bag"]
+    lines = [f"# Analysis of {report['label']}", "",
+             f"Bag `{bag['path']}` ({bag['storage']}, {bag['messages']} messages, namespace "
+             f"`{bag['namespace'] or '/'}`); scenario {report['scenario']} "
+             f"({report['run']['scenario_from']}), {report['controller']}/{report['solver']}, "
+             f"Q weights {_v(report['weights'])}, ξ = {report['xi']:g} N·s/m, "
+             f"ΔT = {report['dt']:g} s; {report['steps']} of {report['steps_planned']} steps "
+             "recorded.", ""]
+    if bag["recovered"]:
+        lines += [f"> **Truncated bag:** {bag['warnings'][0] if bag['warnings'] else ''}", ""]
+    for w in bag["warnings"][1 if bag["recovered"] else 0:]:
+        lines += [f"> warning: {w}", ""]
+    lines += _checks_md(report)
+    lines += ["## Energy accounting", "",
+              f"Recomputed from the recorded y, u_i and α: max |recomputed − reported| = "
+              f"{acc['energy_max_abs_diff']:.3g} J (tolerance {acc['tolerance']:.3g} J); "
+              f"min energy recomputed {acc['recomputed_min_energy']:.6g} J, reported "
+              f"{acc['reported_min_energy']:.6g} J"
+              + (f"; first mismatch at step {acc['energy_first_mismatch_step']} "
+                 f"(t = {acc['energy_first_mismatch_time']:.3f} s)"
+                 if acc["energy_first_mismatch_step"] is not None else "") + ".", "",
+              "## Summary (same keys as tcopc_sim's summary.json)", "",
+              "| key | value |", "|---|---|"]
+    for key in HEADLINE_KEYS + ("dissipated_energy", "uncompensated_deficit",
+                                "peak_force_modification", "final_position",
+                                "stale_samples_dropped"):
+        lines.append(f"| {key} | {_v(report.get(key))} |")
+    lines.append("")
+    lines += _network_md(report["network"])
+    if "compare_sim" in report:
+        lines += _compare_md(report["compare_sim"])
+    if report["figures"]:
+        lines += ["## Figures", ""]
+        lines += [f"![{Path(f).stem}]({f})" for f in report["figures"]]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def markdown_multi(report: dict) -> str:
+    """report.md of several runs."""
+    labels = report["labels"]
+    lines = [f"# Analysis of {len(labels)} runs", "",
+             ("**All invariants hold in every run.**" if report["invariants_hold"] else
+              "**FAILED:** " + "; ".join(f"{k}: {', '.join(v)}"
+                                         for k, v in report["failed"].items())), "",
+             "| key | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]
+    for key, values in report["comparison"].items():
+        lines.append(f"| {key} | " + " | ".join(_v(v) for v in values) + " |")
+    lines += ["", "Per-run reports: " + ", ".join(
+        f"[{lab}]({d}/report.md)" for lab, d in zip(labels, report["run_dirs"])), ""]
+    if report["overlay_figures"]:
+        lines += ["## Overlay figures", ""]
+        lines += [f"![{Path(f).stem}]({f})" for f in report["overlay_figures"]]
+        lines.append("")
+    return "\n".join(lines)

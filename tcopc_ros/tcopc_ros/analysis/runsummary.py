@@ -1,0 +1,74 @@
+"""The ``tcopc_sim`` summary keys for a recording, computed by the simulator's own code.
+
+A :class:`~tcopc_ros.sim.simulator.SimResult` is assembled from the recording
+(the energy, dissipation, operator work and hub energy recomputed by
+:mod:`.accounting`, where available; the hub's reports otherwise) and passed to
+:func:`tcopc_ros.sim.summary.summarize`, so every key has exactly the offline
+definition. The recording does not hold the followers' internal states: the
+``follower_*`` arrays are NaN (no summary key uses them).
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+from ..ros import topics as T
+from ..sim.simulator import SimResult
+from ..sim.summary import summarize
+from .accounting import Recomputed
+from .recording import Recording
+
+__all__ = ["as_sim_result", "recorded_summary"]
+
+
+def _scenario_view(rec: Recording) -> SimpleNamespace:
+    """The attributes of a Scenario that :func:`summarize` reads."""
+    controller = SimpleNamespace(kind=rec.controller, solver=rec.solver, q=rec.q,
+                                 weights=rec.weights)
+    name = rec.info.get("scenario_name") or (rec.scenario_source or {}).get("name") or "custom"
+    return SimpleNamespace(name=name, controller=controller, dt=rec.dt, steps=rec.steps_planned,
+                           node_names=rec.names, xi=rec.xi, speed_limit=rec.speed_limit,
+                           dof=rec.dof)
+
+
+def as_sim_result(rec: Recording, rc: Recomputed) -> SimResult:
+    """A SimResult view of a recording (see the module docstring)."""
+    st = rec.state
+    n, m, dof = rec.n, rec.m, rec.dof
+    nan3 = np.full((n, m, dof), np.nan)
+    stale = []
+    for i in range(m):
+        for direction in (0, 1):
+            r = rec.relay
+            sel = (r[:, 0] == i) & (r[:, 1] == direction) & (r[:, 6] == T.RELAY_STATUS["stale"]) \
+                if r.size else []
+            stale.append(int(np.sum(sel)))
+    return SimResult(
+        scenario=_scenario_view(rec),  # type: ignore[arg-type]
+        time=rec.time,
+        operator_force=st["operator_force"],
+        output=st["output"],
+        hub_position=st["position"],
+        forces_received=st["forces_received"].reshape(n, m, dof),
+        forces_modified=st["forces_modified"].reshape(n, m, dof),
+        alpha=st["alpha"],
+        energy=rc.energy,
+        energy_uncontrolled=rc.energy_uncontrolled,
+        hub_energy=rc.hub_energy if rc.hub_energy is not None else st["hub_energy"][:, 0],
+        operator_work=(rc.operator_work if rc.operator_work is not None
+                       else st["operator_work"][:, 0]),
+        dissipated=rc.dissipated,
+        follower_velocity=nan3,
+        follower_position=nan3,
+        braked=st["braked"][:, 0] != 0.0,
+        diverged=bool(np.any(st["diverged"][:, 0] != 0.0)),
+        stale_dropped=stale,
+    )
+
+
+def recorded_summary(rec: Recording, rc: Recomputed) -> dict[str, Any]:
+    """``summary.json`` keys of a recording (same definitions as ``tcopc_sim``)."""
+    return summarize(as_sim_result(rec, rc))

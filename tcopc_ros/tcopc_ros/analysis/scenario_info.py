@@ -1,0 +1,145 @@
+"""What the analysis needs from a run's scenario, read without building the models.
+
+Parsing a full :class:`~tcopc_ros.scenario.Scenario` imports python-control
+(seconds of start-up); the analysis only needs the hub's mass and stiffness
+(for its stored energy), the delay profiles (targets when ``relay/log`` is
+missing) and the divergence limit. The hub admittance text is evaluated
+numerically here: ``1/Y(s) = m·s + b + k/s`` at three real points gives
+``m, b, k`` and a fourth point checks the shape. The full scenario is built
+only for ``--compare-sim``.
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ..core.delay import DelayProfile, delay_profile_from_config
+from ..errors import ConfigError
+
+__all__ = ["hub_parameters", "hub_parameters_file", "delay_profiles", "speed_limit",
+           "scenario_source"]
+
+_MAX_POWER = 8
+
+
+def _value(node: ast.AST, s: float) -> float:
+    if isinstance(node, ast.Expression):
+        return _value(node.body, s)
+    if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) \
+            and not isinstance(node.value, bool):
+        return float(node.value)
+    if isinstance(node, ast.Name) and node.id == "s":
+        return s
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.UAdd, ast.USub)):
+        v = _value(node.operand, s)
+        return -v if isinstance(node.op, ast.USub) else v
+    if isinstance(node, ast.BinOp):
+        a = _value(node.left, s)
+        if isinstance(node.op, (ast.Pow, ast.BitXor)):
+            if not (isinstance(node.right, ast.Constant) and isinstance(node.right.value, int)
+                    and 0 <= node.right.value <= _MAX_POWER):
+                raise ValueError("unsupported power")
+            return a ** node.right.value
+        b = _value(node.right, s)
+        if isinstance(node.op, ast.Add):
+            return a + b
+        if isinstance(node.op, ast.Sub):
+            return a - b
+        if isinstance(node.op, ast.Mult):
+            return a * b
+        if isinstance(node.op, ast.Div):
+            return a / b
+    raise ValueError("unsupported expression")
+
+
+def hub_parameters(source: dict | None) -> tuple[float, float, float] | None:
+    """``(mass kg, damping N·s/m, stiffness N/m)`` of a scenario's hub, or None if unknown."""
+    if not isinstance(source, dict) or not isinstance(source.get("hub"), dict):
+        return None
+    hub = source["hub"]
+    try:
+        if "model" not in hub:
+            return float(hub["mass"]), float(hub["damping"]), float(hub["stiffness"])
+        tree = ast.parse(str(hub["model"]).replace("^", "**"), mode="eval")
+        points = (1.0, 2.0, 4.0)
+        a = np.array([[s, 1.0, 1.0 / s] for s in points])
+        z = np.array([1.0 / _value(tree, s) for s in points])
+        m, b, k = np.linalg.solve(a, z)
+        s = 3.0
+        check = 1.0 / _value(tree, s)
+        if not math.isclose(check, m * s + b + k / s, rel_tol=1e-9, abs_tol=1e-12):
+            return None
+        return float(m), float(b), float(k)
+    except (KeyError, TypeError, ValueError, SyntaxError, ZeroDivisionError,
+            np.linalg.LinAlgError):
+        return None
+
+
+def hub_parameters_file(run_dir: Path) -> tuple[float, float, float] | None:
+    """``(mass, damping, stiffness)`` from a run folder's ``params/hub.yaml`` (what the hub ran)."""
+    path = run_dir / "params" / "hub.yaml"
+    if not path.is_file():
+        return None
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        params = next(iter(data.values()))["ros__parameters"]
+        return (float(params["hub_mass"]), float(params["hub_damping"]),
+                float(params["hub_stiffness"]))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, AttributeError, StopIteration,
+            KeyError, TypeError, ValueError):
+        return None
+
+
+def delay_profiles(source: dict | None, names: list[str],
+                   base_dir: Path | None) -> dict[str, tuple[DelayProfile, DelayProfile]]:
+    """Forward and backward delay profile of each named link (those that can be built)."""
+    out: dict[str, tuple[DelayProfile, DelayProfile]] = {}
+    if not isinstance(source, dict) or not isinstance(source.get("nodes"), list):
+        return out
+    for i, node in enumerate(source["nodes"]):
+        if not isinstance(node, dict):
+            continue
+        name = node.get("name", f"node{i + 1}")
+        if name not in names:
+            continue
+        cfg = node.get("delay", {"type": "constant", "round_trip": 0.0})
+        try:
+            out[name] = (delay_profile_from_config(cfg, "forward", f"nodes[{i}].delay", base_dir),
+                         delay_profile_from_config(cfg, "backward", f"nodes[{i}].delay",
+                                                   base_dir))
+        except (ConfigError, OSError):
+            continue
+    return out
+
+
+def speed_limit(source: dict | None) -> float:
+    """The scenario's divergence limit on the hub speed, m/s (default 1000)."""
+    try:
+        value = float(source["divergence"]["speed_limit"])  # type: ignore[index]
+    except (KeyError, TypeError, ValueError):
+        return 1000.0
+    return value if value > 0 else 1000.0
+
+
+def scenario_source(info: dict, run_dir: Path) -> tuple[dict | None, str, Path | None]:
+    """The run's scenario mapping: run/info's JSON, else ``run_dir/scenario.yaml``.
+
+    Returns ``(mapping or None, where it came from or why it is missing, base folder)``.
+    """
+    src = info.get("scenario")
+    if isinstance(src, dict) and src:
+        return src, "run/info", run_dir
+    path = run_dir / "scenario.yaml"
+    if path.is_file():
+        try:
+            loaded = yaml.safe_load(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+            return None, f"run/info has no scenario and {path} is unreadable ({exc})", None
+        if isinstance(loaded, dict):
+            return loaded, str(path), run_dir
+    return None, "run/info has no scenario (and no scenario.yaml next to the bag)", None

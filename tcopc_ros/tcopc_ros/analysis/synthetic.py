@@ -1,0 +1,366 @@
+"""Synthetic recordings with known answers, for the tests and the benchmark (no ROS needed).
+
+Two levels:
+
+- :func:`write_bag` writes given arrays as a real rosbag2 bag (rosbags
+  ``Writer``, MCAP or sqlite3) with the topics, types and layouts of a network
+  run: ``run/info``, ``hub/state``, ``relay/log`` and the link topics;
+- :func:`synthesize` produces those arrays by simulating the network's
+  message flow event by event with the real hub logic
+  (:class:`~tcopc_ros.ros.hub_logic.HubDriver`, so ``hub/state`` is exactly
+  what the hub node would publish, including its reporting-fault hook), the
+  remote node models, and a relay that releases each sample at
+  ``t_send + target + lateness`` and drops stale ones. Known deviations can be
+  injected: relay lateness, lost samples, malformed forces, a lying hub.
+
+Times are s since the run start; recorder timestamps are
+``t0_epoch + t + recorder_latency``.
+"""
+
+from __future__ import annotations
+
+import heapq
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..ros import topics as T
+from ..ros.cdr import encode_f64, encode_rows
+
+__all__ = ["write_bag", "synthesize", "SynthTruth", "T0_EPOCH", "run_info"]
+
+#: Run start used by the synthetic bags, s since the epoch (an exact integer of ns).
+T0_EPOCH = 1_700_000_000.0
+
+
+def _typestore():
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _string_cdr(text: str) -> bytes:
+    store = _typestore()
+    msg = store.types["std_msgs/msg/String"](data=text)
+    return bytes(store.serialize_cdr(msg, "std_msgs/msg/String"))
+
+
+def run_info(names: list[str], dof: int, dt: float, steps: int, controller: str, solver: str,
+             q: list[float], xi: float, scenario: dict | None = None,
+             scenario_name: str = "synthetic", t0_epoch: float = T0_EPOCH) -> dict:
+    """A ``run/info`` mapping with the hub node's keys."""
+    m = len(names)
+    return {
+        "kind": "tcopc_ros.run", "scenario_name": scenario_name, "scenario": scenario or {},
+        "node_names": list(names), "dof": dof, "rate": 1.0 / dt, "dt": dt, "steps": steps,
+        "controller": controller, "solver": solver, "q": list(q), "xi": xi,
+        "t0_monotonic": 0.0, "t0_epoch": t0_epoch, "host": "synthetic",
+        "state_fields": T.state_fields(m, dof), "relay_log_fields": list(T.RELAY_LOG_FIELDS),
+        "namespace": "/tcopc",
+    }
+
+
+def write_bag(path: str | Path, info: dict, states: np.ndarray, *,
+              relay_rows: np.ndarray | None = None,
+              links: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
+              storage: str = "mcap", namespace: str = "/tcopc",
+              recorder_latency: float = 1e-4, relay_period: float = 0.05,
+              raw_messages: dict[str, list[tuple[float, bytes]]] | None = None,
+              skip_topics: tuple[str, ...] = ()) -> Path:
+    """Write a network-run bag.
+
+    Parameters
+    ----------
+    path : path
+        Bag folder to create (must not exist).
+    info : dict
+        ``run/info`` content (see :func:`run_info`).
+    states : ndarray, shape (N, state_size)
+        ``hub/state`` rows; recorded at ``wall_time + recorder_latency``.
+    relay_rows : ndarray, shape (R, 7), optional
+        ``relay/log`` rows, published in batches: the rows released in each
+        ``relay_period`` (s), as the relay does.
+    links : dict, optional
+        Relative link topic → ``(t, values)`` (s since the start, (K, dof)).
+    storage : str
+        ``"mcap"`` or ``"sqlite3"``.
+    raw_messages : dict, optional
+        Relative topic → ``[(t, cdr bytes), ...]`` written as Float64MultiArray
+        as they are (malformed payloads for tests).
+    skip_topics : tuple of str
+        Relative topics to leave out (a bag with a missing topic).
+    """
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    store = _typestore()
+    t0_ns = int(round(float(info["t0_epoch"]) * 1e9))
+    lat = int(round(recorder_latency * 1e9))
+
+    def stamp(t: float) -> int:
+        return t0_ns + int(round(t * 1e9)) + lat
+
+    items: list[tuple[int, int, bytes]] = []   # (stamp, connection index, data)
+    topics: list[tuple[str, str]] = []
+
+    def add_topic(rel: str, msgtype: str) -> int:
+        topics.append((rel, msgtype))
+        return len(topics) - 1
+
+    if T.RUN_INFO not in skip_topics:
+        c = add_topic(T.RUN_INFO, T.STRING)
+        items.append((stamp(0.0) - lat, c, _string_cdr(json.dumps(info))))
+    if T.HUB_STATE not in skip_topics:
+        c = add_topic(T.HUB_STATE, T.FLOAT64_MULTI_ARRAY)
+        wall = T.state_slices(len(info["node_names"]), int(info["dof"]))["wall_time"].start
+        items.extend((stamp(float(row[wall])), c, encode_f64(row)) for row in states)
+    if relay_rows is not None and len(relay_rows) and T.RELAY_LOG not in skip_topics:
+        c = add_topic(T.RELAY_LOG, T.FLOAT64_MULTI_ARRAY)
+        # Rows are logged when released, or (dropped by an injected fault, t_release NaN)
+        # when received.
+        when = np.where(np.isfinite(relay_rows[:, 5]), relay_rows[:, 5], relay_rows[:, 3])
+        order = np.argsort(when, kind="stable")
+        rows, when = relay_rows[order], when[order]
+        window = np.floor(when / relay_period).astype(np.int64)
+        cuts = np.nonzero(np.diff(window))[0] + 1
+        for batch, t_batch in zip(np.split(rows, cuts), np.split(when, cuts)):
+            items.append((stamp(float(t_batch.max())), c, encode_rows(batch)))
+    for rel, (t, values) in (links or {}).items():
+        if rel in skip_topics:
+            continue
+        c = add_topic(rel, T.FLOAT64_MULTI_ARRAY)
+        items.extend((stamp(float(tk)), c, encode_f64(v)) for tk, v in zip(t, values))
+    for rel, msgs in (raw_messages or {}).items():
+        c = next((i for i, (name, _) in enumerate(topics) if name == rel), None)
+        if c is None:
+            c = add_topic(rel, T.FLOAT64_MULTI_ARRAY)
+        items.extend((stamp(tk), c, data) for tk, data in msgs)
+    items.sort(key=lambda it: it[0])
+
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    writer = Writer(Path(path), version=9, storage_plugin=plugin)
+    writer.open()
+    try:
+        ns = namespace.rstrip("/")
+        conns = [writer.add_connection(f"{ns}/{rel}" if ns else f"/{rel}", msgtype,
+                                       typestore=store) for rel, msgtype in topics]
+        write = writer.write
+        for st, c, data in items:
+            write(conns[c], st, data)
+    finally:
+        writer.close()
+    return Path(path)
+
+
+# ------------------------------------------------------------------------ synthesize
+@dataclass
+class SynthTruth:
+    """What a synthetic bag is known to contain.
+
+    Attributes
+    ----------
+    path : Path
+    steps : int
+    names : list of str
+    states : ndarray, shape (N, state_size)
+    relay_rows : ndarray, shape (R, 7)
+    links : dict
+        Relative topic → (t, values).
+    sent, delivered, lost, stale : dict
+        ``(link, direction)`` → message counts.
+    rejected : dict
+        link → malformed forces rejected by the hub.
+    lateness : float
+        Injected relay lateness, s (every delay error equals it).
+    weights : ndarray
+    scenario : Scenario
+    """
+
+    path: Path
+    steps: int
+    names: list[str]
+    states: np.ndarray
+    relay_rows: np.ndarray
+    links: dict
+    sent: dict = field(default_factory=dict)
+    delivered: dict = field(default_factory=dict)
+    lost: dict = field(default_factory=dict)
+    stale: dict = field(default_factory=dict)
+    rejected: dict = field(default_factory=dict)
+    lateness: float = 0.0
+    weights: np.ndarray | None = None
+    scenario: object = None
+
+
+_SCENARIOS: dict = {}
+
+
+def _scenario(name: str, controller, solver, q, duration, dt):
+    from ..scenario import load_scenario
+
+    key = (str(name), controller, solver, None if q is None else tuple(q), duration, dt)
+    if key not in _SCENARIOS:
+        _SCENARIOS[key] = load_scenario(name).with_overrides(
+            controller=controller, solver=solver, q=q, duration=duration, dt=dt)
+    return _SCENARIOS[key]
+
+
+def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
+               duration: float | None = 1.0, dt: float | None = None,
+               controller: str | None = None, solver: str | None = None,
+               q: list[float] | None = None, lateness: float = 0.0,
+               drop_every: dict[tuple[str, str], int] | None = None,
+               bad_forces: dict[str, list[int]] | None = None,
+               fault_energy_offset: float = 0.0, fault_after: float = 0.0,
+               links: bool = True, relay_log: bool = True, storage: str = "mcap",
+               node_latency: float = 5e-5, recorder_latency: float = 1e-4,
+               hub_offset: float = 2e-5, write: bool = True) -> SynthTruth:
+    """Simulate a network run message by message and write it as a bag.
+
+    Parameters
+    ----------
+    path : path
+        Bag folder to create.
+    scenario : str or path
+        Built-in scenario name or YAML file; ``duration``, ``dt``, ``controller``,
+        ``solver`` and ``q`` override it.
+    lateness : float
+        Added to every relay release, s (the known delay error).
+    drop_every : dict, optional
+        ``(link, "forward"|"backward")`` → k: every k-th sample of that stream
+        is lost before the relay (never logged, never delivered).
+    bad_forces : dict, optional
+        link → indices of that node's published forces replaced by NaN (the
+        hub rejects them).
+    fault_energy_offset, fault_after : float
+        The hub's test-only reporting fault (J, s).
+    links, relay_log : bool
+        Record the link topics / relay/log.
+    storage : str
+        ``"mcap"`` or ``"sqlite3"``.
+    node_latency, recorder_latency, hub_offset : float
+        Node processing time, recorder reception latency, and the offset of
+        each hub step after its deadline ``n·ΔT``, s.
+    write : bool
+        False: only compute (no bag).
+    """
+    from ..core.remote import RemoteNode
+    from ..ros.hub_logic import HubDriver, validate_sample
+    from ..ros.params import scenario_to_params
+
+    sc = _scenario(scenario, controller, solver, q, duration, dt)
+    names = sc.node_names
+    m, dof, step_dt = len(names), sc.dof, sc.dt
+    params = scenario_to_params(sc)["hub"]
+    params["fault_energy_offset"] = float(fault_energy_offset)
+    params["fault_after"] = float(fault_after)
+    driver = HubDriver(params)
+    nodes = [RemoteNode(spec.model, step_dt, dof) for spec in sc.nodes]
+    profiles = [(spec.forward, spec.backward) for spec in sc.nodes]
+    drop_every = drop_every or {}
+    bad_forces = {k: set(v) for k, v in (bad_forces or {}).items()}
+    force_limit = float(params.get("force_limit", 1e9))
+
+    steps = sc.steps
+    heap: list = []
+    counter = 0
+    seq = {(i, d): 0 for i in range(m) for d in (0, 1)}
+    sent_count = {(i, d): 0 for i in range(m) for d in (0, 1)}
+    last_sent = {(i, d): -math.inf for i in range(m) for d in (0, 1)}
+    rows: list[tuple] = []
+    rec: dict[str, tuple[list, list]] = {}
+    published = [0] * m
+    inbox: list[list[np.ndarray]] = [[] for _ in range(m)]
+    states = np.empty((steps, T.state_size(m, dof)))
+
+    def record(topic: str, t: float, value: np.ndarray) -> None:
+        if links:
+            entry = rec.setdefault(topic, ([], []))
+            entry[0].append(t)
+            entry[1].append(value)
+
+    def send(i: int, d: int, t: float, value: np.ndarray) -> None:
+        """A sample leaves its publisher at ``t``; the relay gets it unless it is lost."""
+        nonlocal counter
+        k = sent_count[(i, d)]
+        sent_count[(i, d)] += 1
+        every = drop_every.get((names[i], "forward" if d == 0 else "backward"))
+        if every and (k + 1) % every == 0:
+            return
+        target = float(profiles[i][d].delay(t))
+        s = seq[(i, d)]
+        seq[(i, d)] += 1
+        heapq.heappush(heap, (t + target + lateness, counter, i, d, s, t, target, value))
+        counter += 1
+
+    def release_until(now: float) -> None:
+        while heap and heap[0][0] <= now:
+            t_rel, _c, i, d, s, t_send, target, value = heapq.heappop(heap)
+            if t_send > last_sent[(i, d)]:
+                last_sent[(i, d)] = t_send
+                rows.append((i, d, s, t_send, target, t_rel, 1.0))
+                if d == 0:
+                    record(T.cmd_in(names[i]), t_rel, value)
+                    force = nodes[i].step(value)
+                    j = published[i]
+                    published[i] += 1
+                    if j in bad_forces.get(names[i], ()):
+                        force = np.full(dof, np.nan)
+                    t_pub = t_rel + node_latency
+                    record(T.force_out(names[i]), t_pub, force)
+                    send(i, 1, t_pub, force)
+                else:
+                    record(T.force_in(names[i]), t_rel, value)
+                    inbox[i].append(value)
+            else:
+                rows.append((i, d, s, t_send, target, t_rel, 0.0))
+
+    forces = np.full((m, dof), np.nan)
+    fresh = np.zeros(m)
+    for n in range(steps):
+        wall = n * step_dt + hub_offset
+        release_until(wall)
+        for i in range(m):
+            got = None
+            for vals in inbox[i]:
+                if validate_sample(vals, dof, force_limit) is None:
+                    got = vals
+                else:
+                    driver.rejected[i] += 1
+            inbox[i].clear()
+            forces[i] = np.nan if got is None else got
+            fresh[i] = 0.0 if got is None else 1.0
+        states[n] = driver.step(n, forces, fresh, wall)
+        y = driver.last.output.copy()
+        for i in range(m):
+            record(T.cmd_out(names[i]), wall, y)
+            send(i, 0, wall, y)
+        if driver.diverged:          # the hub node stops at the step it detects divergence
+            states = states[:n + 1]
+            break
+    release_until(math.inf)
+    steps = states.shape[0]
+
+    relay_rows = np.asarray(rows, dtype=float).reshape(-1, len(T.RELAY_LOG_FIELDS))
+    link_data = {topic: (np.asarray(t), np.asarray(v).reshape(-1, dof))
+                 for topic, (t, v) in rec.items()}
+    truth = SynthTruth(Path(path), steps, list(names), states, relay_rows, link_data,
+                       lateness=lateness, weights=sc.controller.weights.copy(), scenario=sc)
+    for i, name in enumerate(names):
+        for d, direction in ((0, "forward"), (1, "backward")):
+            sel = (relay_rows[:, 0] == i) & (relay_rows[:, 1] == d)
+            truth.sent[(name, direction)] = sent_count[(i, d)]
+            truth.delivered[(name, direction)] = int((sel & (relay_rows[:, 6] == 1)).sum())
+            truth.stale[(name, direction)] = int((sel & (relay_rows[:, 6] == 0)).sum())
+            truth.lost[(name, direction)] = sent_count[(i, d)] - seq[(i, d)]
+        truth.rejected[name] = int(driver.rejected[i])
+    if write:
+        info = run_info(names, dof, step_dt, steps, sc.controller.kind, sc.controller.solver,
+                        [float(x) for x in sc.controller.q.reshape(-1)], sc.xi,
+                        scenario=sc.source, scenario_name=sc.name)
+        write_bag(path, info, states, relay_rows=relay_rows if relay_log else None,
+                  links=link_data if links else None, storage=storage,
+                  recorder_latency=recorder_latency)
+    return truth

@@ -1,0 +1,66 @@
+"""``tcopc_analyze``: analyze recorded network runs (rosbag2, MCAP or sqlite3).
+
+    tcopc_analyze BAG [BAG ...] --out DIR [--compare-sim] [--no-figures] [--no-recover] [--quiet]
+
+Exit codes: 0 report written and every invariant holds; 1 report written and an
+invariant failed (each failure on one stderr line: the check, the first failing
+step and time); 2 bad input (one-line error, nothing written) or an unexpected error
+(one line; ``TCOPC_DEBUG=1`` shows the traceback). See docs/analyze.md.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+from .common import OneLineParser
+
+PROG = "tcopc_analyze"
+
+
+def build_parser() -> OneLineParser:
+    parser = OneLineParser(
+        prog=PROG,
+        description="Analyze recorded TCoPC network runs: recompute the energy accounting, "
+                    "check the invariants, measure rates, delays and loss, write "
+                    "report.json, report.md and figures.",
+        epilog="Exit codes: 0 invariants hold, 1 an invariant failed, 2 bad input.")
+    parser.add_argument("bags", nargs="+", metavar="BAG",
+                        help="bag folder (with metadata.yaml), run folder holding bag/, or a "
+                             ".mcap/.db3 file; several bags are analyzed one by one and "
+                             "overlaid")
+    parser.add_argument("--out", required=True, help="output folder (created if missing)")
+    parser.add_argument("--compare-sim", action="store_true",
+                        help="also run the offline simulator on each bag's scenario, overlay "
+                             "and report the differences")
+    parser.add_argument("--no-figures", action="store_true",
+                        help="write report.json and report.md only")
+    parser.add_argument("--no-recover", action="store_true",
+                        help="treat a cut MCAP file as bad input (exit 2) instead of analyzing "
+                             "its complete chunks")
+    parser.add_argument("--quiet", action="store_true",
+                        help="no summary line on stdout (errors and failed invariants still "
+                             "go to stderr)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    # Imported late: --help and argument errors answer without numpy/matplotlib start-up.
+    from ..analysis import analyze
+
+    try:
+        return analyze(args.bags, args.out, compare_sim=args.compare_sim,
+                       figures=not args.no_figures, recover=not args.no_recover,
+                       quiet=args.quiet)
+    except Exception as exc:  # noqa: BLE001 - one line, not a traceback (TCOPC_DEBUG=1: raise)
+        if os.environ.get("TCOPC_DEBUG"):
+            raise
+        text = " ".join(str(exc).split())
+        sys.stderr.write(f"{PROG}: error: unexpected {type(exc).__name__} while analyzing "
+                         f"{' '.join(args.bags)}: {text} (TCOPC_DEBUG=1 shows the traceback)\n")
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
