@@ -12,6 +12,16 @@ sample of the same link and direction has already been released is stale: it is
 dropped and counted, never delivered. With the paper's profiles (delay slope
 below 1) no sample is ever stale, so order is kept exactly.
 
+Injected faults (core/faults.py), per link and direction, from the parameters
+``fault.<link>.<forward|backward>.<key>`` (keys: ``loss``, ``ge``, ``jitter``,
+``jitter_std``, ``spikes``, ``silence``; see :data:`tcopc_ros.core.faults.PARAM_KEYS`)
+and ``fault.seed``: a sample lost by the loss model or a silence window is not
+queued and appears in ``relay/log`` at once with status 2 (lost) or 3 (silenced)
+and ``t_release`` NaN; jitter and spikes add to its ``target_delay``. With
+newest-wins, a jittered or spiked sample overtaken by a newer one is dropped
+as stale (status 0). The profiles and faults are published once on the latched
+``relay/info`` (JSON) so a recording names the faults it was made with.
+
 Every sample appears in ``relay/log`` (batched rows, see topics.RELAY_LOG_FIELDS).
 """
 
@@ -28,12 +38,23 @@ from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64MultiArray, String
 
 from ..core.delay import delay_profile_from_config
+from ..core.faults import (
+    DIRECTIONS,
+    LOST,
+    PARAM_KEYS,
+    SILENCED,
+    FaultConfig,
+    StreamFaults,
+    stream_faults_from_params,
+    stream_rng,
+)
 from ..errors import ConfigError
 from . import topics as T
 from ._rosutil import (
     Params,
     diag_array,
     diag_status,
+    enter_realtime,
     percentile,
     qos,
     run_node,
@@ -51,6 +72,38 @@ _DELAY_KEYS = (("type", "constant", "Profile: constant, sinusoid or trace"),
                ("omega", 20.0, "sinusoid: angular frequency, rad/s"),
                ("split", 0.5, "Forward share of the round trip (0..1)"),
                ("file", "", "trace: CSV of time,round-trip delay"))
+
+
+#: relay/log rows kept while relay/log has no subscriber yet (~3 s of 3 links at 1 kHz)
+_LOG_BACKLOG = 20_000
+
+
+def declare_fault_params(P: Params, names: list[str]) -> tuple[int, dict[str, FaultConfig]]:
+    """Declare ``fault.seed`` and ``fault.<link>.<direction>.<key>``; validated configs.
+
+    Returns
+    -------
+    seed : int
+        Seed of the fault generators (one independent stream per link and direction).
+    faults : dict
+        ``{"<link>/<direction>": FaultConfig}`` for every link and direction.
+    """
+    seed = P.get("fault.seed", 0, "Seed of the injected faults' random generators",
+                 lower=0, upper=2**31 - 1)
+    out: dict[str, FaultConfig] = {}
+    for name in names:
+        for direction in DIRECTIONS:
+            values = {}
+            for key, default, desc in PARAM_KEYS:
+                kind = "double_array" if isinstance(default, list) else float
+                values[key] = P.get(f"fault.{name}.{direction}.{key}", default,
+                                    f"{name} {direction}: {desc}", kind=kind,
+                                    lower=0.0 if kind is float else None,
+                                    upper=(1.0 if key == "loss" else 1e7)
+                                    if kind is float else None)
+            out[f"{name}/{direction}"] = stream_faults_from_params(
+                values, f"parameter fault.{name}.{direction}")
+    return seed, out
 
 
 def declare_relay_params(node) -> tuple[dict, dict]:
@@ -88,6 +141,7 @@ def declare_relay_params(node) -> tuple[dict, dict]:
         field = f"parameter delay.{name}"
         profiles[name] = (delay_profile_from_config(cfg, "forward", field),
                           delay_profile_from_config(cfg, "backward", field), cfg)
+    p["fault_seed"], p["faults"] = declare_fault_params(P, p["node_names"])
     return p, profiles
 
 
@@ -100,7 +154,7 @@ def _body(node, stop) -> int:
     q = qos("stream")
     # stream index k = 2*i + direction
     subs, pubs, profs = [], [], []
-    for i, name in enumerate(names):
+    for name in names:
         fwd, bwd, _cfg = profiles[name]
         subs.append(node.create_subscription(Float64MultiArray, T.cmd_out(name), lambda _m: None,
                                              q, raw=True))
@@ -115,6 +169,20 @@ def _body(node, stop) -> int:
     pub_log = node.create_publisher(Float64MultiArray, T.RELAY_LOG, qos("analysis"))
     pub_diag = node.create_publisher(DiagnosticArray, T.DIAGNOSTICS, qos("diagnostics"))
     pub_ready = node.create_publisher(String, T.READY, qos("ready"))
+    pub_relay_info = node.create_publisher(String, T.RELAY_INFO, qos("latched"))
+    # one fault stream per (link, direction), in stream order k = 2*i + direction
+    faults: list[StreamFaults | None] = []
+    for i, name in enumerate(names):
+        for d, direction in enumerate(DIRECTIONS):
+            cfg = p["faults"][f"{name}/{direction}"]
+            faults.append(StreamFaults(cfg, stream_rng(p["fault_seed"], i, d))
+                          if cfg.active else None)
+    fault_desc = {key: cfg.to_dict() for key, cfg in p["faults"].items() if cfg.active}
+    pub_relay_info.publish(String(data=json.dumps({
+        "kind": "tcopc_ros.relay", "node": node.get_name(), "node_names": names,
+        "delay": {n: profiles[n][2] for n in names}, "faults": fault_desc,
+        "fault_seed": p["fault_seed"], "status_codes": T.RELAY_STATUS_ALL,
+        "started_epoch": time.time()})))
     expected = p["expected_subscribers"]
     ready = False
     ready_next = 0.0
@@ -123,6 +191,8 @@ def _body(node, stop) -> int:
     seq = [0] * n_streams
     forwarded = [0] * n_streams
     stale = [0] * n_streams
+    lost = [0] * n_streams       # injected loss (status 2)
+    silenced = [0] * n_streams   # injected silence window (status 3)
     last_sent = [-math.inf] * n_streams
     heap: list = []
     pending_no_t0: list = []   # (source_ns, k, payload) before run/info arrived
@@ -137,6 +207,10 @@ def _body(node, stop) -> int:
     diag_next = clock() + p["diagnostics_period"]
     log.info(f"relaying {m} link(s): " + ", ".join(
         f"{n}: {json.dumps(profiles[n][2], sort_keys=True)}" for n in names))
+    if fault_desc:
+        log.warning(f"INJECTING FAULTS (seed {p['fault_seed']}): "
+                    + json.dumps(fault_desc, sort_keys=True))
+    nan = math.nan
 
     # t_send comes from the DDS source timestamp (epoch ns) of each sample, so the
     # relay's polling latency does not shift it; releases run on the monotonic clock.
@@ -147,6 +221,20 @@ def _body(node, stop) -> int:
         nonlocal counter
         t_send = source_ns * 1e-9 - t0_epoch
         target = profs[k].delay(t_send)
+        fk = faults[k]
+        if fk is not None:
+            verdict = fk.apply(t_send, target)
+            target += verdict.extra
+            if verdict.status == LOST or verdict.status == SILENCED:
+                if verdict.status == LOST:
+                    lost[k] += 1
+                    status = T.RELAY_STATUS_FAULT["lost"]
+                else:
+                    silenced[k] += 1
+                    status = T.RELAY_STATUS_FAULT["silenced"]
+                rows.append((k // 2, k % 2, seq[k], t_send, target, nan, status))
+                seq[k] += 1
+                return
         release = t0_epoch + t_send + target - epoch_minus_mono
         heapq.heappush(heap, (release, counter, k, seq[k], t_send, target, payload))
         seq[k] += 1
@@ -154,6 +242,9 @@ def _body(node, stop) -> int:
 
     poll = p["poll_period"]
     sleep = time.sleep
+    info_since = clock()
+    info_retry = 2.0
+    enter_realtime(node)
     while not stop:
         # ---------------------------------------------------- releases due
         now = clock()
@@ -181,9 +272,21 @@ def _body(node, stop) -> int:
                     log.info(f"run start received (t0 in {t0 - clock():+.3f} s)")
                 except (ValueError, KeyError, TypeError):
                     log.error("bad run/info message ignored")
-                for source_ns, k, payload in pending_no_t0:
-                    enqueue(source_ns, k, payload)
-                pending_no_t0.clear()
+                if t0 is not None:
+                    for source_ns, k, payload in pending_no_t0:
+                        enqueue(source_ns, k, payload)
+                    pending_no_t0.clear()
+            elif pending_no_t0 and clock() - info_since > info_retry:
+                # The hub is running (its samples arrive) but its latched run/info has not
+                # reached this reader. Seen once after this relay was restarted while the
+                # hub ran: re-subscribing makes the hub's writer deliver it again.
+                info_since = clock()
+                log.warning(f"samples arrive but no {T.RUN_INFO} after {info_retry:g} s "
+                            f"({len(pending_no_t0)} samples waiting, run/info publishers "
+                            f"{sub_info.handle.get_publisher_count()}): re-subscribing")
+                node.destroy_subscription(sub_info)
+                sub_info = node.create_subscription(String, T.RUN_INFO, lambda _m: None,
+                                                    qos("latched"), raw=False)
         for k in range(n_streams):
             handle, mtype = subs[k].handle, subs[k].msg_type
             while True:
@@ -205,9 +308,13 @@ def _body(node, stop) -> int:
                                                           "node": node.get_name()})))
         if now >= log_next:
             log_next = now + p["log_period"]
-            if rows and p["publish_log"]:
+            if not p["publish_log"]:
+                rows = []
+            elif rows and (pub_log.get_subscription_count() > 0 or len(rows) > _LOG_BACKLOG):
+                # a restarted relay has rows before the recorder has matched relay/log
+                # (volatile): keep them until it has, rather than publish them to nobody
                 pub_log.publish(encode_rows(np.asarray(rows, dtype=float)))
-            rows = []
+                rows = []
         if now >= diag_next:
             diag_next = now + p["diagnostics_period"]
             lateness_all.extend(lateness)
@@ -217,6 +324,7 @@ def _body(node, stop) -> int:
                 "tcopc: delay_relay", hw, 0 if (not math.isfinite(p99) or p99 <= 1.0) else 1,
                 "running" if t0 is not None else "waiting for run/info",
                 {"forwarded": forwarded, "stale_dropped": stale, "in_flight": len(heap),
+                 "fault_lost": lost, "fault_silenced": silenced,
                  "lateness_p99_ms": p99})]))
         # ------------------------------------------ sleep to the next event
         wake = now + poll
@@ -233,7 +341,7 @@ def _body(node, stop) -> int:
         pub_log.publish(encode_rows(np.asarray(rows, dtype=float)))
     from rclpy.duration import Duration
 
-    for pub in [pub_log, *pubs]:
+    for pub in [pub_log, pub_relay_info, *pubs]:
         pub.wait_for_all_acked(Duration(seconds=1.0))
     in_flight = [0] * n_streams
     for item in heap:
@@ -244,13 +352,17 @@ def _body(node, stop) -> int:
         "streams": [f"{names[k // 2]}/{'forward' if k % 2 == 0 else 'backward'}"
                     for k in range(n_streams)],
         "received": seq, "forwarded": forwarded, "stale_dropped": stale,
+        "fault_lost": lost, "fault_silenced": silenced,
+        "fault_dropped": [a + b for a, b in zip(lost, silenced)],
+        "faults": fault_desc, "fault_seed": p["fault_seed"],
         "in_flight_at_stop": in_flight, "pending_without_t0": len(pending_no_t0),
         "lateness_p50": percentile(lat, 50), "lateness_p99": percentile(lat, 99),
         "lateness_max": float(lat.max()) if lat.size else float("nan"),
         "released": int(lat.size),
     }
     write_summary(p["summary_file"], summary)
-    log.info(f"stopped: forwarded {sum(forwarded)}, stale {sum(stale)}, in flight "
+    log.info(f"stopped: forwarded {sum(forwarded)}, stale {sum(stale)}, fault-lost "
+             f"{sum(lost)}, silenced {sum(silenced)}, in flight "
              f"{sum(in_flight)}, lateness p99 {summary['lateness_p99'] * 1e3:.3f} ms")
     return 0
 

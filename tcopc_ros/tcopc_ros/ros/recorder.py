@@ -7,7 +7,17 @@ message definitions and type hashes, the QoS each topic is published with).
 The timestamp of a message is its reception time (ns since the epoch).
 
 On SIGINT/SIGTERM it drains what is still queued, then closes the bag (which
-writes the MCAP summary and ``metadata.yaml``) and exits 0.
+writes the MCAP summary and ``metadata.yaml``) and exits 0: nothing is lost.
+
+Durability against SIGKILL (MCAP storage): rosbags' writer keeps the current
+chunk in memory until it exceeds 1 MiB, and writes the summary, footer and
+``metadata.yaml`` only at close. The recorder therefore closes the pending
+chunk and flushes the file every ``flush_period`` s (default 0.25 s; the first
+chunk, with the schemas and channels, right after start-up). A recorder killed
+with SIGKILL leaves an MCAP file of complete chunks (plus possibly one torn
+record) without footer and no ``metadata.yaml``: at most the last
+``flush_period + poll_period`` s of data are lost, and
+:func:`tcopc_ros.ros.bagrecover.recover_bag` rebuilds a readable bag from it.
 """
 
 from __future__ import annotations
@@ -33,14 +43,14 @@ from ..errors import ConfigError
 from . import topics as T
 from ._rosutil import Params, diag_array, diag_status, qos, run_node, write_summary
 
-__all__ = ["main", "bag_qos"]
+__all__ = ["main", "bag_qos", "recorded_topics", "ChunkFlusher"]
 
 _ROS_TYPES = {T.FLOAT64_MULTI_ARRAY: Float64MultiArray, T.STRING: String,
               T.DIAGNOSTIC_ARRAY: DiagnosticArray}
 
 
 def _qos_kind(topic: str) -> str:
-    if topic == T.RUN_INFO:
+    if topic in (T.RUN_INFO, T.RELAY_INFO):
         return "latched"
     if topic == T.DIAGNOSTICS:
         return "diagnostics"
@@ -61,6 +71,46 @@ def bag_qos(kind: str) -> Qos:
                zero, zero, QosLiveliness.AUTOMATIC, zero, False)
 
 
+def recorded_topics(names: list[str], links: bool = True) -> list[tuple[str, str]]:
+    """(topic, type) the recorder records: the run's topics and the relay's ``relay/info``."""
+    return [*T.network_topics(names, links=links), (T.RELAY_INFO, T.STRING)]
+
+
+class ChunkFlusher:
+    """Close the pending MCAP chunk of a rosbags ``Writer`` and flush the file to the OS.
+
+    Uses rosbags' MCAP storage internals (``Writer.storage``: ``chunk``,
+    ``close_chunk()``, ``bio``; rosbags 0.11). When they are missing (another
+    storage or rosbags version) :attr:`available` is False and :meth:`flush`
+    does nothing: the bag is still complete after SIGINT/SIGTERM.
+    """
+
+    def __init__(self, writer: Writer) -> None:
+        self.storage = getattr(writer, "storage", None)
+        st = self.storage
+        self.available = bool(st is not None and hasattr(st, "close_chunk")
+                              and hasattr(st, "chunk") and hasattr(st, "bio")
+                              and hasattr(getattr(st, "chunk", None), "bio"))
+        self.flushes = 0
+
+    def flush(self, force: bool = False) -> bool:
+        """Write the pending chunk (if it holds messages, or ``force``) and flush; True if so."""
+        if not self.available:
+            return False
+        st = self.storage
+        chunk = st.chunk
+        if not chunk.msgs and not (force and chunk.bio.tell()):
+            return False
+        if not chunk.msgs:
+            # a chunk of schema/channel records only: MCAP writers give it times 0
+            chunk.message_start_time = 0
+            chunk.message_end_time = 0
+        st.close_chunk()
+        st.bio.flush()
+        self.flushes += 1
+        return True
+
+
 def _body(node, stop) -> int:
     log = node.get_logger()
     P = Params(node)
@@ -75,7 +125,10 @@ def _body(node, stop) -> int:
     diag_period = P.get("diagnostics_period", 1.0, "Diagnostics period, s", lower=0.01)
     poll = P.get("poll_period", 0.005, "Take queued messages this often, s (subscription "
                  "queues hold 5000 messages per topic)", lower=0.0001, upper=1.0)
-    topics = T.network_topics(names, links=record_links)
+    flush_period = P.get("flush_period", 0.25, "Write the pending MCAP chunk to the file at least "
+                         "this often, s: after a SIGKILL at most this much data is lost "
+                         "(0: only when rosbags' 1 MiB chunk is full)", lower=0.0, upper=3600.0)
+    topics = recorded_topics(names, links=record_links)
     for item in extra:
         topic, _, typ = item.partition(":")
         if not topic or typ not in _ROS_TYPES:
@@ -104,6 +157,13 @@ def _body(node, stop) -> int:
         subs.append(node.create_subscription(_ROS_TYPES[typ], topic, lambda _m: None, sub_q,
                                              raw=True))
     writer.set_custom_data("tcopc_ros.recorder", "1")
+    flusher = ChunkFlusher(writer)
+    if storage == "mcap" and flush_period > 0:
+        if flusher.available:
+            flusher.flush(force=True)   # schemas and channels on disk before any message
+        else:
+            log.warning("this rosbags version does not expose its MCAP chunks: no periodic "
+                        "flush (a SIGKILL loses the unwritten chunk, up to 1 MiB)")
     counts = [0] * len(subs)
     log.info(f"recording {len(subs)} topics into {path} ({storage})")
     diag_next = time.monotonic() + diag_period
@@ -125,16 +185,21 @@ def _body(node, stop) -> int:
                 got += 1
         return got
 
+    flush_next = time.monotonic() + flush_period
     try:
         while not stop:
             time.sleep(poll)
             drain()
             now = time.monotonic()
+            if flush_period > 0 and now >= flush_next:
+                flush_next = now + flush_period
+                flusher.flush()
             if now >= diag_next:
                 diag_next = now + diag_period
                 pub_diag.publish(diag_array(node, [diag_status(
                     "tcopc: recorder", hw, 0, "recording",
-                    {"messages": sum(counts), "bag": str(path)})]))
+                    {"messages": sum(counts), "bag": str(path),
+                     "chunks_flushed": flusher.flushes})]))
         # drain until quiet: everything the publishers already sent is taken
         quiet_until = time.monotonic() + 0.3
         while time.monotonic() < quiet_until:
@@ -145,7 +210,9 @@ def _body(node, stop) -> int:
         writer.close()
     per_topic = {node.resolve_topic_name(t): c for (t, _), c in zip(topics, counts)}
     write_summary(summary_file, {"node": "recorder", "status": "closed", "bag": str(path),
-                                 "messages": sum(counts), "per_topic": per_topic})
+                                 "messages": sum(counts), "per_topic": per_topic,
+                                 "flush_period": flush_period,
+                                 "chunks_flushed": flusher.flushes})
     log.info(f"bag closed: {sum(counts)} messages in {path}")
     return 0
 

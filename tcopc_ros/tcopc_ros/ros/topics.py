@@ -22,11 +22,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 __all__ = [
-    "DEFAULT_NAMESPACE", "DIAGNOSTICS", "RUN_INFO", "READY", "HUB_STATE", "RELAY_LOG", "OPERATOR_FORCE",
+    "DEFAULT_NAMESPACE", "DIAGNOSTICS", "RUN_INFO", "READY", "HUB_STATE", "RELAY_LOG",
+    "OPERATOR_FORCE",
     "cmd_out", "cmd_in", "force_out", "force_in", "link_topics", "network_topics",
     "state_fields", "state_size", "state_slices", "decode_state", "RELAY_LOG_FIELDS",
     "RELAY_FORWARD", "RELAY_BACKWARD", "RELAY_STATUS", "QosSpec", "QOS",
     "FLOAT64_MULTI_ARRAY", "STRING", "DIAGNOSTIC_ARRAY", "STATUS_CODES",
+    "RELAY_INFO", "RELAY_STATUS_FAULT", "RELAY_STATUS_ALL",
 ]
 
 DEFAULT_NAMESPACE = "/tcopc"
@@ -42,6 +44,10 @@ READY = "run/ready"
 HUB_STATE = "hub/state"
 RELAY_LOG = "relay/log"
 OPERATOR_FORCE = "hub/operator_force"
+#: Relay → recorder: JSON (``std_msgs/msg/String``, transient local, "latched" QoS) with
+#: the relay's delay profiles, injected faults and seed, published once at start-up (again
+#: by a restarted relay), so a recording says which faults were injected.
+RELAY_INFO = "relay/info"
 
 
 def cmd_out(name: str) -> str:
@@ -134,13 +140,19 @@ RELAY_LOG_FIELDS = (
     "direction",       # 0 forward (hub→node, velocity), 1 backward (node→hub, force)
     "seq",             # arrival counter of this link+direction at the relay (0, 1, ...)
     "t_send",          # s since run start, when the relay received the sample
-    "target_delay",    # profile.delay(t_send), s
-    "t_release",       # actual release (publish) time, s since run start
-    "status",          # RELAY_STATUS: 1 forwarded, 0 dropped as stale
+    "target_delay",    # profile.delay(t_send) + injected fault delay (jitter, spike), s
+    "t_release",       # actual release (publish) time, s since run start (NaN: never released)
+    "status",          # RELAY_STATUS: 1 forwarded, 0 dropped as stale; RELAY_STATUS_FAULT:
+                       # 2 lost (injected loss), 3 lost (injected silence window)
 )
 RELAY_FORWARD = 0
 RELAY_BACKWARD = 1
 RELAY_STATUS = {"stale": 0.0, "forwarded": 1.0}
+#: Status of samples dropped by an injected fault (core/faults.py), logged when the relay
+#: receives them with ``t_release`` NaN: "lost" by the loss model (Bernoulli or
+#: Gilbert-Elliott), "silenced" by a silence window (the link was down).
+RELAY_STATUS_FAULT = {"lost": 2.0, "silenced": 3.0}
+RELAY_STATUS_ALL = {**RELAY_STATUS, **RELAY_STATUS_FAULT}
 
 #: Diagnostic levels (diagnostic_msgs/DiagnosticStatus): OK, WARN, ERROR, STALE.
 STATUS_CODES = {"OK": 0, "WARN": 1, "ERROR": 2, "STALE": 3}
@@ -162,7 +174,8 @@ QOS = {
     # tick never blocks the writer; volatile: a late joiner gets no stale commands.
     "stream": QosSpec("reliable", "volatile", 1000,
                       "control streams (cmd/force): every sample counts for the energy "
-                      "accounting and delay verification; a 1000-sample queue (1 s at 1 kHz) absorbs scheduling stalls of a reader"),
+                      "accounting and delay verification; a 1000-sample queue (1 s at 1 kHz) "
+                      "absorbs scheduling stalls of a reader"),
     # Analysis data: the recorder must get every step.
     "analysis": QosSpec("reliable", "volatile", 1000,
                         "hub/state and relay/log: every step must reach the recorder"),

@@ -1,0 +1,739 @@
+"""Network faults the node network must survive (issue 5): short TCoPC paper-impulse runs.
+
+Each test checks, on the recording: the closed-loop energy is >= 0 at every hub step
+(TCoPC's guarantee); the hub's discrete time never skips a step; no process crashed
+(exit codes, no traceback in any log); the bag reads; and the fault is visible in
+the recording (relay/log status codes, ``fresh`` flags, held forces, hub summary).
+
+Five network runs, one at a time: loss (runner, ``--set`` faults), timing faults
+(jitter, delay spike, silence; runner), a remote node SIGKILLed and restarted, the
+relay SIGKILLed and restarted plus a second recorder SIGKILLed (processes started
+here), CPU starvation (runner + two busy-loop processes). Every process gets
+ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, no ROS_LOCALHOST_ONLY and a run-specific
+ROS_DOMAIN_ID in 1..100.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+pytestmark = pytest.mark.ros
+
+ROOT = Path(__file__).resolve().parents[2]
+RUN_PY = ROOT / "scripts" / "run_network.py"
+NS = "/tcopc"
+_counter = [0]
+
+#: SCHED_FIFO base priority of the runs (the runners' --rt-priority). Default 0: normal
+#: scheduling — the faults are about the guarantee, not timing, and on a shared 2-core
+#: machine the real-time processes of concurrent runs starve each other's start-up.
+RT_PRIORITY = int(os.environ.get("TCOPC_TEST_RT_PRIORITY", "0"))
+
+#: nice value of the two CPU burners and of their scheduling (auto)groups (negative needs
+#: root; ignored otherwise): -10 gives each burner ~9x the CPU weight of a normal process,
+#: so the hub's ticks are late for the 3 s of the run.
+BURNER_NICE = int(os.environ.get("TCOPC_TEST_BURNER_NICE", "-10"))
+
+SEED = 42
+LOSS_SETS = {  # (link index, direction) -> relay parameter overrides
+    (0, 0): ["fault.node1.forward.loss=0.1"],
+    (0, 1): ["fault.node1.backward.loss=0.5"],
+    (1, 1): ["fault.node2.backward.loss=0.9"],
+    (2, 1): ["fault.node3.backward.ge=[0.05, 0.2]"],     # mean loss 0.2, bursts of 5
+}
+JITTER = 0.005                     # node1, both directions: uniform in [0, 5 ms]
+SPIKE = (1.6, 2.2, 2.0)            # node2 backward: +2 s for samples sent in [1.6, 2.2) s
+#: Slack for "nothing arrived since" checks: the hub takes a sample at its first tick after
+#: the relay published it, but under CPU load relay releases and DDS delivery come late.
+SLACK = 0.2
+SILENCE = (1.5, 2.5)               # node3 backward: link down in [1.5, 2.5) s
+#: The paper-impulse hub is braked (held, y = 0) once the impulse response has been
+#: stopped (~0.2 s): a fault later than that meets a hub at rest. The timing and kill runs
+#: therefore move the operator's impulse into the fault (hub.input_time), so the hub is
+#: moving while it holds the missing forces (spike and silence both cover 1.9-2.1 s; the
+#: kills happen at ~1.0 s and the node/relay is back after > 1 s).
+IMPULSE_AT = 1.9
+
+
+# ------------------------------------------------------------------ helpers
+def _domain_id() -> int:
+    _counter[0] += 1
+    return 1 + (os.getpid() * 7 + _counter[0] * 13) % 100
+
+
+def _env() -> dict:
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    env["ROS_DOMAIN_ID"] = str(_domain_id())
+    env["PYTHONUNBUFFERED"] = "1"
+    env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"
+    return env
+
+
+def _run_network(out: Path, duration: float, sets: list[str], extra: tuple = (),
+                 timeout: float = 300.0) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, str(RUN_PY), "--scenario", "paper-impulse", "--controller", "tcopc",
+           "--duration", str(duration), "--out", str(out), "--quiet", "--stop-timeout", "15",
+           "--rt-priority", str(RT_PRIORITY), *extra]
+    for s in sets:
+        cmd += ["--set", s]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=_env(),
+                          cwd=ROOT)
+
+
+def _no_traceback(out: Path) -> None:
+    for log in (out / "logs").glob("*.log"):
+        text = log.read_text(errors="replace")
+        assert "Traceback" not in text, f"{log.name}:\n{text[-2000:]}"
+        assert "internal error" not in text, f"{log.name}:\n{text[-2000:]}"
+
+
+def _summary(out: Path, node: str) -> dict:
+    return json.loads((out / "logs" / f"{node}.summary.json").read_text())
+
+
+def _check_guarantee(st: dict, steps: int | None = None) -> None:
+    """Energy >= 0 at every recorded hub step; the steps are 0..N-1 without a gap."""
+    n = st["step"][:, 0]
+    np.testing.assert_array_equal(n, np.arange(n.size))
+    if steps is not None:
+        assert n.size == steps, (n.size, steps)
+    energy = st["energy"][:, 0]
+    assert np.all(np.isfinite(energy))
+    assert energy.min() >= -1e-9, energy.min()
+    assert not np.any(st["diverged"])
+    assert np.all(st["alpha"] >= 0)
+
+
+_RECORDINGS: dict = {}
+
+
+def _read(bag: Path):
+    """read_recording, once per bag (several tests check the same run)."""
+    from tcopc_ros.ros.bagread import read_recording
+
+    key = str(bag)
+    if key not in _RECORDINGS:
+        _RECORDINGS[key] = read_recording(bag)
+    return _RECORDINGS[key]
+
+
+def _check_runner_run(out: Path, res: subprocess.CompletedProcess):
+    """A runner run: completed, every exit code 0, no traceback, the bag complete."""
+    assert res.returncode == 0, res.stdout + res.stderr
+    run = json.loads((out / "run.json").read_text())
+    assert run["status"] == "completed", run
+    assert all(c == 0 for c in run["exit_codes"].values()), run["exit_codes"]
+    _no_traceback(out)
+    rec = _read(out / "bag")
+    _check_guarantee(rec.state, run["steps"])
+    # the recorder was stopped with SIGINT: it lost nothing
+    for name in rec.info["node_names"]:
+        assert rec.counts[f"{NS}/link/{name}/cmd_out"] == run["steps"]
+    return run, rec
+
+
+def _stream(relay: np.ndarray, link: int, direction: int) -> np.ndarray:
+    """relay/log rows of one link direction, by seq; the seq must run 0, 1, ... without gap."""
+    rows = relay[(relay[:, 0] == link) & (relay[:, 1] == direction)]
+    rows = rows[np.argsort(rows[:, 2], kind="stable")]
+    np.testing.assert_array_equal(rows[:, 2], np.arange(rows.shape[0]))
+    return rows
+
+
+def _span(wall: np.ndarray, mask: np.ndarray) -> float:
+    """Wall-clock span (s) of the hub steps selected by ``mask`` (0 if none)."""
+    return float(np.ptp(wall[mask])) if mask.any() else 0.0
+
+
+def _stream_any(relay: np.ndarray, link: int, direction: int) -> np.ndarray:
+    """relay/log rows of one link direction (possibly from several relay instances)."""
+    return relay[(relay[:, 0] == link) & (relay[:, 1] == direction)]
+
+
+def _runs(mask: np.ndarray) -> np.ndarray:
+    padded = np.concatenate([[False], mask, [False]]).astype(np.int8)
+    edges = np.flatnonzero(np.diff(padded))
+    return edges[1::2] - edges[::2]
+
+
+def _profiles(out: Path):
+    from tcopc_ros.scenario import load_scenario
+
+    sc = load_scenario(str(out / "scenario.yaml"))
+    return [(spec.forward, spec.backward) for spec in sc.nodes]
+
+
+def _relay_info(bag: Path) -> list[dict]:
+    from rosbags.rosbag2 import Reader
+
+    out = []
+    with Reader(bag) as reader:
+        conns = [c for c in reader.connections if c.topic == f"{NS}/relay/info"]
+        for _c, _t, data in reader.messages(connections=conns):
+            n = int.from_bytes(data[4:8], "little")
+            out.append(json.loads(bytes(data[8:8 + n - 1]).decode("utf-8")))
+    return out
+
+
+def _wait_for(path: Path, text: str, timeout: float, procs: list | None = None) -> float:
+    """Wait until ``text`` appears in the file; return time.monotonic() when seen."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if path.exists() and text in path.read_text(errors="replace"):
+            return time.monotonic()
+        for p in procs or []:
+            assert p.poll() is None or p.returncode == 0, f"{p.args} exited {p.returncode}"
+        time.sleep(0.02)
+    raise AssertionError(f"'{text}' not in {path} after {timeout:g} s")
+
+
+def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
+    from tcopc_ros.ros.runner import stop_process
+
+    return stop_process(proc, timeout)[0]
+
+
+class Network:
+    """The processes of one run, started here so they can be killed and restarted by PID."""
+
+    def __init__(self, out: Path, duration: float, sets: list[str] = ()) -> None:
+        from tcopc_ros.ros.params import parse_param_overrides, prepare_run, prepare_scenario
+        from tcopc_ros.ros.runner import ros_env
+
+        self.out = out
+        sc = prepare_scenario("paper-impulse", "tcopc", None, duration, None)
+        self.names = sc.node_names
+        self.paths = prepare_run(out, sc, overrides=parse_param_overrides(list(sets)))
+        self.env = ros_env(_domain_id())
+        self.env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"
+        self.procs: dict[str, list[subprocess.Popen]] = {}
+        self.logs: list = []
+
+    def add_recorder(self, name: str, bag: str) -> None:
+        """A second recorder process ``name`` writing ``bag`` (its own params file)."""
+        from tcopc_ros.ros.params import RECORDER
+
+        data = yaml.safe_load(self.paths[RECORDER].read_text())
+        params = dict(next(iter(data.values()))["ros__parameters"])
+        params["bag_path"] = str((self.out / bag).resolve())
+        params["summary_file"] = str((self.out / "logs" / f"{name}.summary.json").resolve())
+        path = self.out / "params" / f"{name}.yaml"
+        path.write_text(yaml.safe_dump({f"/**/{name}": {"ros__parameters": params}}))
+        self.paths[name] = path
+
+    def log(self, node: str) -> Path:
+        k = len(self.procs.get(node, []))
+        return self.out / "logs" / (f"{node}.log" if k <= 1 else f"{node}.restart{k - 1}.log")
+
+    def start(self, node: str) -> subprocess.Popen:
+        from tcopc_ros.ros import runner
+        from tcopc_ros.ros.params import HUB, RECORDER, RELAY
+
+        exe = {HUB: "hub_node", RELAY: "delay_relay"}.get(node)
+        if exe is None:
+            exe = "recorder" if node.startswith(RECORDER) else "remote_node"
+        env = dict(self.env)
+        rt = getattr(runner, "rt_priority_for", None)
+        prio = rt(node, RT_PRIORITY) if rt is not None else \
+            (0 if exe == "recorder" else RT_PRIORITY)
+        if prio:
+            env["TCOPC_RT_PRIORITY"] = str(prio)
+        k = len(self.procs.get(node, []))
+        log_path = self.out / "logs" / (f"{node}.log" if k == 0 else f"{node}.restart{k}.log")
+        fh = open(log_path, "wb")  # noqa: SIM115 - closed in close()
+        self.logs.append(fh)
+        cmd = [sys.executable, "-m", runner.MODULES[exe], "--ros-args", "-r", f"__ns:={NS}",
+               "-r", f"__node:={node}", "--params-file", str(self.paths[node])]
+        proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, env=env, cwd=ROOT,
+                                start_new_session=True)
+        self.procs.setdefault(node, []).append(proc)
+        return proc
+
+    def current(self, node: str) -> subprocess.Popen:
+        return self.procs[node][-1]
+
+    def kill(self, node: str) -> float:
+        """SIGKILL the current instance of ``node``; time.monotonic() of the kill."""
+        proc = self.current(node)
+        t = time.monotonic()
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        return t
+
+    def wait_running(self, timeout: float = 180.0) -> float:
+        """Wait for the hub's first step; its monotonic start time (approximate)."""
+        procs = [p for ps in self.procs.values() for p in ps]
+        seen = _wait_for(self.out / "logs" / "hub.log", "running tcopc", timeout, procs)
+        return seen + 0.3      # start_delay
+
+    def close(self, sigterm: tuple[str, ...] = ()) -> dict[str, list[int]]:
+        """Stop every process still running (hub, nodes, relay, recorders); their exit codes.
+
+        Processes are stopped with SIGINT (then SIGTERM, SIGKILL after 10 s each); those
+        named in ``sigterm`` get SIGTERM first.
+        """
+        order = ["hub", *self.names, "delay_relay"] + \
+            sorted(n for n in self.procs if n.startswith("recorder"))
+        codes: dict[str, list[int]] = {}
+        for node in order:
+            for proc in self.procs.get(node, []):
+                if node in sigterm and proc.poll() is None:
+                    proc.send_signal(signal.SIGTERM)
+                    try:
+                        proc.wait(timeout=10.0)
+                    except subprocess.TimeoutExpired:
+                        pass
+                code = _stop(proc)
+                codes.setdefault(node, []).append(code)
+        for fh in self.logs:
+            fh.close()
+        return codes
+
+
+class LiveHub:
+    """Follow ``hub/state`` in a recording while it is written (the recorder flushes a chunk
+    every 0.25 s; :class:`tcopc_ros.ros.bagrecover.McapTail` reads the complete ones)."""
+
+    def __init__(self, mcap: Path, m: int = 3, dof: int = 1) -> None:
+        from tcopc_ros.ros.bagrecover import McapTail
+        from tcopc_ros.ros.topics import state_slices
+
+        self.tail = McapTail(mcap)
+        self.sl = state_slices(m, dof)
+        self.t0: float | None = None
+        self.wall: list[float] = []
+        self.fresh: list[np.ndarray] = []
+
+    def update(self) -> None:
+        from tcopc_ros.ros.cdr import decode_f64
+
+        for cid, _stamp, data in self.tail.poll():
+            topic = self.tail.channels[cid][1]
+            if topic == f"{NS}/hub/state":
+                arr = decode_f64(data)
+                self.wall.append(float(arr[self.sl["wall_time"]][0]))
+                self.fresh.append(arr[self.sl["fresh"]])
+            elif topic == f"{NS}/run/info":
+                n = int.from_bytes(data[4:8], "little")
+                self.t0 = json.loads(bytes(data[8:8 + n - 1]))["t0_monotonic"]
+
+    def wait_fresh(self, since: float, links: list[int], count: int, timeout: float) -> float:
+        """Until each link has ``count`` fresh hub steps after monotonic time ``since``."""
+        deadline = time.monotonic() + timeout
+        got = None
+        while time.monotonic() < deadline:
+            self.update()
+            if self.t0 is not None and self.wall:
+                wall, fresh = np.asarray(self.wall), np.asarray(self.fresh)
+                got = fresh[wall > since - self.t0][:, links].sum(axis=0)
+                if np.all(got >= count):
+                    return time.monotonic()
+            time.sleep(0.25)
+        raise AssertionError(f"links {links}: fresh steps {got} after {timeout:g} s")
+
+
+def _t0(rec) -> float:
+    return float(rec.info["t0_monotonic"])
+
+
+# ------------------------------------------------------------- the runs
+@pytest.fixture(scope="module")
+def loss_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("faults") / "loss"
+    sets = [f"delay_relay.{s}" for v in LOSS_SETS.values() for s in v]
+    sets.append(f"delay_relay.fault.seed={SEED}")
+    res = _run_network(out, 3.0, sets)
+    return out, res
+
+
+@pytest.fixture(scope="module")
+def timing_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("faults") / "timing"
+    sets = [f"delay_relay.fault.node1.forward.jitter={JITTER}",
+            f"delay_relay.fault.node1.backward.jitter={JITTER}",
+            f"delay_relay.fault.node2.backward.spikes=[{SPIKE[0]}, {SPIKE[1]}, {SPIKE[2]}]",
+            f"delay_relay.fault.node3.backward.silence=[{SILENCE[0]}, {SILENCE[1]}]",
+            f"hub.input_time={IMPULSE_AT}"]
+    res = _run_network(out, 4.0, sets)
+    return out, res
+
+
+# ------------------------------------------------------------- packet loss
+def test_bernoulli_loss_10_50_90_percent(loss_run):
+    from tcopc_ros.core.faults import LOST, BernoulliLoss, FaultConfig, StreamFaults, stream_rng
+
+    out, res = loss_run
+    run, rec = _check_runner_run(out, res)
+    relay = _summary(out, "delay_relay")
+    for (i, d), p in (((0, 0), 0.1), ((0, 1), 0.5), ((1, 1), 0.9)):
+        rows = _stream(rec.relay, i, d)
+        lost = rows[:, 6] == 2.0
+        n = rows.shape[0]
+        assert n > 500, n
+        rate = lost.mean()
+        assert abs(rate - p) < 5 * np.sqrt(p * (1 - p) / n), (i, d, rate, p)
+        # exactly the seeded model's sequence: replay it sample by sample
+        replay = StreamFaults(FaultConfig(loss=BernoulliLoss(p)), stream_rng(SEED, i, d))
+        expect = np.array([replay.apply(t, tg).status == LOST for t, tg in rows[:, 3:5]])
+        np.testing.assert_array_equal(lost, expect)
+        assert np.all(np.isnan(rows[lost, 5]))              # lost: never released
+        assert relay["fault_lost"][2 * i + d] >= lost.sum()
+    # the hub got exactly what the relay forwarded: no loss beyond the injected one
+    hub = _summary(out, "hub")
+    for i in range(3):
+        got = hub["received_per_link"][i] + hub["received_after_end"][i]
+        assert got == relay["forwarded"][2 * i + 1], (i, got, relay["forwarded"])
+    # 90 % backward loss on node2: the hub got ~10 % of node2's forces (``fresh`` is per
+    # tick, several samples can arrive in one tick, so it is counted from the summaries)
+    sent2 = _summary(out, "node2")["published"]
+    got2 = hub["received_per_link"][1] + hub["received_after_end"][1]
+    assert 0.07 < got2 / sent2 < 0.13, (got2, sent2)
+    # the recording names the faults it was made with
+    info = _relay_info(out / "bag")
+    assert info and info[0]["faults"]["node2/backward"]["loss"]["p"] == 0.9
+    assert info[0]["fault_seed"] == SEED
+
+
+def test_gilbert_elliott_bursty_loss(loss_run):
+    from tcopc_ros.core.faults import (
+        LOST,
+        FaultConfig,
+        GilbertElliottLoss,
+        StreamFaults,
+        stream_rng,
+    )
+
+    out, res = loss_run
+    _run, rec = _check_runner_run(out, res)
+    rows = _stream(rec.relay, 2, 1)
+    lost = rows[:, 6] == 2.0
+    replay = StreamFaults(FaultConfig(loss=GilbertElliottLoss(0.05, 0.2)), stream_rng(SEED, 2, 1))
+    expect = np.array([replay.apply(t, tg).status == LOST for t, tg in rows[:, 3:5]])
+    np.testing.assert_array_equal(lost, expect)
+    assert 0.12 < lost.mean() < 0.28, lost.mean()          # stationary 0.2
+    bursts = _runs(lost)
+    assert 3.5 < bursts.mean() < 7.0, bursts.mean()        # mean burst 1/p_bg = 5 samples
+    assert bursts.max() >= 10
+    # while a burst lasts the hub holds node3's last force (fresh 0, force constant)
+    st = rec.state
+    f3, fr3 = st["forces_received"][:, 2], st["fresh"][:, 2]
+    stale_steps = np.flatnonzero(fr3[1:] == 0) + 1
+    np.testing.assert_array_equal(f3[stale_steps], f3[stale_steps - 1])
+
+
+# ------------------------------------------------ jitter, spike, silence
+def test_jitter_reorders_and_newest_wins_drops_stale(timing_run):
+    out, res = timing_run
+    _run, rec = _check_runner_run(out, res)
+    prof = _profiles(out)[0]
+    for d in (0, 1):
+        rows = _stream(rec.relay, 0, d)
+        extra = rows[:, 4] - prof[d].delays(rows[:, 3])
+        assert extra.min() >= -1e-9 and extra.max() <= JITTER + 1e-9
+        assert extra.mean() == pytest.approx(JITTER / 2, rel=0.15)
+        stale = rows[:, 6] == 0.0
+        assert stale.sum() > 50, stale.sum()               # reordered: many overtaken
+        fwd = rows[rows[:, 6] == 1.0]
+        fwd = fwd[np.argsort(fwd[:, 5], kind="stable")]
+        assert np.all(np.diff(fwd[:, 3]) > 0)              # delivered newest-first only
+    relay = _summary(out, "delay_relay")
+    assert relay["stale_dropped"][0] > 50 and relay["stale_dropped"][1] > 50
+
+
+def test_delay_spike_of_two_seconds(timing_run):
+    out, res = timing_run
+    _run, rec = _check_runner_run(out, res)
+    t1, t2, extra = SPIKE
+    prof = _profiles(out)[1][1]
+    rows = _stream(rec.relay, 1, 1)
+    inside = (rows[:, 3] >= t1) & (rows[:, 3] < t2)
+    assert inside.sum() > 200
+    np.testing.assert_allclose(rows[inside, 4] - prof.delays(rows[inside, 3]), extra, atol=1e-9)
+    # every spiked sample was overtaken by newer ones: stale (status 0), never applied
+    assert np.all(rows[inside, 6] == 0.0)
+    assert np.all(rows[inside, 5] >= rows[inside, 3] + rows[inside, 4] - 1e-6)
+    # the hub saw no fresh node2 force while the spiked samples were due: from the last
+    # release before the spike (+ slack) until the first sample sent after it can arrive
+    st = rec.state
+    wall, fresh = st["wall_time"][:, 0], st["fresh"][:, 1]
+    d_min = float(prof.delays(np.linspace(0, 5, 5001)).min())
+    last = rows[(rows[:, 3] < t1) & (rows[:, 6] == 1.0), 5].max()
+    gap = (wall > last + SLACK) & (wall < t2 + d_min)
+    assert _span(wall, gap) > 0.25 and np.all(fresh[gap] == 0), (_span(wall, gap),
+                                                                  fresh[gap].sum())
+    f2 = st["forces_received"][:, 1]
+    assert np.ptp(f2[gap]) == 0.0                          # the last force is held
+    assert np.abs(st["output"][gap, 0]).max() > 0.1         # ... while the hub moved
+    assert fresh[wall > t2 + SLACK].sum() > 50             # and it resumed
+
+
+def test_link_silent_then_back(timing_run):
+    out, res = timing_run
+    _run, rec = _check_runner_run(out, res)
+    t1, t2 = SILENCE
+    rows = _stream(rec.relay, 2, 1)
+    silenced = rows[:, 6] == 3.0
+    in_window = (rows[:, 3] < t2) & (rows[:, 3] + rows[:, 4] >= t1)
+    np.testing.assert_array_equal(silenced, in_window)
+    assert silenced.sum() > 300            # ~1 s of samples (the hub ticks at <= 1 kHz)
+    fwd = rows[rows[:, 6] == 1.0]
+    due = fwd[:, 3] + fwd[:, 4]
+    assert not np.any((due >= t1) & (due < t2))            # nothing was due in the window
+    st = rec.state
+    wall, fresh, f3 = st["wall_time"][:, 0], st["fresh"][:, 2], st["forces_received"][:, 2]
+    last = fwd[due < t1, 5].max()                          # actual release of the last one
+    quiet = (wall > last + SLACK) & (wall < t2)
+    assert _span(wall, quiet) > 0.5 and np.all(fresh[quiet] == 0), (_span(wall, quiet),
+                                                                     fresh[quiet].sum())
+    assert np.ptp(f3[quiet]) == 0.0                        # the last force is held
+    assert np.abs(st["output"][quiet, 0]).max() > 0.1       # ... while the hub moved
+    assert fresh[wall > t2 + SLACK].sum() > 50             # back after the window
+    relay = _summary(out, "delay_relay")
+    assert relay["fault_silenced"][5] == silenced.sum()
+
+
+# ------------------------------------------ a remote node killed, restarted
+def test_remote_node_sigkill_and_restart(tmp_path):
+    from tcopc_ros.ros.bagread import read_recording
+
+    out = tmp_path / "nodekill"
+    net = Network(out, 60.0, [f"hub.input_time={IMPULSE_AT}"])
+    try:
+        for node in ["recorder", "delay_relay", *net.names, "hub"]:
+            net.start(node)
+        t_run = net.wait_running()
+        time.sleep(max(0.0, t_run + 1.0 - time.monotonic()))
+        t_kill = net.kill("node2")
+        net.start("node2")
+        t_back = _wait_for(net.log("node2"), "remote node 'node2'", 120.0)
+        # run on until the hub has had forces from the new node2 for a while
+        live = LiveHub(out / "bag" / "bag.mcap")
+        live.wait_fresh(max(t_back, t_kill + 1.0), [1], 30, 120.0)
+        time.sleep(0.5)
+        hub_code = _stop(net.current("hub"))
+    finally:
+        codes = net.close(sigterm=("recorder",))
+    assert hub_code == 0
+    assert codes["node2"][0] == -signal.SIGKILL and codes["node2"][1] == 0, codes
+    assert all(c == [0] for n, c in codes.items() if n != "node2"), codes
+    _no_traceback(out)
+    hub = _summary(out, "hub")
+    assert hub["status"] == "stopped"
+    rec = read_recording(out / "bag")
+    st = rec.state
+    _check_guarantee(st, hub["steps"])
+    # the recorder was stopped with SIGTERM: every hub step and every command is in the bag
+    for name in net.names:
+        assert rec.counts[f"{NS}/link/{name}/cmd_out"] == hub["steps"]
+    t0 = _t0(rec)
+    wall, fresh, f2 = st["wall_time"][:, 0], st["fresh"], st["forces_received"][:, 1]
+    # from the kill (+ the node's last samples still in the relay) until the new node is
+    # up: nothing from node2, its last force held; the other links unaffected
+    rows = _stream_any(rec.relay, 1, 1)
+    before = rows[(rows[:, 3] < t_kill - t0) & (rows[:, 6] == 1.0)]
+    gone = (wall > max(t_kill - t0, before[:, 5].max()) + SLACK) & (wall < t_back - t0)
+    assert _span(wall, gone) > 0.3, _span(wall, gone)
+    assert np.all(fresh[gone, 1] == 0)
+    assert np.ptp(f2[gone]) == 0.0
+    assert np.abs(st["output"][gone, 0]).max() > 0.1        # the hub moved meanwhile
+    assert fresh[gone, 0].sum() > 20 and fresh[gone, 2].sum() > 20
+    # the hub resumed with the restarted node: fresh node2 forces again
+    after = wall > t_back - t0
+    assert fresh[after, 1].sum() >= 30, fresh[after, 1].sum()
+
+
+# --------------------------- the relay killed, restarted; a recorder killed
+def test_relay_and_recorder_sigkill(tmp_path):
+    from tcopc_ros.ros.bagread import read_recording
+    from tcopc_ros.ros.bagrecover import bag_is_readable, recover_bag
+
+    out = tmp_path / "relaykill"
+    net = Network(out, 60.0, [f"hub.input_time={IMPULSE_AT}"])
+    net.add_recorder("recorder_b", "bag_b")
+    try:
+        for node in ["recorder", "recorder_b"]:
+            net.start(node)
+        for node in ["recorder", "recorder_b"]:
+            _wait_for(net.log(node), "recording", 120.0)
+        for node in ["delay_relay", *net.names, "hub"]:
+            net.start(node)
+        t_run = net.wait_running()
+        time.sleep(max(0.0, t_run + 1.0 - time.monotonic()))
+        t_kill = net.kill("delay_relay")
+        net.start("delay_relay")
+        t_back = _wait_for(net.log("delay_relay"), "run start received", 120.0)
+        live = LiveHub(out / "bag" / "bag.mcap")
+        live.wait_fresh(t_back, [0, 1, 2], 30, 120.0)   # forces flow again on every link
+        time.sleep(0.5)
+        t_kill_rec = net.kill("recorder_b")
+        time.sleep(1.0)
+        hub_code = _stop(net.current("hub"))
+    finally:
+        codes = net.close()
+    assert hub_code == 0
+    assert codes["delay_relay"][0] == -signal.SIGKILL and codes["delay_relay"][1] == 0, codes
+    assert codes["recorder_b"] == [-signal.SIGKILL], codes
+    assert all(c == [0] for n, c in codes.items() if n not in ("delay_relay", "recorder_b"))
+    _no_traceback(out)
+    hub = _summary(out, "hub")
+
+    # ---- recorder A (stopped by SIGINT at the end): lost nothing
+    rec = read_recording(out / "bag")
+    st = rec.state
+    _check_guarantee(st, hub["steps"])
+    for name in net.names:
+        assert rec.counts[f"{NS}/link/{name}/cmd_out"] == hub["steps"]
+    t0 = _t0(rec)
+    wall, fresh = st["wall_time"][:, 0], st["fresh"]
+    # ---- relay gone: no fresh force from any link, all held; the hub kept stepping
+    gone = (wall > t_kill - t0 + SLACK) & (wall < t_back - t0)
+    assert _span(wall, gone) > 0.3, _span(wall, gone)
+    assert np.all(fresh[gone] == 0)
+    assert np.all(np.ptp(st["forces_received"][gone], axis=0) == 0.0)
+    assert np.abs(st["output"][gone, 0]).max() > 0.1        # the hub moved meanwhile
+    after = wall > t_back - t0
+    assert np.all(fresh[after].sum(axis=0) >= 30), fresh[after].sum(axis=0)
+    # two relay instances in relay/log (the new one starts its seq at 0 again) and relay/info
+    rows = _stream_any(rec.relay, 0, 1)
+    seq = rows[np.argsort(rows[:, 5], kind="stable"), 2]
+    drop = np.flatnonzero(np.diff(seq) < 0)
+    assert drop.size == 1 and seq[drop[0] + 1:].min() == 0, drop
+    assert len(_relay_info(out / "bag")) == 2
+
+    # ---- recorder B, SIGKILLed: not readable as is; recovered, it lost at most ~1 s
+    ok, _why = bag_is_readable(out / "bag_b")
+    assert not ok
+    report = recover_bag(out / "bag_b")
+    assert report.status == "recovered", report
+    assert bag_is_readable(out / "bag_b")[0]
+    rec_b = read_recording(out / "bag_b")
+    steps_b = rec_b.state["step"][:, 0]
+    np.testing.assert_array_equal(steps_b, np.arange(steps_b.size))   # no hole
+    at_kill = int(np.searchsorted(wall, t_kill_rec - t0))            # steps done at the kill
+    lost_s = (at_kill - steps_b.size) * float(rec.info["dt"])
+    assert lost_s <= 1.0, lost_s
+    # what it kept is the same data as the complete bag
+    np.testing.assert_array_equal(rec_b.state["energy"], st["energy"][:steps_b.size])
+    (out / "recorder_b_loss.json").write_text(json.dumps({"lost_s": lost_s,
+                                                          "report": str(report)}))
+
+
+# ------------------------------------------------------------ CPU starvation
+def test_cpu_starvation_late_ticks_guarantee_holds(tmp_path):
+    from tcopc_ros.ros.bagread import read_recording
+
+    out = tmp_path / "starved"
+    cmd = [sys.executable, str(RUN_PY), "--scenario", "paper-impulse", "--controller", "tcopc",
+           "--duration", "3", "--out", str(out), "--quiet", "--rt-priority", "0",
+           "--stop-timeout", "15"]
+    runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                              env=_env(), cwd=ROOT)
+    burners: list[subprocess.Popen] = []
+    lines = []
+    try:
+        for line in runner.stdout:
+            lines.append(line)
+            if "network connected" in line:
+                break
+        # two busy loops (both cores) while the hub steps, stopped by PID once its steps are
+        # done. Each process of the run is in its own session, hence (sched_autogroup) its
+        # own scheduling group: the burners raise their group's weight (nice BURNER_NICE)
+        # so that the hub's group really is starved.
+        code = ("import os\n"
+                f"for f in (lambda: os.nice({BURNER_NICE}),\n"
+                f"          lambda: open('/proc/self/autogroup', 'w').write('{BURNER_NICE}')):\n"
+                "    try:\n        f()\n    except OSError:\n        pass\n"
+                "try:\n    while True:\n        pass\nexcept KeyboardInterrupt:\n    pass\n")
+        burners = [subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
+                   for _ in range(2)]
+        deadline = time.monotonic() + 120.0
+        hub_log = out / "logs" / "hub.log"
+        while runner.poll() is None and time.monotonic() < deadline:
+            text = hub_log.read_text(errors="replace") if hub_log.exists() else ""
+            if "completed:" in text or "stopped:" in text or "DIVERGED" in text:
+                break
+            time.sleep(0.1)
+    finally:
+        for b in burners:
+            _stop(b, timeout=2.0)
+        try:
+            rest, _ = runner.communicate(timeout=300)
+            lines.append(rest or "")
+        finally:
+            if runner.poll() is None:
+                _stop(runner)
+    assert burners, "".join(lines)
+    assert runner.returncode == 0, "".join(lines)
+    run = json.loads((out / "run.json").read_text())
+    assert run["status"] == "completed" and all(c == 0 for c in run["exit_codes"].values())
+    _no_traceback(out)
+    rec = read_recording(out / "bag")
+    _check_guarantee(rec.state, run["steps"])      # every step, in the hub's own time
+    hub = _summary(out, "hub")
+    assert hub["overruns"] + hub["slips"] > 0, hub  # late ticks are visible
+    late = rec.state["wall_time"][:, 0] - rec.state["time"][:, 0]
+    (out / "starvation.json").write_text(json.dumps({
+        "overruns": hub["overruns"], "slips": hub["slips"], "slipped_s": hub["slipped_s"],
+        "period_p99": hub["period_p99"], "period_max": hub["period_max"],
+        "late_max_s": float(late.max()), "energy_min": float(rec.state["energy"].min())}))
+
+
+# ------------------------------------------------- offline: bag recovery
+def test_bagrecover_truncated_file_offline(tmp_path):
+    """A bag cut after its last flushed chunk (plus a torn record) is rebuilt exactly."""
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from tcopc_ros.ros.bagrecover import bag_is_readable, recover_bag, scan_mcap
+    from tcopc_ros.ros.cdr import encode_f64
+    from tcopc_ros.ros.recorder import ChunkFlusher, bag_qos
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    bag = tmp_path / "bag"
+    w = Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP)
+    w.open()
+    conn = w.add_connection("/t/hub/state", "std_msgs/msg/Float64MultiArray", typestore=ts,
+                            offered_qos_profiles=[bag_qos("analysis")])
+    flusher = ChunkFlusher(w)
+    assert flusher.available and flusher.flush(force=True)
+    for i in range(500):
+        w.write(conn, 1_000 + i, encode_f64([float(i)] * 8))
+        if i % 100 == 99:
+            assert flusher.flush()
+    flushed = (bag / "bag.mcap").stat().st_size
+    for i in range(500, 550):
+        w.write(conn, 1_000 + i, encode_f64([float(i)] * 8))
+    w.close()
+    full = (bag / "bag.mcap").read_bytes()
+    with Reader(bag) as reader:            # the empty schema chunk does not upset a reader
+        assert reader.message_count == 550
+    killed = tmp_path / "killed"
+    killed.mkdir()
+    (killed / "killed.mcap").write_bytes(full[:flushed + 100])   # + a torn chunk
+    scan = scan_mcap(killed / "killed.mcap")
+    assert scan.chunks == 6 and len(scan.messages) == 500 and not scan.complete
+    assert scan.stop_reason.startswith("torn record")
+    assert not bag_is_readable(killed)[0]
+    rep = recover_bag(killed)
+    assert rep.status == "recovered" and rep.messages == 500, rep
+    assert rep.kept_as is not None and rep.kept_as.exists()
+    with Reader(killed) as reader:
+        got = [(t, bytes(d)) for _c, t, d in reader.messages()]
+    assert [t for t, _ in got] == list(range(1_000, 1_500))
+    assert got[123][1] == encode_f64([123.0] * 8)
+    assert recover_bag(killed).status == "intact"
+    shutil.rmtree(killed)
