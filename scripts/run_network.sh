@@ -17,32 +17,46 @@ usage() { sed -n '2,14p' "$0" | sed 's/^# \{0,1\}//'; }
 
 SCENARIO=paper-impulse CONTROLLER="" Q="" DURATION="" RATE="" OUT="" NS=/tcopc RT=10
 NO_LINKS="" CONNECT_TIMEOUT=60 STOP_TIMEOUT=5 QUIET="" SETS=()
+# One-line errors in the package's form: "run_network.sh: error: FIELD: expected X, got Y".
+die() { echo "run_network.sh: error: $1: expected $2, got $3" >&2; exit 2; }
+need() { [[ $# -ge 2 && -n "$2" && "$2" != --* ]] || die "$1" "a value" "nothing"; }
 while [[ $# -gt 0 ]]; do
   case "$1" in
-    --scenario) SCENARIO="${2:?}"; shift 2 ;;
-    --controller) CONTROLLER="${2:?}"; shift 2 ;;
-    --q) Q="${2:?}"; shift 2 ;;
-    --duration) DURATION="${2:?}"; shift 2 ;;
-    --rate) RATE="${2:?}"; shift 2 ;;
-    --out) OUT="${2:?}"; shift 2 ;;
-    --namespace) NS="${2:?}"; shift 2 ;;
-    --rt-priority) RT="${2:?}"; shift 2 ;;
+    --scenario|--controller|--q|--duration|--rate|--out|--namespace|--rt-priority|\
+    --connect-timeout|--stop-timeout|--set) need "$@" ;;
+  esac
+  case "$1" in
+    --scenario) SCENARIO="$2"; shift 2 ;;
+    --controller) CONTROLLER="$2"; shift 2 ;;
+    --q) Q="$2"; shift 2 ;;
+    --duration) DURATION="$2"; shift 2 ;;
+    --rate) RATE="$2"; shift 2 ;;
+    --out) OUT="$2"; shift 2 ;;
+    --namespace) NS="$2"; shift 2 ;;
+    --rt-priority) RT="$2"; shift 2 ;;
     --no-links) NO_LINKS=1; shift ;;
-    --connect-timeout) CONNECT_TIMEOUT="${2:?}"; shift 2 ;;
-    --stop-timeout) STOP_TIMEOUT="${2:?}"; shift 2 ;;
-    --set) SETS+=(--set "${2:?}"); shift 2 ;;
+    --connect-timeout) CONNECT_TIMEOUT="$2"; shift 2 ;;
+    --stop-timeout) STOP_TIMEOUT="$2"; shift 2 ;;
+    --set) SETS+=(--set "$2"); shift 2 ;;
     --quiet) QUIET=1; shift ;;
     -h|--help) usage; exit 0 ;;
-    *) echo "run_network.sh: error: unknown option: expected one of the options in --help, got '$1'" >&2; exit 2 ;;
+    *) die "arguments" "the options listed by --help" "'$1'" ;;
   esac
 done
-if [[ -z "$OUT" ]]; then
-  echo "run_network.sh: error: --out: expected an output folder, got nothing" >&2; exit 2
-fi
+[[ -n "$OUT" ]] || die --out "an output folder (required)" "nothing"
 case "$CONTROLLER" in ""|tcopc|tdpa|none) ;; *)
-  echo "run_network.sh: error: --controller: expected one of tcopc, tdpa, none, got '$CONTROLLER'" >&2; exit 2 ;;
+  die --controller "one of tcopc, tdpa, none" "'$CONTROLLER'" ;;
 esac
-case "$RT" in ''|*[!0-9]*) echo "run_network.sh: error: --rt-priority: expected an integer 0..99, got '$RT'" >&2; exit 2 ;; esac
+[[ "$RT" =~ ^[0-9]{1,2}$ ]] || die --rt-priority "an integer 0..99" "'$RT'"
+[[ "$CONNECT_TIMEOUT" =~ ^[0-9]+(\.[0-9]+)?$ && ! "$CONNECT_TIMEOUT" =~ ^0+(\.0+)?$ ]] ||
+  die --connect-timeout "a number of seconds > 0" "'$CONNECT_TIMEOUT'"
+# whole seconds here: the stop loop counts 50 ms ticks in shell arithmetic
+[[ "$STOP_TIMEOUT" =~ ^[0-9]+$ && "$STOP_TIMEOUT" -gt 0 ]] ||
+  die --stop-timeout "a whole number of seconds > 0" "'$STOP_TIMEOUT'"
+[[ "$NS" =~ ^(/[A-Za-z_][A-Za-z0-9_]*)+$ ]] ||
+  die --namespace "an absolute ROS namespace such as /tcopc" "'$NS'"
+# --scenario, --q, --duration, --rate, --set and --out are checked by tcopc_ros.ros.params
+# below (the same function as the Python runner), before anything is written or started.
 
 # Loopback-only discovery and a run-specific domain id (unless the user gave one).
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
@@ -50,13 +64,17 @@ unset ROS_LOCALHOST_ONLY
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 101) + 1 ))}"
 export PYTHONUNBUFFERED=1 RCUTILS_COLORIZED_OUTPUT=0
 export RMW_FASTRTPS_PUBLICATION_MODE="${RMW_FASTRTPS_PUBLICATION_MODE:-SYNCHRONOUS}"
+# tiny matrices only: no (spinning) BLAS worker threads next to the real-time loops
+export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"
+# nodes stop when this script is gone, even if it was killed with SIGKILL
+export TCOPC_EXIT_WITH_PARENT=1
 PY="${TCOPC_PYTHON_RUN:-python3}"
 command -v "$PY" >/dev/null || { echo "run_network.sh: error: python: expected '$PY' on PATH" >&2; exit 2; }
 PREFIX_PY="$("$PY" -c 'import sys; print(sys.prefix)')"
 export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:-$PREFIX_PY}"
 
 # Parameter files and the run folder, by the same function the Python runner uses.
-PARAM_ARGS=(--scenario "$SCENARIO" --out "$OUT")
+PARAM_ARGS=(--prog run_network.sh --scenario "$SCENARIO" --out "$OUT")
 [[ -n "$CONTROLLER" ]] && PARAM_ARGS+=(--controller "$CONTROLLER")
 [[ -n "$Q" ]] && PARAM_ARGS+=(--q "$Q")
 [[ -n "$DURATION" ]] && PARAM_ARGS+=(--duration "$DURATION")

@@ -7,7 +7,9 @@ See ``docs/scenarios.md`` for the schema. YAML is read with ``safe_load``.
 
 from __future__ import annotations
 
+import csv
 import math
+import re
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
@@ -23,8 +25,9 @@ from .core.inputs import OperatorInput, input_from_config
 from .core.remote import DEFAULT_FOLLOWER_BANDWIDTH, RemoteNodeModel
 from .errors import ConfigError
 
-__all__ = ["BUILTIN_SCENARIOS", "NodeSpec", "Scenario", "load_scenario", "parse_scenario",
-           "parse_q_text"]
+__all__ = ["BUILTIN_SCENARIOS", "NODE_NAME_RE", "RESERVED_NODE_NAMES", "NodeSpec", "Scenario",
+           "check_document", "load_scenario", "parse_scenario", "parse_q_text",
+           "validate_node_names"]
 
 BUILTIN_SCENARIOS = ("paper-impulse", "paper-sine")
 
@@ -33,6 +36,16 @@ _HUB_KEYS = {"model", "mass", "damping", "stiffness", "xi"}
 _CONTROLLER_KEYS = {"kind", "solver", "q", "alpha_max"}
 _NODE_KEYS = {"name", "impedance", "follower_bandwidth", "delay"}
 _DIVERGENCE_KEYS = {"speed_limit"}
+
+#: Node names become ROS topic-name tokens (``link/<name>/cmd_out``) and file names
+#: (``logs/<name>.log``): ASCII letter first, then letters, digits or underscores.
+NODE_NAME_RE = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,62}")
+#: Process names of a network run; a remote node may not take one of them.
+RESERVED_NODE_NAMES = ("hub", "delay_relay", "recorder")
+#: Limits of a scenario document (a guard against alias bombs and absurd files).
+MAX_SCENARIO_BYTES = 1 << 20
+MAX_SCENARIO_VALUES = 100_000
+MAX_SCENARIO_DEPTH = 32
 
 
 @dataclass(frozen=True)
@@ -116,6 +129,31 @@ class Scenario:
         return parse_scenario(raw, base_dir=Path(self.base_dir) if self.base_dir else None)
 
 
+def validate_node_names(names: Any, field: str) -> list[str]:
+    """Check a list of remote-node names: ROS-name-safe, not reserved, unique, 1 to 64.
+
+    The names become topic-name tokens and file names, so ``../x`` or ``a/b``
+    must never get that far.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``field``.
+    """
+    if not isinstance(names, (list, tuple)) or not 1 <= len(names) <= 64:
+        raise ConfigError(field, "a list of 1 to 64 remote node names", names)
+    for name in names:
+        if not isinstance(name, str) or not NODE_NAME_RE.fullmatch(name):
+            raise ConfigError(field, "ROS names (an ASCII letter, then up to 62 letters, digits "
+                              "or underscores)", list(names))
+        if name in RESERVED_NODE_NAMES:
+            raise ConfigError(field, "names other than the process names "
+                              + ", ".join(RESERVED_NODE_NAMES), list(names))
+    if len(set(names)) != len(names):
+        raise ConfigError(field, "unique node names", list(names))
+    return list(names)
+
+
 def parse_q_text(text: str, field: str = "--q") -> list[float]:
     """Parse ``"1,1e-4,1"`` into a list of floats (a diagonal Q)."""
     try:
@@ -147,14 +185,20 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         raise ConfigError("scenario", "one of " + ", ".join(BUILTIN_SCENARIOS) + " or a YAML file",
                           text_name)
     try:
+        size = path.stat().st_size
+        if size > MAX_SCENARIO_BYTES:
+            raise ConfigError("scenario", f"a YAML file of at most {MAX_SCENARIO_BYTES} bytes",
+                              f"{text_name} ({size} bytes)")
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
         raise ConfigError("scenario", "a readable UTF-8 YAML file",
-                          f"{text_name} ({exc})") from None
+                          f"{text_name} ({reason})") from None
     return parse_scenario(_safe_yaml(text, text_name), base_dir=path.parent)
 
 
 def _safe_yaml(text: str, origin: str) -> Any:
+    """``yaml.safe_load`` (plain data only: nothing is constructed or run); one-line errors."""
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -162,15 +206,63 @@ def _safe_yaml(text: str, origin: str) -> Any:
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         raise ConfigError("scenario", "well-formed YAML", f"<malformed YAML in {origin}{where}>") \
             from None
+    except RecursionError:
+        raise ConfigError("scenario", f"YAML nested at most {MAX_SCENARIO_DEPTH} levels deep",
+                          f"<too deeply nested YAML in {origin}>") from None
+
+
+def check_document(raw: Any) -> None:
+    """Refuse documents no scenario needs, before any field is read.
+
+    Walks the loaded YAML (aliases expanded, as the validation would see them):
+    at most :data:`MAX_SCENARIO_VALUES` values, :data:`MAX_SCENARIO_DEPTH` levels (a
+    recursive alias is infinitely deep), and integers that fit a float (``10**400``
+    is refused here rather than overflowing a float conversion later).
+
+    Raises
+    ------
+    ConfigError
+        Naming the path of the offending value (``scenario`` for the size limit).
+    """
+    count = 0
+    stack: list[tuple[Any, str, int]] = [(raw, "", 0)]
+    while stack:
+        value, where, depth = stack.pop()
+        count += 1
+        if count > MAX_SCENARIO_VALUES:
+            raise ConfigError("scenario", f"at most {MAX_SCENARIO_VALUES} YAML values (aliases "
+                              "expanded)", "<a larger document>")
+        if depth > MAX_SCENARIO_DEPTH:
+            raise ConfigError(where or "scenario", f"YAML nested at most {MAX_SCENARIO_DEPTH} "
+                              "levels deep (no recursive aliases)", "<a deeper document>")
+        if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 1e300:
+            raise ConfigError(where or "scenario", "a number of magnitude at most 1e300",
+                              f"<an integer with {len(str(abs(value)))} digits>")
+        if isinstance(value, dict):
+            for key, item in value.items():
+                name = _key_text(key)
+                stack.append((item, f"{where}.{name}" if where else name, depth + 1))
+        elif isinstance(value, list):
+            for i, item in enumerate(value):
+                stack.append((item, f"{where}[{i}]", depth + 1))
+
+
+def _key_text(key: Any) -> str:
+    """A mapping key as it appears in a field name: itself, or its repr when unprintable."""
+    text = str(key)
+    if not text.strip() or not text.isprintable() or len(text) > 40:
+        text = repr(text[:40])  # the field name stays visible and on one line
+    return text
 
 
 def _check_keys(mapping: Any, allowed: set[str], field: str) -> dict:
     if not isinstance(mapping, dict):
-        raise ConfigError(field or "scenario", "a mapping" + ("" if field else " of scenario fields"),
-                          mapping)
+        raise ConfigError(field or "scenario",
+                          "a mapping" + ("" if field else " of scenario fields"), mapping)
     unknown = sorted(set(map(str, mapping)) - allowed)
     if unknown:
-        raise ConfigError(f"{field}.{unknown[0]}" if field else unknown[0],
+        key = _key_text(unknown[0])
+        raise ConfigError(f"{field}.{key}" if field else key,
                           "one of the keys " + ", ".join(sorted(allowed)), "an unknown key")
     return mapping
 
@@ -191,13 +283,15 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
     ConfigError
         Naming the first invalid field.
     """
+    check_document(raw)
     raw = _check_keys(raw, _TOP_KEYS, "")
     for key in ("dt", "duration", "hub", "input", "nodes"):
         if key not in raw:
             raise ConfigError(key, "a value (required field)", None)
     name = raw.get("name", "custom")
-    if not isinstance(name, str) or not name:
-        raise ConfigError("name", "a non-empty string", name)
+    if not isinstance(name, str) or not name or len(name) > 200 or not name.isprintable():
+        raise ConfigError("name", "a non-empty single-line string of at most 200 characters",
+                          name)
     dt = _positive(raw["dt"], "dt", "s", upper=1.0)
     duration = _positive(raw["duration"], "duration", "s", upper=86400.0)
     if duration < dt:
@@ -243,9 +337,12 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
         field = f"nodes[{i}]"
         node_raw = _check_keys(node_raw, _NODE_KEYS, field)
         node_name = node_raw.get("name", f"node{i + 1}")
-        if not isinstance(node_name, str) or not node_name.isidentifier():
-            raise ConfigError(f"{field}.name", "an identifier (letters, digits, underscore)",
-                              node_name)
+        if not isinstance(node_name, str) or not NODE_NAME_RE.fullmatch(node_name):
+            raise ConfigError(f"{field}.name", "a ROS name: an ASCII letter, then up to 62 "
+                              "letters, digits or underscores", node_name)
+        if node_name in RESERVED_NODE_NAMES:
+            raise ConfigError(f"{field}.name", "a name other than the process names "
+                              + ", ".join(RESERVED_NODE_NAMES), node_name)
         if node_name in seen:
             raise ConfigError(f"{field}.name", "a name not used by another node", node_name)
         seen.add(node_name)
@@ -263,8 +360,16 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
             raise ConfigError(exc.field.replace(f"nodes[{node_name}]", field), exc.expected,
                               exc.actual) from None
         delay_cfg = node_raw.get("delay", {"type": "constant", "round_trip": 0.0})
-        forward = delay_profile_from_config(delay_cfg, "forward", f"{field}.delay", base_dir)
-        backward = delay_profile_from_config(delay_cfg, "backward", f"{field}.delay", base_dir)
+        try:
+            forward = delay_profile_from_config(delay_cfg, "forward", f"{field}.delay", base_dir)
+            backward = delay_profile_from_config(delay_cfg, "backward", f"{field}.delay",
+                                                 base_dir)
+        except (UnicodeDecodeError, csv.Error, ValueError) as exc:
+            if isinstance(exc, ConfigError):
+                raise
+            # core.delay reads trace CSVs; a binary or NUL-containing file is a bad file too
+            raise ConfigError(f"{field}.delay.file", "a readable UTF-8 CSV of 'time,round-trip "
+                              "delay' numbers", f"<{type(exc).__name__}>") from None
         nodes.append(NodeSpec(model, dict(delay_cfg), forward, backward))
 
     ctrl_raw = _check_keys(raw.get("controller", {}), _CONTROLLER_KEYS, "controller")

@@ -1,4 +1,4 @@
-"""Shared test set-up: loopback-only DDS and a run-specific domain id for anything that starts ROS."""
+"""Shared test set-up: loopback-only DDS and a run-specific domain id for ROS processes."""
 
 from __future__ import annotations
 

@@ -290,3 +290,45 @@ def test_recorder_closes_bag_on_sigterm(tmp_path):
 
     with Reader(bag) as reader:
         assert any(c.topic == "/rectest/hub/state" for c in reader.connections)
+
+
+def _pids_with(text: str) -> list[int]:
+    """PIDs of processes whose command line contains ``text`` (read from /proc; no pkill)."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit() and int(entry.name) != os.getpid():
+            try:
+                cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            except OSError:
+                continue
+            if text in cmdline:
+                pids.append(int(entry.name))
+    return pids
+
+
+@pytest.mark.parametrize("runner", ["py", "sh"])
+def test_nodes_exit_when_the_runner_is_killed(tmp_path, runner):
+    """A runner killed with SIGKILL (no chance to clean up) leaves no orphaned nodes."""
+    out = tmp_path / f"killed-{runner}"
+    cmd = ([sys.executable, str(RUN_PY)] if runner == "py" else ["bash", str(RUN_SH)]) + [
+        "--scenario", "paper-impulse", "--duration", "60", "--out", str(out), "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=_env(),
+                            cwd=ROOT, text=True)
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and not (out / "logs" / "hub.log").exists():
+            time.sleep(0.2)
+        while time.time() < deadline and "running" not in (out / "logs" / "hub.log").read_text():
+            assert proc.poll() is None, proc.stdout.read()
+            time.sleep(0.2)
+        assert len(_pids_with(str(out / "params"))) == 6     # every node is up and running
+    finally:
+        proc.kill()
+        proc.wait(timeout=30)
+    deadline = time.time() + 30
+    while time.time() < deadline and _pids_with(str(out / "params")):
+        time.sleep(0.5)
+    left = _pids_with(str(out / "params"))
+    for pid in left:            # clean up what a failure left behind, by PID
+        os.kill(pid, signal.SIGKILL)
+    assert not left, f"orphaned node processes: {left}"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 import time
 from collections.abc import Callable
@@ -12,16 +13,51 @@ from typing import NoReturn
 
 from ..errors import ConfigError
 
-__all__ = ["OneLineParser", "fail", "make_output_dir", "Progress", "positive_float"]
+__all__ = ["OneLineParser", "argparse_message", "fail", "make_output_dir", "Progress",
+           "positive_float"]
 
 EXIT_USAGE = 2
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are a single line and exit code 2."""
+    """An ArgumentParser whose errors are a single line and exit code 2.
+
+    argparse's own messages are rephrased as ``OPTION: expected X, got Y`` (the form
+    of every other error of the package, see :class:`~tcopc_ros.errors.ConfigError`).
+    """
 
     def error(self, message: str) -> NoReturn:
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
+        text = " ".join(argparse_message(message).split())
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {text} (see --help)\n")
+
+
+_ARGPARSE_FORMS = (
+    (re.compile(r"argument (?P<opt>[^:]+): invalid choice: (?P<got>.+?) "
+                r"\(choose from (?P<choices>.+)\)$"),
+     lambda m: f"{m['opt']}: expected one of {m['choices'].replace(chr(39), '')}, "
+               f"got {m['got']}"),
+    (re.compile(r"argument (?P<opt>[^:]+): invalid (?P<kind>\w+) value: (?P<got>.+)$"),
+     lambda m: f"{m['opt']}: expected {'an integer' if m['kind'] == 'int' else 'a number'}, "
+               f"got {m['got']}"),
+    (re.compile(r"argument (?P<opt>[^:]+): expected (?P<what>one argument|at least one "
+                r"argument|\d+ arguments?)$"),
+     lambda m: f"{m['opt']}: expected a value, got nothing"),
+    (re.compile(r"the following arguments are required: (?P<opts>.+)$"),
+     lambda m: f"{m['opts'].split(', ')[0]}: expected a value (required), got nothing"),
+    (re.compile(r"unrecognized arguments: (?P<got>.+)$"),
+     lambda m: f"arguments: expected the options listed by --help, got {m['got']!r}"),
+    (re.compile(r"argument (?P<opt>[^:]+): (?P=opt): (?P<rest>.+)$"),
+     lambda m: f"{m['opt']}: {m['rest']}"),
+)
+
+
+def argparse_message(message: str) -> str:
+    """An argparse error message in the ``OPTION: expected X, got Y`` form (when known)."""
+    for pattern, render in _ARGPARSE_FORMS:
+        match = pattern.match(message)
+        if match:
+            return render(match)
+    return message
 
 
 def fail(prog: str, exc: Exception, code: int = EXIT_USAGE) -> NoReturn:

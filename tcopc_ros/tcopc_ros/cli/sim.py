@@ -1,6 +1,8 @@
 """``tcopc_sim``: run a scenario offline and write ``summary.json`` and the paper's figures.
 
-Exit codes: 0 written; 2 bad arguments or configuration (one-line error).
+Exit codes: 0 written; 2 bad arguments or configuration (one-line error, nothing
+written); 1 the run could not complete (out of memory, a write failed: one line;
+``summary.json``, written last and atomically, is then absent).
 """
 
 from __future__ import annotations
@@ -37,15 +39,67 @@ def build_parser() -> OneLineParser:
     return parser
 
 
+#: Memory the offline engines need per step and per (node x dof) signal, bytes (measured:
+#: about 2 kB per step for the paper's three nodes; the recorded history stays in memory).
+_BYTES_PER_STEP_SIGNAL = 600
+
+
+def _available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (Linux ``MemAvailable``), if known."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as handle:
+            for line in handle:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def check_fits_in_memory(scenario, field: str = "--duration") -> None:
+    """ConfigError when the run's recorded history would not fit in the available memory."""
+    need = scenario.steps * (1 + len(scenario.nodes) * scenario.dof) * _BYTES_PER_STEP_SIGNAL
+    avail = _available_memory()
+    if avail is not None and need > 0.8 * avail:
+        raise ConfigError(field, f"a run that fits in memory (about {need / 1e9:.1f} GB for "
+                          f"{scenario.steps} steps, {avail / 1e9:.1f} GB available); shorten "
+                          "--duration or raise --dt", scenario.duration)
+
+
+def _load(args) -> object:
+    """The scenario with the command-line overrides; errors name the option that was wrong."""
+    q = parse_q_text(args.q) if args.q is not None else None
+    scenario = load_scenario(args.scenario)
+    try:
+        return scenario.with_overrides(controller=args.controller, solver=args.solver, q=q,
+                                       duration=args.duration, dt=args.dt)
+    except ConfigError as exc:
+        option = {"dt": ("--dt", args.dt), "duration": ("--duration", args.duration)}.get(
+            exc.field)
+        if option is None or option[1] is None:
+            raise
+        raise ConfigError(option[0], exc.expected, option[1]) from None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        q = parse_q_text(args.q) if args.q is not None else None
-        scenario = load_scenario(args.scenario).with_overrides(
-            controller=args.controller, solver=args.solver, q=q, duration=args.duration, dt=args.dt)
+        scenario = _load(args)
+        check_fits_in_memory(scenario)
         out = make_output_dir(args.out)
     except ConfigError as exc:
         fail(PROG, exc)
+    try:
+        return _run(args, scenario, out)
+    except MemoryError:
+        fail(PROG, ConfigError("--duration", "a run that fits in memory",
+                               f"{scenario.duration:g} s ({scenario.steps} steps)"), code=1)
+    except OSError as exc:  # e.g. the disk filled up while writing figures
+        fail(PROG, ConfigError("--out", "a folder the results can be written to",
+                               f"{args.out} ({exc.strerror or exc})"), code=1)
+
+
+def _run(args, scenario, out: Path) -> int:
     # Imported late: the CLI answers --help and argument errors without numpy/matplotlib start-up.
     from ..sim.engine import run
     from ..sim.summary import summarize, write_json

@@ -80,7 +80,13 @@ def solve_exact_total_damping(e: float, p2: float, g: float, d: float, xi: float
     if a2 > 0.0:
         disc = a1 * a1 - 4.0 * a2 * a0
         root = math.sqrt(disc)
-        c = 2.0 * a0 / (-a1 - root) if a1 >= 0.0 else (-a1 + root) / (2.0 * a2)
+        if a1 >= 0.0:
+            den = -a1 - root
+            # den == 0 only when a1 and 4·a2·a0 both underflow (signals ~1e-150): then
+            # sqrt(-a0/a2) >= the root (the exact root for a1 = 0), still feasible
+            c = 2.0 * a0 / den if den < 0.0 else math.sqrt(-a0) / math.sqrt(a2)
+        else:
+            c = (-a1 + root) / (2.0 * a2)
     elif a2 == 0.0 and a1 > 0.0:
         c = -a0 / a1
     elif a2 < 0.0:

@@ -122,6 +122,9 @@ class TraceDelay(DelayProfile):
                     values.append(v)
         except OSError as exc:
             raise ConfigError(field, "a readable CSV file", f"{path} ({exc.strerror})") from None
+        except (UnicodeDecodeError, csv.Error) as exc:
+            raise ConfigError(field, "a UTF-8 CSV file of time,delay rows",
+                              f"{path} ({type(exc).__name__})") from None
         return cls(times, values, share)
 
     def delay(self, t: float) -> float:

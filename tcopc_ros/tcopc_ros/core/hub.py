@@ -29,6 +29,10 @@ if TYPE_CHECKING:  # python-control is imported where it is used (start-up time)
 
 __all__ = ["HubModel", "ImplicitEulerHub", "output_feedback_passivity_index"]
 
+#: Smallest hub mass (kg), and largest mass, damping (N*s/m) or stiffness (N/m).
+MIN_MASS = 1e-12
+MAX_PARAMETER = 1e12
+
 
 @dataclass(frozen=True)
 class HubModel:
@@ -51,11 +55,14 @@ class HubModel:
     def __post_init__(self) -> None:
         for name, value, lower_ok in (("mass", self.mass, False), ("damping", self.damping, True),
                                       ("stiffness", self.stiffness, True)):
-            if not (isinstance(value, (int, float)) and np.isfinite(value)) or value < 0 or (
-                value == 0 and not lower_ok
-            ):
-                bound = "> 0" if not lower_ok else ">= 0"
-                raise ConfigError(f"hub.{name}", f"a finite number {bound}", value)
+            # Bounded so that the discretization and the energies stay well inside float64.
+            lower = 0.0 if lower_ok else MIN_MASS
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool) and \
+                lower <= value <= MAX_PARAMETER
+            if not ok:
+                bound = f">= 0 and <= {MAX_PARAMETER:g}" if lower_ok else \
+                    f"between {MIN_MASS:g} and {MAX_PARAMETER:g}"
+                raise ConfigError(f"hub.{name}", f"a number {bound}", value)
 
     @classmethod
     def from_text(cls, text: str, field: str = "hub.model") -> HubModel:

@@ -11,7 +11,6 @@ zero-order hold of ``v_cmd`` (python-control ``c2d(..., 'zoh')``).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -27,6 +26,8 @@ __all__ = ["RemoteNodeModel", "RemoteNode", "DEFAULT_FOLLOWER_BANDWIDTH"]
 
 #: Default follower velocity-loop bandwidth ω_f in rad/s (see docs/models.md).
 DEFAULT_FOLLOWER_BANDWIDTH = 100.0
+#: Largest follower bandwidth accepted, rad/s.
+MAX_FOLLOWER_BANDWIDTH = 1e6
 
 
 @dataclass(frozen=True)
@@ -49,8 +50,10 @@ class RemoteNodeModel:
 
     def __post_init__(self) -> None:
         wf = self.follower_bandwidth
-        if not (isinstance(wf, (int, float)) and math.isfinite(wf) and wf > 0):
-            raise ConfigError(f"nodes[{self.name}].follower_bandwidth", "a bandwidth > 0 rad/s", wf)
+        if not (isinstance(wf, (int, float)) and not isinstance(wf, bool)
+                and 0 < wf <= MAX_FOLLOWER_BANDWIDTH):
+            raise ConfigError(f"nodes[{self.name}].follower_bandwidth",
+                              f"a bandwidth > 0 and <= {MAX_FOLLOWER_BANDWIDTH:g} rad/s", wf)
         z = parse_tf(self.impedance, f"nodes[{self.name}].impedance")
         if relative_degree(z) < -1:
             raise ConfigError(f"nodes[{self.name}].impedance",

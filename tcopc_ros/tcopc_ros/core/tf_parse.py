@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ast
 import math
+import warnings
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -22,6 +23,12 @@ if TYPE_CHECKING:  # python-control is imported where it is used (start-up time)
 __all__ = ["parse_tf", "relative_degree", "tf_coefficients"]
 
 _MAX_POWER = 8
+#: Largest polynomial degree of a numerator or denominator (a physical model needs few).
+_MAX_DEGREE = 16
+#: Range of the non-zero polynomial coefficients: the models are discretized and
+#: stepped in float64; beyond this their state-space matrices under- or overflow.
+_MIN_COEF = 1e-100
+_MAX_COEF = 1e100
 
 
 def _evaluate(node: ast.AST, s: ct.TransferFunction, field: str, text: str):
@@ -92,8 +99,13 @@ def parse_tf(text: str, field: str = "transfer_function") -> ct.TransferFunction
     if len(text) > 500:
         raise ConfigError(field, "transfer-function text of at most 500 characters", text)
     try:
-        tree = ast.parse(text.replace("^", "**").strip(), mode="eval")
-    except SyntaxError:
+        with warnings.catch_warnings():
+            # e.g. "2s" warns "invalid decimal literal" on stderr before failing: a bad
+            # expression is one ConfigError line, nothing else
+            warnings.simplefilter("error", SyntaxWarning)
+            tree = ast.parse(text.replace("^", "**").strip(), mode="eval")
+    except (SyntaxError, SyntaxWarning, ValueError, MemoryError, RecursionError):
+        # ValueError: a NUL character; MemoryError/RecursionError: absurd nesting
         raise ConfigError(field, "a parsable rational expression in s", text) from None
     s = ct.tf("s")
     try:
@@ -111,6 +123,14 @@ def parse_tf(text: str, field: str = "transfer_function") -> ct.TransferFunction
         raise ConfigError(field, "finite coefficients and a non-zero denominator", text)
     if not np.any(num != 0.0):
         raise ConfigError(field, "a non-zero transfer function", text)
+    if max(num.size, den.size) - 1 > _MAX_DEGREE:
+        raise ConfigError(field, f"numerator and denominator degrees of at most {_MAX_DEGREE}",
+                          text)
+    coefs = np.abs(np.concatenate([num, den]))
+    coefs = coefs[coefs != 0.0]
+    if np.any(coefs < _MIN_COEF) or np.any(coefs > _MAX_COEF):
+        raise ConfigError(field, f"coefficients of magnitude between {_MIN_COEF:g} and "
+                          f"{_MAX_COEF:g}", text)
     return ct.tf(num, den)
 
 

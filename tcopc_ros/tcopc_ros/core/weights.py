@@ -36,28 +36,34 @@ def validate_q(q: Sequence[float] | Sequence[Sequence[float]] | np.ndarray, size
     ConfigError
         If Q has the wrong size, is not finite, not symmetric or not positive definite.
     """
+    shown = q.tolist() if isinstance(q, np.ndarray) else q  # errors stay on one line
     try:
         arr = np.array(q, dtype=float)
     except (TypeError, ValueError):
-        raise ConfigError(field, f"{size} numbers or a {size}x{size} matrix", q) from None
+        raise ConfigError(field, f"{size} numbers or a {size}x{size} matrix", shown) from None
     if arr.ndim == 1:
         if arr.shape != (size,):
-            raise ConfigError(field, f"{size} diagonal entries (one per node)", q)
+            raise ConfigError(field, f"{size} diagonal entries (one per node)", shown)
         arr = np.diag(arr)
     if arr.shape != (size, size):
-        raise ConfigError(field, f"a {size}x{size} matrix (one row per node)", q)
+        raise ConfigError(field, f"a {size}x{size} matrix (one row per node)", shown)
     if not np.all(np.isfinite(arr)):
-        raise ConfigError(field, "finite entries", q)
+        raise ConfigError(field, "finite entries", shown)
+    if np.max(np.abs(arr)) > 1e100:
+        raise ConfigError(field, "entries of magnitude at most 1e100", shown)
     scale = max(float(np.max(np.abs(arr))), np.finfo(float).tiny)
     if not np.allclose(arr, arr.T, rtol=1e-12, atol=1e-12 * scale):
-        raise ConfigError(field, "a symmetric matrix", q)
+        raise ConfigError(field, "a symmetric matrix", shown)
     arr = 0.5 * (arr + arr.T)
     try:
         np.linalg.cholesky(arr)
     except np.linalg.LinAlgError:
-        raise ConfigError(field, "a positive-definite matrix", q) from None
+        raise ConfigError(field, "a positive-definite matrix", shown) from None
     if np.linalg.cond(arr) > 1e14:
-        raise ConfigError(field, "a well-conditioned matrix (condition number <= 1e14)", q)
+        raise ConfigError(field, "a well-conditioned matrix (condition number <= 1e14)", shown)
+    if np.any(np.diag(arr) < 1e-100):
+        # Q⁻¹·1 must stay finite and normal (subnormal entries give inf/inf weights)
+        raise ConfigError(field, "diagonal entries between 1e-100 and 1e100", shown)
     return arr
 
 
@@ -75,6 +81,9 @@ def distribution_weights(q_matrix: np.ndarray) -> np.ndarray:
     ones = np.ones(q_matrix.shape[0])
     q_inv_ones = np.linalg.solve(q_matrix, ones)
     weights = q_inv_ones / float(ones @ q_inv_ones)
+    if not np.all(np.isfinite(weights)):
+        raise ConfigError("q", "a matrix whose weights Q⁻¹·1/(1ᵀQ⁻¹·1) are finite",
+                          q_matrix.tolist())
     if np.any(weights < 0.0):
         raise ConfigError("q", "a matrix with Q⁻¹·1 >= 0 elementwise (non-negative damping on "
                           "every link)", q_matrix.tolist())

@@ -25,7 +25,9 @@ from rclpy.signals import SignalHandlerOptions
 from ..errors import ConfigError, TcopcError
 from .topics import QOS, QosSpec
 
-__all__ = ["qos", "Params", "Waiter", "StopFlag", "run_node", "diag_status", "diag_array",
+__all__ = ["qos", "Params", "Waiter", "StopFlag", "run_node", "enter_realtime", "leave_realtime",
+           "diag_status",
+           "diag_array",
            "Throttle", "sleep_until", "set_timer_slack", "take_raw", "percentile", "write_summary"]
 
 
@@ -46,14 +48,29 @@ _TYPES = {
 }
 
 
+#: Parameters whose values become topic-name tokens and file names: each must be a ROS
+#: name (``[A-Za-z][A-Za-z0-9_]*``), checked where they are declared, whichever node does.
+NAME_PARAMETERS = ("node_names", "link_name")
+
+
 class Params:
     """Declare parameters with descriptors and read them back validated.
 
-    Every failure raises :class:`ConfigError` naming the parameter.
+    Every failure raises :class:`ConfigError` naming the parameter, what was expected
+    and the value given (``parameter rate: expected a number >= 0.001 and <= 100000,
+    got 0.0``). The names in :data:`NAME_PARAMETERS` are also checked to be ROS names
+    (``node_names``: unique, not a process name; see
+    :func:`tcopc_ros.scenario.validate_node_names`).
     """
 
     def __init__(self, node) -> None:
         self.node = node
+
+    def _given(self, name: str) -> Any:
+        """The value the user gave for ``name`` (``-p``/``--params-file``), or a description."""
+        overrides = getattr(self.node, "_parameter_overrides", None) or {}
+        given = overrides.get(name)
+        return given.value if given is not None else None
 
     def get(self, name: str, default: Any, description: str, *, kind: type | str | None = None,
             lower: float | None = None, upper: float | None = None,
@@ -87,8 +104,10 @@ class Params:
                 value0 = (None if kind == "double_array" else Parameter.Type.STRING_ARRAY)
             param = self.node.declare_parameter(name, value0, desc)
         except Exception as exc:  # InvalidParameterTypeException, InvalidParameterValueException
-            raise ConfigError(f"parameter {name}", f"a {_kind_name(kind)}"
-                              + _bounds(lower, upper, choices), _short(exc)) from None
+            given = self._given(name)
+            raise ConfigError(f"parameter {name}", _article(_kind_name(kind))
+                              + _bounds(lower, upper, choices),
+                              _short(exc) if given is None else given) from None
         value = param.value
         if kind in (float, "double_array"):
             items = value if kind == "double_array" and isinstance(value, (list, tuple)) \
@@ -96,7 +115,7 @@ class Params:
             if kind == "double_array" and value is None:
                 items = []
             if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in items):
-                raise ConfigError(f"parameter {name}", f"a {_kind_name(kind)}"
+                raise ConfigError(f"parameter {name}", _article(_kind_name(kind))
                                   + _bounds(lower, upper, choices), value)
         if ptype == ParameterType.PARAMETER_DOUBLE_ARRAY:
             value = [float(v) for v in (value or [])]
@@ -111,12 +130,29 @@ class Params:
             raise ConfigError(f"parameter {name}", f"a number{_bounds(lower, upper, None)}", value)
         if choices and value not in choices:
             raise ConfigError(f"parameter {name}", "one of " + ", ".join(choices), value)
+        if name in NAME_PARAMETERS:
+            _check_names(name, value)
         return value
+
+
+def _check_names(name: str, value: Any) -> None:
+    from ..scenario import NODE_NAME_RE, validate_node_names
+
+    if isinstance(value, list):
+        validate_node_names(value, f"parameter {name}")
+    elif value and not NODE_NAME_RE.fullmatch(str(value)):
+        raise ConfigError(f"parameter {name}", "a ROS name (an ASCII letter, then up to 62 "
+                          "letters, digits or underscores) or empty", value)
+
+
+def _article(noun: str) -> str:
+    return ("an " if noun[:1] in "aeiou" else "a ") + noun
 
 
 def _kind_name(kind) -> str:
     return {bool: "bool", int: "integer", float: "number", str: "string",
-            "double_array": "list of numbers", "string_array": "list of strings"}.get(kind, str(kind))
+            "double_array": "list of numbers",
+            "string_array": "list of strings"}.get(kind, str(kind))
 
 
 def _bounds(lower, upper, choices) -> str:
@@ -159,19 +195,32 @@ def take_raw(sub):
 
 
 class StopFlag:
-    """SIGINT/SIGTERM → a flag the node loops poll (no KeyboardInterrupt traceback)."""
+    """SIGINT/SIGTERM → a flag the node loops poll (no KeyboardInterrupt traceback).
+
+    With ``TCOPC_EXIT_WITH_PARENT=1`` (set by the runners) the flag also turns true when
+    the process that started the node is gone (its parent PID changes), so a runner
+    killed with SIGKILL leaves no orphaned nodes behind.
+    """
 
     def __init__(self) -> None:
         self.stop = False
         self.signal: int | None = None
+        self.reason = ""
+        self._parent = os.getppid() if os.environ.get("TCOPC_EXIT_WITH_PARENT") == "1" else None
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._handler)
 
     def _handler(self, signum, frame) -> None:  # noqa: ARG002
         self.stop = True
         self.signal = signum
+        self.reason = signal.Signals(signum).name
+        leave_realtime()  # shutdown work must not compete with DDS threads at RT priority
 
     def __bool__(self) -> bool:
+        if not self.stop and self._parent is not None and os.getppid() != self._parent:
+            self.stop = True
+            self.reason = "parent process exited"
+            leave_realtime()
         return self.stop
 
 
@@ -182,28 +231,35 @@ def run_node(name: str, body: Callable[[Any, StopFlag], int], argv: list[str] | 
     never a traceback. Set ``TCOPC_TRACEBACK=1`` to see tracebacks while debugging.
     """
     args = sys.argv if argv is None else argv
+    # tiny matrices only: no BLAS worker threads (they spin, and would compete with the loop)
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     stop = StopFlag()
     node = None
     code = 1
     try:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-        node = rclpy.create_node(name)
-        # only this (the main) thread: the DDS threads stay at normal priority
-        rt_note = apply_rt_priority(os.environ.get("TCOPC_RT_PRIORITY", ""))
-        if rt_note:
-            node.get_logger().info(rt_note)
+        check_ros_args(args)
+        try:
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+            node = rclpy.create_node(name)
+        except (_rclpy.RCLError, _rclpy.UnknownROSArgsError, _rclpy.RCLInvalidROSArgsError,
+                ValueError) as exc:
+            # rcl refused the command line (a remap, a parameter rule or file, a node name)
+            raise ConfigError("--ros-args", "valid ROS arguments",
+                              _short(_rcl_reason(exc))) from None
         code = body(node, stop)
     except TcopcError as exc:
-        print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
+        print(f"{name}: error: {_one_line(str(exc))}", file=sys.stderr, flush=True)
         code = 2
     except KeyboardInterrupt:
         code = 0
     except Exception as exc:  # noqa: BLE001 - the last line of defence: one line, no traceback
         if os.environ.get("TCOPC_TRACEBACK"):
             raise
-        print(f"{name}: internal error: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
+        print(f"{name}: internal error: {type(exc).__name__}: {_one_line(str(exc))[:300]}",
+              file=sys.stderr, flush=True)
         code = 1
     finally:
+        leave_realtime()
         try:
             if node is not None:
                 node.destroy_node()
@@ -212,6 +268,101 @@ def run_node(name: str, body: Callable[[Any, StopFlag], int], argv: list[str] | 
         except Exception:  # noqa: BLE001
             pass
     return code
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+def _rcl_reason(exc: Exception) -> str:
+    """rcl's message without its source locations (``, at /project/src/...``)."""
+    text = _one_line(str(exc)).removeprefix("failed to initialize rcl: ")
+    return text.split(", at /")[0]
+
+
+def check_ros_args(args: Sequence[str]) -> None:
+    """Check the ``-p`` rules and ``--params-file`` files of a command line before rcl does.
+
+    rcl would refuse them too, but with a log line and a message of its own; this names
+    the argument, what was expected and what was given, on one line.
+
+    Raises
+    ------
+    ConfigError
+        A parameter file that is missing, unreadable, not YAML or not shaped like
+        ``{node: {ros__parameters: {...}}}``; a ``-p`` rule that is not ``NAME:=VALUE``
+        with a YAML value.
+    """
+    import yaml
+
+    in_ros = False
+    items = list(args)
+    for i, arg in enumerate(items):
+        if arg == "--ros-args":
+            in_ros = True
+            continue
+        if arg == "--":
+            in_ros = False
+            continue
+        if not in_ros or i + 1 >= len(items):
+            continue
+        value = items[i + 1]
+        if arg in ("-p", "--param"):
+            pname, sep, text = value.partition(":=")
+            if not sep or not pname:
+                raise ConfigError(f"{arg} {value}", "NAME:=VALUE", value)
+            try:
+                yaml.safe_load(text)
+            except yaml.YAMLError:
+                raise ConfigError(f"{arg} {pname}", "a YAML value", text) from None
+        elif arg == "--params-file":
+            path = Path(value)
+            try:
+                doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+            except (OSError, UnicodeDecodeError) as exc:
+                reason = getattr(exc, "strerror", None) or "not UTF-8 text"
+                raise ConfigError("--params-file", "a readable parameter file",
+                                  f"{value} ({reason})") from None
+            except yaml.YAMLError as exc:
+                mark = getattr(exc, "problem_mark", None)
+                where = f" at line {mark.line + 1}" if mark else ""
+                raise ConfigError("--params-file", "a well-formed YAML parameter file",
+                                  f"{value} (malformed YAML{where})") from None
+            except RecursionError:
+                raise ConfigError("--params-file", "a YAML parameter file nested at most a "
+                                  "few levels deep", value) from None
+            if not isinstance(doc, dict) or not all(
+                    isinstance(v, dict) and isinstance(v.get("ros__parameters"), dict)
+                    for v in doc.values()):
+                raise ConfigError("--params-file", "a parameter file shaped "
+                                  "'NODE: {ros__parameters: {NAME: VALUE}}'", value)
+
+
+def enter_realtime(node) -> None:
+    """Give the calling (main) thread the priority in ``TCOPC_RT_PRIORITY`` (if set).
+
+    Call it after every publisher, subscription and model is set up, right before the
+    node's loop: threads inherit the policy of the thread that creates them, so DDS and
+    BLAS worker threads created later would otherwise run at real-time priority too
+    (spinning OpenBLAS workers at SCHED_FIFO starved a whole network in an experiment).
+    """
+    note = apply_rt_priority(os.environ.get("TCOPC_RT_PRIORITY", ""))
+    if note:
+        node.get_logger().info(note)
+
+
+def leave_realtime() -> None:
+    """Return the calling thread to normal scheduling (no-op when it is not real-time).
+
+    Called on stop and before shutdown: tearing down DDS waits for DDS threads at normal
+    priority; a real-time thread spinning in that wait could starve them (a livelock that
+    was observed with two such nodes on two cores).
+    """
+    try:
+        if os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR):
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass
 
 
 def apply_rt_priority(text: str) -> str:

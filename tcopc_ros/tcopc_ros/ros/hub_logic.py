@@ -16,27 +16,45 @@ import numpy as np
 from ..core.controller import ControllerConfig
 from ..core.hub import HubModel, ImplicitEulerHub
 from ..core.hub_core import HubCore
-from ..core.inputs import OperatorInput, input_from_config
+from ..core.inputs import MAX_FORCE, OperatorInput, input_from_config
 from ..errors import ConfigError
+from ..scenario import validate_node_names
 from .topics import state_size, state_slices
 
 __all__ = ["HubDriver", "LastStep", "hub_core_from_params", "operator_input_from_params",
            "validate_sample", "validate_values"]
 
 
+#: Highest hub rate, Hz (the hub node's ``rate`` parameter has the same bound).
+MAX_RATE = 1e5
+
+
 def hub_core_from_params(p: dict) -> HubCore:
     """Build the :class:`HubCore` from hub-node parameter values."""
-    names = list(p["node_names"])
+    names = validate_node_names(list(p["node_names"]), "parameter node_names")
     m = len(names)
-    if m < 1:
-        raise ConfigError("parameter node_names", "at least one remote node name", names)
-    if len(set(names)) != m:
-        raise ConfigError("parameter node_names", "unique node names", names)
     dof = int(p["dof"])
+    if not 1 <= dof <= 64:
+        raise ConfigError("parameter dof", "an integer between 1 and 64", dof)
     rate = float(p["rate"])
-    if not (math.isfinite(rate) and rate > 0):
-        raise ConfigError("parameter rate", "a rate > 0 Hz", rate)
-    model = HubModel(float(p["hub_mass"]), float(p["hub_damping"]), float(p["hub_stiffness"]))
+    if not (math.isfinite(rate) and 0 < rate <= MAX_RATE):
+        raise ConfigError("parameter rate", f"a rate > 0 and <= {MAX_RATE:g} Hz", rate)
+    try:
+        model = HubModel(float(p["hub_mass"]), float(p["hub_damping"]),
+                         float(p["hub_stiffness"]))
+    except ConfigError as exc:
+        raise ConfigError(f"parameter {exc.field.replace('hub.', 'hub_')}", exc.expected,
+                          exc.actual) from None
+    xi = float(p["xi"])
+    if xi > model.damping * (1 + 1e-9):
+        # the implicit-Euler hub's passivity index is its damping b; a larger xi voids the
+        # guarantee (the scenario loader refuses it the same way)
+        raise ConfigError("parameter xi", f"at most hub_damping = {model.damping:g} N*s/m "
+                          "(a larger index voids the guarantee)", xi)
+    force_limit = float(p.get("force_limit", 1e9))
+    if not 0 < force_limit <= MAX_FORCE:
+        raise ConfigError("parameter force_limit", f"a limit > 0 and <= {MAX_FORCE:g} N (the "
+                          "energies are quadratic in the forces)", force_limit)
     q = list(p["q"])
     if len(q) == m * m:
         q_arg = np.asarray(q, dtype=float).reshape(m, m)
@@ -47,7 +65,7 @@ def hub_core_from_params(p: dict) -> HubCore:
         raise ConfigError("parameter alpha_max", f"{m} bounds (0 = unbounded)", alpha_max)
     try:
         config = ControllerConfig.build(str(p["controller"]), str(p["solver"]), q_arg, m,
-                                        float(p["xi"]), alpha_max)
+                                        xi, alpha_max)
     except ConfigError as exc:
         raise ConfigError(f"parameter {exc.field}", exc.expected, exc.actual) from None
     return HubCore(ImplicitEulerHub(model, 1.0 / rate), config, dof)

@@ -30,6 +30,7 @@ from ._rosutil import (
     Throttle,
     diag_array,
     diag_status,
+    enter_realtime,
     percentile,
     qos,
     run_node,
@@ -51,7 +52,8 @@ def declare_hub_params(node) -> dict:
     p["dof"] = P.get("dof", 1, "Degrees of freedom of velocity/force", lower=1, upper=64)
     p["rate"] = P.get("rate", 1000.0, "Hub step rate, Hz (dt = 1/rate)", lower=1e-3, upper=1e5)
     p["duration"] = P.get("duration", 0.0, "Run length, s (0: until stopped)", lower=0.0)
-    p["hub_mass"] = P.get("hub_mass", 0.5, "Hub mass m, kg", lower=0.0)
+    p["hub_mass"] = P.get("hub_mass", 0.5, "Hub mass m, kg", lower=1e-12,
+                          upper=1e12)
     p["hub_damping"] = P.get("hub_damping", 15.0, "Hub damping b, N*s/m", lower=0.0)
     p["hub_stiffness"] = P.get("hub_stiffness", 1.0, "Hub stiffness k, N/m", lower=0.0)
     p["xi"] = P.get("xi", 15.0, "Hub passivity index used by the observer, N*s/m", lower=0.0)
@@ -170,6 +172,9 @@ def _body(node, stop) -> int:
         "scenario": json.loads(p["scenario_json"]), "node_names": names, "dof": dof,
         "rate": p["rate"], "dt": period, "steps": steps if steps != sys.maxsize else 0,
         "controller": p["controller"], "solver": p["solver"], "q": p["q"], "xi": p["xi"],
+        "hub_mass": p["hub_mass"], "hub_damping": p["hub_damping"],
+        "hub_stiffness": p["hub_stiffness"], "alpha_max": p["alpha_max"],
+        "force_limit": p["force_limit"], "speed_limit": p["speed_limit"],
         "t0_monotonic": t0, "t0_epoch": t0_epoch, "host": socket.gethostname(),
         "state_fields": T.state_fields(m, dof), "relay_log_fields": list(T.RELAY_LOG_FIELDS),
         "namespace": node.get_namespace(),
@@ -199,6 +204,7 @@ def _body(node, stop) -> int:
     t_start = t0
     clock = time.monotonic
     sleep = time.sleep
+    enter_realtime(node)
     log.info(f"running {p['controller']} at {p['rate']:g} Hz for "
              + (f"{steps} steps" if n_max else "until stopped"))
     while n < steps:
@@ -316,7 +322,8 @@ def _body(node, stop) -> int:
         "period_max": float(periods.max()) if periods.size else float("nan"),
         "lateness_p99": percentile(ticks - np.arange(ticks.size) * period, 99),
         "overruns": overruns, "slips": slips, "slipped_s": slipped,
-        "work_p50": percentile(work[:ticks.size], 50), "work_p99": percentile(work[:ticks.size], 99),
+        "work_p50": percentile(work[:ticks.size], 50),
+        "work_p99": percentile(work[:ticks.size], 99),
         "work_max": float(work[:ticks.size].max()) if ticks.size else float("nan"),
         "sleep_overshoot_p99": percentile(np.diff(ticks) - work[:ticks.size - 1], 99)
         if ticks.size > 1 else float("nan"), "node_names": names,

@@ -25,11 +25,13 @@ from typing import Any
 
 import yaml
 
+from ..core.controller import CONTROLLERS
 from ..errors import ConfigError, TcopcError
 from ..scenario import Scenario, load_scenario, parse_q_text
 
-__all__ = ["HUB", "RELAY", "RECORDER", "scenario_to_params", "write_param_files",
-           "prepare_scenario", "prepare_run", "parse_param_overrides", "main"]
+__all__ = ["HUB", "RELAY", "RECORDER", "OUTPUT_PATH_PARAMETERS", "scenario_to_params",
+           "apply_overrides", "build_params", "write_param_files", "prepare_scenario",
+           "prepare_run", "parse_param_overrides", "main"]
 
 HUB = "hub"
 RELAY = "delay_relay"
@@ -155,7 +157,8 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
 def parse_param_overrides(items: list[str] | None) -> dict[str, dict[str, Any]]:
     """``["hub.fault_energy_offset=-0.5", ...]`` → ``{"hub": {"fault_energy_offset": -0.5}}``.
 
-    The value is read as YAML (so ``1e-3``, ``true``, ``[1, 2]`` keep their types).
+    The value is read as YAML (so ``1e-3``, ``true``, ``[1, 2]`` keep their types); it
+    must be a scalar or a list of scalars of one type (what a ROS 2 parameter can hold).
     """
     out: dict[str, dict[str, Any]] = {}
     for item in items or []:
@@ -166,28 +169,179 @@ def parse_param_overrides(items: list[str] | None) -> dict[str, dict[str, Any]]:
         try:
             value = yaml.safe_load(text)
         except yaml.YAMLError:
-            raise ConfigError("--set", "a YAML scalar or list as the value", item) from None
+            raise ConfigError(f"--set {key}", "a YAML scalar or list as the value", text) \
+                from None
+        if not _is_parameter_value(value):
+            raise ConfigError(f"--set {key}", "a scalar or a list of scalars of one type", text)
         out.setdefault(node, {})[name] = value
     return out
 
 
+def _is_parameter_value(value: Any) -> bool:
+    scalar = (bool, int, float, str)
+    if isinstance(value, scalar):
+        return not isinstance(value, int) or isinstance(value, bool) or abs(value) < 2**63
+    if isinstance(value, list):
+        kinds = {bool if isinstance(v, bool) else float if isinstance(v, (int, float))
+                 else type(v) for v in value}
+        return len(kinds) <= 1 and all(not isinstance(v, list) and _is_parameter_value(v)
+                                       for v in value)
+    return False
+
+
+#: Parameters that name files the processes write: an override must stay inside ``--out``.
+OUTPUT_PATH_PARAMETERS = ("summary_file", "bag_path")
+
+
+def _compatible(generated: Any, value: Any) -> str | None:
+    """What type ``value`` must have to replace ``generated``, or None if it does."""
+    if isinstance(generated, bool):
+        return None if isinstance(value, bool) else "true or false"
+    if isinstance(generated, int):
+        return None if isinstance(value, int) and not isinstance(value, bool) else "an integer"
+    if isinstance(generated, float):
+        return None if isinstance(value, (int, float)) and not isinstance(value, bool) \
+            else "a number"
+    if isinstance(generated, str):
+        return None if isinstance(value, str) else "a string"
+    if isinstance(generated, list):
+        if not isinstance(value, list):
+            return "a list"
+        if generated and isinstance(generated[0], str):
+            return None if all(isinstance(v, str) for v in value) else "a list of strings"
+        return None if all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                           for v in value) else "a list of numbers"
+    return None
+
+
+def apply_overrides(all_params: dict[str, dict], overrides: dict[str, dict[str, Any]] | None,
+                    out: str | Path | None = None) -> dict[str, dict]:
+    """Merge ``--set`` overrides into the processes' parameters and validate the result.
+
+    Every process's merged parameters are checked with the rules its node applies at
+    start-up (the hub's :func:`~tcopc_ros.ros.hub_logic.hub_core_from_params`, the remote
+    node's model, the relay's delay profiles), so a bad ``--set`` is a one-line error
+    before anything is started or written. Overrides of output paths
+    (:data:`OUTPUT_PATH_PARAMETERS`) must stay inside ``out``.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``--set NODE.PARAM``.
+    """
+    merged = {node: dict(values) for node, values in all_params.items()}
+    for node, values in (overrides or {}).items():
+        if node not in merged:
+            raise ConfigError("--set", "a process name: " + ", ".join(merged), node)
+        for key, value in values.items():
+            field = f"--set {node}.{key}"
+            head, dot, rest = key.partition(".")
+            if dot and isinstance(merged[node].get(head), dict):
+                # e.g. delay_relay.delay.node1.round_trip: into the nested mapping
+                target = merged[node][head] = _deep_copy(merged[node][head])
+                *parents, leaf = rest.split(".")
+                for part in parents:
+                    nxt = target.get(part)
+                    if not isinstance(nxt, dict):
+                        nxt = target[part] = {}
+                    target = nxt
+                why = _compatible(target[leaf], value) if leaf in target else None
+                if why:
+                    raise ConfigError(field, why, value)
+                target[leaf] = value
+                continue
+            if key in merged[node]:
+                why = _compatible(merged[node][key], value)
+                if why:
+                    raise ConfigError(field, why, value)
+            if key in OUTPUT_PATH_PARAMETERS and value:
+                _check_inside(field, str(value), out)
+            merged[node][key] = value
+    for node, values in merged.items():
+        try:
+            _check_process(node, values)
+        except ConfigError as exc:
+            name = exc.field.removeprefix("parameter ")
+            raise ConfigError(f"--set {node}.{name}" if overrides and node in overrides
+                              else f"parameter {node}.{name}", exc.expected, exc.actual) from None
+    return merged
+
+
+def _deep_copy(value: Any) -> Any:
+    return yaml.safe_load(yaml.safe_dump(value))
+
+
+def _check_inside(field: str, path: str, out: str | Path | None) -> None:
+    if out is None:
+        return
+    root = Path(out).resolve()
+    target = Path(path)
+    target = (target if target.is_absolute() else Path.cwd() / target).resolve()
+    if target != root and root not in target.parents:
+        raise ConfigError(field, f"a path inside --out ({root})", path)
+
+
+def _check_process(node: str, p: dict) -> None:
+    """The start-up validation of one process, without rclpy."""
+    from ..core.delay import delay_profile_from_config
+    from ..core.remote import RemoteNodeModel
+    from ..scenario import validate_node_names
+    from .hub_logic import MAX_RATE, hub_core_from_params, operator_input_from_params
+
+    if node == HUB:
+        hub_core_from_params(p)
+        operator_input_from_params(p)
+        return
+    if node == RELAY:
+        names = validate_node_names(p.get("node_names"), "parameter node_names")
+        delays = p.get("delay", {})
+        for name in names:
+            cfg = delays.get(name, {"type": "constant", "round_trip": 0.0})
+            for direction in ("forward", "backward"):
+                delay_profile_from_config(cfg, direction, f"parameter delay.{name}")
+        return
+    if node == RECORDER:
+        validate_node_names(p.get("node_names"), "parameter node_names")
+        if p.get("storage", "mcap") not in ("mcap", "sqlite3"):
+            raise ConfigError("parameter storage", "one of mcap, sqlite3", p.get("storage"))
+        return
+    rate = p.get("rate")
+    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or \
+            not 1e-3 <= rate <= MAX_RATE:
+        raise ConfigError("parameter rate", f"a number >= 0.001 and <= {MAX_RATE:g}", rate)
+    dof = p.get("dof")
+    if isinstance(dof, bool) or not isinstance(dof, int) or not 1 <= dof <= 64:
+        raise ConfigError("parameter dof", "an integer >= 1 and <= 64", dof)
+    try:
+        RemoteNodeModel(node, p.get("impedance"), p.get("follower_bandwidth"))
+    except ConfigError as exc:
+        raise ConfigError(f"parameter {exc.field.split('.')[-1]}", exc.expected,
+                          exc.actual) from None
+
+
+def build_params(scenario: Scenario, *, overrides: dict[str, dict[str, Any]] | None = None,
+                 out: str | Path | None = None, **kwargs) -> dict[str, dict]:
+    """:func:`scenario_to_params` with the ``overrides`` applied and everything validated."""
+    return apply_overrides(scenario_to_params(scenario, **kwargs), overrides, out)
+
+
 def write_param_files(scenario: Scenario, params_dir: str | Path, *,
                       overrides: dict[str, dict[str, Any]] | None = None,
+                      params: dict[str, dict] | None = None,
                       **kwargs) -> dict[str, Path]:
     """Write one ``--params-file`` YAML per process; return ``{node_name: path}``.
 
     ``overrides`` (from :func:`parse_param_overrides`) replace or add parameters of
-    the named processes; ``kwargs`` go to :func:`scenario_to_params`.
+    the named processes; ``kwargs`` go to :func:`scenario_to_params`. ``params``:
+    already built (and validated) by :func:`build_params`. Nothing is written when a
+    value is invalid.
     """
+    if params is None:
+        params = build_params(scenario, overrides=overrides, **kwargs)
     params_dir = Path(params_dir)
     params_dir.mkdir(parents=True, exist_ok=True)
     paths = {}
-    all_params = scenario_to_params(scenario, **kwargs)
-    for node in overrides or {}:
-        if node not in all_params:
-            raise ConfigError("--set", "a process name: " + ", ".join(all_params), node)
-    for node, values in all_params.items():
-        values = {**values, **(overrides or {}).get(node, {})}
+    for node, values in params.items():
         path = params_dir / f"{node}.yaml"
         text = yaml.safe_dump({f"/**/{node}": {"ros__parameters": values}}, sort_keys=False)
         path.write_text(text, encoding="utf-8")
@@ -195,63 +349,109 @@ def write_param_files(scenario: Scenario, params_dir: str | Path, *,
     return paths
 
 
+def _number_arg(value: Any, field: str, what: str) -> float | None:
+    """A command-line number (text or float) as a float; ConfigError unless finite and > 0."""
+    if value is None:
+        return None
+    try:
+        number = float(value) if not isinstance(value, bool) else math.nan
+    except (TypeError, ValueError):
+        raise ConfigError(field, what, value) from None
+    if not math.isfinite(number) or number <= 0:
+        raise ConfigError(field, what, value)
+    return number
+
+
 def prepare_scenario(scenario: str, controller: str | None = None, q: str | None = None,
-                     duration: float | None = None, rate: float | None = None) -> Scenario:
-    """Load a scenario and apply the runners' command-line overrides (validated)."""
-    sc = load_scenario(scenario)
-    dt = None
-    if rate is not None:
-        if isinstance(rate, bool) or not math.isfinite(rate) or rate <= 0:
-            raise ConfigError("--rate", "a rate > 0 Hz", rate)
-        dt = 1.0 / rate
-    if duration is not None and (not math.isfinite(duration) or duration <= 0):
-        raise ConfigError("--duration", "a duration > 0 s", duration)
+                     duration: float | str | None = None,
+                     rate: float | str | None = None) -> Scenario:
+    """Load a scenario and apply the runners' command-line overrides (validated).
+
+    Errors name the command-line option (``--rate``, ``--duration``, ``--q``) when it
+    is the option's value that is wrong.
+    """
+    from .hub_logic import MAX_RATE
+
+    rate_value = _number_arg(rate, "--rate", f"a rate >= 1 and <= {MAX_RATE:g} Hz")
+    duration_value = _number_arg(duration, "--duration", "a duration > 0 s")
+    if rate_value is not None and not 1.0 <= rate_value <= MAX_RATE:
+        raise ConfigError("--rate", f"a rate >= 1 and <= {MAX_RATE:g} Hz", rate)
+    if controller is not None and controller not in CONTROLLERS:
+        raise ConfigError("--controller", "one of " + ", ".join(CONTROLLERS), controller)
     q_value = parse_q_text(q) if q is not None else None
-    if any(v is not None for v in (controller, q_value, duration, dt)):
-        sc = sc.with_overrides(controller=controller, q=q_value, duration=duration, dt=dt)
+    sc = load_scenario(scenario)
+    dt = 1.0 / rate_value if rate_value is not None else None
+    if any(v is not None for v in (controller, q_value, duration_value, dt)):
+        try:
+            sc = sc.with_overrides(controller=controller, q=q_value, duration=duration_value,
+                                   dt=dt)
+        except ConfigError as exc:
+            option = {"duration": "--duration", "dt": "--rate"}.get(exc.field)
+            if option is None:
+                raise
+            raise ConfigError(option, exc.expected.replace("dt", "1/rate"),
+                              duration if option == "--duration" else rate) from None
     return sc
 
 
-def prepare_run(out: str | Path, scenario: Scenario, **kwargs) -> dict[str, Path]:
-    """Create the run folder layout (``params/``, ``logs/``, ``scenario.yaml``) and the params."""
+def prepare_run(out: str | Path, scenario: Scenario, *,
+                overrides: dict[str, dict[str, Any]] | None = None,
+                **kwargs) -> dict[str, Path]:
+    """Create the run folder layout (``params/``, ``logs/``, ``scenario.yaml``) and the params.
+
+    Everything is validated first: on a ConfigError nothing has been created or written.
+    """
     out = Path(out)
     if (out / "bag").exists():
         raise ConfigError("--out", "a run folder without a previous bag/", str(out))
+    if out.exists() and not out.is_dir():
+        raise ConfigError("--out", "a folder", f"{out} (a file)")
+    params = build_params(scenario, overrides=overrides, out=out, run_dir=out, **kwargs)
     try:
         (out / "logs").mkdir(parents=True, exist_ok=True)
         (out / "params").mkdir(parents=True, exist_ok=True)
         (out / "scenario.yaml").write_text(yaml.safe_dump(scenario.source, sort_keys=False),
                                            encoding="utf-8")
+        return write_param_files(scenario, out / "params", params=params)
     except OSError as exc:
         raise ConfigError("--out", "a writable folder", f"{out} ({exc.strerror})") from None
-    return write_param_files(scenario, out / "params", run_dir=out, **kwargs)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tcopc_ros.ros.params",
-                                     description="Write the parameter files of a network run.")
+def build_parser(prog: str = "python -m tcopc_ros.ros.params") -> argparse.ArgumentParser:
+    from ..cli.common import OneLineParser
+
+    parser = OneLineParser(prog=prog, description="Write the parameter files of a network run.")
     parser.add_argument("--scenario", required=True)
     parser.add_argument("--controller")
     parser.add_argument("--q")
-    parser.add_argument("--duration", type=float)
-    parser.add_argument("--rate", type=float)
+    parser.add_argument("--duration", help="run length, s")
+    parser.add_argument("--rate", help="hub rate, Hz")
     parser.add_argument("--out", required=True)
     parser.add_argument("--no-links", action="store_true", help="do not record link topics")
     parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                         help="override one parameter of one process (repeatable)")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    prog = "python -m tcopc_ros.ros.params"
+    if argv[:1] == ["--prog"] and len(argv) >= 2:  # the shell runner names itself
+        prog, argv = argv[1], argv[2:]
+    args = build_parser(prog).parse_args(argv)
     try:
         sc = prepare_scenario(args.scenario, args.controller, args.q, args.duration, args.rate)
         paths = prepare_run(args.out, sc, record_links=not args.no_links,
                             overrides=parse_param_overrides(args.set))
     except TcopcError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"{prog}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     for node, path in paths.items():
         kind = node if node in (HUB, RELAY, RECORDER) else "remote_node"
         exe = {HUB: "hub_node", RELAY: "delay_relay", RECORDER: "recorder"}.get(kind, "remote_node")
         print(f"{exe} {node} {path}")
-    print(f"duration {sc.duration!r}")
+    # plain decimal (never 1e-05): the shell runner does integer arithmetic on it
+    print("duration " + (f"{sc.duration:.6f}".rstrip("0").rstrip(".") or "0"))
     return 0
 
 

@@ -142,9 +142,13 @@ def _body(node, stop) -> int:
         raise ConfigError("parameter bag_path", "a path in an existing folder", bag_path)
 
     typestore = get_typestore(Stores.ROS2_JAZZY)
-    writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP if storage == "mcap"
-                    else StoragePlugin.SQLITE3)
-    writer.open()
+    try:
+        writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP if storage == "mcap"
+                        else StoragePlugin.SQLITE3)
+        writer.open()
+    except OSError as exc:
+        raise ConfigError("parameter bag_path", "a bag folder that can be created",
+                          f"{bag_path} ({exc.strerror or exc})") from None
     subs, conns = [], []
     for topic, typ in topics:
         full = node.resolve_topic_name(topic)

@@ -27,6 +27,7 @@ from ._rosutil import (
     Waiter,
     diag_array,
     diag_status,
+    enter_realtime,
     qos,
     run_node,
     take_raw,
@@ -50,7 +51,8 @@ def _body(node, stop) -> int:
                       "'10*s + 5 + 400/s'")
     wf = P.get("follower_bandwidth", DEFAULT_FOLLOWER_BANDWIDTH,
                "Follower velocity-loop bandwidth, rad/s", lower=0.0)
-    limit = P.get("command_limit", 1e6, "Commands above this (m/s) are rejected", lower=0.0)
+    limit = P.get("command_limit", 1e6, "Commands above this (m/s) are rejected", lower=0.0,
+                 upper=1e12)
     diag_period = P.get("diagnostics_period", 1.0, "Diagnostics period, s", lower=0.01)
     summary_file = P.get("summary_file", "", "Write a JSON summary here at exit")
     expected = P.get("expected_subscribers", 1, "Announce readiness on run/ready once the force "
@@ -78,6 +80,7 @@ def _body(node, stop) -> int:
     received = rejected = published = 0
     diag_next = time.monotonic() + diag_period
     log.info(f"remote node '{link}': Z(s) = {impedance}, follower {wf:g} rad/s, {rate:g} Hz")
+    enter_realtime(node)
     while not stop:
         waiter.wait(0.05)
         if not ready and pub.get_subscription_count() >= expected:

@@ -37,20 +37,28 @@ MODULES = {"hub_node": "tcopc_ros.ros.hub_node", "remote_node": "tcopc_ros.ros.r
            "delay_relay": "tcopc_ros.ros.delay_relay", "recorder": "tcopc_ros.ros.recorder"}
 
 
-def build_parser(prog: str = "run_network.py") -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog=prog, description="Run the TCoPC ROS 2 node network.")
+def build_parser(prog: str = "run_network") -> argparse.ArgumentParser:
+    """The runner's options; errors are one line (``run_network: error: --rate: expected ...``).
+
+    ``--duration`` and ``--rate`` stay text here: :func:`prepare_scenario` converts and
+    validates them with the scenario, so both runners report them the same way.
+    """
+    from ..cli.common import OneLineParser, positive_float
+
+    ap = OneLineParser(prog=prog, description="Run the TCoPC ROS 2 node network.")
     ap.add_argument("--scenario", default="paper-impulse", help="built-in name or YAML file")
     ap.add_argument("--controller", choices=("tcopc", "tdpa", "none"))
     ap.add_argument("--q", help="diagonal of Q, e.g. 1,1e-4,1")
-    ap.add_argument("--duration", type=float, help="run length, s")
-    ap.add_argument("--rate", type=float, help="hub rate, Hz (dt = 1/rate)")
+    ap.add_argument("--duration", help="run length, s")
+    ap.add_argument("--rate", help="hub rate, Hz (dt = 1/rate)")
     ap.add_argument("--out", required=True, help="output folder")
-    ap.add_argument("--namespace", default=T.DEFAULT_NAMESPACE)
+    ap.add_argument("--namespace", default=T.DEFAULT_NAMESPACE, type=_namespace,
+                    help="ROS namespace of every process (default /tcopc)")
     ap.add_argument("--no-links", action="store_true",
                     help="record only hub/state, relay/log, run/info, /diagnostics")
-    ap.add_argument("--connect-timeout", type=float, default=60.0)
-    ap.add_argument("--stop-timeout", type=float, default=5.0)
-    ap.add_argument("--rt-priority", type=int, default=10,
+    ap.add_argument("--connect-timeout", type=positive_float("--connect-timeout"), default=60.0)
+    ap.add_argument("--stop-timeout", type=positive_float("--stop-timeout"), default=5.0)
+    ap.add_argument("--rt-priority", type=_rt_priority, default=10,
                     help="SCHED_FIFO priority for hub, relay and remote nodes (default 10; "
                     "0: normal scheduling; falls back to normal when not permitted)")
     ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
@@ -58,6 +66,28 @@ def build_parser(prog: str = "run_network.py") -> argparse.ArgumentParser:
                     "(repeatable; the value is read as YAML)")
     ap.add_argument("--quiet", action="store_true", help="no progress line")
     return ap
+
+
+def _rt_priority(text: str) -> int:
+    """argparse type of ``--rt-priority``: an integer 0..99."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 99:
+        raise argparse.ArgumentTypeError(
+            f"--rt-priority: expected an integer 0..99, got {text!r}")
+    return value
+
+
+def _namespace(text: str) -> str:
+    """argparse type of ``--namespace``: an absolute ROS namespace such as ``/tcopc``."""
+    import re
+
+    if not re.fullmatch(r"(/[A-Za-z_][A-Za-z0-9_]*)+", text):
+        raise argparse.ArgumentTypeError(
+            f"--namespace: expected an absolute ROS namespace such as /tcopc, got {text!r}")
+    return text
 
 
 def rt_priority_for(node: str, base: int) -> int:
@@ -103,6 +133,10 @@ def ros_env(domain_id: int | None = None) -> dict:
             env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
             env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(profile)
     env.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", "SYNCHRONOUS")
+    # tiny matrices only: no (spinning) BLAS worker threads next to the real-time loops
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    # nodes stop when the runner is gone, even if it was killed with SIGKILL
+    env["TCOPC_EXIT_WITH_PARENT"] = "1"
     env["PYTHONUNBUFFERED"] = "1"
     env["RCUTILS_COLORIZED_OUTPUT"] = "0"
     return env
@@ -127,6 +161,18 @@ def stop_process(proc: subprocess.Popen, timeout: float = 5.0) -> tuple[int, str
     return proc.returncode, "SIGKILL"
 
 
+def last_error_line(log: Path) -> str:
+    """The last ``error:`` line a process wrote to its log (its one-line reason), or ''."""
+    try:
+        lines = log.read_text(encoding="utf-8", errors="replace").splitlines()
+    except OSError:
+        return ""
+    for line in reversed(lines):
+        if " error: " in line or line.startswith("error: "):
+            return line.strip()[:300]
+    return ""
+
+
 def _read_json(path: Path) -> dict:
     try:
         return json.loads(path.read_text(encoding="utf-8"))
@@ -135,7 +181,13 @@ def _read_json(path: Path) -> dict:
 
 
 def network_figures(out: Path, names: list[str]) -> dict:
-    """Loss and timing figures from the processes' summaries."""
+    """Loss and timing figures from the processes' summaries.
+
+    Per link and direction: ``sent`` (by the hub or node), ``received`` (by the node or
+    hub), ``stale`` (dropped by the relay's newest-wins policy), ``injected`` (dropped by
+    an injected fault: loss model or silence window, see docs/faults.md) and ``lost``:
+    what vanished otherwise — the network's loss, which must be 0 on loopback.
+    """
     logs = out / "logs"
     hub = _read_json(logs / f"{HUB}.summary.json")
     relay = _read_json(logs / f"{RELAY}.summary.json")
@@ -145,26 +197,37 @@ def network_figures(out: Path, names: list[str]) -> dict:
                  "relay_lateness_p99": relay.get("lateness_p99"),
                  "relay_lateness_max": relay.get("lateness_max"),
                  "links": {}}
-    sent_total = lost_total = 0
+    streams = 2 * len(names)
+
+    def relay_count(key: str, k: int) -> int:
+        values = relay.get(key) or [0] * streams
+        return int(values[k]) if k < len(values) else 0
+
+    sent_total = lost_total = injected_total = 0
     for i, name in enumerate(names):
         rem = _read_json(logs / f"{name}.summary.json")
-        sent_f = int(hub.get("sent_per_link", 0) or 0)
-        recv_f = int(rem.get("received", 0) or 0)
-        stale_f = int((relay.get("stale_dropped") or [0] * (2 * len(names)))[2 * i])
-        stale_b = int((relay.get("stale_dropped") or [0] * (2 * len(names)))[2 * i + 1])
-        sent_b = int(rem.get("published", 0) or 0)
-        recv_b = int((hub.get("received_per_link") or [0] * len(names))[i]) + \
-            int((hub.get("received_after_end") or [0] * len(names))[i])
-        lost_f = max(0, sent_f - recv_f - stale_f)
-        lost_b = max(0, sent_b - recv_b - stale_b)
-        fig["links"][name] = {"forward_sent": sent_f, "forward_received": recv_f,
-                              "forward_stale": stale_f, "forward_lost": lost_f,
-                              "backward_sent": sent_b, "backward_received": recv_b,
-                              "backward_stale": stale_b, "backward_lost": lost_b}
-        sent_total += sent_f + sent_b
-        lost_total += lost_f + lost_b
+        recv_hub = hub.get("received_per_link") or [0] * len(names)
+        after_hub = hub.get("received_after_end") or [0] * len(names)
+        counts = {
+            "forward": (int(hub.get("sent_per_link", 0) or 0), int(rem.get("received", 0) or 0)),
+            "backward": (int(rem.get("published", 0) or 0), int(recv_hub[i]) + int(after_hub[i])),
+        }
+        entry = {}
+        for d, (direction, (sent, received)) in enumerate(counts.items()):
+            k = 2 * i + d
+            stale = relay_count("stale_dropped", k)
+            injected = relay_count("fault_dropped", k)
+            lost = max(0, sent - received - stale - injected)
+            entry.update({f"{direction}_sent": sent, f"{direction}_received": received,
+                          f"{direction}_stale": stale, f"{direction}_injected": injected,
+                          f"{direction}_lost": lost})
+            sent_total += sent
+            lost_total += lost
+            injected_total += injected
+        fig["links"][name] = entry
     fig["messages_sent"] = sent_total
     fig["messages_lost"] = lost_total
+    fig["messages_dropped_by_injected_faults"] = injected_total
     fig["loss_percent"] = 100.0 * lost_total / sent_total if sent_total else None
     return fig
 
@@ -195,7 +258,6 @@ def run(args, argv0: str = "run_network") -> int:
         interrupted["sig"] = signum
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    status = "failed"
     codes: dict[str, int] = {}
     stopped_how: dict[str, str] = {}
     reason = ""
@@ -224,8 +286,10 @@ def run(args, argv0: str = "run_network") -> int:
                 return "interrupted"
             for node, proc in procs.items():
                 if proc.poll() is not None:
-                    return f"{node} exited with status {proc.returncode} during start-up " \
-                           f"(see {out / 'logs' / (node + '.log')})"
+                    log = out / "logs" / (node + ".log")
+                    said = last_error_line(log)
+                    return f"{node} exited with status {proc.returncode} during start-up" \
+                           + (f": {said}" if said else "") + f" (see {log})"
             return None
 
         why = monitor.wait_connected(order, args.connect_timeout, alive)
@@ -326,7 +390,7 @@ def finish(out: Path, sc, codes: dict, stopped_how: dict, reason: str, interrupt
 
 
 def report_main(argv: list[str] | None = None) -> int:
-    """``python -m tcopc_ros.ros.runner report --out DIR --codes hub=0,... [...]`` (shell runner)."""
+    """``python -m tcopc_ros.ros.runner report --out DIR --codes hub=0,...`` (shell runner)."""
     ap = argparse.ArgumentParser(prog="python -m tcopc_ros.ros.runner report")
     ap.add_argument("--out", required=True)
     ap.add_argument("--codes", default="", help="node=code[:how],...")
