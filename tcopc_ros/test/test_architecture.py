@@ -31,6 +31,6 @@ def test_core_and_simulator_do_not_import_rclpy(modules):
 
 def test_hub_logic_and_delay_models_do_not_load_python_control():
     loaded = _loaded(["tcopc_ros.ros.hub_logic", "tcopc_ros.core.delay", "tcopc_ros.ros.topics",
-                      "tcopc_ros.ros.cdr"])
+                      "tcopc_ros.ros.cdr", "tcopc_ros.ros.samples"])
     assert "control" not in loaded
     assert "rclpy" not in loaded

@@ -13,10 +13,9 @@ an unmodified message decodes to exactly what was encoded; validation returns ``
 reason, never raises; the remote node's command path and the hub driver's tick never raise
 and never publish a non-finite value.
 
-The two node paths are re-stated here as :func:`remote_command_path` and
-:func:`hub_force_path`, line for line what ``remote_node._body`` and ``hub_node._body`` do
-inline (see the report: extracting them into rclpy-free functions would let this test
-call the nodes' own code).
+The node paths are the nodes' own rclpy-free functions: :func:`tcopc_ros.ros.samples.remote_command`
+(what ``remote_node`` does with every command) and :func:`tcopc_ros.ros.samples.read_sample`
+(what ``hub_node`` does with every force), driven through :func:`hub_force_path` (one tick).
 """
 
 from __future__ import annotations
@@ -32,6 +31,7 @@ from hypothesis import strategies as st
 
 from tcopc_ros.ros.cdr import MAX_ELEMENTS, DecodeError, decode_f64, encode_f64, encode_rows
 from tcopc_ros.ros.hub_logic import validate_sample, validate_values
+from tcopc_ros.ros.samples import read_sample, remote_command
 
 #: Hypothesis cases per test (structure-aware, shrinking); the brute-force test adds
 #: :data:`BRUTE_FORCE` seeded random mutations (fast, no shrinking). ``TCOPC_FUZZ_EXAMPLES``
@@ -191,21 +191,6 @@ def test_absurd_lengths_allocate_nothing():
 _REMOTE: dict = {}
 
 
-def remote_command_path(core, raw, dof: int, limit: float) -> tuple[bytes | None, str | None]:
-    """What ``remote_node`` does with one message: (payload published, reason rejected)."""
-    try:
-        cmd = decode_f64(raw)
-        why = validate_values(cmd.tolist(), dof, limit)
-    except DecodeError as exc:
-        why = f"undecodable ({exc})"
-    if why is not None:
-        return None, why
-    force = core.step(cmd)
-    if not np.all(np.isfinite(force)):
-        return None, "non-finite force"
-    return encode_f64(force), None
-
-
 def _remote(dof: int):
     if dof not in _REMOTE:
         from tcopc_ros.core.remote import RemoteNode, RemoteNodeModel
@@ -230,7 +215,7 @@ def test_remote_node_command_path_never_raises_and_publishes_finite_forces():
         core = _remote(dof)
         core.state[:] = 0.0                      # each sequence starts at rest
         for raw in msgs:
-            payload, why = remote_command_path(core, raw, dof, 1e6)
+            payload, why = remote_command(core, raw, dof, 1e6)
             assert (payload is None) != (why is None)
             if payload is not None:
                 force = decode_f64(payload)
@@ -241,17 +226,10 @@ def test_remote_node_command_path_never_raises_and_publishes_finite_forces():
 
 
 def hub_force_path(driver, n: int, raws: list, force_limit: float) -> list[float]:
-    """What ``hub_node`` does in one tick: take each link's message, validate, step."""
+    """One hub tick as ``hub_node`` runs it: :func:`read_sample` per link, then the step."""
     rows, fresh = [], []
     for raw in raws:
-        got = None
-        try:
-            vals = decode_f64(raw).tolist()
-            why = validate_values(vals, driver.dof, force_limit)
-        except DecodeError:
-            why = "undecodable"
-        if why is None:
-            got = vals
+        got, _why = read_sample(raw, driver.dof, force_limit)
         rows.append(got if got is not None else [math.nan] * driver.dof)
         fresh.append(0.0 if got is None else 1.0)
     return driver.step_rows(n, rows, fresh, 0.0)

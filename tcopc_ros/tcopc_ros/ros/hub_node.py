@@ -38,8 +38,9 @@ from ._rosutil import (
     take_raw,
     write_summary,
 )
-from .cdr import DecodeError, decode_f64, encode_f64
-from .hub_logic import HubDriver, validate_values
+from .cdr import encode_f64
+from .hub_logic import HubDriver
+from .samples import read_sample
 
 __all__ = ["main"]
 
@@ -237,11 +238,7 @@ def _body(node, stop) -> int:
                 raw = take_raw(sub)
                 if raw is None:
                     break
-                try:
-                    vals = decode_f64(raw).tolist()
-                    why = validate_values(vals, dof, force_limit)
-                except DecodeError as exc:
-                    why = f"undecodable ({exc})"
+                vals, why = read_sample(raw, dof, force_limit)
                 received[i] += 1
                 if why is None:
                     got = vals
@@ -262,12 +259,9 @@ def _body(node, stop) -> int:
                 raw = take_raw(sub_op)
                 if raw is None:
                     break
-                try:
-                    vals = decode_f64(raw).tolist()
-                    if validate_values(vals, dof, force_limit) is None:
-                        op_force = vals
-                except DecodeError:
-                    pass
+                vals, _why = read_sample(raw, dof, force_limit)
+                if vals is not None:
+                    op_force = vals
         # 2. step
         state = driver.step_rows(n, rows, fresh, now - t_start,
                                  op_force if sub_op is not None else None)

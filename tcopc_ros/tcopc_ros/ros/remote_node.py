@@ -14,7 +14,6 @@ import json
 import sys
 import time
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64MultiArray, String
 
@@ -33,8 +32,7 @@ from ._rosutil import (
     take_raw,
     write_summary,
 )
-from .cdr import DecodeError, decode_f64, encode_f64
-from .hub_logic import validate_values
+from .samples import remote_command
 
 __all__ = ["main"]
 
@@ -92,24 +90,14 @@ def _body(node, stop) -> int:
             if raw is None:
                 break
             received += 1
-            try:
-                cmd = decode_f64(raw)
-                why = validate_values(cmd.tolist(), dof, limit)
-            except DecodeError as exc:
-                why = f"undecodable ({exc})"
-            if why is not None:
+            payload, why = remote_command(core, raw, dof, limit)
+            if payload is None:
                 rejected += 1
                 k = throttle("rej")
                 if k is not None:
                     log.warning(f"rejected command: {why}" + (f" (+{k} more)" if k else ""))
                 continue
-            force = core.step(cmd)
-            if not np.all(np.isfinite(force)):
-                k = throttle("nonfinite")
-                if k is not None:
-                    log.error("model produced a non-finite force; not sent")
-                continue
-            pub.publish(encode_f64(force))
+            pub.publish(payload)
             published += 1
         now = time.monotonic()
         if now >= diag_next:
