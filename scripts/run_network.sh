@@ -154,12 +154,14 @@ for i in "${START_IDX[@]}"; do
     exit 2
   fi
   penv=()
-  # same rule as runner.rt_priority_for: hub RT+2, relay RT+1, remote nodes RT, recorder normal
-  if [[ "$RT" != 0 && "$node" != recorder ]]; then
+  # same rule as runner.rt_priority_for: hub RT+2, relay RT+1, remote nodes RT, recorder RT-1
+  if [[ "$RT" != 0 ]]; then
     prio=$RT
     [[ "$node" == hub ]] && prio=$(( RT + 2 ))
     [[ "$node" == delay_relay ]] && prio=$(( RT + 1 ))
+    [[ "$node" == recorder ]] && prio=$(( RT - 1 ))
     (( prio > 99 )) && prio=99
+    (( prio < 1 )) && prio=1
     penv=(env "TCOPC_RT_PRIORITY=$prio")
   fi
   # shellcheck disable=SC2086

@@ -41,7 +41,15 @@ from std_msgs.msg import Float64MultiArray, String
 
 from ..errors import ConfigError
 from . import topics as T
-from ._rosutil import Params, diag_array, diag_status, qos, run_node, write_summary
+from ._rosutil import (
+    Params,
+    diag_array,
+    diag_status,
+    enter_realtime,
+    qos,
+    run_node,
+    write_summary,
+)
 
 __all__ = ["main", "bag_qos", "recorded_topics", "ChunkFlusher"]
 
@@ -124,7 +132,7 @@ def _body(node, stop) -> int:
     summary_file = P.get("summary_file", "", "Write a JSON summary here at exit")
     diag_period = P.get("diagnostics_period", 1.0, "Diagnostics period, s", lower=0.01)
     poll = P.get("poll_period", 0.005, "Take queued messages this often, s (subscription "
-                 "queues hold 5000 messages per topic)", lower=0.0001, upper=1.0)
+                 "queues hold 20000 messages per topic)", lower=0.0001, upper=1.0)
     flush_period = P.get("flush_period", 0.25, "Write the pending MCAP chunk to the file at least "
                          "this often, s: after a SIGKILL at most this much data is lost "
                          "(0: only when rosbags' 1 MiB chunk is full)", lower=0.0, upper=3600.0)
@@ -157,7 +165,7 @@ def _body(node, stop) -> int:
                                            offered_qos_profiles=[bag_qos(kind)]))
         sub_q = qos(kind)
         if kind in ("stream", "analysis", "diagnostics"):
-            sub_q.depth = 5000
+            sub_q.depth = 20000   # 20 s at 1 kHz: a starved recorder catches up
         subs.append(node.create_subscription(_ROS_TYPES[typ], topic, lambda _m: None, sub_q,
                                              raw=True))
     writer.set_custom_data("tcopc_ros.recorder", "1")
@@ -190,6 +198,7 @@ def _body(node, stop) -> int:
         return got
 
     flush_next = time.monotonic() + flush_period
+    enter_realtime(node)   # the runners give the recorder the lowest real-time priority
     try:
         while not stop:
             time.sleep(poll)

@@ -94,12 +94,13 @@ def rt_priority_for(node: str, base: int) -> int:
     """SCHED_FIFO priority of a process for ``--rt-priority base`` (0: normal scheduling).
 
     The hub ticks at base+2 and the relay releases at base+1, so neither waits for a
-    remote node's step; remote nodes run at base; the recorder (bulk I/O, no deadline)
-    always runs with normal scheduling. Same rule in scripts/run_network.sh.
+    remote node's step; remote nodes run at base; the recorder (bulk I/O, no deadline of
+    its own) at base-1: below every node, above whatever else loads the machine, so it
+    keeps up with the run. Same rule in scripts/run_network.sh.
     """
-    if base <= 0 or node == RECORDER:
+    if base <= 0:
         return 0
-    return min(99, base + {HUB: 2, RELAY: 1}.get(node, 0))
+    return max(1, min(99, base + {HUB: 2, RELAY: 1, RECORDER: -1}.get(node, 0)))
 
 
 def fresh_domain_id() -> int:

@@ -172,13 +172,14 @@ class QosSpec:
 QOS = {
     # Reliable so loopback loses nothing; KEEP_LAST with a deep queue so a slow
     # tick never blocks the writer; volatile: a late joiner gets no stale commands.
-    "stream": QosSpec("reliable", "volatile", 1000,
+    "stream": QosSpec("reliable", "volatile", 5000,
                       "control streams (cmd/force): every sample counts for the energy "
-                      "accounting and delay verification; a 1000-sample queue (1 s at 1 kHz) "
-                      "absorbs scheduling stalls of a reader"),
+                      "accounting and delay verification; a 5000-sample queue (5 s at 1 kHz) "
+                      "lets a starved reader (the recorder) catch up without loss"),
     # Analysis data: the recorder must get every step.
-    "analysis": QosSpec("reliable", "volatile", 1000,
-                        "hub/state and relay/log: every step must reach the recorder"),
+    "analysis": QosSpec("reliable", "volatile", 5000,
+                        "hub/state and relay/log: every step must reach the recorder (5 s "
+                        "of history for a recorder that falls behind)"),
     # Run description: latched so a recorder or late tool gets it.
     "latched": QosSpec("reliable", "transient_local", 1,
                        "run/info: published once, delivered to late joiners"),
