@@ -134,9 +134,14 @@ def test_analytic_delay_errors_stale_and_loss(analytic):
     loss1 = r["network"]["loss"]["node1"]["forward"]
     assert (loss1["sent"], loss1["stale"], loss1["received"], loss1["lost"]) == (10, 2, 8, 0)
     loss2 = r["network"]["loss"]["node2"]["forward"]
-    assert (loss2["sent"], loss2["received"], loss2["lost"]) == (10, 7, 3)
-    assert (loss2["fault_lost"], loss2["fault_silenced"], loss2["lost_not_injected"]) == (1, 1, 1)
-    assert math.isclose(loss2["loss_fraction"], 0.3)
+    # 3 not delivered: 2 dropped by injected faults (not network loss), 1 lost by the network
+    assert (loss2["sent"], loss2["received"], loss2["not_delivered"]) == (10, 7, 3)
+    assert (loss2["fault_lost"], loss2["fault_silenced"], loss2["lost_by_injected_fault"]) == \
+        (1, 1, 2)
+    assert loss2["lost"] == loss2["lost_not_injected"] == 1
+    assert math.isclose(loss2["loss_fraction"], 0.1)
+    assert math.isclose(loss2["injected_fraction"], 0.2)
+    assert r["network"]["messages_lost"] == 1 and r["network"]["messages_lost_injected"] == 2
     assert r["network"]["delays"]["node2"]["forward"]["relay_log"]["samples"] == 7
     topics2 = r["network"]["delays"]["node2"]["forward"]["topics"]
     assert topics2["pairing"] == "payload"

@@ -4,6 +4,9 @@ Each test checks, on the recording: the closed-loop energy is >= 0 at every hub 
 (TCoPC's guarantee); the hub's discrete time never skips a step; no process crashed
 (exit codes, no traceback in any log); the bag reads; and the fault is visible in
 the recording (relay/log status codes, ``fresh`` flags, held forces, hub summary).
+Then ``tcopc_analyze`` (:func:`tcopc_ros.analysis.analyze`) must hold every invariant
+(exit 0: it recomputes the energy and checks E >= 0 at every step) and its report's
+``faults`` section must show the fault with the figures the test measured itself.
 
 Five network runs, one at a time: loss (runner, ``--set`` faults), timing faults
 (jitter, delay spike, silence; runner), a remote node SIGKILLed and restarted, the
@@ -143,6 +146,33 @@ def _check_runner_run(out: Path, res: subprocess.CompletedProcess):
     for name in rec.info["node_names"]:
         assert rec.counts[f"{NS}/link/{name}/cmd_out"] == run["steps"]
     return run, rec
+
+
+_ANALYSES: dict = {}
+
+
+def _analysis(bag: Path, key: str | None = None) -> dict:
+    """``tcopc_analyze`` on a run folder or bag (once per ``key``): exit 0, its report."""
+    from tcopc_ros.analysis import analyze
+
+    key = key or str(bag)
+    if key not in _ANALYSES:
+        dest = bag.parent / f"{bag.name}.analysis{len(_ANALYSES)}"
+        code = analyze([bag], dest, quiet=True, figures=False)
+        report = json.loads((dest / "report.json").read_text())
+        assert code == 0, (report["invariants"]["failed"], report["faults"]["summary"])
+        assert report["invariants"]["hold"]
+        _ANALYSES[key] = report
+    return _ANALYSES[key]
+
+
+def _outage_covers(g: dict, wall: np.ndarray, mask: np.ndarray) -> None:
+    """The reported outage ``g`` spans every hub step the test found without fresh samples."""
+    assert g is not None and mask.any()
+    assert g["start_wall"] <= wall[mask].min() + 1e-9, (g, wall[mask].min())
+    assert g["end_wall"] >= wall[mask].max() - 1e-9, (g, wall[mask].max())
+    assert g["wall_duration"] >= _span(wall, mask) - 1e-9
+    assert g["force_held"] and g["resumed"], g
 
 
 def _stream(relay: np.ndarray, link: int, direction: int) -> np.ndarray:
@@ -406,6 +436,32 @@ def test_bernoulli_loss_10_50_90_percent(loss_run):
     info = _relay_info(out / "bag")
     assert info and info[0]["faults"]["node2/backward"]["loss"]["p"] == 0.9
     assert info[0]["fault_seed"] == SEED
+    # ... and so does tcopc_analyze: injected faults, measured rates, no network loss
+    r = _analysis(out)
+    f = r["faults"]
+    assert f["injected"]["source"] == "relay/info" and f["injected"]["fault_seed"] == SEED
+    assert f["injected"]["faults"] == info[0]["faults"]
+    names = rec.info["node_names"]
+    for (i, d), p in (((0, 0), 0.1), ((0, 1), 0.5), ((1, 1), 0.9)):
+        rows = _stream(rec.relay, i, d)
+        lost = rows[:, 6] == 2.0
+        e = f["streams"][names[i]][("forward", "backward")[d]]
+        assert e["rows"] == rows.shape[0] and e["lost_injected"] == lost.sum()
+        ls = e["loss"]
+        assert (ls["configured_model"], ls["configured_rate"]) == ("bernoulli", p)
+        assert ls["measured_rate"] == pytest.approx(lost.mean(), abs=1e-12)
+        assert abs(ls["measured_rate"] - p) < 5 * ls["std_error"]
+        assert ls["burst_max"] == _runs(lost).max()
+        assert ls["burst_mean"] == pytest.approx(_runs(lost).mean())
+        assert ls["expected_burst_mean"] == pytest.approx(1 / (1 - p))
+        assert f"{names[i]} {('forward', 'backward')[d]} {100 * lost.mean():.1f} % injected " \
+            "loss" in f["summary"]
+    net = r["network"]
+    assert net["messages_lost"] == 0 and net["loss_fraction"] == 0.0   # injected != network
+    assert net["messages_lost_injected"] == int(np.isin(rec.relay[:, 6], (2.0, 3.0)).sum())
+    assert net["loss"]["node2"]["backward"]["lost_by_injected_fault"] == \
+        f["streams"]["node2"]["backward"]["lost_injected"]
+    assert f["relay"]["restarts"] == 0 and not f["bag"]["recovered"]
 
 
 def test_gilbert_elliott_bursty_loss(loss_run):
@@ -433,6 +489,13 @@ def test_gilbert_elliott_bursty_loss(loss_run):
     f3, fr3 = st["forces_received"][:, 2], st["fresh"][:, 2]
     stale_steps = np.flatnonzero(fr3[1:] == 0) + 1
     np.testing.assert_array_equal(f3[stale_steps], f3[stale_steps - 1])
+    # tcopc_analyze: the configured chain, the measured rate and the bursts
+    ls = _analysis(out)["faults"]["streams"]["node3"]["backward"]["loss"]
+    assert ls["configured_model"] == "gilbert_elliott"
+    assert ls["configured_rate"] == pytest.approx(0.2) and ls["expected_burst_mean"] == 5.0
+    assert ls["measured_rate"] == pytest.approx(lost.mean(), abs=1e-12)
+    assert ls["bursts"] == bursts.size and ls["burst_max"] == bursts.max()
+    assert ls["burst_mean"] == pytest.approx(bursts.mean())
 
 
 # ------------------------------------------------ jitter, spike, silence
@@ -452,6 +515,18 @@ def test_jitter_reorders_and_newest_wins_drops_stale(timing_run):
         assert np.all(np.diff(fwd[:, 3]) > 0)              # delivered newest-first only
     relay = _summary(out, "delay_relay")
     assert relay["stale_dropped"][0] > 50 and relay["stale_dropped"][1] > 50
+    # tcopc_analyze: the injected extra delay and the stale samples, no network loss
+    r = _analysis(out)
+    for d, direction in enumerate(("forward", "backward")):
+        rows = _stream(rec.relay, 0, d)
+        e = r["faults"]["streams"]["node1"][direction]
+        assert e["stale"] == (rows[:, 6] == 0.0).sum() and e["lost_injected"] == 0
+        xd = e["extra_delay"]
+        assert xd["profile_from"] == "relay/info" and 0 < xd["max"] <= JITTER + 1e-9
+        assert xd["mean_all"] == pytest.approx((rows[:, 4] - prof[d].delays(rows[:, 3])).mean(),
+                                               abs=1e-9)
+        assert r["network"]["loss"]["node1"][direction]["lost"] == 0
+    assert "node1 forward extra delay" in r["faults"]["summary"]
 
 
 def test_delay_spike_of_two_seconds(timing_run):
@@ -479,6 +554,17 @@ def test_delay_spike_of_two_seconds(timing_run):
     assert np.ptp(f2[gap]) == 0.0                          # the last force is held
     assert np.abs(st["output"][gap, 0]).max() > 0.1         # ... while the hub moved
     assert fresh[wall > t2 + SLACK].sum() > 50             # and it resumed
+    # tcopc_analyze: the spiked samples (+2 s, all stale) and node2's outage, caused by them
+    f = _analysis(out)["faults"]
+    xd = f["streams"]["node2"]["backward"]["extra_delay"]
+    assert xd["delayed"] == xd["delayed_stale"] == inside.sum()
+    assert xd["min"] == pytest.approx(extra, abs=1e-9) and xd["max"] == pytest.approx(extra,
+                                                                                     abs=1e-9)
+    g = f["outages"]["per_link"]["node2"]["longest"]
+    _outage_covers(g, wall, gap)
+    assert g["cause"] == "delayed" and g["due"]["stale"] > 200, g
+    assert g["output_max_abs"] > 0.1
+    assert "node2 outage" in f["summary"] and "delayed samples stale" in f["summary"]
 
 
 def test_link_silent_then_back(timing_run):
@@ -504,6 +590,15 @@ def test_link_silent_then_back(timing_run):
     assert fresh[wall > t2 + SLACK].sum() > 50             # back after the window
     relay = _summary(out, "delay_relay")
     assert relay["fault_silenced"][5] == silenced.sum()
+    # tcopc_analyze: the silenced samples and node3's outage over the window, then back
+    f = _analysis(out)["faults"]
+    assert f["streams"]["node3"]["backward"]["silenced"] == silenced.sum()
+    assert f["injected"]["faults"]["node3/backward"]["silence"] == [{"start": t1, "end": t2}]
+    g = f["outages"]["per_link"]["node3"]["longest"]
+    _outage_covers(g, wall, quiet)
+    assert g["cause"] == "silence" and g["due"]["silenced"] > 300, g
+    assert t1 - 0.02 < g["start_wall"] < t1 + SLACK and t2 < g["end_wall"] < t2 + 0.2 + SLACK
+    assert "node3 outage" in f["summary"] and "silence window" in f["summary"]
 
 
 # ------------------------------------------ a remote node killed, restarted
@@ -554,6 +649,16 @@ def test_remote_node_sigkill_and_restart(tmp_path):
     # the hub resumed with the restarted node: fresh node2 forces again
     after = wall > t_back - t0
     assert fresh[after, 1].sum() >= 30, fresh[after, 1].sum()
+    # tcopc_analyze: node2's outage (nothing from the node; held; resumed), nothing else
+    f = _analysis(out)["faults"]
+    g = f["outages"]["per_link"]["node2"]["longest"]
+    _outage_covers(g, wall, gone)
+    assert g["cause"] == "node_silent", g
+    for other in ("node1", "node3"):
+        assert f["outages"]["per_link"][other]["longest"]["duration"] < 0.5 * g["duration"]
+    assert f["relay"]["restarts"] == 0 and f["injected"]["none_injected"]
+    assert "node2 outage" in f["summary"] and "node silent" in f["summary"]
+    (out / "nodekill_faults.json").write_text(json.dumps(f["outages"]["per_link"]["node2"]))
 
 
 # --------------------------- the relay killed, restarted; a recorder killed
@@ -613,10 +718,28 @@ def test_relay_and_recorder_sigkill(tmp_path):
     drop = np.flatnonzero(np.diff(seq) < 0)
     assert drop.size == 1 and seq[drop[0] + 1:].min() == 0, drop
     assert len(_relay_info(out / "bag")) == 2
+    # tcopc_analyze: one relay restart (seq and relay/info) and the outage of every link
+    f = _analysis(out)["faults"]
+    rel = f["relay"]
+    assert rel["restarts"] == 1 and rel["instances"] == 2, rel
+    assert set(rel["detected_by"]) == {"relay/log seq", "relay/info"}
+    assert len(f["injected"]["relays"]) == 2 and f["injected"]["none_injected"]
+    h = rel["restart_list"][0]["hub_outage"]
+    assert h is not None and h["start_wall"] <= wall[gone].min() + 1e-9
+    assert h["end_wall"] >= wall[gone].max() - 1e-9 and h["resumed"]
+    for name in net.names:
+        g = f["outages"]["per_link"][name]["longest"]
+        _outage_covers(g, wall, gone)
+        assert g["cause"] == "relay_restart", (name, g)
+    assert "relay restarted 1x" in f["summary"]
 
     # ---- recorder B, SIGKILLed: not readable as is; recovered, it lost at most ~1 s
     ok, _why = bag_is_readable(out / "bag_b")
     assert not ok
+    # tcopc_analyze reads the cut file as it is (its complete chunks) ...
+    cut = _analysis(out / "bag_b", "bag_b cut")["faults"]["bag"]
+    assert cut["recovered"] and cut["truncated"] and cut["recovered_by"] == "tcopc_analyze"
+    assert 0 < cut["bytes_used"] <= cut["file_size"]
     report = recover_bag(out / "bag_b")
     assert report.status == "recovered", report
     assert bag_is_readable(out / "bag_b")[0]
@@ -628,8 +751,14 @@ def test_relay_and_recorder_sigkill(tmp_path):
     assert lost_s <= 1.0, lost_s
     # what it kept is the same data as the complete bag
     np.testing.assert_array_equal(rec_b.state["energy"], st["energy"][:steps_b.size])
+    # ... and the rebuilt bag is reported as recovered, with the same steps
+    fixed = _analysis(out / "bag_b", "bag_b recovered")["faults"]["bag"]
+    assert fixed["recovered"] and fixed["recovered_by"] == "bagrecover"
+    assert fixed["truncated_file"] is not None and fixed["last_step"] == steps_b.size - 1
+    assert cut["last_step"] == fixed["last_step"] and cut["messages"] == report.messages
     (out / "recorder_b_loss.json").write_text(json.dumps({"lost_s": lost_s,
-                                                          "report": str(report)}))
+                                                          "report": str(report),
+                                                          "relay": rel, "cut": cut}))
 
 
 # ------------------------------------------------------------ CPU starvation
@@ -686,10 +815,20 @@ def test_cpu_starvation_late_ticks_guarantee_holds(tmp_path):
     hub = _summary(out, "hub")
     assert hub["overruns"] + hub["slips"] > 0, hub  # late ticks are visible
     late = rec.state["wall_time"][:, 0] - rec.state["time"][:, 0]
+    # tcopc_analyze: the late ticks, replaying the hub's own overrun/slip rule exactly
+    f = _analysis(out)["faults"]
+    t = f["hub_timing"]
+    assert t["detected"] and t["max_lag"] == 0.02               # the hub's default
+    assert (t["overruns"], t["slips"]) == (hub["overruns"], hub["slips"]), (t, hub)
+    assert t["slipped"] == pytest.approx(hub["slipped_s"], abs=1e-6)
+    assert t["late_max"] == pytest.approx(float(late.max()), abs=1e-12)
+    assert t["period_max"] == pytest.approx(hub["period_max"], abs=1e-9)
+    assert "hub late up to" in f["summary"]
     (out / "starvation.json").write_text(json.dumps({
         "overruns": hub["overruns"], "slips": hub["slips"], "slipped_s": hub["slipped_s"],
         "period_p99": hub["period_p99"], "period_max": hub["period_max"],
-        "late_max_s": float(late.max()), "energy_min": float(rec.state["energy"].min())}))
+        "late_max_s": float(late.max()), "energy_min": float(rec.state["energy"].min()),
+        "faults": f}))
 
 
 # ------------------------------------------------- offline: bag recovery

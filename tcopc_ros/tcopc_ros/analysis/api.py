@@ -19,6 +19,7 @@ import numpy as np
 from ..errors import ConfigError
 from .accounting import Recomputed, recompute
 from .bagio import BagError, read_bag
+from .faults import fault_report
 from .invariants import Check, check_all
 from .network import network_metrics
 from .recording import Recording, full_scenario, reconstruct, run_label
@@ -90,6 +91,7 @@ def _analyze_one(rec: Recording, out_dir: Path, compare_sim: bool, figures: bool
     summary = summarize(result)
     samples: dict = {}
     network = network_metrics(rec, samples)
+    faults = fault_report(rec)
     energy_check = next(c for c in checks if c.name == "energy_matches_report")
     compare = None
     series = None
@@ -109,7 +111,7 @@ def _analyze_one(rec: Recording, out_dir: Path, compare_sim: bool, figures: bool
         fig_paths = [p.name for p in write_all([series], out_dir)]
     if compare_sim:
         compare = _compare(rec, result, summary, series, out_dir, figures)
-    report = run_report(rec, rc, summary, network, checks, fig_paths, compare)
+    report = run_report(rec, rc, summary, network, checks, fig_paths, compare, faults)
     return RunAnalysis(rec, rc, checks, report, out_dir, series)
 
 
@@ -173,9 +175,10 @@ def _line(run: RunAnalysis, out: Path) -> str:
                "FAILED " + ", ".join(c.name for c in run.failed))
     return (f"{PROG}: {run.rec.label}: {r['steps']} steps {r['controller']}/{r['solver']}: "
             f"{verdict}; |E recomputed - reported| max {acc['energy_max_abs_diff']:.3g} J, "
-            f"min energy {acc['recomputed_min_energy']:.3g} J, loss "
+            f"min energy {acc['recomputed_min_energy']:.3g} J, network loss "
             + ("-" if loss is None else f"{100 * loss:.2f} %")
             + (f", delay error p99 {1e3 * max(p99):.2f} ms" if p99 else "")
+            + f"; faults: {r['faults']['summary']}"
             + f" -> {out / 'report.json'}")
 
 

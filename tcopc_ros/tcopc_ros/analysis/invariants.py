@@ -320,23 +320,36 @@ def check_commands(rec: Recording) -> Check:
     y = rec.state["output"]
     worst_count, first = 0, None
     missing_links = []
+    # A recording that ends before the run's last step (a killed recorder, a cut file) can
+    # end between a step's cmd_out (published first) and its hub/state: the cmd_out
+    # messages after the last matched one then belong to steps that were not recorded.
+    cut = bool(rec.raw.recovered) or rec.n < rec.steps_planned
+    trailing_total = 0
     for name in rec.names:
         s = rec.stream(name, "cmd_out")
         if s is None:
             missing_links.append(name)
             continue
         matched = match_in_order(s.values, y)
-        unmatched = int((matched < 0).sum())
+        bad = matched < 0
+        if cut and bad.any():
+            ok = np.nonzero(~bad)[0]
+            trailing = np.arange(bad.size) > (ok.max() if ok.size else -1)
+            trailing_total += int((bad & trailing).sum())
+            bad &= ~trailing
+        unmatched = int(bad.sum())
         if unmatched:
             worst_count += unmatched
-            k = int(np.nonzero(matched < 0)[0][0])
+            k = int(np.nonzero(bad)[0][0])
             step = int(rec.steps[min(max(s.hub_step[k], 0), rec.n - 1)])
             first = step if first is None else min(first, step)
     if missing_links and len(missing_links) == rec.m:
         return Check("commands_match_output", desc, "skipped", "cmd_out topics not recorded")
     if worst_count == 0:
         return Check("commands_match_output", desc, "pass",
-                     "every cmd_out message is the output y of a hub step, in order")
+                     "every cmd_out message is the output y of a hub step, in order"
+                     + (f" ({trailing_total} after the last recorded step: the recording "
+                        "ends between a cmd_out and its hub/state)" if trailing_total else ""))
     return Check("commands_match_output", desc, "fail",
                  f"{worst_count} cmd_out message(s) are no hub output (first near step {first})",
                  0.0, None, worst_count, first, None if first is None else first * rec.dt)

@@ -14,11 +14,12 @@ Sources (all times in s since the run start):
   scenario's profile at the recorded send time); this includes the DDS and
   recorder latencies;
 - loss per link and direction: recorded ``*_out`` (sent) against ``*_in``
-  (delivered); the part the relay dropped on purpose (an injected loss or
-  silence window: ``relay/log`` status 2/3) is named; samples the relay
-  dropped as stale are counted apart, and in
-  a cut (recovered) bag so are the samples sent after the last delivered one
-  (``in_flight_at_cut``);
+  (delivered). Network loss (``lost``, ``loss_fraction``, ``messages_lost``)
+  is what is left after the samples the relay dropped on purpose: an
+  injected loss or silence window (``relay/log`` status 2/3, counted as
+  ``lost_by_injected_fault``) and samples dropped as stale by newest-wins
+  (``stale``); in a cut (recovered) bag the samples sent after the last
+  delivered one are not counted either (``in_flight_at_cut``);
 - rejected: the hub's cumulative ``rejected`` counters (last step).
 """
 
@@ -165,10 +166,12 @@ def _loss(rec: Recording, link: int, samples: dict) -> dict:
         s_out, s_in = rec.stream(name, out_kind), rec.stream(name, in_kind)
         sent = s_out.count if s_out is not None else None
         received = s_in.count if s_in is not None else None
+        injected = fault_lost + fault_silenced
         entry = {"sent": sent, "relay_logged": int(rows.shape[0]), "relay_forwarded": forwarded,
-                 "stale": stale, "received": received, "in_flight_at_cut": 0, "lost": None,
-                 "loss_fraction": None, "lost_by_injected_fault": fault_lost + fault_silenced,
-                 "fault_lost": fault_lost, "fault_silenced": fault_silenced,
+                 "stale": stale, "received": received, "in_flight_at_cut": 0,
+                 "not_delivered": None, "lost": None, "loss_fraction": None,
+                 "lost_by_injected_fault": injected, "fault_lost": fault_lost,
+                 "fault_silenced": fault_silenced, "injected_fraction": None,
                  "lost_not_injected": None}
         if sent is not None and received is not None:
             paired = samples.get(direction, {}).get("paired_sent")
@@ -176,10 +179,14 @@ def _loss(rec: Recording, link: int, samples: dict) -> dict:
                 # A cut bag: samples sent after the last delivered one may have been
                 # delivered after the cut; they are not counted as lost.
                 entry["in_flight_at_cut"] = int(sent - (int(paired.max()) + 1))
-            lost = max(0, sent - received - stale - entry["in_flight_at_cut"])
+            missing = max(0, sent - received - entry["in_flight_at_cut"])
+            # network loss: neither delivered, nor dropped on purpose (stale, injected)
+            lost = max(0, missing - stale - injected)
+            entry["not_delivered"] = missing
             entry["lost"] = lost
-            entry["lost_not_injected"] = max(0, lost - fault_lost - fault_silenced)
+            entry["lost_not_injected"] = lost
             entry["loss_fraction"] = lost / sent if sent else 0.0
+            entry["injected_fraction"] = injected / sent if sent else 0.0
         out[direction] = entry
     return out
 
@@ -212,7 +219,7 @@ def network_metrics(rec: Recording, samples_out: dict | None = None) -> dict:
     delays: dict = {}
     loss: dict = {}
     delays_samples: dict = {}
-    sent_total = lost_total = 0
+    sent_total = lost_total = injected_total = 0
     for i, name in enumerate(rec.names):
         delays[name] = {}
         for direction, *_rest in _DIRECTIONS:
@@ -238,6 +245,7 @@ def network_metrics(rec: Recording, samples_out: dict | None = None) -> dict:
             if d["sent"] is not None and d["lost"] is not None:
                 sent_total += d["sent"]
                 lost_total += d["lost"]
+                injected_total += d["lost_by_injected_fault"]
     rejected = rec.state["rejected"][-1] if rec.n else np.zeros(rec.m)
     fresh = rec.state["fresh"].sum(axis=0)
     return {
@@ -247,6 +255,8 @@ def network_metrics(rec: Recording, samples_out: dict | None = None) -> dict:
         "messages_sent": sent_total,
         "messages_lost": lost_total,
         "loss_fraction": lost_total / sent_total if sent_total else None,
+        "messages_lost_injected": injected_total,
+        "injected_loss_fraction": injected_total / sent_total if sent_total else None,
         "stale_dropped": int(sum(d["stale"] for link in loss.values() for d in link.values())),
         "rejected": {"per_link": {n: int(r) for n, r in zip(rec.names, rejected)},
                      "total": int(np.sum(rejected))},

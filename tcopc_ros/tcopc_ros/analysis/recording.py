@@ -115,7 +115,16 @@ class Recording:
     counts : dict
         Relative topic name → messages in the bag.
     relay_info : dict or None
-        The relay's ``relay/info`` (delay profiles, injected faults), when recorded.
+        The relay's ``relay/info`` (delay profiles, injected faults), when recorded
+        (the last one).
+    relay_infos : list of (float, dict)
+        Every ``relay/info`` message (one per relay start) with its recorder
+        timestamp, s since the run start, in recording order.
+    relay_batch : ndarray of int64, shape (R,)
+        Index of the ``relay/log`` message (in recording order) each row of
+        :attr:`relay` came in; rows of a restarted relay come in later messages.
+    run_dir : Path or None
+        The run folder (``RUN`` for ``RUN/bag``; the bag's folder otherwise).
     """
 
     label: str
@@ -146,6 +155,9 @@ class Recording:
     links: dict[str, dict[str, LinkStream]] = field(default_factory=dict)
     counts: dict[str, int] = field(default_factory=dict)
     relay_info: dict | None = None
+    relay_infos: list[tuple[float, dict]] = field(default_factory=list)
+    relay_batch: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    run_dir: Path | None = None
 
     @property
     def n(self) -> int:
@@ -259,7 +271,7 @@ def reconstruct(raw: RawBag, source: str | Path, label: str | None = None) -> Re
         raise BagError(f"{shown}: run/info controller settings are invalid ({exc})") from None
 
     state, steps, duplicates, malformed = _decode_state(topics[T.HUB_STATE], m, dof, shown)
-    relay, relay_bad = _decode_relay(topics.get(T.RELAY_LOG))
+    relay, relay_bad, relay_batch = _decode_relay(topics.get(T.RELAY_LOG))
 
     run_dir = raw.path if raw.path.is_dir() else raw.path.parent
     if run_dir.name == "bag":
@@ -278,15 +290,23 @@ def reconstruct(raw: RawBag, source: str | Path, label: str | None = None) -> Re
         speed_limit=speed_limit(source_map),
         state=state, steps=steps, duplicates=duplicates, malformed_state=malformed,
         relay=relay, relay_malformed=relay_bad,
-        counts={name: td.count for name, td in topics.items()})
+        counts={name: td.count for name, td in topics.items()},
+        relay_batch=relay_batch, run_dir=run_dir)
+    t0_ns = np.int64(round(t0_epoch * 1e9))
     relay_td = topics.get(_RELAY_INFO)
     if relay_td is not None and relay_td.count:
-        try:
-            rec.relay_info = decode_json_string(relay_td.payload(-1))
-        except DecodeError:
-            rec.raw.warnings.append("relay/info is not valid JSON (ignored)")
+        bad = 0
+        for k in range(relay_td.count):
+            try:
+                rec.relay_infos.append((float((relay_td.stamps[k] - t0_ns) * 1e-9),
+                                        decode_json_string(relay_td.payload(k))))
+            except DecodeError:
+                bad += 1
+        if bad:
+            rec.raw.warnings.append(f"{bad} relay/info message(s) not valid JSON (ignored)")
+        if rec.relay_infos:
+            rec.relay_info = rec.relay_infos[-1][1]
     wall = rec.wall
-    t0_ns = np.int64(round(t0_epoch * 1e9))
     for name in names:
         for kind in LINK_KINDS:
             td = topics.get(_TOPIC_OF[kind](name))
@@ -323,18 +343,24 @@ def _decode_state(td: TopicData, m: int, dof: int, shown: str):
     return T.decode_state(values, m, dof), steps, duplicates, malformed
 
 
-def _decode_relay(td: TopicData | None) -> tuple[np.ndarray, int]:
+def _decode_relay(td: TopicData | None) -> tuple[np.ndarray, int, np.ndarray]:
+    """relay/log rows sorted by link, direction, seq; malformed messages; message index."""
     ncols = len(T.RELAY_LOG_FIELDS)
     if td is None or td.count == 0:
-        return np.zeros((0, ncols)), 0
-    arrays, bad = decode_each_f64(td.payloads)
-    rows = []
-    for arr in arrays:
-        if arr.size % ncols:
-            bad += 1
-            continue
-        rows.append(arr.reshape(-1, ncols))
+        return np.zeros((0, ncols)), 0, np.zeros(0, dtype=np.int64)
+    rows, batch, bad = [], [], 0
+    for k, p in enumerate(td.payloads):
+        arrays, b = decode_each_f64([p])
+        bad += b
+        for arr in arrays:
+            if arr.size % ncols:
+                bad += 1
+                continue
+            rows.append(arr.reshape(-1, ncols))
+            batch.append(np.full(rows[-1].shape[0], k, dtype=np.int64))
     relay = np.vstack(rows) if rows else np.zeros((0, ncols))
+    batches = np.concatenate(batch) if batch else np.zeros(0, dtype=np.int64)
     if relay.size:
-        relay = relay[np.lexsort((relay[:, 2], relay[:, 1], relay[:, 0]))]
-    return relay, bad
+        order = np.lexsort((batches, relay[:, 2], relay[:, 1], relay[:, 0]))
+        relay, batches = relay[order], batches[order]
+    return relay, bad, batches

@@ -1,7 +1,7 @@
 """``report.json`` and ``report.md``: assemble and write the analysis of one or more runs.
 
 Single bag: ``report.json``'s top level has every ``tcopc_sim`` ``summary.json``
-key plus ``label``, ``bag``, ``run``, ``accounting``, ``network``,
+key plus ``label``, ``bag``, ``run``, ``accounting``, ``network``, ``faults``,
 ``invariants``, ``figures``, ``exit_code`` (and ``compare_sim`` when asked).
 Several bags: ``{"kind": "tcopc_ros.analysis.multi", "runs": [<single-run
 report>, ...], ...}``, each run also written to ``runs/<label>/``. See docs/analyze.md.
@@ -31,8 +31,16 @@ HEADLINE_KEYS = ("controller", "solver", "steps", "diverged", "passive", "min_en
 
 
 def run_report(rec: Recording, rc: Recomputed, summary: dict, network: dict,
-               checks: list[Check], figures: list[str], compare: dict | None) -> dict:
-    """The report of one run (see the module docstring)."""
+               checks: list[Check], figures: list[str], compare: dict | None,
+               faults: dict | None = None) -> dict:
+    """The report of one run (see the module docstring).
+
+    ``faults`` is :func:`tcopc_ros.analysis.faults.fault_report` (computed here if None).
+    """
+    if faults is None:
+        from .faults import fault_report
+
+        faults = fault_report(rec)
     st = rec.state
     diff = np.abs(rc.energy - st["energy"][:, 0])
     diff[rc.anchors] = 0.0
@@ -71,6 +79,7 @@ def run_report(rec: Recording, rc: Recomputed, summary: dict, network: dict,
             "anchored_steps": [int(rec.steps[a]) for a in rc.anchors],
         },
         "network": network,
+        "faults": faults,
         "invariants": {"hold": not failed, "failed": failed,
                        "checks": [c.as_dict() for c in checks]},
         "figures": figures,
@@ -92,6 +101,7 @@ def multi_report(reports: list[dict], dirs: list[str], overlay: list[str]) -> di
         "invariants_hold": not failed,
         "failed": failed,
         "comparison": table,
+        "faults": {r["label"]: r["faults"]["summary"] for r in reports if "faults" in r},
         "overlay_figures": overlay,
         "runs": reports,
         "exit_code": 1 if failed else 0,
@@ -168,13 +178,17 @@ def _network_md(net: dict) -> list[str]:
                              f"{_ms(e['target_mean'])} | {_ms(e['error_mean'])} | "
                              f"{_ms(e['error_p99'])} | {_ms(e['error_max'])} |")
     lines += ["", "### Messages", "",
-              "| link | direction | sent | delivered | stale (relay) | lost | loss |",
-              "|---|---|---|---|---|---|---|"]
+              "Network loss excludes what the relay dropped on purpose: stale samples "
+              "(newest-wins) and injected faults (loss model, silence windows).", "",
+              "| link | direction | sent | delivered | stale (relay) | injected drops "
+              "(lost + silenced) | network lost | network loss |",
+              "|---|---|---|---|---|---|---|---|"]
     for link, dirs in net["loss"].items():
         for direction, e in dirs.items():
             frac = e["loss_fraction"]
             lines.append(f"| {link} | {direction} | {_v(e['sent'])} | {_v(e['received'])} | "
-                         f"{e['stale']} | {_v(e['lost'])} | "
+                         f"{e['stale']} | {e['lost_by_injected_fault']} ({e['fault_lost']} + "
+                         f"{e['fault_silenced']}) | {_v(e['lost'])} | "
                          f"{'–' if frac is None else f'{100 * frac:.3f} %'} |")
     rej = net["rejected"]
     lines += ["", f"Rejected by the hub (bad samples): {rej['total']} "
@@ -182,6 +196,100 @@ def _network_md(net: dict) -> list[str]:
               f"Samples used by the hub: "
               f"{', '.join(f'{k}: {v}' for k, v in net['samples_used_by_hub'].items())}.", ""]
     return lines
+
+
+def _pct(value: Any) -> str:
+    return "–" if value is None else f"{100 * value:.3g} %"
+
+
+def _s(value: Any, digits: str = ".3f") -> str:
+    return "–" if value is None else format(value, digits)
+
+
+def _faults_md(f: dict) -> list[str]:
+    inj = f["injected"]
+    lines = ["## Faults", "", "**Detected:** " + ("none" if not f["detected"] else
+                                                  "; ".join(f["detected"])) + ".", "",
+             "### Injected (relay/info)", ""]
+    if inj["source"] is None:
+        lines += [inj["note"], ""]
+    elif inj["none_injected"]:
+        lines += [f"None injected ({len(inj['relays'])} relay instance(s), seed "
+                  f"{_v(inj['fault_seed'])}).", ""]
+    else:
+        lines += ["| relay instance | started at [s] | seed | stream | faults |",
+                  "|---|---|---|---|---|"]
+        for k, r in enumerate(inj["relays"]):
+            for stream, text in (r["descriptions"] or {"–": "none"}).items():
+                lines.append(f"| {k} ({r['node']}) | {_s(r['started_at'])} | "
+                             f"{_v(r['fault_seed'])} | {stream} | {text} |")
+        lines.append("")
+    lines += ["### Streams (relay/log status)", "",
+              "| link | direction | rows | forwarded | stale | lost (injected) | silenced | "
+              "loss measured / configured | bursts mean / max (expected) | extra delay "
+              "samples, mean / max [ms] |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for link, dirs in f["streams"].items():
+        for direction, e in dirs.items():
+            ls, xd = e["loss"], e["extra_delay"]
+            extra = (f"{xd['delayed']}, {_ms(xd['mean'])} / {_ms(xd['max'])}"
+                     if xd and xd["delayed"] else "0" if xd else "– (no profile)")
+            bursts = (f"{_s(ls['burst_mean'], '.3g')} / {_v(ls['burst_max'])} "
+                      f"({_s(ls['expected_burst_mean'], '.3g')})" if ls["bursts"] else "–")
+            lines.append(f"| {link} | {direction} | {e['rows']} | {e['forwarded']} | "
+                         f"{e['stale']} | {e['lost_injected']} | {e['silenced']} | "
+                         f"{_pct(ls['measured_rate'])} / {_pct(ls['configured_rate'])} | "
+                         f"{bursts} | {extra} |")
+    out = f["outages"]
+    lines += ["", f"### Outages at the hub (no fresh sample for > {1e3 * out['threshold']:g} ms)",
+              "", "| link | fresh steps | longest [s] | from t [s] | wall span [s] | resumed | "
+                  "force held | cause | outages |", "|---|---|---|---|---|---|---|---|---|"]
+    for link, o in out["per_link"].items():
+        g = o["longest"]
+        if g is None:
+            lines.append(f"| {link} | {o['fresh_steps']} | – | – | – | – | – | – | 0 |")
+            continue
+        lines.append(f"| {link} | {o['fresh_steps']} | {g['duration']:.3f} | "
+                     f"{g['start_time']:.3f} | {g['start_wall']:.3f}–{g['end_wall']:.3f} | "
+                     f"{_v(g['resumed'])} | {_v(g['force_held'])} | {g['cause_detail']} | "
+                     f"{o['count']} |")
+    if out["all_links"]:
+        lines += ["", "No link fresh: " + ", ".join(
+            f"{g['duration']:.3f} s from t = {g['start_time']:.3f} s" for g in out["all_links"])
+            + "."]
+    rel = f["relay"]
+    lines += ["", "### Relay restarts", "",
+              (f"{rel['restarts']} restart(s) ({', '.join(rel['detected_by'])})."
+               if rel["restarts"] else "None.")]
+    for r in rel["restart_list"]:
+        h = r["hub_outage"]
+        lines.append(f"- instance {r['instance']}: relay/log silent from "
+                     f"{_s(r['last_event_before'])} s to {_s(r['first_event_after'])} s, "
+                     f"first forward at {_s(r['first_forward_after'])} s"
+                     + (f"; no fresh force on any link for {h['duration']:.3f} s from t = "
+                        f"{h['start_time']:.3f} s" if h else ""))
+    t = f["hub_timing"]
+    lines += ["", "### Hub timing", "",
+              f"Late (wall_time − n·ΔT): max {_ms(t['late_max'])} ms, p99 {_ms(t['late_p99'])} "
+              f"ms; against the re-anchored schedule max {_ms(t['lag_max'])} ms. Overruns "
+              f"(lag > ΔT) {t['overruns']}, slips (lag > max_lag {_ms(t['max_lag'])} ms, "
+              f"{t['max_lag_source']}) {t['slips']} ({t['slipped']:.3f} s re-anchored); tick "
+              f"gap max {_ms(t['period_max'])} ms, p99 {_ms(t['period_p99'])} ms, "
+              f"{t['long_periods']} gaps > 2ΔT."
+              + (f" The hub reported {t['hub_reported']['overruns']} overruns and "
+                 f"{t['hub_reported']['slips']} slips." if t["hub_reported"] else ""), ""]
+    b = f["bag"]
+    lines += ["### Bag", ""]
+    if b["recovered"]:
+        lines.append(f"Recovered ({b['recovered_by']}): {b['messages']} messages, steps "
+                     f"0..{b['last_step']} ({_s(b['last_step_time'])} s)"
+                     + (f", {b['bytes_used']} of {b['file_size']} bytes" if b["bytes_used"]
+                        else "")
+                     + (f"; {b['steps_missing_at_end']} steps of the hub's "
+                        f"{b['hub_steps']} missing at the end" if b["hub_steps"] else "")
+                     + f". {b['reason']}")
+    else:
+        lines.append("Complete (closed normally).")
+    return lines + [""]
 
 
 def _compare_md(cmp: dict) -> list[str]:
@@ -234,6 +342,8 @@ def markdown_single(report: dict) -> str:
         lines.append(f"| {key} | {_v(report.get(key))} |")
     lines.append("")
     lines += _network_md(report["network"])
+    if "faults" in report:
+        lines += _faults_md(report["faults"])
     if "compare_sim" in report:
         lines += _compare_md(report["compare_sim"])
     if report["figures"]:
@@ -253,6 +363,8 @@ def markdown_multi(report: dict) -> str:
              "| key | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]
     for key, values in report["comparison"].items():
         lines.append(f"| {key} | " + " | ".join(_v(v) for v in values) + " |")
+    if report.get("faults"):
+        lines += ["", "Faults: " + "; ".join(f"{k}: {v}" for k, v in report["faults"].items())]
     lines += ["", "Per-run reports: " + ", ".join(
         f"[{lab}]({d}/report.md)" for lab, d in zip(labels, report["run_dirs"])), ""]
     if report["overlay_figures"]:

@@ -21,8 +21,8 @@ import yaml
 from ..core.delay import DelayProfile, delay_profile_from_config
 from ..errors import ConfigError
 
-__all__ = ["hub_parameters", "hub_parameters_file", "delay_profiles", "speed_limit",
-           "scenario_source"]
+__all__ = ["hub_parameters", "hub_parameters_file", "hub_params_file", "delay_profiles",
+           "speed_limit", "scenario_source"]
 
 _MAX_POWER = 8
 
@@ -80,18 +80,29 @@ def hub_parameters(source: dict | None) -> tuple[float, float, float] | None:
         return None
 
 
-def hub_parameters_file(run_dir: Path) -> tuple[float, float, float] | None:
-    """``(mass, damping, stiffness)`` from a run folder's ``params/hub.yaml`` (what the hub ran)."""
+def hub_params_file(run_dir: Path) -> dict | None:
+    """The hub's ROS parameters from a run folder's ``params/hub.yaml`` (None if unreadable)."""
     path = run_dir / "params" / "hub.yaml"
     if not path.is_file():
         return None
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
         params = next(iter(data.values()))["ros__parameters"]
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, AttributeError, StopIteration,
+            KeyError, TypeError):
+        return None
+    return params if isinstance(params, dict) else None
+
+
+def hub_parameters_file(run_dir: Path) -> tuple[float, float, float] | None:
+    """``(mass, damping, stiffness)`` from a run folder's ``params/hub.yaml`` (what the hub ran)."""
+    params = hub_params_file(run_dir)
+    if params is None:
+        return None
+    try:
         return (float(params["hub_mass"]), float(params["hub_damping"]),
                 float(params["hub_stiffness"]))
-    except (OSError, UnicodeDecodeError, yaml.YAMLError, AttributeError, StopIteration,
-            KeyError, TypeError, ValueError):
+    except (KeyError, TypeError, ValueError):
         return None
 
 

@@ -11,7 +11,10 @@ Two levels:
   what the hub node would publish, including its reporting-fault hook), the
   remote node models, and a relay that releases each sample at
   ``t_send + target + lateness`` and drops stale ones. Known deviations can be
-  injected: relay lateness, lost samples, malformed forces, a lying hub.
+  injected: relay lateness, lost samples, malformed forces, a lying hub, and
+  the relay's own seeded fault models (:mod:`tcopc_ros.core.faults`: loss,
+  jitter, spikes, silence; ``relay/log`` status 2/3 and ``relay/info`` as the
+  relay writes them).
 
 Times are s since the run start; recorder timestamps are
 ``t0_epoch + t + recorder_latency``.
@@ -69,7 +72,9 @@ def write_bag(path: str | Path, info: dict, states: np.ndarray, *,
               storage: str = "mcap", namespace: str = "/tcopc",
               recorder_latency: float = 1e-4, relay_period: float = 0.05,
               raw_messages: dict[str, list[tuple[float, bytes]]] | None = None,
-              skip_topics: tuple[str, ...] = ()) -> Path:
+              skip_topics: tuple[str, ...] = (),
+              relay_info: list[tuple[float, dict]] | None = None,
+              custom_data: dict[str, str] | None = None) -> Path:
     """Write a network-run bag.
 
     Parameters
@@ -92,6 +97,12 @@ def write_bag(path: str | Path, info: dict, states: np.ndarray, *,
         as they are (malformed payloads for tests).
     skip_topics : tuple of str
         Relative topics to leave out (a bag with a missing topic).
+    relay_info : list of (float, dict), optional
+        ``relay/info`` messages (JSON ``std_msgs/String``): recorder time (s since
+        the start) and content, one per relay start.
+    custom_data : dict, optional
+        ``metadata.yaml`` custom data (e.g. ``{"tcopc_ros.recovered": "1"}``, what
+        ``bagrecover`` writes).
     """
     from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -127,6 +138,10 @@ def write_bag(path: str | Path, info: dict, states: np.ndarray, *,
         cuts = np.nonzero(np.diff(window))[0] + 1
         for batch, t_batch in zip(np.split(rows, cuts), np.split(when, cuts)):
             items.append((stamp(float(t_batch.max())), c, encode_rows(batch)))
+    if relay_info and T.RELAY_INFO not in skip_topics:
+        c = add_topic(T.RELAY_INFO, T.STRING)
+        items.extend((stamp(float(t)), c, _string_cdr(json.dumps(content)))
+                     for t, content in relay_info)
     for rel, (t, values) in (links or {}).items():
         if rel in skip_topics:
             continue
@@ -149,6 +164,8 @@ def write_bag(path: str | Path, info: dict, states: np.ndarray, *,
         write = writer.write
         for st, c, data in items:
             write(conns[c], st, data)
+        for key, value in (custom_data or {}).items():
+            writer.set_custom_data(key, value)
     finally:
         writer.close()
     return Path(path)
@@ -176,6 +193,10 @@ class SynthTruth:
         Injected relay lateness, s (every delay error equals it).
     weights : ndarray
     scenario : Scenario
+    fault_lost, fault_silenced : dict
+        ``(link, direction)`` → samples dropped by the injected loss model / a silence window.
+    relay_info : dict or None
+        The ``relay/info`` written (with injected faults).
     """
 
     path: Path
@@ -192,6 +213,9 @@ class SynthTruth:
     lateness: float = 0.0
     weights: np.ndarray | None = None
     scenario: object = None
+    fault_lost: dict = field(default_factory=dict)
+    fault_silenced: dict = field(default_factory=dict)
+    relay_info: dict | None = None
 
 
 _SCENARIOS: dict = {}
@@ -216,7 +240,8 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
                fault_energy_offset: float = 0.0, fault_after: float = 0.0,
                links: bool = True, relay_log: bool = True, storage: str = "mcap",
                node_latency: float = 5e-5, recorder_latency: float = 1e-4,
-               hub_offset: float = 2e-5, write: bool = True) -> SynthTruth:
+               hub_offset: float = 2e-5, write: bool = True,
+               faults: dict | None = None, fault_seed: int = 0) -> SynthTruth:
     """Simulate a network run message by message and write it as a bag.
 
     Parameters
@@ -245,7 +270,22 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
         each hub step after its deadline ``n·ΔT``, s.
     write : bool
         False: only compute (no bag).
+    faults : dict, optional
+        ``(link, "forward"|"backward")`` → fault mapping (``{"loss": 0.1, "silence":
+        [[0.4, 0.6]]}``, see :func:`tcopc_ros.core.faults.stream_faults_from_config`)
+        or :class:`~tcopc_ros.core.faults.FaultConfig`, applied by the relay model as
+        the relay does (seeded with ``fault_seed``); ``relay/info`` is then recorded.
+    fault_seed : int
+        Seed of the injected faults (one stream per link and direction).
     """
+    from ..core.faults import (
+        LOST,
+        SILENCED,
+        FaultConfig,
+        StreamFaults,
+        stream_faults_from_config,
+        stream_rng,
+    )
     from ..core.remote import RemoteNode
     from ..ros.hub_logic import HubDriver, validate_sample
     from ..ros.params import scenario_to_params
@@ -262,6 +302,16 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
     drop_every = drop_every or {}
     bad_forces = {k: set(v) for k, v in (bad_forces or {}).items()}
     force_limit = float(params.get("force_limit", 1e9))
+    fault_streams: dict[tuple[int, int], StreamFaults] = {}
+    fault_desc: dict[str, dict] = {}
+    for (fname, direction), cfg in (faults or {}).items():
+        i, d = names.index(fname), ("forward", "backward").index(direction)
+        fc = cfg if isinstance(cfg, FaultConfig) else \
+            stream_faults_from_config(cfg, f"faults[{fname}/{direction}]")
+        if fc.active:
+            fault_streams[(i, d)] = StreamFaults(fc, stream_rng(fault_seed, i, d))
+            fault_desc[f"{fname}/{direction}"] = fc.to_dict()
+    fault_counts = {(i, d): [0, 0] for i in range(m) for d in (0, 1)}
 
     steps = sc.steps
     heap: list = []
@@ -292,6 +342,15 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
         target = float(profiles[i][d].delay(t))
         s = seq[(i, d)]
         seq[(i, d)] += 1
+        fk = fault_streams.get((i, d))
+        if fk is not None:
+            verdict = fk.apply(t, target)
+            target += verdict.extra
+            if verdict.status in (LOST, SILENCED):
+                fault_counts[(i, d)][0 if verdict.status == LOST else 1] += 1
+                code = T.RELAY_STATUS_FAULT["lost" if verdict.status == LOST else "silenced"]
+                rows.append((i, d, s, t, target, math.nan, code))
+                return
         heapq.heappush(heap, (t + target + lateness, counter, i, d, s, t, target, value))
         counter += 1
 
@@ -355,12 +414,24 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
             truth.delivered[(name, direction)] = int((sel & (relay_rows[:, 6] == 1)).sum())
             truth.stale[(name, direction)] = int((sel & (relay_rows[:, 6] == 0)).sum())
             truth.lost[(name, direction)] = sent_count[(i, d)] - seq[(i, d)]
+            truth.fault_lost[(name, direction)] = fault_counts[(i, d)][0]
+            truth.fault_silenced[(name, direction)] = fault_counts[(i, d)][1]
         truth.rejected[name] = int(driver.rejected[i])
+    relay_info = None
+    if faults is not None:
+        nodes_src = (sc.source or {}).get("nodes") if isinstance(sc.source, dict) else None
+        delay_cfg = {n.get("name"): n.get("delay") for n in nodes_src or []
+                     if isinstance(n, dict) and isinstance(n.get("delay"), dict)}
+        relay_info = {"kind": "tcopc_ros.relay", "node": "delay_relay", "node_names": names,
+                      "delay": delay_cfg, "faults": fault_desc, "fault_seed": fault_seed,
+                      "status_codes": T.RELAY_STATUS_ALL, "started_epoch": T0_EPOCH - 0.5}
+        truth.relay_info = relay_info
     if write:
         info = run_info(names, dof, step_dt, steps, sc.controller.kind, sc.controller.solver,
                         [float(x) for x in sc.controller.q.reshape(-1)], sc.xi,
                         scenario=sc.source, scenario_name=sc.name)
         write_bag(path, info, states, relay_rows=relay_rows if relay_log else None,
                   links=link_data if links else None, storage=storage,
-                  recorder_latency=recorder_latency)
+                  recorder_latency=recorder_latency,
+                  relay_info=[(0.0, relay_info)] if relay_info is not None else None)
     return truth
