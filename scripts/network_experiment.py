@@ -98,7 +98,7 @@ def markdown(out: Path, entries: list[dict], overlays: dict[str, int]) -> str:
         share = rep.get("dissipation_share")
         share_s = ", ".join(f"{s:.4f}" for s in share) if share else "–"
         net = rep.get("network", {})
-        hub_rate = net.get("nodes", {}).get("hub", {}).get("rate")
+        hub_rate = net.get("nodes", {}).get("hub", {}).get("rate_hz")
         p99 = [d["relay_log"]["error_p99"] for link in net.get("delays", {}).values()
                for d in link.values() if d.get("relay_log", {}).get("error_p99") is not None]
         loss = net.get("loss_fraction")
