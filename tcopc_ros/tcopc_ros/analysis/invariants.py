@@ -385,7 +385,8 @@ def check_forces(rec: Recording) -> Check:
             bad_total += int(bad_rows.size)
             step = int(rec.steps[bad_rows[0]])
             first = step if first is None else min(first, step)
-            if unmatched_rows.size and not held_bad.size and _recorder_missed(rec, i):
+            if unmatched_rows.size and not held_bad.size and (
+                    _recorder_missed(rec, i) or _publisher_restarted(rec)):
                 inconclusive = True
     if bad_total == 0:
         text = "every fresh sample the hub used was received on force_in, in order"
@@ -397,6 +398,16 @@ def check_forces(rec: Recording) -> Check:
                  f"{bad_total} step(s) used a force that was not received or changed without a "
                  f"fresh sample, first at step {first}{extra}", 0.0, None, bad_total, first,
                  None if first is None else first * rec.dt)
+
+
+def _publisher_restarted(rec: Recording) -> bool:
+    """True when the relay restarted during the recording (two or more ``relay/info``).
+
+    The restarted relay's ``force_in`` publishers are matched by the hub and by the
+    recorder independently (DDS discovery), so the hub can use samples published before
+    the recorder matched them: such samples are missing from the bag, not invented.
+    """
+    return len(getattr(rec, "relay_infos", None) or []) > 1
 
 
 def _recorder_missed(rec: Recording, link: int) -> bool:
