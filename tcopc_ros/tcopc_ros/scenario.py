@@ -10,7 +10,7 @@ from __future__ import annotations
 import csv
 import math
 import re
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -20,6 +20,7 @@ import yaml
 
 from .core.controller import CONTROLLERS, SOLVERS, ControllerConfig
 from .core.delay import DelayProfile, delay_profile_from_config
+from .core.faults import FaultConfig, link_faults_from_config
 from .core.hub import HubModel, output_feedback_passivity_index
 from .core.inputs import OperatorInput, input_from_config
 from .core.remote import DEFAULT_FOLLOWER_BANDWIDTH, RemoteNodeModel
@@ -31,10 +32,11 @@ __all__ = ["BUILTIN_SCENARIOS", "NODE_NAME_RE", "RESERVED_NODE_NAMES", "NodeSpec
 
 BUILTIN_SCENARIOS = ("paper-impulse", "paper-sine")
 
-_TOP_KEYS = {"name", "dt", "duration", "dof", "hub", "input", "controller", "nodes", "divergence"}
+_TOP_KEYS = {"name", "dt", "duration", "dof", "hub", "input", "controller", "nodes", "divergence",
+             "fault_seed"}
 _HUB_KEYS = {"model", "mass", "damping", "stiffness", "xi"}
 _CONTROLLER_KEYS = {"kind", "solver", "q", "alpha_max"}
-_NODE_KEYS = {"name", "impedance", "follower_bandwidth", "delay"}
+_NODE_KEYS = {"name", "impedance", "follower_bandwidth", "delay", "faults"}
 _DIVERGENCE_KEYS = {"speed_limit"}
 
 #: Node names become ROS topic-name tokens (``link/<name>/cmd_out``) and file names
@@ -56,6 +58,9 @@ class NodeSpec:
     delay_config: dict
     forward: DelayProfile
     backward: DelayProfile
+    #: injected faults per direction (``forward``/``backward``), applied by the network's
+    #: delay relay only (see docs/faults.md); all off unless the scenario sets ``faults:``
+    faults: dict[str, FaultConfig] = field(default_factory=dict)
 
     @property
     def name(self) -> str:
@@ -100,6 +105,7 @@ class Scenario:
     speed_limit: float
     source: dict
     base_dir: str | None = None
+    fault_seed: int = 0
 
     @property
     def steps(self) -> int:
@@ -370,7 +376,8 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
             # core.delay reads trace CSVs; a binary or NUL-containing file is a bad file too
             raise ConfigError(f"{field}.delay.file", "a readable UTF-8 CSV of 'time,round-trip "
                               "delay' numbers", f"<{type(exc).__name__}>") from None
-        nodes.append(NodeSpec(model, dict(delay_cfg), forward, backward))
+        faults = link_faults_from_config(node_raw.get("faults"), f"{field}.faults")
+        nodes.append(NodeSpec(model, dict(delay_cfg), forward, backward, faults))
 
     ctrl_raw = _check_keys(raw.get("controller", {}), _CONTROLLER_KEYS, "controller")
     kind = ctrl_raw.get("kind", "tcopc")
@@ -391,9 +398,15 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
     div_raw = _check_keys(raw.get("divergence", {}), _DIVERGENCE_KEYS, "divergence")
     speed_limit = _positive(div_raw.get("speed_limit", 1000.0), "divergence.speed_limit", "m/s")
 
+    fault_seed = raw.get("fault_seed", 0)
+    if isinstance(fault_seed, bool) or not isinstance(fault_seed, int) or \
+            not 0 <= fault_seed < 2**31:
+        raise ConfigError("fault_seed", "an integer 0 .. 2^31-1", fault_seed)
+
     source = yaml.safe_load(yaml.safe_dump(raw))
     return Scenario(name, dt, duration, dof, hub, xi, operator_input, controller, tuple(nodes),
-                    speed_limit, source, str(base_dir) if base_dir is not None else None)
+                    speed_limit, source, str(base_dir) if base_dir is not None else None,
+                    fault_seed=fault_seed)
 
 
 def replace_scenario(scenario: Scenario, **changes: Any) -> Scenario:

@@ -346,3 +346,48 @@ def test_top_level_not_a_mapping_names_a_field(tmp_path, text):
         load_scenario(str(write(tmp_path, text)))
     assert info.value.field != ""
     assert not str(info.value).startswith(":")
+
+
+# ------------------------------------------------------------------ faults in a scenario
+def test_scenario_faults_reach_the_relay_parameters(tmp_path, raw):
+    from tcopc_ros.core.faults import stream_faults_from_params
+    from tcopc_ros.ros.params import scenario_to_params
+
+    raw["fault_seed"] = 7
+    raw["nodes"][1]["faults"] = {"backward": {"loss": 0.3},
+                                 "forward": {"silence": [{"start": 1.0, "end": 1.5}]}}
+    sc = load_scenario(str(write(tmp_path, raw)))
+    assert sc.fault_seed == 7
+    assert sc.nodes[1].faults["backward"].active and not sc.nodes[0].faults["backward"].active
+    relay = scenario_to_params(sc)["delay_relay"]
+    assert relay["fault"]["seed"] == 7
+    assert set(relay["fault"]) == {"seed", "node2"}        # links without faults stay default
+    for direction, cfg in sc.nodes[1].faults.items():       # the relay reads back the same
+        back = stream_faults_from_params(relay["fault"]["node2"][direction], "p")
+        assert back == cfg
+
+
+def test_scenario_without_faults_writes_no_fault_parameters(raw, tmp_path):
+    from tcopc_ros.ros.params import scenario_to_params
+
+    assert "fault" not in scenario_to_params(load_scenario(str(write(tmp_path, raw))))[
+        "delay_relay"]
+
+
+@pytest.mark.parametrize("faults, field", [
+    ({"sideways": {}}, "nodes[0].faults"),
+    ({"backward": {"loss": 1.5}}, "nodes[0].faults.backward.loss"),
+    ({"backward": {"drop": 0.1}}, "nodes[0].faults.backward"),
+])
+def test_scenario_fault_errors_name_the_field(tmp_path, raw, faults, field):
+    raw["nodes"][0]["faults"] = faults
+    with pytest.raises(ConfigError) as info:
+        load_scenario(str(write(tmp_path, raw)))
+    text = str(info.value)
+    assert info.value.field.startswith(field) and "expected" in text and "\n" not in text, text
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, True, 2**31])
+def test_scenario_fault_seed_is_validated(tmp_path, raw, seed):
+    raw["fault_seed"] = seed
+    expect_error(tmp_path, raw, "fault_seed")

@@ -89,6 +89,10 @@ def main(argv: list[str] | None = None) -> int:
         out = make_output_dir(args.out)
     except ConfigError as exc:
         fail(PROG, exc)
+    faulty = [n.name for n in scenario.nodes if any(f.active for f in n.faults.values())]
+    if faulty:
+        print(f"{PROG}: note: the faults of {', '.join(faulty)} are injected by the network's "
+              "delay relay only; the offline simulation runs without them", file=sys.stderr)
     try:
         return _run(args, scenario, out)
     except MemoryError:

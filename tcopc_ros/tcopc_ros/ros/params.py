@@ -132,6 +132,12 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
         "delay": {spec.name: _resolve_delay(spec.delay_config, scenario.base_dir)
                   for spec in scenario.nodes},
     }
+    faults = {spec.name: {d: cfg.to_params() for d, cfg in spec.faults.items() if cfg.active}
+              for spec in scenario.nodes}
+    faults = {name: dirs for name, dirs in faults.items() if dirs}
+    if faults or scenario.fault_seed:
+        # nested: ROS flattens it to fault.seed, fault.<link>.<direction>.<key>
+        relay["fault"] = {"seed": int(scenario.fault_seed), **faults}
     recorder = {
         "node_names": list(names),
         "bag_path": str(run / "bag") if run is not None else "bag",
