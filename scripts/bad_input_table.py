@@ -28,6 +28,7 @@ START, END = "<!-- bad-input-table:start -->", "<!-- bad-input-table:end -->"
 
 def _cases_module():
     path = ROOT / "tcopc_ros" / "test" / "test_bad_input.py"
+    sys.path.insert(0, str(path.parent))   # its helper module (rosenv), as pytest does
     spec = importlib.util.spec_from_file_location("bad_input_cases", path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module

@@ -9,13 +9,13 @@ Every process gets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and its own ROS_DOMAI
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from rosenv import ros_env
 
 from tcopc_ros.analysis import analyze
 
@@ -23,24 +23,13 @@ pytestmark = pytest.mark.ros
 
 ROOT = Path(__file__).resolve().parents[2]
 RUN_PY = ROOT / "scripts" / "run_network.py"
-_counter = [0]
-
-
-def _env() -> dict:
-    _counter[0] += 1
-    env = dict(os.environ)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.pop("ROS_LOCALHOST_ONLY", None)
-    env["ROS_DOMAIN_ID"] = str(150 + (os.getpid() * 11 + _counter[0] * 17) % 81)   # 150..230
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
 
 
 def _record(out: Path, *extra: str) -> Path:
     res = subprocess.run([sys.executable, str(RUN_PY), "--scenario", "paper-impulse",
                           "--controller", "tcopc", "--duration", "2", "--out", str(out),
                           "--quiet", *extra], capture_output=True, text=True, timeout=180,
-                         env=_env(), cwd=ROOT)
+                         env=ros_env(), cwd=ROOT)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     return out
 

@@ -44,6 +44,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from rosenv import ros_env
 
 ROOT = Path(__file__).resolve().parents[2]
 RUN_PY = ROOT / "scripts" / "run_network.py"
@@ -248,15 +249,10 @@ def case_id(case: Case) -> str:
 
 
 # ------------------------------------------------------------------------------ running
-def case_env(index: int = 0) -> dict:
-    """Loopback-only discovery, no ROS_LOCALHOST_ONLY, a domain id in 102..109."""
-    env = dict(os.environ)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.pop("ROS_LOCALHOST_ONLY", None)
+def case_env() -> dict:
+    """Loopback-only discovery, no ROS_LOCALHOST_ONLY, a fresh domain id, no tracebacks."""
+    env = ros_env()
     env.pop("TCOPC_TRACEBACK", None)
-    env["ROS_DOMAIN_ID"] = str(102 + (os.getpid() + index) % 8)
-    env["RCUTILS_COLORIZED_OUTPUT"] = "0"
-    env["PYTHONUNBUFFERED"] = "1"
     return env
 
 
@@ -309,7 +305,7 @@ def run_case(case: Case, d: Path, work: Path, index: int) -> Outcome:
     # its own process group: should a regression ever start a network, a timeout stops
     # the whole group (SIGINT first: the runners then stop the nodes they started)
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=case_env(index), cwd=work, start_new_session=True)
+                            env=case_env(), cwd=work, start_new_session=True)
     try:
         stdout, stderr = proc.communicate(timeout=180)
     except subprocess.TimeoutExpired:

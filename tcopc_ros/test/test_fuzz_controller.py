@@ -128,7 +128,7 @@ def _finite(values) -> bool:
     return all(not math.isnan(v) for v in values)
 
 
-def _step(core: HubCore, f_op, rows, defects: list, c: dict):
+def _step(core: HubCore, f_op, rows, c: dict):
     """``core.step_raw`` (any exception fails the test, with the generated case)."""
     try:
         return core.step_raw(f_op, rows)
@@ -136,14 +136,9 @@ def _step(core: HubCore, f_op, rows, defects: list, c: dict):
         raise AssertionError(f"step_raw raised {type(exc).__name__}: {exc}; case {c}") from exc
 
 
-def _report_defects(defects: list) -> None:
-    assert not defects, defects
-
-
 def test_exact_tcopc_guarantees_on_10000_sequences():
     """Property 1 (see the module docstring) on ``EXAMPLES`` generated sequences."""
     ran = [0]
-    defects: list = []
 
     @_seeded
     @FUZZ
@@ -156,10 +151,8 @@ def test_exact_tcopc_guarantees_on_10000_sequences():
         exchanged = 0.0
         subnormal = False    # a total damping so small that α_i = c·w_i lose their bits
         for f_op, rows in c["steps"]:
-            out = _step(core, f_op, rows, defects, c)
-            if out is None:
-                return
-            y, held, gain, direction, alpha, energy, energy_unc, braked = out
+            y, held, gain, direction, alpha, energy, energy_unc, braked = _step(core, f_op,
+                                                                                rows, c)
             assert _finite(y) and _finite(alpha) and _finite(gain) and _finite(direction)
             assert not math.isnan(energy) and not math.isnan(energy_unc)
             # scale of the round-off in E: every power term exchanged so far, times ΔT
@@ -191,13 +184,11 @@ def test_exact_tcopc_guarantees_on_10000_sequences():
 
     prop()
     assert ran[0] >= EXAMPLES, ran[0]
-    _report_defects(defects)
 
 
 def test_every_controller_stays_finite_on_10000_sequences():
     """Property 2 (see the module docstring) on ``EXAMPLES`` generated sequences."""
     ran = [0]
-    defects: list = []
 
     @_seeded
     @FUZZ
@@ -209,10 +200,8 @@ def test_every_controller_stays_finite_on_10000_sequences():
         dt = c["dt"]
         exchanged = [0.0] * c["m"]
         for f_op, rows in c["steps"]:
-            out = _step(core, f_op, rows, defects, c)
-            if out is None:
-                return
-            y, held, gain, direction, alpha, energy, energy_unc, braked = out
+            y, held, gain, direction, alpha, energy, energy_unc, braked = _step(core, f_op,
+                                                                                rows, c)
             assert _finite(y) and _finite(alpha) and _finite(gain) and _finite(direction)
             assert not math.isnan(energy) and not math.isnan(energy_unc)
             assert all(a >= 0.0 for a in alpha), alpha
@@ -227,7 +216,6 @@ def test_every_controller_stays_finite_on_10000_sequences():
 
     prop()
     assert ran[0] >= EXAMPLES, ran[0]
-    _report_defects(defects)
 
 
 def test_underflow_regression():

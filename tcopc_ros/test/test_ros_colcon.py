@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+from rosenv import ros_env
 
 pytestmark = pytest.mark.ros
 
@@ -52,10 +53,7 @@ def test_executables_installed_where_ros2_run_looks(install):
 def test_installed_executables_start_and_stop_cleanly(install, tmp_path):
     prefix = install / "tcopc_ros"
     site = next((prefix / "lib").glob("python3*/site-packages"))
-    env = dict(os.environ)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.pop("ROS_LOCALHOST_ONLY", None)
-    env["ROS_DOMAIN_ID"] = str(210 + os.getpid() % 20)
+    env = ros_env()
     env["AMENT_PREFIX_PATH"] = f"{prefix}:{sys.prefix}"
     env["PYTHONPATH"] = f"{site}:{env.get('PYTHONPATH', '')}".rstrip(":")
     env["PYTHONUNBUFFERED"] = "1"

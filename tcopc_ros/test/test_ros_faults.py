@@ -30,13 +30,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from rosenv import next_domain_id
+from rosenv import ros_env as ros_test_env
 
 pytestmark = pytest.mark.ros
 
 ROOT = Path(__file__).resolve().parents[2]
 RUN_PY = ROOT / "scripts" / "run_network.py"
 NS = "/tcopc"
-_counter = [0]
 
 #: SCHED_FIFO base priority of the runs (the runners' --rt-priority). Default 0: normal
 #: scheduling — the faults are about the guarantee, not timing, and on a shared 2-core
@@ -70,19 +71,8 @@ IMPULSE_AT = 1.9
 
 
 # ------------------------------------------------------------------ helpers
-def _domain_id() -> int:
-    _counter[0] += 1
-    return 1 + (os.getpid() * 7 + _counter[0] * 13) % 100
-
-
 def _env() -> dict:
-    env = dict(os.environ)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.pop("ROS_LOCALHOST_ONLY", None)
-    env["ROS_DOMAIN_ID"] = str(_domain_id())
-    env["PYTHONUNBUFFERED"] = "1"
-    env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"
-    return env
+    return ros_test_env(RCUTILS_LOGGING_BUFFERED_STREAM="0")
 
 
 def _run_network(out: Path, duration: float, sets: list[str], extra: tuple = (),
@@ -247,7 +237,7 @@ class Network:
         sc = prepare_scenario("paper-impulse", "tcopc", None, duration, None)
         self.names = sc.node_names
         self.paths = prepare_run(out, sc, overrides=parse_param_overrides(list(sets)))
-        self.env = ros_env(_domain_id())
+        self.env = ros_env(next_domain_id())
         self.env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"
         self.procs: dict[str, list[subprocess.Popen]] = {}
         self.logs: list = []

@@ -15,29 +15,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rosenv import ros_env
 
 pytestmark = pytest.mark.ros
 
 ROOT = Path(__file__).resolve().parents[2]
 RUN_PY = ROOT / "scripts" / "run_network.py"
 RUN_SH = ROOT / "scripts" / "run_network.sh"
-_counter = [0]
-
-
-def _env() -> dict:
-    """Loopback discovery and a domain id unique to this test process and call."""
-    _counter[0] += 1
-    env = dict(os.environ)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.pop("ROS_LOCALHOST_ONLY", None)
-    env["ROS_DOMAIN_ID"] = str(110 + (os.getpid() * 7 + _counter[0] * 13) % 100)
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
 
 
 def _run(cmd: list[str], timeout: float = 150.0, env: dict | None = None):
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout,
-                          env=env or _env(), cwd=ROOT)
+                          env=env or ros_env(), cwd=ROOT)
 
 
 def _layout(out: Path) -> set[str]:
@@ -213,7 +202,7 @@ def test_shell_runner_same_layout_equivalent_run(tmp_path, tcopc_run):
 
 def test_hub_rejects_bad_messages_without_crashing(tmp_path):
     """NaN, Inf, wrong length, garbage bytes: counted, logged, treated as lost; no crash."""
-    env = _env()
+    env = ros_env()
     hub = subprocess.Popen(
         [sys.executable, "-m", "tcopc_ros.ros.hub_node", "--ros-args", "-r", "__ns:=/badtest",
          "-p", "node_names:=[n1]", "-p", "q:=[1.0]", "-p", "wait_for_graph:=false",
@@ -272,7 +261,7 @@ def test_config_errors_one_line_nonzero(tmp_path):
 
 
 def test_recorder_closes_bag_on_sigterm(tmp_path):
-    env = _env()
+    env = ros_env()
     bag = tmp_path / "bag"
     proc = subprocess.Popen(
         [sys.executable, "-m", "tcopc_ros.ros.recorder", "--ros-args", "-r", "__ns:=/rectest",
@@ -312,7 +301,7 @@ def test_nodes_exit_when_the_runner_is_killed(tmp_path, runner):
     out = tmp_path / f"killed-{runner}"
     cmd = ([sys.executable, str(RUN_PY)] if runner == "py" else ["bash", str(RUN_SH)]) + [
         "--scenario", "paper-impulse", "--duration", "60", "--out", str(out), "--quiet"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=_env(),
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=ros_env(),
                             cwd=ROOT, text=True)
     try:
         deadline = time.time() + 120

@@ -430,8 +430,13 @@ class Throttle:
         return None
 
 
-def sleep_until(deadline: float, margin: float = 0.0015, clock=time.monotonic) -> float:
-    """Sleep until ``deadline`` (monotonic s): coarse sleep, then a busy wait of ``margin``."""
+def sleep_until(deadline: float, margin: float = 0.0, clock=time.monotonic) -> float:
+    """Sleep until ``deadline`` (monotonic s); return the time it woke (monotonic s).
+
+    A coarse ``time.sleep`` to ``margin`` s before the deadline, then a busy wait for
+    the rest (``margin = 0``: sleep only; the timer slack is tightened by
+    :func:`set_timer_slack`). The hub's tick and the relay's releases both use it.
+    """
     now = clock()
     remaining = deadline - now
     if remaining > margin:

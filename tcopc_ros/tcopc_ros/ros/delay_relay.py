@@ -59,6 +59,7 @@ from ._rosutil import (
     qos,
     run_node,
     set_timer_slack,
+    sleep_until,
     write_summary,
 )
 from .cdr import encode_rows
@@ -241,7 +242,6 @@ def _body(node, stop) -> int:
         counter += 1
 
     poll = p["poll_period"]
-    sleep = time.sleep
     info_since = clock()
     info_retry = 2.0
     enter_realtime(node)
@@ -330,11 +330,7 @@ def _body(node, stop) -> int:
         wake = now + poll
         if heap and heap[0][0] < wake:
             wake = heap[0][0]
-        remaining = wake - clock()
-        if remaining > margin:
-            sleep(remaining - margin)
-        while clock() < wake:
-            pass
+        sleep_until(wake, margin)
     # ------------------------------------------------------------ shutdown
     lateness_all.extend(lateness)
     if rows and p["publish_log"]:

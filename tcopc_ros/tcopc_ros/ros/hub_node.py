@@ -35,6 +35,7 @@ from ._rosutil import (
     qos,
     run_node,
     set_timer_slack,
+    sleep_until,
     take_raw,
     write_summary,
 )
@@ -204,7 +205,6 @@ def _body(node, stop) -> int:
     max_lag = p["max_lag"]
     t_start = t0
     clock = time.monotonic
-    sleep = time.sleep
     enter_realtime(node)
     log.info(f"running {p['controller']} at {p['rate']:g} Hz for "
              + (f"{steps} steps" if n_max else "until stopped"))
@@ -213,13 +213,7 @@ def _body(node, stop) -> int:
             status = "stopped"
             break
         deadline = t0 + n * period
-        now = clock()
-        remaining = deadline - now
-        if remaining > margin:
-            sleep(remaining - margin)
-        now = clock()
-        while now < deadline:
-            now = clock()
+        now = sleep_until(deadline, margin)
         if now - deadline > period:
             overruns += 1
             if now - deadline > max_lag:
