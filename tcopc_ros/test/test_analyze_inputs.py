@@ -185,3 +185,18 @@ def test_fast_sqlite_read_equals_rosbags_reader(good):
         td = raw.topics[rel]
         got = sorted((int(s), td.payload(k)) for k, s in enumerate(td.stamps))
         assert got == sorted(msgs), rel
+
+
+def test_hub_model_comes_from_run_info_first():
+    """The bag describes its own hub: run/info's values, then params/hub.yaml, then the text."""
+    from tcopc_ros.analysis.scenario_info import hub_parameters, hub_parameters_info, speed_limit
+
+    info = {"hub_mass": 0.5, "hub_damping": 15.0, "hub_stiffness": 1.0, "speed_limit": 50.0}
+    assert hub_parameters_info(info) == (0.5, 15.0, 1.0)
+    assert hub_parameters_info({"hub_mass": 0.5}) is None
+    assert hub_parameters_info({**info, "hub_mass": float("nan")}) is None
+    source = {"hub": {"model": "s/(2*s^2+3*s+4)"}, "divergence": {"speed_limit": 7.0}}
+    m, b, k = hub_parameters(source)
+    assert (m, b, k) == pytest.approx((2.0, 3.0, 4.0))
+    assert speed_limit(source, info) == 50.0 and speed_limit(source) == 7.0
+    assert speed_limit(None) == 1000.0

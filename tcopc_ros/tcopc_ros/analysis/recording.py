@@ -29,6 +29,7 @@ from .scenario_info import (
     delay_profiles,
     hub_parameters,
     hub_parameters_file,
+    hub_parameters_info,
     scenario_source,
     speed_limit,
 )
@@ -285,9 +286,10 @@ def reconstruct(raw: RawBag, source: str | Path, label: str | None = None) -> Re
         info=info, names=list(names), m=m, dof=dof, dt=dt, xi=xi, controller=controller,
         solver=solver, q=cfg.q, weights=cfg.weights, scenario_source=source_map,
         scenario_note=note, scenario_dir=base_dir,
-        hub_model=hub_parameters_file(run_dir) or hub_parameters(source_map),
+        hub_model=(hub_parameters_info(info) or hub_parameters_file(run_dir)
+                   or hub_parameters(source_map)),
         profiles=delay_profiles(source_map, list(names), base_dir),
-        speed_limit=speed_limit(source_map),
+        speed_limit=speed_limit(source_map, info),
         state=state, steps=steps, duplicates=duplicates, malformed_state=malformed,
         relay=relay, relay_malformed=relay_bad,
         counts={name: td.count for name, td in topics.items()},

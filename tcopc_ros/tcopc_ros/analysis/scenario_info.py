@@ -21,7 +21,8 @@ import yaml
 from ..core.delay import DelayProfile, delay_profile_from_config
 from ..errors import ConfigError
 
-__all__ = ["hub_parameters", "hub_parameters_file", "hub_params_file", "delay_profiles",
+__all__ = ["hub_parameters", "hub_parameters_info", "hub_parameters_file", "hub_params_file",
+           "delay_profiles",
            "speed_limit", "scenario_source"]
 
 _MAX_POWER = 8
@@ -80,6 +81,19 @@ def hub_parameters(source: dict | None) -> tuple[float, float, float] | None:
         return None
 
 
+def hub_parameters_info(info: dict) -> tuple[float, float, float] | None:
+    """``(mass, damping, stiffness)`` the hub announced in ``run/info`` (what it ran), or None.
+
+    The first source the analysis uses: the recording describes its own hub. Older bags
+    and hand-written ones fall back to ``params/hub.yaml``, then the scenario text.
+    """
+    try:
+        values = tuple(float(info[k]) for k in ("hub_mass", "hub_damping", "hub_stiffness"))
+    except (KeyError, TypeError, ValueError):
+        return None
+    return values if all(math.isfinite(v) for v in values) else None  # type: ignore[return-value]
+
+
 def hub_params_file(run_dir: Path) -> dict | None:
     """The hub's ROS parameters from a run folder's ``params/hub.yaml`` (None if unreadable)."""
     path = run_dir / "params" / "hub.yaml"
@@ -128,8 +142,14 @@ def delay_profiles(source: dict | None, names: list[str],
     return out
 
 
-def speed_limit(source: dict | None) -> float:
-    """The scenario's divergence limit on the hub speed, m/s (default 1000)."""
+def speed_limit(source: dict | None, info: dict | None = None) -> float:
+    """The hub's divergence limit on its speed, m/s: ``run/info``, else the scenario, else 1000."""
+    try:
+        value = float((info or {})["speed_limit"])
+        if value > 0:
+            return value
+    except (KeyError, TypeError, ValueError):
+        pass
     try:
         value = float(source["divergence"]["speed_limit"])  # type: ignore[index]
     except (KeyError, TypeError, ValueError):
