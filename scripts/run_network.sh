@@ -61,7 +61,14 @@ esac
 # Loopback-only discovery and a run-specific domain id (unless the user gave one).
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 unset ROS_LOCALHOST_ONLY
-export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 101) + 1 ))}"
+if [[ -z "${ROS_DOMAIN_ID:-}" ]]; then
+  DLO=1 DHI=101   # TCOPC_DOMAIN_IDS=LO-HI narrows the range (concurrent suites on one machine)
+  if [[ "${TCOPC_DOMAIN_IDS:-}" =~ ^([0-9]+)-([0-9]+)$ ]] && (( BASH_REMATCH[1] >= 1 &&
+      BASH_REMATCH[1] <= BASH_REMATCH[2] && BASH_REMATCH[2] <= 101 )); then
+    DLO=${BASH_REMATCH[1]} DHI=${BASH_REMATCH[2]}
+  fi
+  export ROS_DOMAIN_ID=$(( DLO + RANDOM % (DHI - DLO + 1) ))
+fi
 export PYTHONUNBUFFERED=1 RCUTILS_COLORIZED_OUTPUT=0
 export RMW_FASTRTPS_PUBLICATION_MODE="${RMW_FASTRTPS_PUBLICATION_MODE:-SYNCHRONOUS}"
 # tiny matrices only: no (spinning) BLAS worker threads next to the real-time loops

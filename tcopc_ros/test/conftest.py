@@ -10,4 +10,7 @@ matplotlib.use("Agg")
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_LOCALHOST_ONLY", None)
-os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 101))
+if "ROS_DOMAIN_ID" not in os.environ:
+    from rosenv import next_domain_id
+
+    os.environ["ROS_DOMAIN_ID"] = str(next_domain_id())

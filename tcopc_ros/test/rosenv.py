@@ -14,9 +14,21 @@ import os
 _calls = itertools.count(1)
 
 
+def _id_range() -> tuple[int, int]:
+    """``TCOPC_DOMAIN_IDS=LO-HI`` (within 1..101; keeps concurrent suites apart), else 1..101."""
+    lo_text, _, hi_text = os.environ.get("TCOPC_DOMAIN_IDS", "").partition("-")
+    try:
+        lo, hi = int(lo_text), int(hi_text)
+    except ValueError:
+        return 1, 101
+    return (lo, hi) if 1 <= lo <= hi <= 101 else (1, 101)
+
+
 def next_domain_id() -> int:
-    """A domain id in 1..101 that differs from the previous call's."""
-    return 1 + (os.getpid() * 7 + next(_calls) * 13) % 101
+    """A domain id in 1..101 (or ``TCOPC_DOMAIN_IDS``) that differs from the previous call's."""
+    lo, hi = _id_range()
+    span = hi - lo + 1
+    return lo + (os.getpid() * 7 + next(_calls) * 13) % span
 
 
 def ros_env(**extra: str) -> dict[str, str]:

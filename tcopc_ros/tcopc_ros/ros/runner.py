@@ -30,7 +30,8 @@ from ..errors import TcopcError
 from . import topics as T
 from .params import HUB, RECORDER, RELAY, parse_param_overrides, prepare_run, prepare_scenario
 
-__all__ = ["main", "build_parser", "run", "stop_process", "network_figures", "fresh_domain_id"]
+__all__ = ["main", "build_parser", "run", "stop_process", "network_figures", "fresh_domain_id",
+           "domain_id_range"]
 
 EXECUTABLES = {HUB: "hub_node", RELAY: "delay_relay", RECORDER: "recorder"}
 MODULES = {"hub_node": "tcopc_ros.ros.hub_node", "remote_node": "tcopc_ros.ros.remote_node",
@@ -103,8 +104,24 @@ def rt_priority_for(node: str, base: int) -> int:
     return max(1, min(99, base + {HUB: 2, RELAY: 1, RECORDER: -1}.get(node, 0)))
 
 
+def domain_id_range() -> tuple[int, int]:
+    """The domain ids a run may pick: ``TCOPC_DOMAIN_IDS=LO-HI`` (within 1..101), else 1..101.
+
+    Separate ranges keep concurrent test suites or benchmarks on one machine apart.
+    """
+    text = os.environ.get("TCOPC_DOMAIN_IDS", "")
+    lo_text, _, hi_text = text.partition("-")
+    try:
+        lo, hi = int(lo_text), int(hi_text)
+    except ValueError:
+        return 1, 101
+    return (lo, hi) if 1 <= lo <= hi <= 101 else (1, 101)
+
+
 def fresh_domain_id() -> int:
-    return random.SystemRandom().randint(1, 101)
+    """A random domain id in :func:`domain_id_range` (1..101 by default)."""
+    lo, hi = domain_id_range()
+    return random.SystemRandom().randint(lo, hi)
 
 
 def fastdds_profile() -> Path | None:
