@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from tcopc_ros.cli.common import fail, make_output_dir
+from tcopc_ros.console import fail, make_output_dir
 from tcopc_ros.errors import ConfigError
 from tcopc_ros.sim import experiments as ex
 from tcopc_ros.sim.summary import write_json

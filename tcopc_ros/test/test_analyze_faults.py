@@ -20,7 +20,7 @@ import pytest
 from tcopc_ros.analysis import analyze
 from tcopc_ros.analysis.faults import OUTAGE_THRESHOLD, replay_schedule
 from tcopc_ros.analysis.synthetic import T0_EPOCH, run_info, synthesize, write_bag
-from tcopc_ros.ros import topics as T
+from tcopc_ros.wire import topics as T
 
 DT = 1e-3
 NAMES = ["node1", "node2", "node3"]

@@ -20,7 +20,7 @@ import pytest
 from tcopc_ros.analysis import analyze
 from tcopc_ros.analysis.synthetic import run_info, synthesize, write_bag
 from tcopc_ros.cli.analyze import main
-from tcopc_ros.ros import topics as T
+from tcopc_ros.wire import topics as T
 
 ROOT = Path(__file__).resolve().parents[2]
 

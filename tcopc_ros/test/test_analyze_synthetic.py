@@ -17,7 +17,7 @@ import pytest
 
 from tcopc_ros.analysis import analyze
 from tcopc_ros.analysis.synthetic import run_info, synthesize, write_bag
-from tcopc_ros.ros import topics as T
+from tcopc_ros.wire import topics as T
 
 DT = 1e-3
 XI = 15.0

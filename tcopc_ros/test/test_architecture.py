@@ -30,7 +30,70 @@ def test_core_and_simulator_do_not_import_rclpy(modules):
 
 
 def test_hub_logic_and_delay_models_do_not_load_python_control():
-    loaded = _loaded(["tcopc_ros.ros.hub_logic", "tcopc_ros.core.delay", "tcopc_ros.ros.topics",
-                      "tcopc_ros.ros.cdr", "tcopc_ros.ros.samples"])
+    loaded = _loaded(["tcopc_ros.wire.hub_driver", "tcopc_ros.core.delay", "tcopc_ros.wire.topics",
+                      "tcopc_ros.wire.cdr", "tcopc_ros.wire.samples"])
     assert "control" not in loaded
+    assert "rclpy" not in loaded
+
+
+# ------------------------------------------------------------------ layering
+#: What each part of the package may import (besides itself): core ← wire ← nodes,
+#: analysis, simulator ← command-line front ends. ``errors`` and ``console`` are the floor.
+LAYERS = {
+    "core": {"errors"},
+    "scenario": {"core", "errors"},
+    "wire": {"core", "scenario", "errors"},
+    "sim": {"core", "scenario", "wire", "errors", "console"},
+    "analysis": {"core", "scenario", "wire", "sim", "errors", "console"},
+    "ros": {"core", "scenario", "wire", "errors", "console"},
+    "cli": {"core", "scenario", "wire", "sim", "analysis", "ros", "errors", "console"},
+    "console": {"errors"},
+    "errors": set(),
+}
+
+
+def _package_imports():
+    """(part, imported part, file) for every import of another part of tcopc_ros."""
+    import ast
+    from pathlib import Path
+
+    pkg = Path(__file__).resolve().parents[1] / "tcopc_ros"
+    for path in sorted(pkg.rglob("*.py")):
+        rel = path.relative_to(pkg).parts
+        part = rel[0].removesuffix(".py")
+        if part == "__init__":
+            continue
+        depth = len(rel) - 1  # folders below the package
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            targets = []
+            if isinstance(node, ast.ImportFrom):
+                if node.level:
+                    up = node.level - 1
+                    base = list(rel[:-1])[:len(rel) - 1 - up] if up <= depth else None
+                    if base is None:
+                        continue
+                    dotted = base + (node.module.split(".") if node.module else [])
+                    if not dotted:  # "from .. import x": x is a part
+                        dotted = [a.name for a in node.names]
+                    targets = [dotted[0]] if node.module or not base else [base[0]]
+                elif node.module and node.module.startswith("tcopc_ros."):
+                    targets = [node.module.split(".")[1]]
+            elif isinstance(node, ast.Import):
+                targets = [a.name.split(".")[1] for a in node.names
+                           if a.name.startswith("tcopc_ros.")]
+            for target in targets:
+                if target != part:
+                    yield part, target, path.relative_to(pkg)
+
+
+def test_parts_import_only_the_layers_below():
+    wrong = [f"{path}: {part} imports {target}" for part, target, path in _package_imports()
+             if target in LAYERS and target not in LAYERS.get(part, set())]
+    assert not wrong, "\n".join(wrong)
+
+
+def test_nothing_below_the_nodes_imports_rclpy():
+    loaded = _loaded(["tcopc_ros.wire.topics", "tcopc_ros.wire.cdr", "tcopc_ros.wire.node_params",
+                      "tcopc_ros.wire.hub_driver", "tcopc_ros.wire.samples", "tcopc_ros.analysis",
+                      "tcopc_ros.console"])
     assert "rclpy" not in loaded

@@ -351,7 +351,7 @@ def test_top_level_not_a_mapping_names_a_field(tmp_path, text):
 # ------------------------------------------------------------------ faults in a scenario
 def test_scenario_faults_reach_the_relay_parameters(tmp_path, raw):
     from tcopc_ros.core.faults import stream_faults_from_params
-    from tcopc_ros.ros.params import scenario_to_params
+    from tcopc_ros.wire.node_params import scenario_to_params
 
     raw["fault_seed"] = 7
     raw["nodes"][1]["faults"] = {"backward": {"loss": 0.3},
@@ -368,7 +368,7 @@ def test_scenario_faults_reach_the_relay_parameters(tmp_path, raw):
 
 
 def test_scenario_without_faults_writes_no_fault_parameters(raw, tmp_path):
-    from tcopc_ros.ros.params import scenario_to_params
+    from tcopc_ros.wire.node_params import scenario_to_params
 
     assert "fault" not in scenario_to_params(load_scenario(str(write(tmp_path, raw))))[
         "delay_relay"]

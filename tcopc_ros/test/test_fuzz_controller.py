@@ -253,9 +253,9 @@ def test_force_limit_keeps_the_kernel_in_float_range():
     """
     from tcopc_ros.core.inputs import MAX_FORCE
     from tcopc_ros.errors import ConfigError
-    from tcopc_ros.ros.hub_logic import hub_core_from_params, validate_values
-    from tcopc_ros.ros.params import scenario_to_params
     from tcopc_ros.scenario import load_scenario
+    from tcopc_ros.wire.hub_driver import hub_core_from_params, validate_values
+    from tcopc_ros.wire.node_params import scenario_to_params
 
     core = _core(dict(m=1, dof=1, mbk=(0.5, 15.0, 1.0), dt=1e-3, xi=15.0, q=[1.0]))
     for _ in range(3):

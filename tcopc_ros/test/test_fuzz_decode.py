@@ -1,20 +1,21 @@
 """Fuzzing the message-decoding paths of the nodes: raw CDR bytes in, never a crash.
 
 What a node does with every message it takes (raw CDR ``Float64MultiArray`` bytes):
-:func:`tcopc_ros.ros.cdr.decode_f64`, then :func:`tcopc_ros.ros.hub_logic.validate_values`
+:func:`tcopc_ros.wire.cdr.decode_f64`, then :func:`tcopc_ros.wire.hub_driver.validate_values`
 (the hub's force inputs and operator-force topic, the remote node's commands), then a model
 step. Inputs: random bytes, valid messages (empty layout and the relay's two-dimension
 layout) truncated, bit-flipped, with absurd element counts or label lengths, garbage
 appended, the big-endian encapsulation, ``bytes``/``bytearray``/``memoryview``.
 
-Properties: ``decode_f64`` either raises :class:`~tcopc_ros.ros.cdr.DecodeError` or returns
+Properties: ``decode_f64`` either raises :class:`~tcopc_ros.wire.cdr.DecodeError` or returns
 a 1-D float64 array no larger than the message (a claimed length of 2³²−1 allocates nothing);
 an unmodified message decodes to exactly what was encoded; validation returns ``None`` or a
 reason, never raises; the remote node's command path and the hub driver's tick never raise
 and never publish a non-finite value.
 
-The node paths are the nodes' own rclpy-free functions: :func:`tcopc_ros.ros.samples.remote_command`
-(what ``remote_node`` does with every command) and :func:`tcopc_ros.ros.samples.read_sample`
+The node paths are the nodes' own rclpy-free functions:
+:func:`tcopc_ros.wire.samples.remote_command`
+(what ``remote_node`` does with every command) and :func:`tcopc_ros.wire.samples.read_sample`
 (what ``hub_node`` does with every force), driven through :func:`hub_force_path` (one tick).
 """
 
@@ -29,9 +30,9 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tcopc_ros.ros.cdr import MAX_ELEMENTS, DecodeError, decode_f64, encode_f64, encode_rows
-from tcopc_ros.ros.hub_logic import validate_sample, validate_values
-from tcopc_ros.ros.samples import read_sample, remote_command
+from tcopc_ros.wire.cdr import MAX_ELEMENTS, DecodeError, decode_f64, encode_f64, encode_rows
+from tcopc_ros.wire.hub_driver import validate_sample, validate_values
+from tcopc_ros.wire.samples import read_sample, remote_command
 
 #: Hypothesis cases per test (structure-aware, shrinking); the brute-force test adds
 #: :data:`BRUTE_FORCE` seeded random mutations (fast, no shrinking). ``TCOPC_FUZZ_EXAMPLES``
@@ -236,9 +237,9 @@ def hub_force_path(driver, n: int, raws: list, force_limit: float) -> list[float
 
 
 def test_hub_tick_never_raises_on_garbage_forces():
-    from tcopc_ros.ros.hub_logic import HubDriver
-    from tcopc_ros.ros.params import scenario_to_params
     from tcopc_ros.scenario import load_scenario
+    from tcopc_ros.wire.hub_driver import HubDriver
+    from tcopc_ros.wire.node_params import scenario_to_params
 
     params = scenario_to_params(load_scenario("paper-impulse"))["hub"]
     count = [0]

@@ -330,7 +330,7 @@ class LiveHub:
 
     def __init__(self, mcap: Path, m: int = 3, dof: int = 1) -> None:
         from tcopc_ros.ros.bagrecover import McapTail
-        from tcopc_ros.ros.topics import state_slices
+        from tcopc_ros.wire.topics import state_slices
 
         self.tail = McapTail(mcap)
         self.sl = state_slices(m, dof)
@@ -339,7 +339,7 @@ class LiveHub:
         self.fresh: list[np.ndarray] = []
 
     def update(self) -> None:
-        from tcopc_ros.ros.cdr import decode_f64
+        from tcopc_ros.wire.cdr import decode_f64
 
         for cid, _stamp, data in self.tail.poll():
             topic = self.tail.channels[cid][1]
@@ -828,8 +828,8 @@ def test_bagrecover_truncated_file_offline(tmp_path):
     from rosbags.typesys import Stores, get_typestore
 
     from tcopc_ros.ros.bagrecover import bag_is_readable, recover_bag, scan_mcap
-    from tcopc_ros.ros.cdr import encode_f64
     from tcopc_ros.ros.recorder import ChunkFlusher, bag_qos
+    from tcopc_ros.wire.cdr import encode_f64
 
     ts = get_typestore(Stores.ROS2_JAZZY)
     bag = tmp_path / "bag"

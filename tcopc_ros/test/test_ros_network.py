@@ -119,11 +119,11 @@ def test_parity_recorded_forces_through_offline_core(tcopc_run):
 
 def test_parity_params_driver_equals_offline_core():
     """Parameters written from a scenario build exactly the offline simulator's core."""
-    from tcopc_ros.ros.hub_logic import HubDriver
-    from tcopc_ros.ros.params import scenario_to_params
-    from tcopc_ros.ros.topics import decode_state
     from tcopc_ros.scenario import load_scenario
     from tcopc_ros.sim.simulator import build_network
+    from tcopc_ros.wire.hub_driver import HubDriver
+    from tcopc_ros.wire.node_params import scenario_to_params
+    from tcopc_ros.wire.topics import decode_state
 
     rng = np.random.default_rng(3)
     for name, q in (("paper-impulse", None), ("paper-sine", [1.0, 1e-4, 1.0])):
@@ -212,7 +212,7 @@ def test_hub_rejects_bad_messages_without_crashing(tmp_path):
     sender = r"""
 import time, rclpy
 from std_msgs.msg import Float64MultiArray
-from tcopc_ros.ros.cdr import encode_f64
+from tcopc_ros.wire.cdr import encode_f64
 rclpy.init()
 n = rclpy.create_node('bad_sender', namespace='/badtest')
 from tcopc_ros.ros._rosutil import qos

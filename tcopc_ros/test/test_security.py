@@ -214,7 +214,8 @@ def test_sim_writes_only_inside_out_and_reads_traces_from_outside(tmp_path):
 
 
 def test_network_run_folder_and_every_output_path_inside_out(tmp_path):
-    from tcopc_ros.ros.params import OUTPUT_PATH_PARAMETERS, prepare_run, prepare_scenario
+    from tcopc_ros.ros.params import prepare_run, prepare_scenario
+    from tcopc_ros.wire.node_params import OUTPUT_PATH_PARAMETERS
 
     out = tmp_path / "run"
     before = _snapshot(tmp_path)

@@ -207,7 +207,7 @@ def analyze(bags: list[str | Path], out: str | Path, compare_sim: bool = False, 
     int
         0 written and every invariant holds, 1 an invariant failed, 2 bad input.
     """
-    from ..cli.common import make_output_dir
+    from ..console import make_output_dir
 
     stdout = stdout or sys.stdout
     stderr = stderr or sys.stderr

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import TcopcError
-from ..ros import topics as T
+from ..wire import topics as T
 from .mcapscan import McapScanError, payload_list, payload_matrix, scan_mcap
 
 __all__ = ["BagError", "TopicData", "RawBag", "resolve_bag", "read_bag"]

@@ -4,7 +4,7 @@ A Float64MultiArray with an empty layout (what every node of this package
 publishes) is 20 bytes of prefix and ``8·n`` bytes of data; messages of one
 topic share the same length, so they are joined and viewed as one
 ``(K, n)`` array after a vectorized check of the prefix. Anything else is
-decoded one by one with :func:`tcopc_ros.ros.cdr.decode_f64`.
+decoded one by one with :func:`tcopc_ros.wire.cdr.decode_f64`.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import json
 
 import numpy as np
 
-from ..ros.cdr import DecodeError, decode_f64
+from ..wire.cdr import DecodeError, decode_f64
 
 __all__ = ["stack_f64", "decode_each_f64", "decode_string", "DecodeError"]
 

@@ -49,7 +49,7 @@ import yaml
 from ..core.delay import DelayProfile, delay_profile_from_config
 from ..core.faults import BernoulliLoss, GilbertElliottLoss, stream_faults_from_config
 from ..errors import ConfigError
-from ..ros import topics as T
+from ..wire import topics as T
 from .recording import Recording
 from .scenario_info import hub_params_file
 

@@ -21,8 +21,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..ros import topics as T
 from ..sim.summary import energy_tolerance
+from ..wire import topics as T
 from .accounting import Recomputed
 from .matching import match_in_order
 from .recording import Recording

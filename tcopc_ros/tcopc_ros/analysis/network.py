@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..ros import topics as T
+from ..wire import topics as T
 from .matching import match_in_order
 from .recording import Recording
 

@@ -22,7 +22,7 @@ import numpy as np
 from ..core.controller import ControllerConfig
 from ..core.delay import DelayProfile
 from ..errors import ConfigError
-from ..ros import topics as T
+from ..wire import topics as T
 from .bagio import BagError, RawBag, TopicData
 from .decode import DecodeError, decode_each_f64, decode_json_string, stack_f64
 from .scenario_info import (
@@ -109,7 +109,7 @@ class Recording:
     duplicates, malformed_state : int
         ``hub/state`` messages dropped as a repeated step / as malformed.
     relay : ndarray, shape (R, 7)
-        ``relay/log`` rows (:data:`tcopc_ros.ros.topics.RELAY_LOG_FIELDS`), sorted
+        ``relay/log`` rows (:data:`tcopc_ros.wire.topics.RELAY_LOG_FIELDS`), sorted
         by link, direction and seq. ``relay_malformed``: messages left out.
     links : dict
         link name → kind → :class:`LinkStream` (only recorded topics).

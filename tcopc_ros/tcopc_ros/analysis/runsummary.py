@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from ..ros import topics as T
 from ..sim.simulator import SimResult
 from ..sim.summary import summarize
+from ..wire import topics as T
 from .accounting import Recomputed
 from .recording import Recording
 

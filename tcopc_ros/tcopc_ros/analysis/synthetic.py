@@ -7,7 +7,7 @@ Two levels:
   run: ``run/info``, ``hub/state``, ``relay/log`` and the link topics;
 - :func:`synthesize` produces those arrays by simulating the network's
   message flow event by event with the real hub logic
-  (:class:`~tcopc_ros.ros.hub_logic.HubDriver`, so ``hub/state`` is exactly
+  (:class:`~tcopc_ros.wire.hub_driver.HubDriver`, so ``hub/state`` is exactly
   what the hub node would publish, including its reporting-fault hook), the
   remote node models, and a relay that releases each sample at
   ``t_send + target + lateness`` and drops stale ones. Known deviations can be
@@ -30,8 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..ros import topics as T
-from ..ros.cdr import encode_f64, encode_rows
+from ..wire import topics as T
+from ..wire.cdr import encode_f64, encode_rows
 
 __all__ = ["write_bag", "synthesize", "SynthTruth", "T0_EPOCH", "run_info"]
 
@@ -287,8 +287,8 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
         stream_rng,
     )
     from ..core.remote import RemoteNode
-    from ..ros.hub_logic import HubDriver, validate_sample
-    from ..ros.params import scenario_to_params
+    from ..wire.hub_driver import HubDriver, validate_sample
+    from ..wire.node_params import scenario_to_params
 
     sc = _scenario(scenario, controller, solver, q, duration, dt)
     names = sc.node_names

@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 import sys
 
-from .common import OneLineParser
+from ..console import OneLineParser
 
 PROG = "tcopc_analyze"
 

@@ -12,10 +12,10 @@ import sys
 import time
 from pathlib import Path
 
+from ..console import OneLineParser, Progress, fail, make_output_dir, positive_float
 from ..core.controller import CONTROLLERS, SOLVERS
 from ..errors import ConfigError
 from ..scenario import BUILTIN_SCENARIOS, load_scenario, parse_q_text
-from .common import OneLineParser, Progress, fail, make_output_dir, positive_float
 
 PROG = "tcopc_sim"
 

@@ -23,7 +23,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 
 from ..errors import ConfigError, TcopcError
-from .topics import QOS, QosSpec
+from ..wire.topics import QOS, QosSpec
 
 __all__ = ["qos", "Params", "Waiter", "StopFlag", "run_node", "enter_realtime", "leave_realtime",
            "diag_status",

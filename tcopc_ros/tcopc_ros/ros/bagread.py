@@ -3,7 +3,7 @@
 A small reader for tests, the benchmark and the runners' summaries; the full
 analysis tool is ``tcopc_analyze``. It decodes ``run/info``, stacks every
 ``hub/state`` message into one array (split into fields with
-:func:`tcopc_ros.ros.topics.decode_state`) and every ``relay/log`` row.
+:func:`tcopc_ros.wire.topics.decode_state`) and every ``relay/log`` row.
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 from rosbags.rosbag2 import Reader
 
-from . import topics as T
-from .cdr import decode_f64
+from ..wire import topics as T
+from ..wire.cdr import decode_f64
 
 __all__ = ["Recording", "read_recording"]
 

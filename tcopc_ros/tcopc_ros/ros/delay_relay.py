@@ -49,7 +49,8 @@ from ..core.faults import (
     stream_rng,
 )
 from ..errors import ConfigError
-from . import topics as T
+from ..wire import topics as T
+from ..wire.cdr import encode_rows
 from ._rosutil import (
     Params,
     diag_array,
@@ -62,7 +63,6 @@ from ._rosutil import (
     sleep_until,
     write_summary,
 )
-from .cdr import encode_rows
 
 __all__ = ["main"]
 

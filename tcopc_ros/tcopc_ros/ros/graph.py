@@ -23,7 +23,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
-from . import topics as T
+from ..wire import topics as T
 from ._rosutil import qos
 
 __all__ = ["Monitor", "main"]

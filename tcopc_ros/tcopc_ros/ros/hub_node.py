@@ -24,7 +24,10 @@ from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64MultiArray, String
 
 from ..core.controller import CONTROLLERS, SOLVERS
-from . import topics as T
+from ..wire import topics as T
+from ..wire.cdr import encode_f64
+from ..wire.hub_driver import HubDriver
+from ..wire.samples import read_sample
 from ._rosutil import (
     Params,
     Throttle,
@@ -39,9 +42,6 @@ from ._rosutil import (
     take_raw,
     write_summary,
 )
-from .cdr import encode_f64
-from .hub_logic import HubDriver
-from .samples import read_sample
 
 __all__ = ["main"]
 

@@ -1,7 +1,7 @@
 """ROS 2 node ``recorder``: raw subscriptions → a rosbag2 bag (MCAP by default) via ``rosbags``.
 
 It subscribes with ``raw=True`` (the CDR bytes as received) to every topic of
-the run (:func:`tcopc_ros.ros.topics.network_topics`) and writes them with
+the run (:func:`tcopc_ros.wire.topics.network_topics`) and writes them with
 ``rosbags.rosbag2.Writer`` (format version 9, the ROS 2 Jazzy type store for
 message definitions and type hashes, the QoS each topic is published with).
 The timestamp of a message is its reception time (ns since the epoch).
@@ -40,7 +40,7 @@ from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import Float64MultiArray, String
 
 from ..errors import ConfigError
-from . import topics as T
+from ..wire import topics as T
 from ._rosutil import (
     Params,
     diag_array,

@@ -19,7 +19,8 @@ from std_msgs.msg import Float64MultiArray, String
 
 from ..core.remote import DEFAULT_FOLLOWER_BANDWIDTH, RemoteNode, RemoteNodeModel
 from ..errors import ConfigError
-from . import topics as T
+from ..wire import topics as T
+from ..wire.samples import remote_command
 from ._rosutil import (
     Params,
     Throttle,
@@ -32,7 +33,6 @@ from ._rosutil import (
     take_raw,
     write_summary,
 )
-from .samples import remote_command
 
 __all__ = ["main"]
 

@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 
 from ..errors import TcopcError
-from . import topics as T
+from ..wire import topics as T
 from .params import HUB, RECORDER, RELAY, parse_param_overrides, prepare_run, prepare_scenario
 
 __all__ = ["main", "build_parser", "run", "stop_process", "network_figures", "fresh_domain_id",
@@ -44,7 +44,7 @@ def build_parser(prog: str = "run_network") -> argparse.ArgumentParser:
     ``--duration`` and ``--rate`` stay text here: :func:`prepare_scenario` converts and
     validates them with the scenario, so both runners report them the same way.
     """
-    from ..cli.common import OneLineParser, positive_float
+    from ..console import OneLineParser, positive_float
 
     ap = OneLineParser(prog=prog, description="Run the TCoPC ROS 2 node network.")
     ap.add_argument("--scenario", default="paper-impulse", help="built-in name or YAML file")

@@ -1,4 +1,4 @@
-"""Shared command-line plumbing: one-line errors, exit codes, progress, output folders."""
+"""Command-line plumbing shared by every front end: one-line errors, progress, folders."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import NoReturn
 
-from ..errors import ConfigError
+from .errors import ConfigError
 
 __all__ = ["OneLineParser", "argparse_message", "fail", "make_output_dir", "Progress",
            "positive_float"]

@@ -11,7 +11,7 @@ import math
 
 from ..core.remote import RemoteNode
 from .cdr import DecodeError, decode_f64, encode_f64
-from .hub_logic import validate_values
+from .hub_driver import validate_values
 
 __all__ = ["read_sample", "remote_command"]
 

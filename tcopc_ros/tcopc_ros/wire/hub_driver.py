@@ -1,7 +1,7 @@
 """What the hub node does each tick, without rclpy: validate inputs, step the core, pack the state.
 
 :class:`HubDriver` is built from the hub node's parameters (the dict
-:func:`tcopc_ros.ros.params.scenario_to_params` writes), so the parity test can
+:func:`tcopc_ros.wire.node_params.scenario_to_params` writes), so the parity test can
 check that parameters → driver gives exactly the offline simulator's core.
 """
 
@@ -127,7 +127,7 @@ class HubDriver:
     Parameters
     ----------
     p : dict
-        Hub-node parameter values (see :func:`tcopc_ros.ros.params.scenario_to_params`).
+        Hub-node parameter values (see :func:`tcopc_ros.wire.node_params.scenario_to_params`).
 
     Notes
     -----
