@@ -56,7 +56,11 @@ def one(m: int, rate: float, duration: float, folder: Path, rt: int) -> dict:
         cpu[f.name.split(".")[0]] = round(d.get("cpu_user_s", 0) + d.get("cpu_system_s", 0), 2)
     hub = json.loads((out / "logs" / "hub.summary.json").read_text()) \
         if (out / "logs" / "hub.summary.json").exists() else {}
+    window = info.get("cpu_window") or {}
     res = {"m": m, "rate": rate, "exit_code": code, "status": info["status"],
+           "connect_s": info.get("connect_s"),
+           "cpu_us_per_link_step": window.get("cpu_us_per_link_step"),
+           "cpu_window_s": window.get("cpu_s"),
            "ticks_per_s": net["hub_ticks_per_s"], "period_p99_ms": _ms(net["hub_period_p99"]),
            "relay_lateness_p99_ms": _ms(net["relay_lateness_p99"]),
            "relay_lateness_max_ms": _ms(net["relay_lateness_max"]),
@@ -77,7 +81,8 @@ def show(r: dict) -> None:
     print(f"  M={r['m']:<3d} {r['rate']:6.0f} Hz: ticks/s {r.get('ticks_per_s', 0):8.1f}  "
           f"period p99 {r.get('period_p99_ms')} ms  relay lateness p99 "
           f"{r.get('relay_lateness_p99_ms')} ms (max {r.get('relay_lateness_max_ms')})  "
-          f"loss {r.get('loss_percent')} %  -> {'holds' if r['ok'] else 'does not hold'}",
+          f"loss {r.get('loss_percent')} %  cpu/link-step {r.get('cpu_us_per_link_step') or 0:.0f} us"
+          f"  -> {'holds' if r['ok'] else 'does not hold'}",
           flush=True)
 
 
@@ -103,7 +108,12 @@ def main(argv=None) -> int:
     print(f"  message loss         {base.get('loss_percent')} %")
     print(f"  hub work p99         {base.get('hub_work_p99_ms')} ms, overruns "
           f"{base.get('hub_overruns')}, slips {base.get('hub_slips')}")
-    print(f"  CPU s per process    {base.get('cpu_s')}")
+    print(f"  CPU s per process    {base.get('cpu_s')} (whole processes)")
+    print(f"  run-window CPU s     {base.get('cpu_window_s')}")
+    cpu = base.get("cpu_us_per_link_step")
+    print(f"  CPU per link-step    {'-' if cpu is None else f'{cpu:.1f}'} us (all processes, "
+          "run window only)")
+    print(f"  connected in         {base.get('connect_s') or 0:.2f} s")
     results = {"base": base, "sweep": {}}
     if not args.no_sweep:
         for rate in [float(r) for r in args.rates.split(",")]:

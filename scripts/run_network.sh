@@ -7,7 +7,7 @@
 #   scripts/run_network.sh --scenario paper-impulse --controller tcopc --duration 5 --out out/run1
 #
 # Options: --scenario NAME|FILE --controller tcopc|tdpa|none --q 1,1e-4,1 --duration S --rate HZ
-#          --out DIR [--namespace /tcopc] [--rt-priority N] [--no-links] [--connect-timeout S]
+#          --out DIR [--namespace /tcopc] [--rt-priority N] [--record-links] [--connect-timeout S]
 #          [--stop-timeout S] [--set NODE.PARAM=VALUE ...] [--quiet]
 # Exit: 0 completed or diverged (reported), 1 a process failed / no connection, 2 bad
 # configuration, 130 interrupted.
@@ -16,7 +16,7 @@ set -uo pipefail
 usage() { sed -n '2,14p' "$0" | sed 's/^# \{0,1\}//'; }
 
 SCENARIO=paper-impulse CONTROLLER="" Q="" DURATION="" RATE="" OUT="" NS=/tcopc RT=10
-NO_LINKS="" CONNECT_TIMEOUT=60 STOP_TIMEOUT=5 QUIET="" SETS=()
+RECORD_LINKS="" CONNECT_TIMEOUT=60 STOP_TIMEOUT=5 QUIET="" SETS=()
 # One-line errors in the package's form: "run_network.sh: error: FIELD: expected X, got Y".
 die() { echo "run_network.sh: error: $1: expected $2, got $3" >&2; exit 2; }
 need() { [[ $# -ge 2 && -n "$2" && "$2" != --* ]] || die "$1" "a value" "nothing"; }
@@ -34,7 +34,7 @@ while [[ $# -gt 0 ]]; do
     --out) OUT="$2"; shift 2 ;;
     --namespace) NS="$2"; shift 2 ;;
     --rt-priority) RT="$2"; shift 2 ;;
-    --no-links) NO_LINKS=1; shift ;;
+    --record-links) RECORD_LINKS=1; shift ;;
     --connect-timeout) CONNECT_TIMEOUT="$2"; shift 2 ;;
     --stop-timeout) STOP_TIMEOUT="$2"; shift 2 ;;
     --set) SETS+=(--set "$2"); shift 2 ;;
@@ -86,7 +86,7 @@ PARAM_ARGS=(--prog run_network.sh --scenario "$SCENARIO" --out "$OUT")
 [[ -n "$Q" ]] && PARAM_ARGS+=(--q "$Q")
 [[ -n "$DURATION" ]] && PARAM_ARGS+=(--duration "$DURATION")
 [[ -n "$RATE" ]] && PARAM_ARGS+=(--rate "$RATE")
-[[ -n "$NO_LINKS" ]] && PARAM_ARGS+=(--no-links)
+[[ -n "$RECORD_LINKS" ]] && PARAM_ARGS+=(--record-links)
 [[ ${#SETS[@]} -gt 0 ]] && PARAM_ARGS+=("${SETS[@]}")
 PLAN="$("$PY" -m tcopc_ros.ros.params "${PARAM_ARGS[@]}")" || exit 2
 OUT="$(cd "$OUT" && pwd)"

@@ -79,7 +79,9 @@ def _run_network(out: Path, duration: float, sets: list[str], extra: tuple = (),
                  timeout: float = 300.0) -> subprocess.CompletedProcess:
     cmd = [sys.executable, str(RUN_PY), "--scenario", "paper-impulse", "--controller", "tcopc",
            "--duration", str(duration), "--out", str(out), "--quiet", "--stop-timeout", "15",
-           "--rt-priority", str(RT_PRIORITY), *extra]
+           "--rt-priority", str(RT_PRIORITY), "--record-links", *extra]
+    # the fault runs record the link topics too (the full recording, one option away):
+    # the recorder's own counts prove it lost nothing, independently of the relay's log
     for s in sets:
         cmd += ["--set", s]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=_env(),
@@ -236,7 +238,8 @@ class Network:
         self.out = out
         sc = prepare_scenario("paper-impulse", "tcopc", None, duration, None)
         self.names = sc.node_names
-        self.paths = prepare_run(out, sc, overrides=parse_param_overrides(list(sets)))
+        self.paths = prepare_run(out, sc, overrides=parse_param_overrides(list(sets)),
+                                 record_links=True)
         self.env = ros_env(next_domain_id())
         self.env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"
         self.procs: dict[str, list[subprocess.Popen]] = {}
@@ -330,10 +333,11 @@ class LiveHub:
 
     def __init__(self, mcap: Path, m: int = 3, dof: int = 1) -> None:
         from tcopc_ros.ros.bagrecover import McapTail
-        from tcopc_ros.wire.topics import state_slices
+        from tcopc_ros.wire.topics import state_size, state_slices
 
         self.tail = McapTail(mcap)
         self.sl = state_slices(m, dof)
+        self.size = state_size(m, dof)
         self.t0: float | None = None
         self.wall: list[float] = []
         self.fresh: list[np.ndarray] = []
@@ -344,9 +348,10 @@ class LiveHub:
         for cid, _stamp, data in self.tail.poll():
             topic = self.tail.channels[cid][1]
             if topic == f"{NS}/hub/state":
-                arr = decode_f64(data)
-                self.wall.append(float(arr[self.sl["wall_time"]][0]))
-                self.fresh.append(arr[self.sl["fresh"]])
+                # one message holds the steps of ~10 ms as rows
+                for row in decode_f64(data).reshape(-1, self.size):
+                    self.wall.append(float(row[self.sl["wall_time"]][0]))
+                    self.fresh.append(row[self.sl["fresh"]])
             elif topic == f"{NS}/run/info":
                 n = int.from_bytes(data[4:8], "little")
                 self.t0 = json.loads(bytes(data[8:8 + n - 1]))["t0_monotonic"]

@@ -70,10 +70,14 @@ def test_tcopc_impulse_energy_nonnegative_and_settles(tcopc_run):
     pos = st["position"][:, 0]
     assert np.ptp(pos[-200:]) < 1e-4                                  # steady position
     assert np.all(st["alpha"] >= 0)
-    # the recording loses nothing: every command the hub sent is in the bag
+    # the recording loses nothing: every command the hub sent is in relay/log (the lean
+    # default recording: no link topics), with its value = the hub's output of that step
     ns = rec.info["namespace"].rstrip("/")
-    for name in rec.info["node_names"]:
-        assert rec.counts[f"{ns}/link/{name}/cmd_out"] == 2000
+    assert not any(t.startswith(f"{ns}/link/") for t in rec.counts)
+    for i, _name in enumerate(rec.info["node_names"]):
+        fwd = rec.relay[(rec.relay[:, 0] == i) & (rec.relay[:, 1] == 0)]
+        assert fwd.shape[0] == 2000
+        np.testing.assert_array_equal(fwd[np.argsort(fwd[:, 2]), 7], st["output"][:, 0])
     assert run["network"]["messages_lost"] == 0
     # relay log: every forwarded sample has a target and an actual release time
     relay = rec.relay
@@ -207,6 +211,7 @@ def test_hub_rejects_bad_messages_without_crashing(tmp_path):
         [sys.executable, "-m", "tcopc_ros.ros.hub_node", "--ros-args", "-r", "__ns:=/badtest",
          "-p", "node_names:=[n1]", "-p", "q:=[1.0]", "-p", "wait_for_graph:=false",
          "-p", "duration:=3.0", "-p", "start_delay:=0.0", "-p", "drain_time:=0.0",
+         "-p", "relay_name:=bad_sender",   # the sender plays the relay: its samples count
          "-p", f"summary_file:={tmp_path / 'hub.json'}"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     sender = r"""
@@ -215,7 +220,7 @@ from std_msgs.msg import Float64MultiArray
 from tcopc_ros.wire.cdr import encode_f64
 rclpy.init()
 n = rclpy.create_node('bad_sender', namespace='/badtest')
-from tcopc_ros.ros._rosutil import qos
+from tcopc_ros.ros.qos import qos
 pub = n.create_publisher(Float64MultiArray, 'link/n1/force_in', qos('stream'))
 end = time.time() + 15
 while pub.get_subscription_count() < 1 and time.time() < end:

@@ -139,7 +139,7 @@ def test_scenario_yaml_tags_are_refused_not_executed(tmp_path):
 
 
 def test_set_values_and_parameter_files_are_read_safely(tmp_path):
-    from tcopc_ros.ros._rosutil import check_ros_args
+    from tcopc_ros.ros.lifecycle import check_ros_args
     from tcopc_ros.ros.params import parse_param_overrides
 
     marker = tmp_path / "pwned"

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..wire.cdr import DecodeError, decode_f64
 
-__all__ = ["stack_f64", "decode_each_f64", "decode_string", "DecodeError"]
+__all__ = ["stack_f64", "stack_rows", "decode_each_f64", "decode_string", "DecodeError"]
 
 _PREFIX = 20
 _LE_HEADER = np.frombuffer(b"\x00\x01\x00\x00", dtype=np.uint8)
@@ -73,6 +73,45 @@ def stack_f64(payloads: list | np.ndarray,
             full[i] = arr
             ok[i] = True
     return full[ok], ok
+
+
+def stack_rows(payloads: list | np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Rows of ``width`` values from messages that each carry one or more rows.
+
+    A message is either one row without a layout (:func:`stack_f64`'s fast path) or
+    ``rows × width`` values with a two-dimension layout (``hub/state`` batches,
+    ``relay/log``).
+
+    Returns
+    -------
+    rows : ndarray, shape (R, width)
+    message : ndarray of int64, shape (R,)
+        Index of the message each row came from.
+    malformed : int
+        Messages left out (undecodable, or a size that is not a multiple of ``width``).
+    """
+    k = len(payloads)
+    single, ok = stack_f64(payloads, width)
+    if ok.all():
+        return single, np.arange(k, dtype=np.int64), 0
+    parts = [single]
+    index = [np.nonzero(ok)[0]]
+    bad = 0
+    for i in np.nonzero(~ok)[0]:
+        try:
+            arr = decode_f64(bytes(payloads[i]))
+        except DecodeError:
+            bad += 1
+            continue
+        if arr.size == 0 or arr.size % width:
+            bad += 1
+            continue
+        parts.append(arr.reshape(-1, width))
+        index.append(np.full(arr.size // width, i, dtype=np.int64))
+    rows = np.vstack(parts) if parts else np.zeros((0, width))
+    message = np.concatenate(index)
+    order = np.argsort(message, kind="stable")
+    return rows[order], message[order], bad
 
 
 def decode_each_f64(payloads: list) -> tuple[list[np.ndarray], int]:

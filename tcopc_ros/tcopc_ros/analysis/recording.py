@@ -24,7 +24,7 @@ from ..core.delay import DelayProfile
 from ..errors import ConfigError
 from ..wire import topics as T
 from .bagio import BagError, RawBag, TopicData
-from .decode import DecodeError, decode_each_f64, decode_json_string, stack_f64
+from .decode import DecodeError, decode_json_string, stack_f64, stack_rows
 from .scenario_info import (
     delay_profiles,
     hub_parameters,
@@ -59,6 +59,8 @@ class LinkStream:
         Row of the hub step current at ``t`` (-1: before the first recorded step).
     malformed : int
         Messages left out (undecodable or of the wrong length).
+    origin : str
+        ``"topic"`` (recorded) or ``"relay/log"`` (rebuilt from the relay's rows).
     """
 
     link: str
@@ -67,6 +69,9 @@ class LinkStream:
     values: np.ndarray
     hub_step: np.ndarray
     malformed: int = 0
+    #: where the stream comes from: the recorded topic (``"topic"``) or ``relay/log``'s
+    #: values (times are then the relay's own, not the recorder's)
+    origin: str = "topic"
 
     @property
     def count(self) -> int:
@@ -272,7 +277,8 @@ def reconstruct(raw: RawBag, source: str | Path, label: str | None = None) -> Re
         raise BagError(f"{shown}: run/info controller settings are invalid ({exc})") from None
 
     state, steps, duplicates, malformed = _decode_state(topics[T.HUB_STATE], m, dof, shown)
-    relay, relay_bad, relay_batch = _decode_relay(topics.get(T.RELAY_LOG))
+    relay, relay_bad, relay_batch = _decode_relay(topics.get(T.RELAY_LOG),
+                                                  _relay_width(info, dof))
 
     run_dir = raw.path if raw.path.is_dir() else raw.path.parent
     if run_dir.name == "bag":
@@ -319,13 +325,53 @@ def reconstruct(raw: RawBag, source: str | Path, label: str | None = None) -> Re
             hub_step = np.searchsorted(wall, t, side="right") - 1
             rec.links.setdefault(name, {})[kind] = LinkStream(
                 name, kind, t, values, hub_step, int(ok.size - ok.sum()))
+    _links_from_relay_log(rec)
+    return rec
+
+
+def _relay_width(info: dict, dof: int) -> int:
+    """Columns of this run's relay/log rows (run/info's list; 7 in older recordings)."""
+    fields = info.get("relay_log_fields")
+    if isinstance(fields, list) and len(fields) >= len(T.RELAY_LOG_FIELDS):
+        return len(fields)
+    return len(T.RELAY_LOG_FIELDS)
+
+
+def _links_from_relay_log(rec: Recording) -> None:
+    """Rebuild the link topics the recorder did not record from ``relay/log``'s values.
+
+    Forward rows are ``cmd_out`` at their send time and, when forwarded, ``cmd_in`` at
+    their release time; backward rows are ``force_out`` and ``force_in`` alike. The times
+    are the relay's (source timestamps and release times, s since the run start) rather
+    than the recorder's reception times; :attr:`LinkStream.origin` says so.
+    """
+    base = len(T.RELAY_LOG_FIELDS)
+    if rec.relay.shape[1] < base + rec.dof or rec.relay.shape[0] == 0:
+        return
+    relay = rec.relay
+    forwarded = relay[:, 6] == T.RELAY_STATUS["forwarded"]
+    for i, name in enumerate(rec.names):
+        have = rec.links.get(name, {})
+        for direction, out_kind, in_kind in ((T.RELAY_FORWARD, "cmd_out", "cmd_in"),
+                                             (T.RELAY_BACKWARD, "force_out", "force_in")):
+            sel = (relay[:, 0] == i) & (relay[:, 1] == direction)
+            for kind, rows, tcol in ((out_kind, sel, 3), (in_kind, sel & forwarded, 5)):
+                if kind in have:
+                    continue
+                part = relay[rows]
+                part = part[np.argsort(part[:, tcol], kind="stable")]
+                values = part[:, base:base + rec.dof]
+                good = np.all(np.isfinite(values), axis=1)
+                t = part[good, tcol]
+                rec.links.setdefault(name, {})[kind] = LinkStream(
+                    name, kind, t, values[good], np.searchsorted(rec.wall, t, side="right") - 1,
+                    int((~good).sum()), origin=T.RELAY_LOG)
     return rec
 
 
 def _decode_state(td: TopicData, m: int, dof: int, shown: str):
     size = T.state_size(m, dof)
-    values, ok = stack_f64(td.payloads, size)
-    malformed = int(ok.size - ok.sum())
+    values, _message, malformed = stack_rows(td.payloads, size)
     if values.shape[0] == 0:
         raise BagError(f"{shown}: no hub/state message matches the layout of run/info "
                        f"({size} values for {m} nodes, dof {dof})")
@@ -345,23 +391,12 @@ def _decode_state(td: TopicData, m: int, dof: int, shown: str):
     return T.decode_state(values, m, dof), steps, duplicates, malformed
 
 
-def _decode_relay(td: TopicData | None) -> tuple[np.ndarray, int, np.ndarray]:
+def _decode_relay(td: TopicData | None,
+                  ncols: int = len(T.RELAY_LOG_FIELDS)) -> tuple[np.ndarray, int, np.ndarray]:
     """relay/log rows sorted by link, direction, seq; malformed messages; message index."""
-    ncols = len(T.RELAY_LOG_FIELDS)
     if td is None or td.count == 0:
         return np.zeros((0, ncols)), 0, np.zeros(0, dtype=np.int64)
-    rows, batch, bad = [], [], 0
-    for k, p in enumerate(td.payloads):
-        arrays, b = decode_each_f64([p])
-        bad += b
-        for arr in arrays:
-            if arr.size % ncols:
-                bad += 1
-                continue
-            rows.append(arr.reshape(-1, ncols))
-            batch.append(np.full(rows[-1].shape[0], k, dtype=np.int64))
-    relay = np.vstack(rows) if rows else np.zeros((0, ncols))
-    batches = np.concatenate(batch) if batch else np.zeros(0, dtype=np.int64)
+    relay, batches, bad = stack_rows(td.payloads, ncols)
     if relay.size:
         order = np.lexsort((batches, relay[:, 2], relay[:, 1], relay[:, 0]))
         relay, batches = relay[order], batches[order]

@@ -96,22 +96,34 @@ class RemoteNode:
         Sampling period ΔT in s.
     dof : int
         Degrees of freedom (each is an independent copy of the model).
+    matrices : dict, optional
+        The discrete model already computed (:meth:`discrete_model` of an equal node):
+        ``a`` (n×n), ``b`` (n), ``c`` (3×n), ``d`` (3). Without it the model is
+        discretized here with python-control (~2 s of CPU for the import and ``c2d``,
+        which is why the runners pass the matrices to the ROS nodes).
     """
 
-    def __init__(self, model: RemoteNodeModel, dt: float, dof: int = 1) -> None:
-        import control as ct
-
+    def __init__(self, model: RemoteNodeModel, dt: float, dof: int = 1,
+                 matrices: dict | None = None) -> None:
         self.model = model
         self.dt = float(dt)
         self.dof = int(dof)
-        sysd = ct.c2d(model.continuous_system(), self.dt, "zoh")
-        self.a = np.asarray(sysd.A, dtype=float)
-        self.b = np.asarray(sysd.B, dtype=float)[:, 0]
-        self.c = np.asarray(sysd.C, dtype=float)
-        self.d = np.asarray(sysd.D, dtype=float)[:, 0]
+        if matrices is None:
+            import control as ct
+
+            sysd = ct.c2d(model.continuous_system(), self.dt, "zoh")
+            matrices = {"a": sysd.A, "b": np.asarray(sysd.B)[:, 0], "c": sysd.C,
+                        "d": np.asarray(sysd.D)[:, 0]}
+        self.a, self.b, self.c, self.d = _checked_matrices(matrices, model.name)
         self.state = np.zeros((self.a.shape[0], self.dof))
         self.follower_velocity = np.zeros(self.dof)
         self.follower_position = np.zeros(self.dof)
+        self._rows = None   # the stacked matrices of step_list, made on first use
+
+    def discrete_model(self) -> dict:
+        """The discrete matrices as plain lists (JSON/YAML; floats round-trip exactly)."""
+        return {"a": self.a.tolist(), "b": self.b.tolist(), "c": self.c.tolist(),
+                "d": self.d.tolist()}
 
     def step(self, velocity_command: np.ndarray) -> np.ndarray:
         """Apply ``v_cmd`` for one period; return the force on the hub side, N (shape (dof,))."""
@@ -121,3 +133,44 @@ class RemoteNode:
         self.follower_velocity = out[1].copy()
         self.follower_position = out[2].copy()
         return out[0].copy()
+
+    def step_list(self, velocity_command: list[float]) -> list[float]:
+        """:meth:`step` for a plain list, with one matrix product (the ROS node's path), N.
+
+        ``[C; A]·x + [D; B]·u`` in one product instead of four NumPy calls (~5 µs instead
+        of ~12 µs per step here); the results agree with :meth:`step` to round-off.
+        """
+        if self._rows is None:
+            self._rows = (np.vstack([self.c, self.a]), np.concatenate([self.d, self.b]))
+        stacked, gain = self._rows
+        if self.dof == 1:
+            out = stacked @ self.state[:, 0] + gain * velocity_command[0]
+            self.state[:, 0] = out[3:]
+            self.follower_velocity[0] = out[1]
+            self.follower_position[0] = out[2]
+            return [float(out[0])]
+        out = stacked @ self.state + np.outer(gain, velocity_command)
+        self.state = out[3:]
+        self.follower_velocity = out[1].copy()
+        self.follower_position = out[2].copy()
+        return out[0].tolist()
+
+
+def _checked_matrices(m: dict, name: str) -> tuple[np.ndarray, ...]:
+    """The discrete matrices as float arrays, their shapes and finiteness checked."""
+    field = f"nodes[{name}].model"
+    try:
+        a = np.asarray(m["a"], dtype=float)
+        b = np.asarray(m["b"], dtype=float).reshape(-1)
+        c = np.asarray(m["c"], dtype=float)
+        d = np.asarray(m["d"], dtype=float).reshape(-1)
+    except (KeyError, TypeError, ValueError):
+        raise ConfigError(field, "matrices a (n x n), b (n), c (3 x n), d (3)",
+                          "<missing or not numeric>") from None
+    n = a.shape[0] if a.ndim == 2 else -1
+    if a.shape != (n, n) or b.shape != (n,) or c.shape != (3, n) or d.shape != (3,):
+        raise ConfigError(field, "matrices a (n x n), b (n), c (3 x n), d (3)",
+                          f"shapes {a.shape}, {b.shape}, {c.shape}, {d.shape}")
+    if not all(np.all(np.isfinite(x)) for x in (a, b, c, d)):
+        raise ConfigError(field, "finite matrices", "<a non-finite entry>")
+    return a, b, c, d

@@ -25,7 +25,7 @@ __all__ = ["Recording", "read_recording"]
 class Recording:
     info: dict
     state: dict                      # field -> (N, size) arrays, sorted by step
-    relay: np.ndarray                # (R, len(RELAY_LOG_FIELDS))
+    relay: np.ndarray                # (R, len(run/info relay_log_fields))
     counts: dict = field(default_factory=dict)   # topic -> message count
     links: dict = field(default_factory=dict)    # topic -> list of (timestamp_ns, data)
 
@@ -41,7 +41,6 @@ def read_recording(bag: str | Path, with_links: bool = False) -> Recording:
     rows: list[np.ndarray] = []
     counts: dict[str, int] = {}
     links: dict[str, list] = {}
-    ncols = len(T.RELAY_LOG_FIELDS)
     with Reader(bag) as reader:
         ns = ""
         for conn in reader.connections:
@@ -58,16 +57,17 @@ def read_recording(bag: str | Path, with_links: bool = False) -> Recording:
             elif rel == T.HUB_STATE:
                 states.append(decode_f64(data))
             elif rel == T.RELAY_LOG:
-                arr = decode_f64(data)
-                rows.append(arr.reshape(-1, ncols))
+                rows.append(decode_f64(data))
             elif with_links and rel.startswith("link/"):
                 links.setdefault(rel, []).append((stamp, decode_f64(data)))
     state: dict = {}
+    ncols = len(info.get("relay_log_fields") or T.RELAY_LOG_FIELDS)
     if states and info:
+        # a hub/state message holds one step, or several as rows
         m, dof = len(info["node_names"]), int(info["dof"])
         size = T.state_size(m, dof)
-        stack = np.vstack([s for s in states if s.size == size])
+        stack = np.vstack([s.reshape(-1, size) for s in states if s.size % size == 0])
         stack = stack[np.argsort(stack[:, 0], kind="stable")]
         state = T.decode_state(stack, m, dof)
-    relay = np.vstack(rows) if rows else np.zeros((0, ncols))
+    relay = np.vstack([r.reshape(-1, ncols) for r in rows]) if rows else np.zeros((0, ncols))
     return Recording(info=info, state=state, relay=relay, counts=counts, links=links)

@@ -4,7 +4,14 @@ For every link ``<name>`` it forwards ``cmd_out → cmd_in`` (forward profile)
 and ``force_out → force_in`` (backward profile) as raw CDR bytes. A sample
 received at ``t_send`` (s since the run start announced on ``run/info``) is
 published at ``t_send + profile.delay(t_send)`` by one scheduling loop on the
-monotonic clock (wait set with timeout, then a short busy wait).
+monotonic clock. The loop sleeps until the next release, or, when none is near, in ``poll``
+on the subscriptions' eventfds (:class:`~tcopc_ros.ros.rcl_io.Waiter`), so it wakes for a
+new sample or a release and for nothing else.
+
+Only samples from the expected publishers are relayed: ``cmd_out`` from the hub,
+``force_out`` from the link's follower (by node name, pinned at the run start, see
+:class:`~tcopc_ros.ros.graph_guard.SourceGuard`); others are counted as ``foreign``,
+and every unexpected publisher on a link topic is reported as an intrusion.
 
 Ordering policy (the same as the offline simulator's ``DelayLine``): samples
 leave in release-time order; a sample whose release comes after a *newer*
@@ -22,7 +29,9 @@ newest-wins, a jittered or spiked sample overtaken by a newer one is dropped
 as stale (status 0). The profiles and faults are published once on the latched
 ``relay/info`` (JSON) so a recording names the faults it was made with.
 
-Every sample appears in ``relay/log`` (batched rows, see topics.RELAY_LOG_FIELDS).
+Every sample appears in ``relay/log`` (batched rows, see
+:func:`tcopc_ros.wire.topics.relay_log_fields`), with its values, so a recording without
+the link topics still holds every sample.
 """
 
 from __future__ import annotations
@@ -50,21 +59,16 @@ from ..core.faults import (
 )
 from ..errors import ConfigError
 from ..wire import topics as T
-from ..wire.cdr import encode_rows
-from ._rosutil import (
-    Params,
-    diag_array,
-    diag_status,
-    enter_realtime,
-    percentile,
-    qos,
-    run_node,
-    set_timer_slack,
-    sleep_until,
-    write_summary,
-)
+from ..wire.cdr import DecodeError, decode_values, encode_rows
+from .diagnostics import Throttle, diag_array, diag_status, percentile, write_summary
+from .graph_guard import SourceGuard
+from .lifecycle import run_node
+from .parameters import Params
+from .qos import qos
+from .rcl_io import RawReader, Waiter
+from .scheduling import enter_realtime, set_timer_slack, sleep_until
 
-__all__ = ["main"]
+__all__ = ["main", "declare_relay_params", "RelayRun"]
 
 _DELAY_KEYS = (("type", "constant", "Profile: constant, sinusoid or trace"),
                ("round_trip", 0.0, "constant: round-trip delay, s"),
@@ -121,6 +125,13 @@ def declare_relay_params(node) -> tuple[dict, dict]:
                              lower=0.00005, upper=0.1),
         "diagnostics_period": P.get("diagnostics_period", 1.0, "Diagnostics period, s",
                                     lower=0.01),
+        "dof": P.get("dof", 1, "Degrees of freedom: values per sample (relay/log columns)",
+                     lower=1, upper=64),
+        "hub_name": P.get("hub_name", "hub", "Node name of the hub: the only trusted publisher "
+                          "of cmd_out"),
+        "follower_names": P.get("follower_names", [], "Node names of the followers, per link: "
+                                "the trusted publishers of force_out (default: the link names)",
+                                kind="string_array"),
         "expected_subscribers": P.get("expected_subscribers", 1,
                                       "Announce readiness on run/ready once every cmd_in/force_in "
                                       "publisher has this many matched subscribers (node or hub, "
@@ -130,6 +141,10 @@ def declare_relay_params(node) -> tuple[dict, dict]:
         raise ConfigError("parameter node_names", "at least one link name", [])
     if len(set(p["node_names"])) != len(p["node_names"]):
         raise ConfigError("parameter node_names", "unique link names", p["node_names"])
+    p["follower_names"] = p["follower_names"] or list(p["node_names"])
+    if len(p["follower_names"]) != len(p["node_names"]):
+        raise ConfigError("parameter follower_names", f"{len(p['node_names'])} node names "
+                          "(one per link)", p["follower_names"])
     profiles = {}
     for name in p["node_names"]:
         cfg = {}
@@ -146,221 +161,329 @@ def declare_relay_params(node) -> tuple[dict, dict]:
     return p, profiles
 
 
-def _body(node, stop) -> int:
-    log = node.get_logger()
-    p, profiles = declare_relay_params(node)
-    names = p["node_names"]
-    m = len(names)
-    set_timer_slack()
-    q = qos("stream")
-    # stream index k = 2*i + direction
-    subs, pubs, profs = [], [], []
-    for name in names:
-        fwd, bwd, _cfg = profiles[name]
-        subs.append(node.create_subscription(Float64MultiArray, T.cmd_out(name), lambda _m: None,
-                                             q, raw=True))
-        pubs.append(node.create_publisher(Float64MultiArray, T.cmd_in(name), q))
-        profs.append(fwd)
-        subs.append(node.create_subscription(Float64MultiArray, T.force_out(name),
-                                             lambda _m: None, q, raw=True))
-        pubs.append(node.create_publisher(Float64MultiArray, T.force_in(name), q))
-        profs.append(bwd)
-    sub_info = node.create_subscription(String, T.RUN_INFO, lambda _m: None, qos("latched"),
-                                        raw=False)
-    pub_log = node.create_publisher(Float64MultiArray, T.RELAY_LOG, qos("analysis"))
-    pub_diag = node.create_publisher(DiagnosticArray, T.DIAGNOSTICS, qos("diagnostics"))
-    pub_ready = node.create_publisher(String, T.READY, qos("ready"))
-    pub_relay_info = node.create_publisher(String, T.RELAY_INFO, qos("latched"))
-    # one fault stream per (link, direction), in stream order k = 2*i + direction
-    faults: list[StreamFaults | None] = []
-    for i, name in enumerate(names):
-        for d, direction in enumerate(DIRECTIONS):
-            cfg = p["faults"][f"{name}/{direction}"]
-            faults.append(StreamFaults(cfg, stream_rng(p["fault_seed"], i, d))
-                          if cfg.active else None)
-    fault_desc = {key: cfg.to_dict() for key, cfg in p["faults"].items() if cfg.active}
-    pub_relay_info.publish(String(data=json.dumps({
-        "kind": "tcopc_ros.relay", "node": node.get_name(), "node_names": names,
-        "delay": {n: profiles[n][2] for n in names}, "faults": fault_desc,
-        "fault_seed": p["fault_seed"], "status_codes": T.RELAY_STATUS_ALL,
-        "started_epoch": time.time()})))
-    expected = p["expected_subscribers"]
-    ready = False
-    ready_next = 0.0
-    hw = f"{node.get_namespace().rstrip('/')}/{node.get_name()}"
-    n_streams = 2 * m
-    seq = [0] * n_streams
-    forwarded = [0] * n_streams
-    stale = [0] * n_streams
-    lost = [0] * n_streams       # injected loss (status 2)
-    silenced = [0] * n_streams   # injected silence window (status 3)
-    last_sent = [-math.inf] * n_streams
-    heap: list = []
-    pending_no_t0: list = []   # (source_ns, k, payload) before run/info arrived
-    rows: list = []
-    lateness: list[float] = []
-    lateness_all: list[float] = []
-    t0: float | None = None
-    counter = 0
-    margin = p["spin_margin"]
-    clock = time.monotonic
-    log_next = clock() + p["log_period"]
-    diag_next = clock() + p["diagnostics_period"]
-    log.info(f"relaying {m} link(s): " + ", ".join(
-        f"{n}: {json.dumps(profiles[n][2], sort_keys=True)}" for n in names))
-    if fault_desc:
-        log.warning(f"INJECTING FAULTS (seed {p['fault_seed']}): "
-                    + json.dumps(fault_desc, sort_keys=True))
-    nan = math.nan
+class RelayRun:
+    """The relay's endpoints, schedule and counters; :meth:`loop` runs it until stopped.
 
-    # t_send comes from the DDS source timestamp (epoch ns) of each sample, so the
-    # relay's polling latency does not shift it; releases run on the monotonic clock.
-    epoch_minus_mono = time.time() - clock()
-    t0_epoch: float | None = None
+    Streams are numbered ``k = 2*i + direction`` (link ``i``; 0 forward, 1 backward).
+    """
 
-    def enqueue(source_ns: int, k: int, payload: bytes) -> None:
-        nonlocal counter
-        t_send = source_ns * 1e-9 - t0_epoch
-        target = profs[k].delay(t_send)
-        fk = faults[k]
+    def __init__(self, node, stop) -> None:
+        self.node, self.stop, self.log = node, stop, node.get_logger()
+        p, profiles = declare_relay_params(node)
+        self.p, self.profiles = p, profiles
+        names = self.names = p["node_names"]
+        m = self.m = len(names)
+        self.dof = p["dof"]
+        self.hw = f"{node.get_namespace().rstrip('/')}/{node.get_name()}"
+        pub_q, sub_q = qos("stream"), qos("stream_reader")
+        self.subs, self.pubs, self.profs, self.in_topics = [], [], [], []
+        for name in names:
+            fwd, bwd, _cfg = profiles[name]
+            for topic_in, topic_out, prof in ((T.cmd_out(name), T.cmd_in(name), fwd),
+                                              (T.force_out(name), T.force_in(name), bwd)):
+                self.subs.append(node.create_subscription(Float64MultiArray, topic_in,
+                                                          lambda _m: None, sub_q, raw=True))
+                self.pubs.append(node.create_publisher(Float64MultiArray, topic_out, pub_q))
+                self.profs.append(prof)
+                self.in_topics.append(topic_in)
+        self.readers = [RawReader(sub) for sub in self.subs]
+        self.waiter = Waiter(node, self.subs)
+        self.sub_info = self._subscribe_info()
+        self.pub_log = node.create_publisher(Float64MultiArray, T.RELAY_LOG, qos("analysis"))
+        self.pub_diag = node.create_publisher(DiagnosticArray, T.DIAGNOSTICS, qos("diagnostics"))
+        self.pub_ready = node.create_publisher(String, T.READY, qos("ready"))
+        self.pub_relay_info = node.create_publisher(String, T.RELAY_INFO, qos("latched"))
+        self.guard = SourceGuard(node, self._watched_topics(), self._on_intrusion)
+        # one fault stream per (link, direction), in stream order k = 2*i + direction
+        self.faults: list[StreamFaults | None] = []
+        for i, name in enumerate(names):
+            for d, direction in enumerate(DIRECTIONS):
+                cfg = p["faults"][f"{name}/{direction}"]
+                self.faults.append(StreamFaults(cfg, stream_rng(p["fault_seed"], i, d))
+                                   if cfg.active else None)
+        self.fault_desc = {key: cfg.to_dict() for key, cfg in p["faults"].items() if cfg.active}
+        n_streams = self.n_streams = 2 * m
+        self.seq = [0] * n_streams
+        self.forwarded = [0] * n_streams
+        self.stale = [0] * n_streams
+        self.lost = [0] * n_streams       # injected loss (status 2)
+        self.silenced = [0] * n_streams   # injected silence window (status 3)
+        self.foreign = [0] * n_streams    # samples from an unexpected publisher (not relayed)
+        self.last_sent = [-math.inf] * n_streams
+        self.heap: list = []
+        self.pending_no_t0: list = []   # (source_ns, k, payload) before run/info arrived
+        self.rows: list = []
+        self.lateness: list[float] = []
+        self.lateness_all: list[float] = []
+        self.t0: float | None = None
+        self.t0_epoch: float | None = None
+        self.counter = 0
+        self.throttle = Throttle(1.0)
+        self.nan_values = (math.nan,) * self.dof
+        # Blind sleeps (not woken by arrivals) only as long as the shortest delay allows:
+        # a sample that arrives meanwhile must still leave on time.
+        shortest = min(float(np.min(prof.delays(np.linspace(0.0, 60.0, 601))))
+                       for prof in self.profs)
+        self.blind_sleep = min(0.002, max(0.0002, 0.5 * shortest))
+
+    # ----------------------------------------------------------------- set-up
+    def _subscribe_info(self):
+        return self.node.create_subscription(String, T.RUN_INFO, lambda _m: None,
+                                             qos("latched"), raw=False)
+
+    def _watched_topics(self):
+        me, hub, followers = self.node.get_name(), self.p["hub_name"], self.p["follower_names"]
+        for i, name in enumerate(self.names):
+            yield T.cmd_out(name), i, [("", hub)]
+            yield T.force_out(name), i, [("", followers[i])]
+            yield T.cmd_in(name), i, [("", me)]
+            yield T.force_in(name), i, [("", me)]
+
+    def _on_intrusion(self, event) -> None:
+        self.log.error(f"INTRUSION: {event.describe()}")
+
+    def announce(self) -> None:
+        """Latch ``relay/info``: the delay profiles and injected faults (again after a restart)."""
+        p = self.p
+        self.pub_relay_info.publish(String(data=json.dumps({
+            "kind": "tcopc_ros.relay", "node": self.node.get_name(), "node_names": self.names,
+            "delay": {n: self.profiles[n][2] for n in self.names}, "faults": self.fault_desc,
+            "fault_seed": p["fault_seed"], "status_codes": T.RELAY_STATUS_ALL,
+            "relay_log_fields": list(T.relay_log_fields(self.dof)),
+            "started_epoch": time.time()})))
+        self.log.info(f"relaying {self.m} link(s): " + ", ".join(
+            f"{n}: {json.dumps(self.profiles[n][2], sort_keys=True)}" for n in self.names))
+        if self.fault_desc:
+            self.log.warning(f"INJECTING FAULTS (seed {p['fault_seed']}): "
+                             + json.dumps(self.fault_desc, sort_keys=True))
+
+    # --------------------------------------------------------------- samples
+    def _values(self, payload: bytes) -> tuple:
+        """The sample's values for relay/log (NaN when it is not dof numbers)."""
+        try:
+            values = decode_values(payload)
+        except DecodeError:
+            return self.nan_values
+        return tuple(values) if len(values) == self.dof else self.nan_values
+
+    def enqueue(self, source_ns: int, k: int, payload: bytes) -> None:
+        """Schedule one received sample (or log its injected loss)."""
+        t_send = source_ns * 1e-9 - self.t0_epoch
+        target = self.profs[k].delay(t_send)
+        values = self._values(payload)
+        fk = self.faults[k]
+        seq = self.seq[k]
+        self.seq[k] = seq + 1
         if fk is not None:
             verdict = fk.apply(t_send, target)
             target += verdict.extra
             if verdict.status == LOST or verdict.status == SILENCED:
                 if verdict.status == LOST:
-                    lost[k] += 1
+                    self.lost[k] += 1
                     status = T.RELAY_STATUS_FAULT["lost"]
                 else:
-                    silenced[k] += 1
+                    self.silenced[k] += 1
                     status = T.RELAY_STATUS_FAULT["silenced"]
-                rows.append((k // 2, k % 2, seq[k], t_send, target, nan, status))
-                seq[k] += 1
+                self.rows.append((k // 2, k % 2, seq, t_send, target, math.nan, status, *values))
                 return
-        release = t0_epoch + t_send + target - epoch_minus_mono
-        heapq.heappush(heap, (release, counter, k, seq[k], t_send, target, payload))
-        seq[k] += 1
-        counter += 1
+        release = self.t0 + t_send + target
+        heapq.heappush(self.heap, (release, self.counter, k, seq, t_send, target, payload,
+                                   values))
+        self.counter += 1
 
-    poll = p["poll_period"]
-    info_since = clock()
-    info_retry = 2.0
-    enter_realtime(node)
-    while not stop:
-        # ---------------------------------------------------- releases due
-        now = clock()
+    def release_due(self, now: float, clock) -> float:
+        """Publish every sample whose release time has come; the time after."""
+        heap, last_sent, rows, t0 = self.heap, self.last_sent, self.rows, self.t0
         while heap and heap[0][0] <= now:
-            release, _c, k, s, t_send, target, payload = heapq.heappop(heap)
+            release, _c, k, s, t_send, target, payload, values = heapq.heappop(heap)
             if t_send > last_sent[k]:
-                pubs[k].publish(payload)
+                self.pubs[k].publish(payload)
                 last_sent[k] = t_send
-                forwarded[k] += 1
-                lateness.append(now - release)
+                self.forwarded[k] += 1
+                self.lateness.append(now - release)
                 status = 1.0
             else:
-                stale[k] += 1
+                self.stale[k] += 1
                 status = 0.0
-            rows.append((k // 2, k % 2, s, t_send, target, now - t0, status))
+            rows.append((k // 2, k % 2, s, t_send, target, now - t0, status, *values))
             now = clock()
-        # -------------------------------------------------------- take new
-        if t0 is None:
-            msg = sub_info.handle.take_message(sub_info.msg_type, False)
-            if msg is not None:
-                try:
-                    info = json.loads(msg[0].data)
-                    t0_epoch = float(info["t0_epoch"])
-                    t0 = t0_epoch - epoch_minus_mono
-                    log.info(f"run start received (t0 in {t0 - clock():+.3f} s)")
-                except (ValueError, KeyError, TypeError):
-                    log.error("bad run/info message ignored")
-                if t0 is not None:
-                    for source_ns, k, payload in pending_no_t0:
-                        enqueue(source_ns, k, payload)
-                    pending_no_t0.clear()
-            elif pending_no_t0 and clock() - info_since > info_retry:
-                # The hub is running (its samples arrive) but its latched run/info has not
-                # reached this reader. Seen once after this relay was restarted while the
-                # hub ran: re-subscribing makes the hub's writer deliver it again.
-                info_since = clock()
-                log.warning(f"samples arrive but no {T.RUN_INFO} after {info_retry:g} s "
-                            f"({len(pending_no_t0)} samples waiting, run/info publishers "
-                            f"{sub_info.handle.get_publisher_count()}): re-subscribing")
-                node.destroy_subscription(sub_info)
-                sub_info = node.create_subscription(String, T.RUN_INFO, lambda _m: None,
-                                                    qos("latched"), raw=False)
-        for k in range(n_streams):
-            handle, mtype = subs[k].handle, subs[k].msg_type
-            while True:
-                res = handle.take_message(mtype, True)
-                if res is None:
-                    break
-                source_ns = res[1].get("source_timestamp") or time.time_ns()
-                if t0 is None:
-                    pending_no_t0.append((source_ns, k, res[0]))
-                else:
-                    enqueue(source_ns, k, res[0])
-        now = clock()
-        if not ready and now >= ready_next:
-            ready_next = now + 0.02
-            if all(pb.get_subscription_count() >= expected for pb in pubs) and \
-                    (expected < 2 or pub_log.get_subscription_count() >= 1):
-                ready = True
-                pub_ready.publish(String(data=json.dumps({"role": "relay",
-                                                          "node": node.get_name()})))
-        if now >= log_next:
-            log_next = now + p["log_period"]
-            if not p["publish_log"]:
-                rows = []
-            elif rows and (pub_log.get_subscription_count() > 0 or len(rows) > _LOG_BACKLOG):
-                # a restarted relay has rows before the recorder has matched relay/log
-                # (volatile): keep them until it has, rather than publish them to nobody
-                pub_log.publish(encode_rows(np.asarray(rows, dtype=float)))
-                rows = []
-        if now >= diag_next:
-            diag_next = now + p["diagnostics_period"]
-            lateness_all.extend(lateness)
-            p99 = percentile(lateness, 99) * 1e3 if lateness else float("nan")
-            lateness = []
-            pub_diag.publish(diag_array(node, [diag_status(
-                "tcopc: delay_relay", hw, 0 if (not math.isfinite(p99) or p99 <= 1.0) else 1,
-                "running" if t0 is not None else "waiting for run/info",
-                {"forwarded": forwarded, "stale_dropped": stale, "in_flight": len(heap),
-                 "fault_lost": lost, "fault_silenced": silenced,
-                 "lateness_p99_ms": p99})]))
-        # ------------------------------------------ sleep to the next event
-        wake = now + poll
-        if heap and heap[0][0] < wake:
-            wake = heap[0][0]
-        sleep_until(wake, margin)
-    # ------------------------------------------------------------ shutdown
-    lateness_all.extend(lateness)
-    if rows and p["publish_log"]:
-        pub_log.publish(encode_rows(np.asarray(rows, dtype=float)))
-    from rclpy.duration import Duration
+        return now
 
-    for pub in [pub_log, pub_relay_info, *pubs]:
-        pub.wait_for_all_acked(Duration(seconds=1.0))
-    in_flight = [0] * n_streams
-    for item in heap:
-        in_flight[item[2]] += 1
-    lat = np.asarray(lateness_all)
-    summary = {
-        "node": "delay_relay", "status": "stopped", "node_names": names,
-        "streams": [f"{names[k // 2]}/{'forward' if k % 2 == 0 else 'backward'}"
-                    for k in range(n_streams)],
-        "received": seq, "forwarded": forwarded, "stale_dropped": stale,
-        "fault_lost": lost, "fault_silenced": silenced,
-        "fault_dropped": [a + b for a, b in zip(lost, silenced)],
-        "faults": fault_desc, "fault_seed": p["fault_seed"],
-        "in_flight_at_stop": in_flight, "pending_without_t0": len(pending_no_t0),
-        "lateness_p50": percentile(lat, 50), "lateness_p99": percentile(lat, 99),
-        "lateness_max": float(lat.max()) if lat.size else float("nan"),
-        "released": int(lat.size),
-    }
-    write_summary(p["summary_file"], summary)
-    log.info(f"stopped: forwarded {sum(forwarded)}, stale {sum(stale)}, fault-lost "
-             f"{sum(lost)}, silenced {sum(silenced)}, in flight "
-             f"{sum(in_flight)}, lateness p99 {summary['lateness_p99'] * 1e3:.3f} ms")
-    return 0
+    def take(self, streams) -> None:
+        """Take everything queued on the given streams (samples of unexpected publishers
+        are counted and dropped)."""
+        guard, readers, topics = self.guard, self.readers, self.in_topics
+        for k in streams:
+            reader = readers[k]
+            while True:
+                got = reader.take()
+                if got is None:
+                    break
+                payload, source_ns, gid = got
+                if gid is not None and not guard.accept(topics[k], gid):
+                    self.foreign[k] += 1
+                    n = self.throttle(f"foreign{k}")
+                    if n is not None:
+                        self.log.warning(f"{topics[k]}: sample from an unexpected publisher "
+                                         "not relayed" + (f" (+{n} more)" if n else ""))
+                    continue
+                source_ns = source_ns or time.time_ns()
+                if self.t0 is None:
+                    self.pending_no_t0.append((source_ns, k, payload))
+                else:
+                    self.enqueue(source_ns, k, payload)
+
+    # ------------------------------------------------------------ housekeeping
+    def check_info(self, clock, epoch_minus_mono: float) -> None:
+        """Take ``run/info`` (the run start) when it arrives; re-subscribe if it is late."""
+        msg = self.sub_info.handle.take_message(self.sub_info.msg_type, False)
+        if msg is not None:
+            try:
+                info = json.loads(msg[0].data)
+                self.t0_epoch = float(info["t0_epoch"])
+                self.t0 = self.t0_epoch - epoch_minus_mono
+                self.log.info(f"run start received (t0 in {self.t0 - clock():+.3f} s)")
+            except (ValueError, KeyError, TypeError):
+                self.log.error("bad run/info message ignored")
+            if self.t0 is not None:
+                self.guard.pin()
+                for source_ns, k, payload in self.pending_no_t0:
+                    self.enqueue(source_ns, k, payload)
+                self.pending_no_t0.clear()
+        elif self.pending_no_t0 and clock() - self.info_since > 2.0:
+            # The hub is running (its samples arrive) but its latched run/info has not
+            # reached this reader. Seen once after this relay was restarted while the
+            # hub ran: re-subscribing makes the hub's writer deliver it again.
+            self.info_since = clock()
+            self.log.warning(f"samples arrive but no {T.RUN_INFO} after 2 s "
+                             f"({len(self.pending_no_t0)} samples waiting, run/info publishers "
+                             f"{self.sub_info.handle.get_publisher_count()}): re-subscribing")
+            self.node.destroy_subscription(self.sub_info)
+            self.sub_info = self._subscribe_info()
+
+    def publish_log(self, force: bool = False) -> None:
+        """Publish the ``relay/log`` rows gathered so far (kept while nobody listens)."""
+        if not self.p["publish_log"]:
+            self.rows = []
+        elif self.rows and (force or self.pub_log.get_subscription_count() > 0
+                            or len(self.rows) > _LOG_BACKLOG):
+            # a restarted relay has rows before the recorder has matched relay/log
+            # (volatile): keep them until it has, rather than publish them to nobody
+            self.pub_log.publish(encode_rows(np.asarray(self.rows, dtype=float)))
+            self.rows = []
+
+    def publish_diag(self) -> None:
+        self.lateness_all.extend(self.lateness)
+        p99 = percentile(self.lateness, 99) * 1e3 if self.lateness else float("nan")
+        self.lateness = []
+        intrusions = self.guard.intrusions
+        level = 2 if intrusions else 0 if (not math.isfinite(p99) or p99 <= 1.0) else 1
+        message = ("waiting for run/info" if self.t0 is None else "running") + (
+            f"; INTRUSION: {intrusions[-1].describe()}" if intrusions else "")
+        self.pub_diag.publish(diag_array(self.node, [diag_status(
+            "tcopc: delay_relay", self.hw, level, message,
+            {"forwarded": self.forwarded, "stale_dropped": self.stale,
+             "in_flight": len(self.heap), "fault_lost": self.lost,
+             "fault_silenced": self.silenced, "foreign": self.foreign,
+             "intrusions_per_link": self.guard.intruders_per_link(self.m),
+             "lateness_p99_ms": p99})]))
+
+    # ------------------------------------------------------------------ loop
+    def loop(self) -> None:
+        p, stop, clock = self.p, self.stop, time.monotonic
+        # t_send comes from the DDS source timestamp (epoch ns) of each sample, so the
+        # relay's own latency does not shift it; releases run on the monotonic clock.
+        epoch_minus_mono = time.time() - clock()
+        expected = p["expected_subscribers"]
+        ready, ready_next = False, 0.0
+        log_next = clock() + p["log_period"]
+        diag_next = clock() + p["diagnostics_period"]
+        self.info_since = clock()
+        margin, poll = p["spin_margin"], p["poll_period"]
+        waiter, heap = self.waiter, self.heap
+        all_streams = range(self.n_streams)
+        enter_realtime(self.node)
+        while not stop:
+            now = self.release_due(clock(), clock)
+            if self.t0 is None:
+                self.check_info(clock, epoch_minus_mono)
+            self.take(waiter.ready_now())
+            now = self.release_due(clock(), clock)
+            if not ready and now >= ready_next:
+                ready_next = now + 0.02
+                if all(pb.get_subscription_count() >= expected for pb in self.pubs) and \
+                        (expected < 2 or self.pub_log.get_subscription_count() >= 1):
+                    ready = True
+                    self.pub_ready.publish(String(data=json.dumps(
+                        {"role": "relay", "node": self.node.get_name()})))
+            if now >= log_next:
+                log_next = now + p["log_period"]
+                self.publish_log()
+            if now >= diag_next:
+                diag_next = now + p["diagnostics_period"]
+                self.publish_diag()
+            if self.t0 is not None:
+                self.guard.poll(now)
+            # -------------------------------------- sleep to the next event
+            next_release = heap[0][0] if heap else math.inf
+            wait = min(next_release - clock(), poll if self.t0 is None else 0.05)
+            if wait <= 0.0:
+                continue
+            if wait <= self.blind_sleep:
+                sleep_until(clock() + wait, margin)
+            else:
+                # woken by a new sample or, 1 ms (poll's resolution) before the next
+                # release, by the timeout
+                for k in waiter.wait(wait - 0.001):
+                    self.take((k,))
+        if self.t0 is None:
+            self.take(all_streams)
+
+    def finish(self) -> int:
+        """Flush the log, wait for acknowledgements, write the summary."""
+        self.lateness_all.extend(self.lateness)
+        if self.rows and self.p["publish_log"]:
+            self.publish_log(force=True)
+        from rclpy.duration import Duration
+
+        for pub in [self.pub_log, self.pub_relay_info, *self.pubs]:
+            pub.wait_for_all_acked(Duration(seconds=1.0))
+        self.waiter.close()
+        for r in self.readers:
+            r.close()
+        names, n_streams = self.names, self.n_streams
+        in_flight = [0] * n_streams
+        for item in self.heap:
+            in_flight[item[2]] += 1
+        lat = np.asarray(self.lateness_all)
+        summary = {
+            "node": "delay_relay", "status": "stopped", "node_names": names,
+            "streams": [f"{names[k // 2]}/{'forward' if k % 2 == 0 else 'backward'}"
+                        for k in range(n_streams)],
+            "received": self.seq, "forwarded": self.forwarded, "stale_dropped": self.stale,
+            "fault_lost": self.lost, "fault_silenced": self.silenced,
+            "fault_dropped": [a + b for a, b in zip(self.lost, self.silenced)],
+            "foreign": self.foreign, "intrusions": self.guard.report(),
+            "faults": self.fault_desc, "fault_seed": self.p["fault_seed"],
+            "in_flight_at_stop": in_flight, "pending_without_t0": len(self.pending_no_t0),
+            "lateness_p50": percentile(lat, 50), "lateness_p99": percentile(lat, 99),
+            "lateness_max": float(lat.max()) if lat.size else float("nan"),
+            "released": int(lat.size),
+        }
+        write_summary(self.p["summary_file"], summary)
+        self.log.info(f"stopped: forwarded {sum(self.forwarded)}, stale {sum(self.stale)}, "
+                      f"fault-lost {sum(self.lost)}, silenced {sum(self.silenced)}, foreign "
+                      f"{sum(self.foreign)}, in flight {sum(in_flight)}, lateness p99 "
+                      f"{summary['lateness_p99'] * 1e3:.3f} ms")
+        return 0
+
+
+def _body(node, stop) -> int:
+    set_timer_slack()
+    relay = RelayRun(node, stop)
+    relay.announce()
+    relay.loop()
+    return relay.finish()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -24,7 +24,7 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
 from ..wire import topics as T
-from ._rosutil import qos
+from .qos import qos
 
 __all__ = ["Monitor", "main"]
 

@@ -116,7 +116,8 @@ def build_parser(prog: str = "python -m tcopc_ros.ros.params") -> argparse.Argum
     parser.add_argument("--duration", help="run length, s")
     parser.add_argument("--rate", help="hub rate, Hz")
     parser.add_argument("--out", required=True)
-    parser.add_argument("--no-links", action="store_true", help="do not record link topics")
+    parser.add_argument("--record-links", action="store_true",
+                        help="also record the four link topics of every link")
     parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                         help="override one parameter of one process (repeatable)")
     return parser
@@ -130,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser(prog).parse_args(argv)
     try:
         sc = prepare_scenario(args.scenario, args.controller, args.q, args.duration, args.rate)
-        paths = prepare_run(args.out, sc, record_links=not args.no_links,
+        paths = prepare_run(args.out, sc, record_links=args.record_links,
                             overrides=parse_param_overrides(args.set))
     except TcopcError as exc:
         print(f"{prog}: error: {' '.join(str(exc).split())}", file=sys.stderr)

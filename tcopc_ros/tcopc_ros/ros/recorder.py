@@ -41,15 +41,11 @@ from std_msgs.msg import Float64MultiArray, String
 
 from ..errors import ConfigError
 from ..wire import topics as T
-from ._rosutil import (
-    Params,
-    diag_array,
-    diag_status,
-    enter_realtime,
-    qos,
-    run_node,
-    write_summary,
-)
+from .diagnostics import diag_array, diag_status, write_summary
+from .lifecycle import run_node
+from .parameters import Params
+from .qos import qos
+from .scheduling import enter_realtime
 
 __all__ = ["main", "bag_qos", "recorded_topics", "ChunkFlusher"]
 
@@ -65,6 +61,11 @@ def _qos_kind(topic: str) -> str:
     if topic in (T.HUB_STATE, T.RELAY_LOG):
         return "analysis"
     return "stream"
+
+
+def _reader_kind(kind: str) -> str:
+    """The QoS kind the recorder subscribes with: control streams as our nodes read them."""
+    return "stream_reader" if kind == "stream" else kind
 
 
 def bag_qos(kind: str) -> Qos:
@@ -125,7 +126,8 @@ def _body(node, stop) -> int:
     names = P.get("node_names", [], "Link names (their cmd/force topics are recorded)",
                   kind="string_array")
     bag_path = P.get("bag_path", "bag", "Bag folder to create (must not exist)")
-    record_links = P.get("record_links", True, "Record the cmd/force topics of every link")
+    record_links = P.get("record_links", False, "Also record the cmd/force topics of every link "
+                         "(relay/log holds every sample's values without them)")
     storage = P.get("storage", "mcap", "rosbag2 storage", choices=("mcap", "sqlite3"))
     extra = P.get("extra_topics", [], "More topics as 'name:pkg/msg/Type' (Float64MultiArray, "
                   "String or DiagnosticArray)", kind="string_array")
@@ -163,7 +165,7 @@ def _body(node, stop) -> int:
         kind = _qos_kind(topic)
         conns.append(writer.add_connection(full, typ, typestore=typestore,
                                            offered_qos_profiles=[bag_qos(kind)]))
-        sub_q = qos(kind)
+        sub_q = qos(_reader_kind(kind))
         if kind in ("stream", "analysis", "diagnostics"):
             sub_q.depth = 20000   # 20 s at 1 kHz: a starved recorder catches up
         subs.append(node.create_subscription(_ROS_TYPES[typ], topic, lambda _m: None, sub_q,

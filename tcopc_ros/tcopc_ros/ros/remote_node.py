@@ -1,11 +1,16 @@
 """ROS 2 node ``remote_node``: one remote node (follower + environment impedance).
 
-Event driven: every valid velocity command on ``link/<name>/cmd_in`` is one
-hub period of zero-order-held input; the node steps its model
-(:class:`~tcopc_ros.core.remote.RemoteNode`) once and publishes the force on
-``link/<name>/force_out``. Invalid commands (wrong length, NaN/Inf,
-undecodable) are counted, logged (throttled) and treated as lost: no step, no
-force. The link name defaults to the node name (``-r __node:=node2``).
+Event driven: every valid velocity command on ``link/<name>/cmd_in`` is one hub period of
+zero-order-held input; the node steps its model (:class:`~tcopc_ros.core.remote.RemoteNode`)
+once and publishes the force on ``link/<name>/force_out``. Invalid commands (wrong length,
+NaN/Inf, undecodable) and commands from a publisher other than the relay are counted,
+logged (throttled) and treated as lost: no step, no force. The link name defaults to the
+node name (``-r __node:=node2``).
+
+The node sleeps in ``poll`` on an eventfd that the DDS thread signals when a command arrives
+(:class:`~tcopc_ros.ros.rcl_io.Waiter`). Its model's discrete matrices normally come with
+the parameters (``model_json``, written by the runners), so start-up does not import
+python-control; a node started with the impedance text only discretizes it itself.
 """
 
 from __future__ import annotations
@@ -21,20 +26,45 @@ from ..core.remote import DEFAULT_FOLLOWER_BANDWIDTH, RemoteNode, RemoteNodeMode
 from ..errors import ConfigError
 from ..wire import topics as T
 from ..wire.samples import remote_command
-from ._rosutil import (
-    Params,
-    Throttle,
-    Waiter,
-    diag_array,
-    diag_status,
-    enter_realtime,
-    qos,
-    run_node,
-    take_raw,
-    write_summary,
-)
+from .diagnostics import Throttle, diag_array, diag_status, write_summary
+from .graph_guard import SourceGuard
+from .lifecycle import run_node
+from .parameters import Params
+from .qos import qos
+from .rcl_io import RawReader, Waiter
+from .scheduling import enter_realtime
 
-__all__ = ["main"]
+__all__ = ["main", "model_from_params"]
+
+
+def model_from_params(link: str, impedance: str, wf: float, rate: float, dof: int,
+                      model_json: str) -> tuple[RemoteNode, str]:
+    """The node's discrete model, and where it came from (``parameters`` or ``computed``).
+
+    ``model_json`` (from :func:`tcopc_ros.wire.node_params.scenario_to_params`) holds the
+    matrices together with the impedance, bandwidth and period they were computed for;
+    they are used only when all three match this node's parameters.
+    """
+    try:
+        model = RemoteNodeModel(link, impedance, wf)
+    except ConfigError as exc:
+        raise ConfigError(f"parameter {exc.field.split('.')[-1]}", exc.expected,
+                          exc.actual) from None
+    if model_json:
+        try:
+            cached = json.loads(model_json)
+            same = (cached.get("impedance") == impedance
+                    and float(cached.get("follower_bandwidth")) == float(wf)
+                    and float(cached.get("dt")) == 1.0 / rate)
+        except (ValueError, TypeError, AttributeError):
+            raise ConfigError("parameter model_json", "the JSON the runners write (impedance, "
+                              "follower_bandwidth, dt, a, b, c, d)", "<not that JSON>") from None
+        if same:
+            try:
+                return RemoteNode(model, 1.0 / rate, dof, matrices=cached), "parameters"
+            except ConfigError as exc:
+                raise ConfigError("parameter model_json", exc.expected, exc.actual) from None
+    return RemoteNode(model, 1.0 / rate, dof), "computed"
 
 
 def _body(node, stop) -> int:
@@ -49,8 +79,14 @@ def _body(node, stop) -> int:
                       "'10*s + 5 + 400/s'")
     wf = P.get("follower_bandwidth", DEFAULT_FOLLOWER_BANDWIDTH,
                "Follower velocity-loop bandwidth, rad/s", lower=0.0)
+    model_json = P.get("model_json", "", "The discrete model as the runners computed it (JSON); "
+                       "empty: discretize the impedance here (imports python-control)")
     limit = P.get("command_limit", 1e6, "Commands above this (m/s) are rejected", lower=0.0,
-                 upper=1e12)
+                  upper=1e12)
+    relay_name = P.get("relay_name", "delay_relay", "Node name of the relay that publishes "
+                       "cmd_in (its samples only are used; empty: the hub's, no relay)")
+    hub_name = P.get("hub_name", "hub", "Node name of the hub (publishes cmd_in when there is "
+                     "no relay)")
     diag_period = P.get("diagnostics_period", 1.0, "Diagnostics period, s", lower=0.01)
     summary_file = P.get("summary_file", "", "Write a JSON summary here at exit")
     expected = P.get("expected_subscribers", 1, "Announce readiness on run/ready once the force "
@@ -59,36 +95,52 @@ def _body(node, stop) -> int:
     if not impedance:
         raise ConfigError("parameter impedance", "impedance text such as '10*s + 5 + 400/s'",
                           impedance)
-    try:
-        model = RemoteNodeModel(link, impedance, wf)
-    except ConfigError as exc:
-        raise ConfigError(f"parameter {exc.field.split('.')[-1]}", exc.expected,
-                          exc.actual) from None
-    core = RemoteNode(model, 1.0 / rate, dof)
+    core, source = model_from_params(link, impedance, wf, rate, dof, model_json)
 
     sub = node.create_subscription(Float64MultiArray, T.cmd_in(link), lambda _m: None,
-                                   qos("stream"), raw=True)
+                                   qos("stream_reader"), raw=True)
     pub = node.create_publisher(Float64MultiArray, T.force_out(link), qos("stream"))
     pub_diag = node.create_publisher(DiagnosticArray, T.DIAGNOSTICS, qos("diagnostics"))
     pub_ready = node.create_publisher(String, T.READY, qos("ready"))
+    reader = RawReader(sub)
+    waiter = Waiter(node, [sub])
+    intrusions: list[str] = []
+
+    def on_intrusion(event) -> None:
+        intrusions.append(event.describe())
+        log.error(f"intrusion: {event.describe()}")
+
+    guard = SourceGuard(node, [(T.cmd_in(link), 0, [("", relay_name or hub_name)]),
+                               (T.force_out(link), 0, [("", node.get_name())])], on_intrusion)
     ready = False
     hw = f"{node.get_namespace().rstrip('/')}/{node.get_name()}"
-    waiter = Waiter(node, [sub])
     throttle = Throttle(1.0)
-    received = rejected = published = 0
+    received = rejected = foreign = published = 0
     diag_next = time.monotonic() + diag_period
-    log.info(f"remote node '{link}': Z(s) = {impedance}, follower {wf:g} rad/s, {rate:g} Hz")
+    log.info(f"remote node '{link}': Z(s) = {impedance}, follower {wf:g} rad/s, {rate:g} Hz "
+             f"(model {source})")
+    cmd_topic = T.cmd_in(link)
+    publish = pub.publish
     enter_realtime(node)
     while not stop:
         waiter.wait(0.05)
         if not ready and pub.get_subscription_count() >= expected:
             ready = True
+            guard.pin()
             pub_ready.publish(String(data=json.dumps({"role": "remote", "link": link,
                                                       "node": node.get_name()})))
         while True:
-            raw = take_raw(sub)
-            if raw is None:
+            got = reader.take()
+            if got is None:
                 break
+            raw, _source_ns, gid = got
+            if not guard.accept(cmd_topic, gid):
+                foreign += 1
+                k = throttle("foreign")
+                if k is not None:
+                    log.warning("command from an unexpected publisher ignored"
+                                + (f" (+{k} more)" if k else ""))
+                continue
             received += 1
             payload, why = remote_command(core, raw, dof, limit)
             if payload is None:
@@ -97,21 +149,29 @@ def _body(node, stop) -> int:
                 if k is not None:
                     log.warning(f"rejected command: {why}" + (f" (+{k} more)" if k else ""))
                 continue
-            pub.publish(payload)
+            publish(payload)
             published += 1
         now = time.monotonic()
+        guard.poll(now)
         if now >= diag_next:
             diag_next = now + diag_period
             pub_diag.publish(diag_array(node, [diag_status(
-                f"tcopc: remote {link}", hw, 1 if rejected else 0, "running",
-                {"received": received, "rejected": rejected, "published": published,
+                f"tcopc: remote {link}", hw, 2 if intrusions else 1 if rejected else 0,
+                "INTRUSION: " + intrusions[-1] if intrusions else "running",
+                {"received": received, "rejected": rejected, "foreign": foreign,
+                 "published": published, "intrusions": len(intrusions),
                  "follower_velocity": core.follower_velocity.tolist()})]))
     from rclpy.duration import Duration
 
+    waiter.close()
+    reader.close()
     pub.wait_for_all_acked(Duration(seconds=1.0))
     write_summary(summary_file, {"node": link, "status": "stopped", "received": received,
-                                 "rejected": rejected, "published": published})
-    log.info(f"stopped: received {received}, rejected {rejected}, published {published}")
+                                 "rejected": rejected, "foreign": foreign,
+                                 "published": published, "model": source,
+                                 "intrusions": guard.report()})
+    log.info(f"stopped: received {received}, rejected {rejected}, foreign {foreign}, "
+             f"published {published}")
     return 0
 
 

@@ -28,6 +28,7 @@ from pathlib import Path
 
 from ..errors import TcopcError
 from ..wire import topics as T
+from .cpuwatch import CpuWindow
 from .params import HUB, RECORDER, RELAY, parse_param_overrides, prepare_run, prepare_scenario
 
 __all__ = ["main", "build_parser", "run", "stop_process", "network_figures", "fresh_domain_id",
@@ -55,8 +56,9 @@ def build_parser(prog: str = "run_network") -> argparse.ArgumentParser:
     ap.add_argument("--out", required=True, help="output folder")
     ap.add_argument("--namespace", default=T.DEFAULT_NAMESPACE, type=_namespace,
                     help="ROS namespace of every process (default /tcopc)")
-    ap.add_argument("--no-links", action="store_true",
-                    help="record only hub/state, relay/log, run/info, /diagnostics")
+    ap.add_argument("--record-links", action="store_true",
+                    help="also record the four link topics of every link (relay/log holds "
+                    "every sample's values without them)")
     ap.add_argument("--connect-timeout", type=positive_float("--connect-timeout"), default=60.0)
     ap.add_argument("--stop-timeout", type=positive_float("--stop-timeout"), default=5.0)
     ap.add_argument("--rt-priority", type=_rt_priority, default=10,
@@ -65,8 +67,28 @@ def build_parser(prog: str = "run_network") -> argparse.ArgumentParser:
     ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                     help="override one parameter of one process, e.g. hub.force_limit=1e3 "
                     "(repeatable; the value is read as YAML)")
+    ap.add_argument("--hosts", choices=("single", "netns"), default="single",
+                    help="single: every process on this host over loopback (default); netns: "
+                    "each process on its own emulated host (a network namespace; root only)")
+    ap.add_argument("--only", type=_roles, metavar="ROLE[,ROLE...]",
+                    help="start only these processes here (hub, delay_relay, recorder, node "
+                    "names); the others run elsewhere on the same domain (docs/deploy.md)")
+    ap.add_argument("--external", type=_roles, metavar="NAME[,NAME...]",
+                    help="do not start these remote nodes: wait for them (nodes we did not "
+                    "write, see docs/contract.md) and run with them")
+    ap.add_argument("--strict-graph", action="store_true",
+                    help="on an intrusion (an unexpected publisher on a link topic) hold the "
+                    "hub and stop the run (exit 3)")
     ap.add_argument("--quiet", action="store_true", help="no progress line")
     return ap
+
+
+def _roles(text: str) -> list[str]:
+    """argparse type of ``--only`` and ``--external``: comma-separated process names."""
+    names = [t for t in text.split(",") if t]
+    if not names:
+        raise argparse.ArgumentTypeError(f"expected comma-separated process names, got {text!r}")
+    return names
 
 
 def _rt_priority(text: str) -> int:
@@ -204,7 +226,9 @@ def network_figures(out: Path, names: list[str]) -> dict:
     Per link and direction: ``sent`` (by the hub or node), ``received`` (by the node or
     hub), ``stale`` (dropped by the relay's newest-wins policy), ``injected`` (dropped by
     an injected fault: loss model or silence window, see docs/faults.md) and ``lost``:
-    what vanished otherwise — the network's loss, which must be 0 on loopback.
+    what vanished otherwise — the network's loss, which must be 0 on loopback. A
+    direction whose sender or receiver left no summary here (an external node, a process
+    on another machine) has ``None`` counts and is not in the totals (``unobserved``).
     """
     logs = out / "logs"
     hub = _read_json(logs / f"{HUB}.summary.json")
@@ -214,7 +238,7 @@ def network_figures(out: Path, names: list[str]) -> dict:
                  "hub_overruns": hub.get("overruns"),
                  "relay_lateness_p99": relay.get("lateness_p99"),
                  "relay_lateness_max": relay.get("lateness_max"),
-                 "links": {}}
+                 "links": {}, "unobserved": []}
     streams = 2 * len(names)
 
     def relay_count(key: str, k: int) -> int:
@@ -222,26 +246,33 @@ def network_figures(out: Path, names: list[str]) -> dict:
         return int(values[k]) if k < len(values) else 0
 
     sent_total = lost_total = injected_total = 0
+    recv_hub = hub.get("received_per_link") or [0] * len(names)
+    after_hub = hub.get("received_after_end") or [0] * len(names)
     for i, name in enumerate(names):
         rem = _read_json(logs / f"{name}.summary.json")
-        recv_hub = hub.get("received_per_link") or [0] * len(names)
-        after_hub = hub.get("received_after_end") or [0] * len(names)
         counts = {
-            "forward": (int(hub.get("sent_per_link", 0) or 0), int(rem.get("received", 0) or 0)),
-            "backward": (int(rem.get("published", 0) or 0), int(recv_hub[i]) + int(after_hub[i])),
+            "forward": (hub.get("sent_per_link") if hub else None,
+                        rem.get("received") if rem else None),
+            "backward": (rem.get("published") if rem else None,
+                         int(recv_hub[i]) + int(after_hub[i]) if hub else None),
         }
         entry = {}
         for d, (direction, (sent, received)) in enumerate(counts.items()):
             k = 2 * i + d
             stale = relay_count("stale_dropped", k)
             injected = relay_count("fault_dropped", k)
-            lost = max(0, sent - received - stale - injected)
+            if sent is None or received is None:
+                lost = None
+                fig["unobserved"].append(f"{name}/{direction}")
+            else:
+                sent, received = int(sent), int(received)
+                lost = max(0, sent - received - stale - injected)
+                sent_total += sent
+                lost_total += lost
+                injected_total += injected
             entry.update({f"{direction}_sent": sent, f"{direction}_received": received,
                           f"{direction}_stale": stale, f"{direction}_injected": injected,
                           f"{direction}_lost": lost})
-            sent_total += sent
-            lost_total += lost
-            injected_total += injected
         fig["links"][name] = entry
     fig["messages_sent"] = sent_total
     fig["messages_lost"] = lost_total
@@ -250,11 +281,30 @@ def network_figures(out: Path, names: list[str]) -> dict:
     return fig
 
 
+def intrusion_report(out: Path) -> dict:
+    """Intrusions and foreign samples the hub, the relay and the nodes reported."""
+    logs = out / "logs"
+    report: dict = {"by_process": {}, "foreign_samples": {}, "total": 0}
+    for f in sorted(logs.glob("*.summary.json")):
+        data = _read_json(f)
+        node = f.name.split(".")[0]
+        events = data.get("intrusions") or []
+        if events:
+            report["by_process"][node] = events
+        foreign = data.get("foreign_per_link", data.get("foreign"))
+        if foreign:
+            report["foreign_samples"][node] = foreign
+    seen = {(e.get("topic"), e.get("gid")) for events in report["by_process"].values()
+            for e in events}
+    report["total"] = len(seen)
+    return report
+
+
 def run(args, argv0: str = "run_network") -> int:
     out = Path(args.out)
     try:
         sc = prepare_scenario(args.scenario, args.controller, args.q, args.duration, args.rate)
-        paths = prepare_run(out, sc, record_links=not args.no_links,
+        paths = prepare_run(out, sc, record_links=args.record_links,
                             overrides=parse_param_overrides(args.set))
     except TcopcError as exc:
         print(f"{argv0}: error: {exc}", file=sys.stderr)
@@ -280,6 +330,8 @@ def run(args, argv0: str = "run_network") -> int:
     stopped_how: dict[str, str] = {}
     reason = ""
     monitor = None
+    cpu_window = None
+    connect_s = None
     t_start = time.monotonic()
     try:
         for node in order:
@@ -311,6 +363,7 @@ def run(args, argv0: str = "run_network") -> int:
             return None
 
         why = monitor.wait_connected(order, args.connect_timeout, alive)
+        connect_s = time.monotonic() - t_start
         (out / "logs" / "graph.log").write_text(f"graph: {why}\n" if why else "graph: connected\n",
                                                 encoding="utf-8")
         if why:
@@ -322,6 +375,9 @@ def run(args, argv0: str = "run_network") -> int:
                   f"{sc.name} with {sc.controller.kind} for {sc.duration:g} s at "
                   f"{1 / sc.dt:g} Hz", flush=True)
             deadline = time.monotonic() + sc.duration + 30.0 + args.connect_timeout
+            t0 = float((monitor.info or {}).get("t0_monotonic") or time.monotonic())
+            cpu_window = CpuWindow({n: p.pid for n, p in procs.items()})
+            cpu_window.schedule(t0, t0 + sc.duration)
             last_print = 0.0
             tty = sys.stdout.isatty()
             while procs[HUB].poll() is None:
@@ -356,15 +412,22 @@ def run(args, argv0: str = "run_network") -> int:
             f.close()
         if monitor is not None:
             monitor.close()
+        if cpu_window is not None:
+            cpu_window.stop()
         for s, h in old.items():
             signal.signal(s, h)
+    extra = {"connect_s": connect_s,
+             "cpu_window": cpu_window.report(1.0 / sc.dt, len(names)) if cpu_window else None}
     return finish(out, sc, codes, stopped_how, reason, bool(interrupted["sig"]),
-                  int(env["ROS_DOMAIN_ID"]), args.namespace, argv0)
+                  int(env["ROS_DOMAIN_ID"]), args.namespace, argv0, extra)
 
 
 def finish(out: Path, sc, codes: dict, stopped_how: dict, reason: str, interrupted: bool,
-           domain_id: int, namespace: str, argv0: str) -> int:
-    """Write ``run.json``, print the result, return the runner's exit status."""
+           domain_id: int, namespace: str, argv0: str, extra: dict | None = None) -> int:
+    """Write ``run.json``, print the result, return the runner's exit status.
+
+    ``extra`` adds keys to ``run.json`` (the Python runner's ``connect_s``, ``cpu_window``).
+    """
     names = sc.node_names
     hub_sum = _read_json(out / "logs" / f"{HUB}.summary.json")
     failed = {n: c for n, c in codes.items() if c != 0}
@@ -389,7 +452,7 @@ def finish(out: Path, sc, codes: dict, stopped_how: dict, reason: str, interrupt
                 "diverged": bool(hub_sum.get("diverged")),
                 "diverged_step": hub_sum.get("diverged_step"),
                 "energy_min": hub_sum.get("energy_min"), "steps": hub_sum.get("steps"),
-                "network": figures, "bag": str(out / "bag")}
+                "network": figures, "bag": str(out / "bag"), **(extra or {})}
     (out / "run.json").write_text(json.dumps(run_info, indent=2), encoding="utf-8")
     if status == "diverged":
         print(f"{argv0}: run DIVERGED at step {hub_sum.get('diverged_step')} (controller "

@@ -14,7 +14,7 @@ import struct
 
 import numpy as np
 
-__all__ = ["DecodeError", "encode_f64", "decode_f64", "encode_rows"]
+__all__ = ["DecodeError", "encode_f64", "decode_f64", "decode_values", "encode_rows"]
 
 _HEADER_LE = b"\x00\x01\x00\x00"
 _HEADER_BE = b"\x00\x00\x00\x00"
@@ -30,10 +30,41 @@ class DecodeError(ValueError):
     """A message that is not a valid Float64MultiArray."""
 
 
+def _packer(n: int) -> struct.Struct:
+    """The struct of an empty-layout Float64MultiArray of ``n`` values (cached)."""
+    packer = _PACKERS.get(n)
+    if packer is None:
+        packer = _PACKERS[n] = struct.Struct(f"<4sIII4x{n}d")
+    return packer
+
+
+_PACKERS: dict[int, struct.Struct] = {}
+
+
 def encode_f64(values) -> bytes:
-    """CDR bytes of a Float64MultiArray with an empty layout and ``values`` as data."""
+    """CDR bytes of a Float64MultiArray with an empty layout and ``values`` as data.
+
+    A plain list of floats is packed in one ``struct`` call (the nodes' per-message path).
+    """
+    if isinstance(values, list):
+        return _packer(len(values)).pack(_HEADER_LE, 0, 0, len(values), *values)
     arr = np.ascontiguousarray(values, dtype="<f8").reshape(-1)
     return _PREFIX.pack(_HEADER_LE, 0, 0, arr.size) + _PAD4 + arr.tobytes()
+
+
+def decode_values(data: bytes) -> list[float]:
+    """:func:`decode_f64` as a plain list; one ``struct`` call for an empty-layout message.
+
+    Raises
+    ------
+    DecodeError
+        As :func:`decode_f64`.
+    """
+    if len(data) >= 20 and data[:8] == _HEADER_LE + _PAD4:
+        n = int.from_bytes(data[12:16], "little")
+        if len(data) == 20 + 8 * n and n <= MAX_ELEMENTS:
+            return list(_packer(n).unpack_from(data)[4:])
+    return decode_f64(data).tolist()
 
 
 def encode_rows(rows: np.ndarray, row_label: str = "rows", col_label: str = "fields") -> bytes:

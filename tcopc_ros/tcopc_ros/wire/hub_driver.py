@@ -147,6 +147,10 @@ class HubDriver:
         self.slices = state_slices(self.m, self.dof)
         self.size = state_size(self.m, self.dof)
         self.rejected = [0.0] * self.m
+        #: samples rejected because an unexpected publisher sent them, per link (hub/state)
+        self.foreign = [0.0] * self.m
+        #: unexpected publishers seen on each link's topics (hub/state)
+        self.intruders = [0.0] * self.m
         self.fresh_count = [0] * self.m
         self.diverged = False
         self.diverged_step: int | None = None
@@ -210,6 +214,8 @@ class HubDriver:
         out.append(1.0 if braked else 0.0)
         out += fresh
         out += self.rejected
+        out += self.foreign
+        out += self.intruders
         out.append(1.0 if bad else 0.0)
         return out
 

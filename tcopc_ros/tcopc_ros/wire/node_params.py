@@ -70,7 +70,7 @@ def _input_params(scenario: Scenario) -> dict:
 
 
 def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
-                       wait_for_recorder: bool = True, record_links: bool = True,
+                       wait_for_recorder: bool = True, record_links: bool = False,
                        graph_timeout: float = 60.0) -> dict[str, dict]:
     """Parameters of every process of a run: ``{node_name: {param: value}}``.
 
@@ -81,7 +81,23 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
     run_dir : path, optional
         Run folder: summaries go to ``run_dir/logs/<node>.summary.json`` and the
         bag to ``run_dir/bag``. Without it no summary file / bag path is set.
+    wait_for_recorder : bool
+        The hub starts only when the recorder is subscribed.
+    record_links : bool
+        The recorder also records the four link topics of every link (``relay/log``
+        holds every sample's values without them).
+    graph_timeout : float
+        How long the hub waits for the network, s.
+
+    Notes
+    -----
+    Each remote node gets its discrete model (``model_json``: the matrices with the
+    impedance, bandwidth and period they belong to), computed here with the same
+    :class:`~tcopc_ros.core.remote.RemoteNode` code the simulator runs, so the node
+    does not import python-control at start-up.
     """
+    from ..core.remote import RemoteNode
+
     names = scenario.node_names
     m = len(names)
     cfg = scenario.controller
@@ -119,6 +135,7 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
     }
     relay: dict[str, Any] = {
         "node_names": list(names),
+        "dof": int(scenario.dof),
         "expected_subscribers": 2 if record_links else 1,
         "summary_file": summary(RELAY),
         "delay": {spec.name: _resolve_delay(spec.delay_config, scenario.base_dir)
@@ -139,11 +156,15 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
     }
     out = {HUB: hub, RELAY: relay, RECORDER: recorder}
     for spec in scenario.nodes:
+        model = {"impedance": spec.model.impedance,
+                 "follower_bandwidth": float(spec.model.follower_bandwidth), "dt": 1.0 / rate,
+                 **RemoteNode(spec.model, 1.0 / rate).discrete_model()}
         out[spec.name] = {
             "dof": int(scenario.dof),
             "rate": float(rate),
             "impedance": spec.model.impedance,
             "follower_bandwidth": float(spec.model.follower_bandwidth),
+            "model_json": json.dumps(model),
             "expected_subscribers": 2 if record_links else 1,
             "summary_file": summary(spec.name),
         }

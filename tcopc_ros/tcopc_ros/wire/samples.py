@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 from ..core.remote import RemoteNode
-from .cdr import DecodeError, decode_f64, encode_f64
+from .cdr import DecodeError, decode_values, encode_f64
 from .hub_driver import validate_values
 
 __all__ = ["read_sample", "remote_command"]
@@ -34,7 +34,7 @@ def read_sample(raw: bytes, dof: int, limit: float) -> tuple[list[float] | None,
         ``(list of dof floats, None)`` for a valid sample, ``(None, why)`` otherwise.
     """
     try:
-        values = decode_f64(raw).tolist()
+        values = decode_values(raw)
     except DecodeError as exc:
         return None, f"undecodable ({exc})"
     why = validate_values(values, dof, limit)
@@ -55,7 +55,7 @@ def remote_command(core: RemoteNode, raw: bytes, dof: int,
     command, why = read_sample(raw, dof, limit)
     if command is None:
         return None, why
-    force = core.step(command)
-    if not all(math.isfinite(f) for f in force.tolist()):
+    force = core.step_list(command)
+    if not all(math.isfinite(f) for f in force):
         return None, "model produced a non-finite force"
     return encode_f64(force), None

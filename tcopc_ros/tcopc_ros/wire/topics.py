@@ -28,7 +28,8 @@ __all__ = [
     "state_fields", "state_size", "state_slices", "decode_state", "RELAY_LOG_FIELDS",
     "RELAY_FORWARD", "RELAY_BACKWARD", "RELAY_STATUS", "QosSpec", "QOS",
     "FLOAT64_MULTI_ARRAY", "STRING", "DIAGNOSTIC_ARRAY", "STATUS_CODES",
-    "RELAY_INFO", "RELAY_STATUS_FAULT", "RELAY_STATUS_ALL",
+    "RELAY_INFO", "RELAY_STATUS_FAULT", "RELAY_STATUS_ALL", "relay_log_fields",
+    "STATE_BATCH_PERIOD", "state_batch_rows",
 ]
 
 DEFAULT_NAMESPACE = "/tcopc"
@@ -108,8 +109,22 @@ def state_fields(m: int, dof: int) -> list[tuple[str, int]]:
         ("braked", 1),               # 1.0 if the controller held the hub
         ("fresh", m),                # 1.0 if a new valid sample of link i arrived for this step
         ("rejected", m),             # cumulative rejected (bad) messages per link
+        ("foreign", m),              # cumulative samples dropped: from an unexpected publisher
+        ("intruders", m),            # unexpected publishers seen so far on the link's topics
         ("diverged", 1),             # 1.0 on the step divergence was detected
     ]
+
+
+#: A ``hub/state`` message carries the steps of about this many seconds as rows
+#: (``layout.dim`` = rows × fields, like ``relay/log``): one message per 10 ms instead of
+#: one per step saves a publish and a delivery per step. One-row messages without a layout
+#: (older recordings) are valid too.
+STATE_BATCH_PERIOD = 0.01
+
+
+def state_batch_rows(rate: float, period: float = STATE_BATCH_PERIOD) -> int:
+    """Steps per ``hub/state`` message at ``rate`` Hz (at least 1)."""
+    return max(1, int(round(rate * period)))
 
 
 def state_size(m: int, dof: int) -> int:
@@ -125,7 +140,7 @@ def state_slices(m: int, dof: int) -> dict[str, slice]:
 
 
 def decode_state(data, m: int, dof: int) -> dict:
-    """Split one flat ``hub/state`` array (or an (N, size) stack of them) into named fields."""
+    """Split one flat ``hub/state`` row (or an (N, size) stack of rows) into named fields."""
     import numpy as np
 
     arr = np.asarray(data, dtype=float)
@@ -133,18 +148,32 @@ def decode_state(data, m: int, dof: int) -> dict:
 
 
 # ----------------------------------------------------------------- relay/log
-#: Columns of a ``relay/log`` row; a message holds ``rows × len(RELAY_LOG_FIELDS)``
-#: values, row-major (``layout.dim[0]`` = rows, ``dim[1]`` = fields).
+#: The first columns of a ``relay/log`` row (then the sample's values, see
+#: :func:`relay_log_fields`); a message holds rows × columns values, row-major
+#: (``layout.dim[0]`` = rows, ``dim[1]`` = fields).
 RELAY_LOG_FIELDS = (
     "link",            # index of the link in the run's node list
     "direction",       # 0 forward (hub→node, velocity), 1 backward (node→hub, force)
     "seq",             # arrival counter of this link+direction at the relay (0, 1, ...)
-    "t_send",          # s since run start, when the relay received the sample
+    "t_send",          # s since run start: the sample's source (publication) timestamp
     "target_delay",    # profile.delay(t_send) + injected fault delay (jitter, spike), s
     "t_release",       # actual release (publish) time, s since run start (NaN: never released)
     "status",          # RELAY_STATUS: 1 forwarded, 0 dropped as stale; RELAY_STATUS_FAULT:
                        # 2 lost (injected loss), 3 lost (injected silence window)
 )
+
+
+def relay_log_fields(dof: int) -> tuple[str, ...]:
+    """All columns of a ``relay/log`` row: :data:`RELAY_LOG_FIELDS`, then the sample's values.
+
+    ``value_0 … value_{dof-1}`` are the velocity (forward, m/s) or force (backward, N) the
+    relay received, so a recording without the link topics still holds every sample
+    (NaN where the relay could not decode one). Recordings made before the values were
+    added have the first seven columns only; ``run/info`` lists the columns of its run.
+    """
+    return RELAY_LOG_FIELDS + tuple(f"value_{k}" for k in range(dof))
+
+
 RELAY_FORWARD = 0
 RELAY_BACKWARD = 1
 RELAY_STATUS = {"stale": 0.0, "forwarded": 1.0}
@@ -161,7 +190,7 @@ STATUS_CODES = {"OK": 0, "WARN": 1, "ERROR": 2, "STALE": 3}
 # ----------------------------------------------------------------------- QoS
 @dataclass(frozen=True)
 class QosSpec:
-    """A QoS profile described without rclpy (converted in ros/_rosutil.py)."""
+    """A QoS profile described without rclpy (converted by tcopc_ros.ros.qos)."""
 
     reliability: str   # "reliable" | "best_effort"
     durability: str    # "volatile" | "transient_local"
@@ -170,16 +199,24 @@ class QosSpec:
 
 
 QOS = {
-    # Reliable so loopback loses nothing; KEEP_LAST with a deep queue so a slow
-    # tick never blocks the writer; volatile: a late joiner gets no stale commands.
-    "stream": QosSpec("reliable", "volatile", 5000,
-                      "control streams (cmd/force): every sample counts for the energy "
-                      "accounting and delay verification; a 5000-sample queue (5 s at 1 kHz) "
-                      "lets a starved reader (the recorder) catch up without loss"),
+    # Control streams (cmd/force), as our nodes publish them: reliable, so that any subscriber
+    # matches (a subscriber with ROS 2's default QoS is reliable and would not match a
+    # best-effort writer); the history only serves reliable readers.
+    "stream": QosSpec("reliable", "volatile", 100,
+                      "control streams (cmd/force) as published: any subscriber matches, "
+                      "a reliable one (ROS 2's default) gets reliable delivery"),
+    # ... and as our nodes read them: best effort. A reliable writer treats a best-effort
+    # reader without acknowledgements or heartbeats (no repair traffic, no event-thread work
+    # per sample: about a third of the per-sample CPU here); a repaired sample would come
+    # late anyway. On one host nothing is lost unless a reader's queue overflows; the relay
+    # logs every sample it receives, so loss is measured and reported, never hidden.
+    "stream_reader": QosSpec("best_effort", "volatile", 5000,
+                             "control streams as our nodes read them: no acknowledgements; "
+                             "5000 samples (5 s at 1 kHz) queue for a descheduled reader"),
     # Analysis data: the recorder must get every step.
     "analysis": QosSpec("reliable", "volatile", 5000,
-                        "hub/state and relay/log: every step must reach the recorder (5 s "
-                        "of history for a recorder that falls behind)"),
+                        "hub/state and relay/log (batched: ~100 and ~20 messages per second): "
+                        "every step must reach the recorder (5000 messages of history)"),
     # Run description: latched so a recorder or late tool gets it.
     "latched": QosSpec("reliable", "transient_local", 1,
                        "run/info: published once, delivered to late joiners"),

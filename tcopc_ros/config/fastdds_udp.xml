@@ -1,0 +1,44 @@
+<?xml version="1.0" encoding="UTF-8" ?>
+<!-- Fast DDS profile of multi-host runs (run_network --hosts netns, and deployments over
+     several machines, see docs/deploy.md): UDPv4 only, no shared-memory transport, so every
+     sample crosses the network; with ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET rmw_fastrtps adds no
+     transport of its own. Writer heartbeats every 10 ms and immediate NACK responses, as in
+     fastdds_tcopc.xml (they matter only for reliable readers: hub/state, relay/log, run/info). -->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>tcopc_udp</transport_id>
+      <type>UDPv4</type>
+      <sendBufferSize>4194304</sendBufferSize>
+      <receiveBufferSize>4194304</receiveBufferSize>
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="tcopc_participant_udp" is_default_profile="true">
+    <rtps>
+      <userTransports>
+        <transport_id>tcopc_udp</transport_id>
+      </userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>
+    </rtps>
+  </participant>
+  <data_writer profile_name="tcopc_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod>
+        <sec>0</sec>
+        <nanosec>10000000</nanosec>
+      </heartbeatPeriod>
+      <nackResponseDelay>
+        <sec>0</sec>
+        <nanosec>0</nanosec>
+      </nackResponseDelay>
+    </times>
+  </data_writer>
+  <data_reader profile_name="tcopc_reader" is_default_profile="true">
+    <times>
+      <heartbeatResponseDelay>
+        <sec>0</sec>
+        <nanosec>0</nanosec>
+      </heartbeatResponseDelay>
+    </times>
+  </data_reader>
+</profiles>

@@ -1,0 +1,98 @@
+"""What nodes report: ``/diagnostics`` statuses, throttled log lines, the JSON summary at exit."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+__all__ = ["diag_status", "diag_array", "Throttle", "percentile", "write_summary"]
+
+
+def diag_status(name: str, hardware_id: str, level: int, message: str,
+                values: dict[str, Any]) -> DiagnosticStatus:
+    st = DiagnosticStatus()
+    st.level = bytes([int(level)])
+    st.name = name
+    st.message = message
+    st.hardware_id = hardware_id
+    st.values = [KeyValue(key=str(k), value=_fmt(v)) for k, v in values.items()]
+    return st
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return json.dumps([float(x) if isinstance(x, (float, np.floating)) else x for x in v])
+    return str(v)
+
+
+def diag_array(node, statuses: list[DiagnosticStatus]) -> DiagnosticArray:
+    arr = DiagnosticArray()
+    arr.header.stamp = node.get_clock().now().to_msg()
+    arr.status = statuses
+    return arr
+
+
+class Throttle:
+    """At most one log line per ``period`` s per key; counts what was suppressed."""
+
+    def __init__(self, period: float = 1.0) -> None:
+        self.period = period
+        self._last: dict[str, float] = {}
+        self.suppressed: dict[str, int] = {}
+
+    def __call__(self, key: str) -> int | None:
+        """None if suppressed; else the number suppressed since the last line."""
+        now = time.monotonic()
+        if now - self._last.get(key, -math.inf) >= self.period:
+            self._last[key] = now
+            return self.suppressed.pop(key, 0)
+        self.suppressed[key] = self.suppressed.get(key, 0) + 1
+        return None
+
+
+def percentile(values, q: float) -> float:
+    arr = np.asarray(values, dtype=float)
+    return float(np.percentile(arr, q)) if arr.size else float("nan")
+
+
+def write_summary(path: str, data: dict) -> None:
+    """Write a JSON summary atomically (``path`` empty: nothing)."""
+    if not path:
+        return
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    data = {**data, "cpu_user_s": ru.ru_utime, "cpu_system_s": ru.ru_stime,
+            "process_uptime_s": time.monotonic() - _START, "threads": _threads()}
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_suffix(p.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=_json_default), encoding="utf-8")
+    os.replace(tmp, p)
+
+
+_START = time.monotonic()
+
+
+def _threads() -> int:
+    try:
+        return len(os.listdir("/proc/self/task"))
+    except OSError:
+        return 0
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    return str(o)
