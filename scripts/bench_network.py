@@ -81,8 +81,9 @@ def show(r: dict) -> None:
     print(f"  M={r['m']:<3d} {r['rate']:6.0f} Hz: ticks/s {r.get('ticks_per_s', 0):8.1f}  "
           f"period p99 {r.get('period_p99_ms')} ms  relay lateness p99 "
           f"{r.get('relay_lateness_p99_ms')} ms (max {r.get('relay_lateness_max_ms')})  "
-          f"loss {r.get('loss_percent')} %  cpu/link-step {r.get('cpu_us_per_link_step') or 0:.0f} us"
-          f"  -> {'holds' if r['ok'] else 'does not hold'}",
+          f"loss {r.get('loss_percent')} %  cpu/link-step "
+          f"{r.get('cpu_us_per_link_step') or 0:.0f} us  -> "
+          f"{'holds' if r['ok'] else 'does not hold'}",
           flush=True)
 
 

@@ -121,7 +121,11 @@ def declare_relay_params(node) -> tuple[dict, dict]:
         "publish_log": P.get("publish_log", True, "Publish relay/log"),
         "spin_margin": P.get("spin_margin", 0.0, "Busy-wait this long before a release, s",
                              lower=0.0, upper=0.01),
-        "poll_period": P.get("poll_period", 0.0005, "Check for new samples at least this often, s",
+        "release_window": P.get("release_window", 0.0002, "Releases are grouped on a grid of this "
+                                "period (a sample leaves at most this late, never early), s; "
+                                "0: every release on its own wake-up", lower=0.0, upper=0.01),
+        "poll_period": P.get("poll_period", 0.0005, "Before the run starts, check for run/info "
+                             "this often, s",
                              lower=0.00005, upper=0.1),
         "diagnostics_period": P.get("diagnostics_period", 1.0, "Diagnostics period, s",
                                     lower=0.01),
@@ -224,7 +228,7 @@ class RelayRun:
         # a sample that arrives meanwhile must still leave on time.
         shortest = min(float(np.min(prof.delays(np.linspace(0.0, 60.0, 601))))
                        for prof in self.profs)
-        self.blind_sleep = min(0.002, max(0.0002, 0.5 * shortest))
+        self.take_period = min(0.005, max(p["release_window"], 1e-4, 0.5 * shortest))
 
     # ----------------------------------------------------------------- set-up
     def _subscribe_info(self):
@@ -399,7 +403,8 @@ class RelayRun:
         log_next = clock() + p["log_period"]
         diag_next = clock() + p["diagnostics_period"]
         self.info_since = clock()
-        margin, poll = p["spin_margin"], p["poll_period"]
+        margin, poll, window = p["spin_margin"], p["poll_period"], p["release_window"]
+        take_period = self.take_period
         waiter, heap = self.waiter, self.heap
         all_streams = range(self.n_streams)
         enter_realtime(self.node)
@@ -425,17 +430,21 @@ class RelayRun:
             if self.t0 is not None:
                 self.guard.poll(now)
             # -------------------------------------- sleep to the next event
-            next_release = heap[0][0] if heap else math.inf
-            wait = min(next_release - clock(), poll if self.t0 is None else 0.05)
-            if wait <= 0.0:
-                continue
-            if wait <= self.blind_sleep:
-                sleep_until(clock() + wait, margin)
-            else:
-                # woken by a new sample or, 1 ms (poll's resolution) before the next
-                # release, by the timeout
-                for k in waiter.wait(wait - 0.001):
+            # Releases are grouped on a grid of release_window s (one wake-up releases all
+            # that fell due in the slot); new samples are taken at every wake-up, and at
+            # least every take_period s, before any of them can fall due.
+            if self.t0 is None:
+                for k in waiter.wait(poll):     # samples before run/info wait in a list
                     self.take((k,))
+                continue
+            if not heap:
+                for k in waiter.wait(0.05):     # nothing scheduled: sleep until a sample
+                    self.take((k,))
+                continue
+            wake = heap[0][0]
+            if window > 0.0:
+                wake = math.ceil((wake - self.t0) / window) * window + self.t0
+            sleep_until(min(wake, clock() + take_period), margin)
         if self.t0 is None:
             self.take(all_streams)
 

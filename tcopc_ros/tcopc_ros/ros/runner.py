@@ -21,15 +21,17 @@ import json
 import os
 import random
 import signal
+import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-from ..errors import TcopcError
+from ..errors import ConfigError, TcopcError
 from ..wire import topics as T
 from .cpuwatch import CpuWindow
 from .params import HUB, RECORDER, RELAY, parse_param_overrides, prepare_run, prepare_scenario
+from .shmclean import ShmTracker
 
 __all__ = ["main", "build_parser", "run", "stop_process", "network_figures", "fresh_domain_id",
            "domain_id_range"]
@@ -146,11 +148,11 @@ def fresh_domain_id() -> int:
     return random.SystemRandom().randint(lo, hi)
 
 
-def fastdds_profile() -> Path | None:
-    """The package's Fast DDS profile (config/fastdds_tcopc.xml), source tree or installed."""
+def fastdds_profile(name: str = "fastdds_tcopc.xml") -> Path | None:
+    """A Fast DDS profile of the package (``config/<name>``), source tree or installed."""
     here = Path(__file__).resolve()
-    for cand in (here.parents[2] / "config" / "fastdds_tcopc.xml",
-                 here.parents[5] / "share" / "tcopc_ros" / "config" / "fastdds_tcopc.xml"
+    for cand in (here.parents[2] / "config" / name,
+                 here.parents[5] / "share" / "tcopc_ros" / "config" / name
                  if len(here.parents) > 5 else None):
         if cand is not None and cand.is_file():
             return cand
@@ -161,9 +163,12 @@ def ros_env(domain_id: int | None = None) -> dict:
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.pop("ROS_LOCALHOST_ONLY", None)
+    lo, hi = domain_id_range()
     if domain_id is not None:
         env["ROS_DOMAIN_ID"] = str(domain_id)
-    elif not env.get("ROS_DOMAIN_ID"):
+    elif not env.get("ROS_DOMAIN_ID") or not (
+            env["ROS_DOMAIN_ID"].isdigit() and lo <= int(env["ROS_DOMAIN_ID"]) <= hi):
+        # none given, or one outside TCOPC_DOMAIN_IDS (e.g. set before the range was)
         env["ROS_DOMAIN_ID"] = str(fresh_domain_id())
     if "FASTDDS_DEFAULT_PROFILES_FILE" not in env and "FASTRTPS_DEFAULT_PROFILES_FILE" not in env \
             and env.get("TCOPC_FASTDDS_PROFILE", "1") != "0":
@@ -300,24 +305,84 @@ def intrusion_report(out: Path) -> dict:
     return report
 
 
+#: Runner exit status when the hub stopped the run for an intrusion (``--strict-graph``).
+EXIT_INTRUSION = 3
+
+
+def plan_roles(names: list[str], only: list[str] | None, external: list[str] | None,
+               ) -> tuple[list[str], list[str]]:
+    """(processes to start here, in start order; nodes that are external). ConfigError
+    for a name that is not a process of the run."""
+    processes = [RECORDER, RELAY, *names, HUB]
+    for option, given, allowed in (("--only", only, processes), ("--external", external, names)):
+        for name in given or []:
+            if name not in allowed:
+                raise ConfigError(option, "process names of this run: " + ", ".join(allowed),
+                                  name)
+    external = list(external or [])
+    here = [p for p in processes if p not in external and (only is None or p in only)]
+    return here, external
+
+
+def _process_env(env: dict, node: str, rt_priority: int) -> dict:
+    penv = dict(env)
+    prio = rt_priority_for(node, rt_priority)
+    if prio:
+        penv["TCOPC_RT_PRIORITY"] = str(prio)
+    return penv
+
+
+def _netns_env(env: dict) -> dict:
+    """The environment of processes on emulated hosts: subnet discovery, UDP only."""
+    env = dict(env)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
+    profile = fastdds_profile("fastdds_udp.xml")
+    if profile is not None and env.get("TCOPC_FASTDDS_PROFILE", "1") != "0":
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = env["FASTDDS_DEFAULT_PROFILES_FILE"] = \
+            str(profile)
+    return env
+
+
 def run(args, argv0: str = "run_network") -> int:
     out = Path(args.out)
+    hosts = None
     try:
         sc = prepare_scenario(args.scenario, args.controller, args.q, args.duration, args.rate)
-        paths = prepare_run(out, sc, record_links=args.record_links,
-                            overrides=parse_param_overrides(args.set))
+        here, external = plan_roles(sc.node_names, args.only, args.external)
+        overrides = parse_param_overrides(args.set)
+        if args.strict_graph:
+            overrides.setdefault(HUB, {})["strict_graph"] = True
+        paths = prepare_run(out, sc, record_links=args.record_links, overrides=overrides)
+        if args.hosts == "netns":
+            from .hosts import EmulatedHosts, check_supported, clean_stale
+
+            check_supported()
+            stale = clean_stale()
+            if stale:
+                print(f"{argv0}: removed {len(stale)} namespaces left by a runner that died",
+                      flush=True)
+            hosts = EmulatedHosts([*here, "runner"])
+            hosts.create()
     except TcopcError as exc:
-        print(f"{argv0}: error: {exc}", file=sys.stderr)
+        print(f"{argv0}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
+    try:
+        return _run(args, argv0, out, sc, paths, here, external, hosts)
+    finally:
+        if hosts is not None:
+            hosts.destroy()
+
+
+def _run(args, argv0, out, sc, paths, here, external, hosts) -> int:
     env = ros_env()
-    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID",
-                                           "RMW_FASTRTPS_PUBLICATION_MODE") if k in env})
-    for key in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
+    if hosts is not None:
+        env = _netns_env(env)
+    for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "RMW_FASTRTPS_PUBLICATION_MODE",
+                "FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
         if key in env:
-            os.environ[key] = env[key]
+            os.environ[key] = env[key]     # the runner's own monitor node
     os.environ.pop("ROS_LOCALHOST_ONLY", None)
     names = sc.node_names
-    order = [RECORDER, RELAY, *names, HUB]
     procs: dict[str, subprocess.Popen] = {}
     log_files = {}
     interrupted = {"sig": None}
@@ -331,22 +396,29 @@ def run(args, argv0: str = "run_network") -> int:
     reason = ""
     monitor = None
     cpu_window = None
+    shm_removed: list[str] = []
     connect_s = None
+    counters_before = None
+    own_netns = None
+    hub_status = None
+    shm = ShmTracker()
     t_start = time.monotonic()
     try:
-        for node in order:
+        for node in here:
             exe = EXECUTABLES.get(node, "remote_node")
             cmd = [sys.executable, "-m", MODULES[exe], "--ros-args",
                    "-r", f"__ns:={args.namespace}", "-r", f"__node:={node}",
                    "--params-file", str(paths[node])]
-            penv = dict(env)
-            prio = rt_priority_for(node, args.rt_priority)
-            if prio:
-                penv["TCOPC_RT_PRIORITY"] = str(prio)
+            if hosts is not None:
+                cmd = hosts.prefix(node) + cmd
             log_files[node] = open(out / "logs" / f"{node}.log", "wb")  # noqa: SIM115
             procs[node] = subprocess.Popen(cmd, stdout=log_files[node], stderr=subprocess.STDOUT,
-                                           stdin=subprocess.DEVNULL, env=penv,
+                                           stdin=subprocess.DEVNULL,
+                                           env=_process_env(env, node, args.rt_priority),
                                            start_new_session=True)
+        if hosts is not None:
+            own_netns = os.open("/proc/self/ns/net", os.O_RDONLY)
+            hosts.enter("runner")          # this thread's monitor node joins the runner host
         from .graph import Monitor  # rclpy only now (after the environment is set)
 
         monitor = Monitor(args.namespace)
@@ -362,48 +434,30 @@ def run(args, argv0: str = "run_network") -> int:
                            + (f": {said}" if said else "") + f" (see {log})"
             return None
 
-        why = monitor.wait_connected(order, args.connect_timeout, alive)
+        if external:
+            print(f"{argv0}: waiting for the external node(s) {', '.join(external)} "
+                  f"(up to {args.connect_timeout:g} s; see docs/contract.md)", flush=True)
+        why = monitor.wait_connected([RECORDER, RELAY, *names, HUB], args.connect_timeout,
+                                     alive)
         connect_s = time.monotonic() - t_start
+        shm.track(p.pid for p in procs.values())
         (out / "logs" / "graph.log").write_text(f"graph: {why}\n" if why else "graph: connected\n",
                                                 encoding="utf-8")
         if why:
             reason = why
             print(f"{argv0}: network did not connect: {why}", file=sys.stderr)
         else:
-            print(f"{argv0}: network connected ({len(procs)} processes, domain "
-                  f"{env['ROS_DOMAIN_ID']}, {time.monotonic() - t_start:.1f} s); running "
+            print(f"{argv0}: network connected ({len(procs)} processes here"
+                  + (f" on {len(procs)} emulated hosts" if hosts is not None else "")
+                  + f", domain {env['ROS_DOMAIN_ID']}, {connect_s:.1f} s); running "
                   f"{sc.name} with {sc.controller.kind} for {sc.duration:g} s at "
                   f"{1 / sc.dt:g} Hz", flush=True)
-            deadline = time.monotonic() + sc.duration + 30.0 + args.connect_timeout
             t0 = float((monitor.info or {}).get("t0_monotonic") or time.monotonic())
             cpu_window = CpuWindow({n: p.pid for n, p in procs.items()})
             cpu_window.schedule(t0, t0 + sc.duration)
-            last_print = 0.0
-            tty = sys.stdout.isatty()
-            while procs[HUB].poll() is None:
-                if interrupted["sig"]:
-                    reason = "interrupted"
-                    break
-                if time.monotonic() > deadline:
-                    reason = "hub did not finish in time"
-                    break
-                monitor.spin(0.2)
-                other_dead = [n for n, p in procs.items() if n != HUB and p.poll() is not None]
-                if other_dead:
-                    reason = f"{other_dead[0]} exited early with status " \
-                             f"{procs[other_dead[0]].returncode}"
-                    break
-                now = time.monotonic()
-                if not args.quiet and now - last_print >= (0.5 if tty else 2.0):
-                    last_print = now
-                    h = monitor.hub
-                    line = (f"  step {h.get('step', '0')}/{sc.steps}  energy "
-                            f"{h.get('energy', '-')} J  min {h.get('min_energy', '-')} J  "
-                            f"[{h.get('status', 'starting')}]")
-                    print(("\r" + line + "   ") if tty else line, end="" if tty else "\n",
-                          flush=True)
-            if tty and not args.quiet:
-                print()
+            counters_before = hosts.counters() if hosts is not None else None
+            reason = _follow(args, sc, procs, monitor, interrupted, shm)
+            hub_status = monitor.hub.get("status")
     finally:
         for node in [HUB, *names, RELAY, RECORDER]:
             if node in procs:
@@ -412,24 +466,99 @@ def run(args, argv0: str = "run_network") -> int:
             f.close()
         if monitor is not None:
             monitor.close()
+        shm_removed = shm.cleanup()     # what processes that were killed left in /dev/shm
+        if own_netns is not None:
+            import ctypes
+
+            ctypes.CDLL(None).setns(own_netns, 0x40000000)   # back to where we came from
+            os.close(own_netns)
         if cpu_window is not None:
             cpu_window.stop()
         for s, h in old.items():
             signal.signal(s, h)
-    extra = {"connect_s": connect_s,
-             "cpu_window": cpu_window.report(1.0 / sc.dt, len(names)) if cpu_window else None}
+    extra = {"connect_s": connect_s, "started_here": here, "external": external,
+             "cpu_window": cpu_window.report(1.0 / sc.dt, len(names)) if cpu_window else None,
+             "hosts": _hosts_report(hosts, counters_before),
+             "intrusions": intrusion_report(out), "hub_status": hub_status,
+             "shm_files_removed": shm_removed}
     return finish(out, sc, codes, stopped_how, reason, bool(interrupted["sig"]),
                   int(env["ROS_DOMAIN_ID"]), args.namespace, argv0, extra)
+
+
+def _hosts_report(hosts, before) -> dict:
+    """run.json's ``hosts``: where each process ran, the transport, the traffic per host."""
+    if hosts is None:
+        return {"mode": "single", "host": socket.gethostname(),
+                "transport": "Fast DDS shared memory (and UDP on loopback), "
+                             "ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST"}
+    report = hosts.describe()
+    after = hosts.counters()
+    if before is not None:
+        report["traffic"] = {role: {k: after[role].get(k, 0) - before.get(role, {}).get(k, 0)
+                                    for k in after[role]} for role in after}
+    return report
+
+
+def _follow(args, sc, procs, monitor, interrupted, shm: ShmTracker) -> str:
+    """Show progress until the run ends; the reason it ended early ('' if it did not)."""
+    deadline = time.monotonic() + sc.duration + 30.0 + args.connect_timeout
+    last_print = last_track = 0.0
+    tty = sys.stdout.isatty()
+    reason = ""
+    hub_here = HUB in procs
+    while True:
+        if hub_here and procs[HUB].poll() is not None:
+            break
+        if not hub_here and monitor.hub.get("status") in FINAL_HUB_STATUSES:
+            break
+        if interrupted["sig"]:
+            reason = "interrupted"
+            break
+        if time.monotonic() > deadline:
+            reason = "hub did not finish in time"
+            break
+        monitor.spin(0.2)
+        other_dead = [n for n, p in procs.items() if n != HUB and p.poll() is not None]
+        if other_dead:
+            reason = f"{other_dead[0]} exited early with status " \
+                     f"{procs[other_dead[0]].returncode}"
+            break
+        now = time.monotonic()
+        if now - last_track >= 1.0:
+            last_track = now
+            shm.track(p.pid for p in procs.values() if p.poll() is None)
+        if not args.quiet and now - last_print >= (0.5 if tty else 2.0):
+            last_print = now
+            h = monitor.hub
+            intr = h.get("intrusions_per_link", "[]")
+            line = (f"  step {h.get('step', '0')}/{sc.steps}  energy "
+                    f"{h.get('energy', '-')} J  min {h.get('min_energy', '-')} J  "
+                    f"[{h.get('status', 'starting')}]"
+                    + (f"  INTRUSIONS {intr}" if intr not in ("[]", "[0]") and
+                       any(c not in "[]0., " for c in intr) else ""))
+            print(("\r" + line + "   ") if tty else line, end="" if tty else "\n", flush=True)
+    if tty and not args.quiet:
+        print()
+    return reason
+
+
+#: Hub statuses (its diagnostics' ``status`` value) that end a run.
+FINAL_HUB_STATUSES = ("completed", "diverged", "stopped", "intrusion")
 
 
 def finish(out: Path, sc, codes: dict, stopped_how: dict, reason: str, interrupted: bool,
            domain_id: int, namespace: str, argv0: str, extra: dict | None = None) -> int:
     """Write ``run.json``, print the result, return the runner's exit status.
 
-    ``extra`` adds keys to ``run.json`` (the Python runner's ``connect_s``, ``cpu_window``).
+    ``extra`` adds keys to ``run.json`` (the Python runner's ``connect_s``, ``cpu_window``,
+    ``hosts``, ``intrusions``); ``extra["hub_status"]`` is the hub's final status as seen on
+    ``/diagnostics`` when the hub ran on another machine (``--only``).
     """
     names = sc.node_names
-    hub_sum = _read_json(out / "logs" / f"{HUB}.summary.json")
+    extra = dict(extra or {})
+    hub_sum = _read_json(out / "logs" / f"{HUB}.summary.json") or \
+        {"status": extra.pop("hub_status", None) or "failed"}
+    extra.pop("hub_status", None)
     failed = {n: c for n, c in codes.items() if c != 0}
     if interrupted:
         status = "interrupted"
@@ -440,7 +569,9 @@ def finish(out: Path, sc, codes: dict, stopped_how: dict, reason: str, interrupt
         reason = ", ".join(f"{n} exited {c}" for n, c in failed.items())
     else:
         status = hub_sum.get("status", "failed")
-        if status not in ("completed", "diverged"):
+        if status == "intrusion":
+            reason = hub_sum.get("intrusion_stop") or "an unexpected publisher on a link topic"
+        elif status not in ("completed", "diverged"):
             reason = reason or f"hub status {status!r}"
             status = "failed"
     figures = network_figures(out, names)
@@ -452,7 +583,7 @@ def finish(out: Path, sc, codes: dict, stopped_how: dict, reason: str, interrupt
                 "diverged": bool(hub_sum.get("diverged")),
                 "diverged_step": hub_sum.get("diverged_step"),
                 "energy_min": hub_sum.get("energy_min"), "steps": hub_sum.get("steps"),
-                "network": figures, "bag": str(out / "bag"), **(extra or {})}
+                "network": figures, "bag": str(out / "bag"), **extra}
     (out / "run.json").write_text(json.dumps(run_info, indent=2), encoding="utf-8")
     if status == "diverged":
         print(f"{argv0}: run DIVERGED at step {hub_sum.get('diverged_step')} (controller "
@@ -462,11 +593,20 @@ def finish(out: Path, sc, codes: dict, stopped_how: dict, reason: str, interrupt
         print(f"{argv0}: completed {hub_sum.get('steps')} steps, min energy "
               f"{hub_sum.get('energy_min'):.4g} J, hub {figures['hub_ticks_per_s']:.1f} ticks/s, "
               f"loss {lp if lp is None else round(lp, 3)} %")
+    elif status == "intrusion":
+        print(f"{argv0}: run STOPPED for an intrusion (--strict-graph): {reason}; the hub was "
+              "held (y = 0)", file=sys.stderr)
     else:
         print(f"{argv0}: run {status}: {reason}", file=sys.stderr)
+    intrusions = (extra.get("intrusions") or {}).get("total")
+    if intrusions:
+        print(f"{argv0}: WARNING: {intrusions} unexpected publisher(s) on link topics "
+              "(see run.json 'intrusions')", file=sys.stderr)
     print(f"{argv0}: output in {out}")
     if status == "interrupted":
         return 130
+    if status == "intrusion":
+        return EXIT_INTRUSION
     return 0 if status in ("completed", "diverged") else 1
 
 

@@ -1,0 +1,91 @@
+"""Fast DDS shared-memory files of a run's processes, and their removal after the processes die.
+
+Every Fast DDS participant on one host creates files in ``/dev/shm``: its segments
+(``fastrtps_<id>``; two per process here, one for our transport profile and one that
+rmw_fastrtps adds for ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``), its listening ports
+(``fastrtps_port<N>`` and ``sem.fastrtps_port<N>_mutex``), each with a lock file
+``<name>_el`` that the owner keeps ``flock``-ed while it lives. A participant that is shut
+down removes its files; one that is killed (SIGKILL, a crash) leaves them behind — 777
+such files were once found here after many fault tests, and a restarted process that met a
+stale port of its predecessor once received nothing for minutes.
+
+:class:`ShmTracker` learns which files each of a run's processes owns (the ``_el`` files it
+holds open, from ``/proc/<pid>/fd``) while they run, and :meth:`~ShmTracker.cleanup` removes
+those of them whose lock nobody holds any more — so nothing another process owns, and
+nothing this run did not create, is ever touched.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+from pathlib import Path
+
+__all__ = ["SHM_DIR", "owned_files", "lock_is_free", "ShmTracker"]
+
+SHM_DIR = Path("/dev/shm")
+_LOCK_SUFFIX = "_el"
+
+
+def owned_files(pid: int) -> set[str]:
+    """Base names of the Fast DDS files a live process owns (it holds their ``_el`` open)."""
+    out: set[str] = set()
+    fd_dir = f"/proc/{pid}/fd"
+    try:
+        fds = os.listdir(fd_dir)
+    except OSError:
+        return out
+    for fd in fds:
+        try:
+            target = os.readlink(f"{fd_dir}/{fd}")
+        except OSError:
+            continue
+        if target.startswith(str(SHM_DIR) + "/fastrtps_") and target.endswith(_LOCK_SUFFIX):
+            out.add(Path(target).name[:-len(_LOCK_SUFFIX)])
+    return out
+
+
+def lock_is_free(base: str) -> bool:
+    """True when no process holds the lock file of ``base`` (its owner is gone)."""
+    try:
+        fd = os.open(SHM_DIR / (base + _LOCK_SUFFIX), os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return False
+    else:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return True
+    finally:
+        os.close(fd)
+
+
+class ShmTracker:
+    """Remember the shared-memory files a set of processes owns; remove them once orphaned."""
+
+    def __init__(self) -> None:
+        self.files: set[str] = set()
+
+    def track(self, pids) -> None:
+        """Add the files the given (live) processes own now."""
+        for pid in pids:
+            self.files |= owned_files(pid)
+
+    def cleanup(self) -> list[str]:
+        """Remove the tracked files whose owner is gone; the names removed."""
+        removed = []
+        for base in sorted(self.files):
+            if not lock_is_free(base):
+                continue            # alive (or taken over by a live process)
+            for name in (base, f"sem.{base}_mutex", base + _LOCK_SUFFIX):
+                try:
+                    (SHM_DIR / name).unlink()
+                    removed.append(name)
+                except FileNotFoundError:
+                    pass
+                except OSError:
+                    pass
+            self.files.discard(base)
+        return removed
