@@ -14,6 +14,7 @@ CONSOLE_SCRIPTS = [
     "remote_node = tcopc_ros.ros.remote_node:main",
     "delay_relay = tcopc_ros.ros.delay_relay:main",
     "recorder = tcopc_ros.ros.recorder:main",
+    "std_bridge = tcopc_ros.ros.std_bridge:main",
 ]
 
 setup(

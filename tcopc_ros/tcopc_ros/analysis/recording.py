@@ -131,6 +131,10 @@ class Recording:
         :attr:`relay` came in; rows of a restarted relay come in later messages.
     run_dir : Path or None
         The run folder (``RUN`` for ``RUN/bag``; the bag's folder otherwise).
+    diagnostics : list of dict
+        The tcopc nodes' ``/diagnostics`` statuses whose message is not a plain
+        ``running`` (``time`` s since the run start, ``name``, ``hardware_id``, ``level``,
+        ``message``): final statuses, intrusions, divergence.
     """
 
     label: str
@@ -164,6 +168,7 @@ class Recording:
     relay_infos: list[tuple[float, dict]] = field(default_factory=list)
     relay_batch: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     run_dir: Path | None = None
+    diagnostics: list[dict] = field(default_factory=list)
 
     @property
     def n(self) -> int:
@@ -276,7 +281,9 @@ def reconstruct(raw: RawBag, source: str | Path, label: str | None = None) -> Re
     except (ConfigError, ValueError) as exc:
         raise BagError(f"{shown}: run/info controller settings are invalid ({exc})") from None
 
-    state, steps, duplicates, malformed = _decode_state(topics[T.HUB_STATE], m, dof, shown)
+    fields = _state_fields(info, m, dof)
+    state, steps, duplicates, malformed = _decode_state(topics[T.HUB_STATE], m, dof, shown,
+                                                        fields)
     relay, relay_bad, relay_batch = _decode_relay(topics.get(T.RELAY_LOG),
                                                   _relay_width(info, dof))
 
@@ -326,7 +333,30 @@ def reconstruct(raw: RawBag, source: str | Path, label: str | None = None) -> Re
             rec.links.setdefault(name, {})[kind] = LinkStream(
                 name, kind, t, values, hub_step, int(ok.size - ok.sum()))
     _links_from_relay_log(rec)
+    rec.diagnostics = _notable_diagnostics(topics.get(T.DIAGNOSTICS), t0_ns)
     return rec
+
+
+def _notable_diagnostics(td: TopicData | None, t0_ns) -> list[dict]:
+    """The tcopc statuses on /diagnostics that say more than ``running``."""
+    if td is None or td.count == 0:
+        return []
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    out = []
+    for k in range(td.count):
+        try:
+            msg = store.deserialize_cdr(td.payload(k), T.DIAGNOSTIC_ARRAY)
+        except Exception:  # noqa: BLE001 - a malformed diagnostics message is skipped
+            continue
+        for st in msg.status:
+            if not st.name.startswith("tcopc:") or st.message == "running":
+                continue
+            out.append({"time": float((td.stamps[k] - t0_ns) * 1e-9), "name": st.name,
+                        "hardware_id": st.hardware_id, "level": int(st.level),
+                        "message": st.message})
+    return out
 
 
 def _relay_width(info: dict, dof: int) -> int:
@@ -369,8 +399,23 @@ def _links_from_relay_log(rec: Recording) -> None:
     return rec
 
 
-def _decode_state(td: TopicData, m: int, dof: int, shown: str):
-    size = T.state_size(m, dof)
+def _state_fields(info: dict, m: int, dof: int) -> list | None:
+    """The hub/state layout the run used (run/info's ``state_fields``), if it is readable."""
+    fields = info.get("state_fields")
+    try:
+        pairs = [(str(name), int(size)) for name, size in fields]
+    except (TypeError, ValueError):
+        return None
+    known = dict(T.state_fields(m, dof))
+    # the fields the analysis needs must be there with this run's sizes
+    needed = ("step", "time", "wall_time", "output", "forces_received", "alpha", "energy")
+    if not all(dict(pairs).get(k) == known[k] for k in needed):
+        return None
+    return pairs
+
+
+def _decode_state(td: TopicData, m: int, dof: int, shown: str, fields: list | None = None):
+    size = sum(s for _, s in fields) if fields else T.state_size(m, dof)
     values, _message, malformed = stack_rows(td.payloads, size)
     if values.shape[0] == 0:
         raise BagError(f"{shown}: no hub/state message matches the layout of run/info "
@@ -388,7 +433,7 @@ def _decode_state(td: TopicData, m: int, dof: int, shown: str):
     first[1:] = steps[1:] != steps[:-1]
     duplicates = int((~first).sum())
     values, steps = values[first], steps[first]
-    return T.decode_state(values, m, dof), steps, duplicates, malformed
+    return T.decode_state(values, m, dof, fields), steps, duplicates, malformed
 
 
 def _decode_relay(td: TopicData | None,

@@ -37,6 +37,8 @@ def run_report(rec: Recording, rc: Recomputed, summary: dict, network: dict,
 
     ``faults`` is :func:`tcopc_ros.analysis.faults.fault_report` (computed here if None).
     """
+    from .intrusions import intrusion_section
+
     if faults is None:
         from .faults import fault_report
 
@@ -80,6 +82,7 @@ def run_report(rec: Recording, rc: Recomputed, summary: dict, network: dict,
         },
         "network": network,
         "faults": faults,
+        "intrusions": intrusion_section(rec),
         "invariants": {"hold": not failed, "failed": failed,
                        "checks": [c.as_dict() for c in checks]},
         "figures": figures,

@@ -34,6 +34,9 @@ from .rcl_io import gid_text
 
 __all__ = ["Intrusion", "SourceGuard"]
 
+#: The node name rmw reports for an endpoint whose node it has not learned yet.
+_UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+
 
 @dataclass(frozen=True)
 class Intrusion:
@@ -60,6 +63,7 @@ class _Topic:
     trusted: set = field(default_factory=set)     # GIDs (bytes)
     intruders: set = field(default_factory=set)   # GIDs (bytes)
     candidates: dict = field(default_factory=dict)   # GID -> endpoint info
+    unresolved: set = field(default_factory=set)     # GIDs whose node is not known yet
     last_sample: float = -1e300                    # monotonic s of the last trusted sample
     last_refresh: float = -1.0
 
@@ -98,6 +102,8 @@ class SourceGuard:
         self.on_intrusion = on_intrusion
         self.intrusions: list[Intrusion] = []
         self.period = float(period)
+        #: samples dropped because their publisher's node was not known yet
+        self.unverified = 0
         self._next = 0
         self._pinned = False
 
@@ -114,8 +120,14 @@ class SourceGuard:
         topic.trusted &= present.keys()       # publishers that left are trusted no more
         for gid in [g for g in topic.candidates if g not in present]:
             del topic.candidates[gid]
+        topic.unresolved = set()
         for gid, info in present.items():
             if gid in topic.trusted or gid in topic.intruders or gid in topic.candidates:
+                continue
+            if info.node_name == _UNKNOWN_NODE:
+                # the graph knows the endpoint but not yet its node (discovery in
+                # progress): judged at a later refresh, its samples wait until then
+                topic.unresolved.add(gid)
                 continue
             if (info.node_namespace, info.node_name) not in topic.expected:
                 self._intrusion(topic, gid, info, now)
@@ -171,6 +183,9 @@ class SourceGuard:
             return True
         if gid in t.intruders:
             return False
+        if gid in t.unresolved and now - t.last_refresh < 0.002:
+            self.unverified += 1
+            return False
         if gid not in t.candidates:
             # a publisher the graph did not show at the last look (each new GID costs one
             # graph query; known intruders and candidates cost none)
@@ -180,6 +195,8 @@ class SourceGuard:
                 return True
         info = t.candidates.get(gid)
         if info is None:
+            if gid in t.unresolved:
+                self.unverified += 1
             return False
         if t.trusted and now - t.last_sample < self.takeover:
             self._intrusion(t, gid, info, now)   # the trusted publisher is still sending

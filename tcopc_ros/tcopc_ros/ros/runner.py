@@ -352,11 +352,12 @@ def run(args, argv0: str = "run_network") -> int:
         overrides = parse_param_overrides(args.set)
         if args.strict_graph:
             overrides.setdefault(HUB, {})["strict_graph"] = True
-        paths = prepare_run(out, sc, record_links=args.record_links, overrides=overrides)
         if args.hosts == "netns":
             from .hosts import EmulatedHosts, check_supported, clean_stale
 
-            check_supported()
+            check_supported()      # before anything is written
+        paths = prepare_run(out, sc, record_links=args.record_links, overrides=overrides)
+        if args.hosts == "netns":
             stale = clean_stale()
             if stale:
                 print(f"{argv0}: removed {len(stale)} namespaces left by a runner that died",
@@ -480,7 +481,7 @@ def _run(args, argv0, out, sc, paths, here, external, hosts) -> int:
              "cpu_window": cpu_window.report(1.0 / sc.dt, len(names)) if cpu_window else None,
              "hosts": _hosts_report(hosts, counters_before),
              "intrusions": intrusion_report(out), "hub_status": hub_status,
-             "shm_files_removed": shm_removed}
+             "shm_files_owned": len(shm.seen), "shm_files_removed": shm_removed}
     return finish(out, sc, codes, stopped_how, reason, bool(interrupted["sig"]),
                   int(env["ROS_DOMAIN_ID"]), args.namespace, argv0, extra)
 
@@ -588,6 +589,8 @@ def finish(out: Path, sc, codes: dict, stopped_how: dict, reason: str, interrupt
     if status == "diverged":
         print(f"{argv0}: run DIVERGED at step {hub_sum.get('diverged_step')} (controller "
               f"{sc.controller.kind}); all processes stopped cleanly")
+    elif status == "completed" and "steps" not in hub_sum:
+        print(f"{argv0}: completed (the hub ran elsewhere; its figures are in its run folder)")
     elif status == "completed":
         lp = figures.get("loss_percent")
         print(f"{argv0}: completed {hub_sum.get('steps')} steps, min energy "

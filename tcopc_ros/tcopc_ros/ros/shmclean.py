@@ -67,11 +67,15 @@ class ShmTracker:
 
     def __init__(self) -> None:
         self.files: set[str] = set()
+        #: every file ever seen owned by the tracked processes
+        self.seen: set[str] = set()
 
     def track(self, pids) -> None:
         """Add the files the given (live) processes own now."""
         for pid in pids:
-            self.files |= owned_files(pid)
+            owned = owned_files(pid)
+            self.files |= owned
+            self.seen |= owned
 
     def cleanup(self) -> list[str]:
         """Remove the tracked files whose owner is gone; the names removed."""

@@ -139,12 +139,23 @@ def state_slices(m: int, dof: int) -> dict[str, slice]:
     return out
 
 
-def decode_state(data, m: int, dof: int) -> dict:
-    """Split one flat ``hub/state`` row (or an (N, size) stack of rows) into named fields."""
+def decode_state(data, m: int, dof: int, fields: list | None = None) -> dict:
+    """Split one flat ``hub/state`` row (or an (N, size) stack of rows) into named fields.
+
+    ``fields``: the run's own layout (``run/info``'s ``state_fields``, pairs of name and
+    size), for recordings made with another version of the layout; default: this one.
+    """
     import numpy as np
 
     arr = np.asarray(data, dtype=float)
-    return {name: arr[..., sl] for name, sl in state_slices(m, dof).items()}
+    if fields is None:
+        slices = state_slices(m, dof)
+    else:
+        slices, offset = {}, 0
+        for name, size in fields:
+            slices[str(name)] = slice(offset, offset + int(size))
+            offset += int(size)
+    return {name: arr[..., sl] for name, sl in slices.items()}
 
 
 # ----------------------------------------------------------------- relay/log
