@@ -8,22 +8,23 @@
 #
 # Options: --scenario NAME|FILE --controller tcopc|tdpa|none --q 1,1e-4,1 --duration S --rate HZ
 #          --out DIR [--namespace /tcopc] [--rt-priority N] [--record-links] [--connect-timeout S]
-#          [--stop-timeout S] [--set NODE.PARAM=VALUE ...] [--quiet]
+#          [--stop-timeout S] [--set NODE.PARAM=VALUE ...] [--hosts single|netns]
+#          [--only ROLE,...] [--external NAME,...] [--strict-graph] [--quiet]
 # Exit: 0 completed or diverged (reported), 1 a process failed / no connection, 2 bad
-# configuration, 130 interrupted.
+# configuration, 3 stopped for an intrusion (--strict-graph), 130 interrupted.
 set -uo pipefail
 
-usage() { sed -n '2,14p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; }
 
 SCENARIO=paper-impulse CONTROLLER="" Q="" DURATION="" RATE="" OUT="" NS=/tcopc RT=10
-RECORD_LINKS="" CONNECT_TIMEOUT=60 STOP_TIMEOUT=5 QUIET="" SETS=()
+RECORD_LINKS="" CONNECT_TIMEOUT=60 STOP_TIMEOUT=5 QUIET="" SETS=() HOSTS=single ONLY="" EXTERNAL=""
 # One-line errors in the package's form: "run_network.sh: error: FIELD: expected X, got Y".
 die() { echo "run_network.sh: error: $1: expected $2, got $3" >&2; exit 2; }
 need() { [[ $# -ge 2 && -n "$2" && "$2" != --* ]] || die "$1" "a value" "nothing"; }
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --scenario|--controller|--q|--duration|--rate|--out|--namespace|--rt-priority|\
-    --connect-timeout|--stop-timeout|--set) need "$@" ;;
+    --connect-timeout|--stop-timeout|--set|--hosts|--only|--external) need "$@" ;;
   esac
   case "$1" in
     --scenario) SCENARIO="$2"; shift 2 ;;
@@ -38,6 +39,10 @@ while [[ $# -gt 0 ]]; do
     --connect-timeout) CONNECT_TIMEOUT="$2"; shift 2 ;;
     --stop-timeout) STOP_TIMEOUT="$2"; shift 2 ;;
     --set) SETS+=(--set "$2"); shift 2 ;;
+    --hosts) HOSTS="$2"; shift 2 ;;
+    --only) ONLY="$2"; shift 2 ;;
+    --external) EXTERNAL="$2"; shift 2 ;;
+    --strict-graph) SETS+=(--set hub.strict_graph=true); shift ;;
     --quiet) QUIET=1; shift ;;
     -h|--help) usage; exit 0 ;;
     *) die "arguments" "the options listed by --help" "'$1'" ;;
@@ -55,6 +60,7 @@ esac
   die --stop-timeout "a whole number of seconds > 0" "'$STOP_TIMEOUT'"
 [[ "$NS" =~ ^(/[A-Za-z_][A-Za-z0-9_]*)+$ ]] ||
   die --namespace "an absolute ROS namespace such as /tcopc" "'$NS'"
+case "$HOSTS" in single|netns) ;; *) die --hosts "one of single, netns" "'$HOSTS'" ;; esac
 # --scenario, --q, --duration, --rate, --set and --out are checked by tcopc_ros.ros.params
 # below (the same function as the Python runner), before anything is written or started.
 
@@ -79,6 +85,8 @@ PY="${TCOPC_PYTHON_RUN:-python3}"
 command -v "$PY" >/dev/null || { echo "run_network.sh: error: python: expected '$PY' on PATH" >&2; exit 2; }
 PREFIX_PY="$("$PY" -c 'import sys; print(sys.prefix)')"
 export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:-$PREFIX_PY}"
+# emulated hosts need root and network namespaces: say so before anything is written
+if [[ "$HOSTS" == netns ]]; then "$PY" -m tcopc_ros.ros.hosts check || exit 2; fi
 
 # Parameter files and the run folder, by the same function the Python runner uses.
 PARAM_ARGS=(--prog run_network.sh --scenario "$SCENARIO" --out "$OUT")
@@ -109,12 +117,41 @@ resolve() {  # resolve EXE -> command words (ros2 run, or <prefix>/lib/tcopc_ros
   return 1
 }
 
-declare -a ORDER=() EXES=() PARAMS=()
+declare -a ORDER=() EXES=() PARAMS=() ALL=()
 STEPS_DURATION=""
+inlist() { [[ ",$2," == *",$1,"* ]]; }
 while read -r exe node file; do
   if [[ "$exe" == duration ]]; then STEPS_DURATION="$node"; continue; fi
+  ALL+=("$node")
+  # --external: a node we do not start; --only: start just these here
+  inlist "$node" "$EXTERNAL" && continue
+  [[ -n "$ONLY" ]] && ! inlist "$node" "$ONLY" && continue
   ORDER+=("$node"); EXES+=("$exe"); PARAMS+=("$file")
 done <<< "$PLAN"
+for name in ${ONLY//,/ } ${EXTERNAL//,/ }; do
+  inlist "$name" "$(IFS=,; echo "${ALL[*]}")" ||
+    die "--only/--external" "process names of this run: $(IFS=,; echo "${ALL[*]}")" "'$name'"
+done
+HUB_HERE=""; inlist hub "$(IFS=,; echo "${ORDER[*]}")" && HUB_HERE=1
+
+# --hosts netns: one network namespace per process (and one for this script's graph check)
+declare -A HOSTNS=()
+TOKEN=""
+NETNS_RUN=()
+if [[ "$HOSTS" == netns ]]; then
+  "$PY" -m tcopc_ros.ros.hosts clean-stale || true
+  HOSTS_OUT="$("$PY" -m tcopc_ros.ros.hosts create --roles "$(IFS=,; echo "${ORDER[*]}"),runner")" || exit 2
+  while read -r role ns _addr; do
+    if [[ "$role" == token ]]; then TOKEN="$ns"; else HOSTNS[$role]="$ns"; fi
+  done <<< "$HOSTS_OUT"
+  export ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET
+  if [[ "${TCOPC_FASTDDS_PROFILE:-1}" != 0 ]]; then
+    PROFILE="$("$PY" -c 'from tcopc_ros.ros.runner import fastdds_profile as f; print(f("fastdds_udp.xml") or "")')"
+    [[ -n "$PROFILE" ]] && export FASTRTPS_DEFAULT_PROFILES_FILE="$PROFILE" FASTDDS_DEFAULT_PROFILES_FILE="$PROFILE"
+  fi
+  NETNS_RUN=(ip netns exec "${HOSTNS[runner]}")
+fi
+destroy_hosts() { [[ -n "$TOKEN" ]] && "$PY" -m tcopc_ros.ros.hosts destroy --token "$TOKEN"; TOKEN=""; }
 
 # start order: recorder, relay, remote nodes, hub
 declare -A PID=() CODE=() HOW=()
@@ -152,7 +189,7 @@ stop_all() {
 }
 on_signal() { INTERRUPTED=1; }
 trap on_signal INT TERM
-trap 'stop_all' EXIT
+trap 'stop_all; destroy_hosts' EXIT
 
 for i in "${START_IDX[@]}"; do
   node="${ORDER[$i]}" exe="${EXES[$i]}"
@@ -171,6 +208,7 @@ for i in "${START_IDX[@]}"; do
     (( prio < 1 )) && prio=1
     penv=(env "TCOPC_RT_PRIORITY=$prio")
   fi
+  [[ -n "${HOSTNS[$node]:-}" ]] && penv=(ip netns exec "${HOSTNS[$node]}" "${penv[@]}")
   # shellcheck disable=SC2086
   "${penv[@]}" $cmd --ros-args -r "__ns:=$NS" -r "__node:=$node" --params-file "${PARAMS[$i]}" \
     > "$OUT/logs/$node.log" 2>&1 < /dev/null &
@@ -178,11 +216,13 @@ for i in "${START_IDX[@]}"; do
 done
 
 REASON=""
-NODES_CSV="$(IFS=,; echo "${ORDER[*]}")"
-"$PY" -m tcopc_ros.ros.graph --namespace "$NS" --nodes "$NODES_CSV" --timeout "$CONNECT_TIMEOUT" \
-  > "$OUT/logs/graph.log" 2>&1 &
+NODES_CSV="$(IFS=,; echo "${ALL[*]}")"
+UNTIL=()
+[[ -z "$HUB_HERE" ]] && UNTIL=(--until-done $(( ${STEPS_DURATION%.*} + 30 + ${CONNECT_TIMEOUT%.*} )))
+"${NETNS_RUN[@]}" "$PY" -m tcopc_ros.ros.graph --namespace "$NS" --nodes "$NODES_CSV" \
+  --timeout "$CONNECT_TIMEOUT" "${UNTIL[@]}" > "$OUT/logs/graph.log" 2>&1 &
 GPID=$!
-while kill -0 "$GPID" 2>/dev/null; do
+while kill -0 "$GPID" 2>/dev/null && ! grep -q "graph: connected" "$OUT/logs/graph.log"; do
   [[ -n "$INTERRUPTED" ]] && { kill -INT "$GPID" 2>/dev/null; REASON=interrupted; break; }
   for node in "${ORDER[@]}"; do
     if ! kill -0 "${PID[$node]}" 2>/dev/null; then REASON="$node exited during start-up"; fi
@@ -190,7 +230,8 @@ while kill -0 "$GPID" 2>/dev/null; do
   [[ -n "$REASON" ]] && { kill -INT "$GPID" 2>/dev/null; break; }
   sleep 0.1
 done
-wait "$GPID"; GRC=$?
+GRC=0
+grep -q "graph: connected" "$OUT/logs/graph.log" || { wait "$GPID"; GRC=$?; }
 if [[ -z "$REASON" && $GRC -ne 0 ]]; then REASON="network did not connect: $(tail -n 1 "$OUT/logs/graph.log")"; fi
 
 if [[ -z "$REASON" ]]; then
@@ -198,7 +239,8 @@ if [[ -z "$REASON" ]]; then
   START=$SECONDS
   LIMIT=$(( ${STEPS_DURATION%.*} + 30 + ${CONNECT_TIMEOUT%.*} ))
   LAST=-1
-  while kill -0 "${PID[hub]}" 2>/dev/null; do
+  # until the hub is done: here, its process ends; elsewhere, the graph check reports it
+  while if [[ -n "$HUB_HERE" ]]; then kill -0 "${PID[hub]}" 2>/dev/null; else kill -0 "$GPID" 2>/dev/null; fi; do
     [[ -n "$INTERRUPTED" ]] && { REASON=interrupted; break; }
     (( SECONDS - START > LIMIT )) && { REASON="hub did not finish in time"; break; }
     for node in "${ORDER[@]}"; do
@@ -216,10 +258,17 @@ else
 fi
 
 stop_all
-trap - EXIT
+kill -INT "$GPID" 2>/dev/null; wait "$GPID" 2>/dev/null
+trap 'destroy_hosts' EXIT
 CODES=""
 for node in "${ORDER[@]}"; do CODES+="${node}=${CODE[$node]:-1}:${HOW[$node]:-unknown},"; done
-REPORT=(--out "$OUT" --codes "$CODES" --domain-id "$ROS_DOMAIN_ID" --namespace "$NS" --runner run_network.sh)
+REPORT=(--out "$OUT" --codes "$CODES" --domain-id "$ROS_DOMAIN_ID" --namespace "$NS" --runner run_network.sh
+        --started "$(IFS=,; echo "${ORDER[*]}")" --external "$EXTERNAL")
+[[ -n "$TOKEN" ]] && REPORT+=(--hosts-token "$TOKEN")
 [[ -n "$REASON" && "$REASON" != interrupted ]] && REPORT+=(--reason "$REASON")
 [[ -n "$INTERRUPTED" || "$REASON" == interrupted ]] && REPORT+=(--interrupted)
 "$PY" -m tcopc_ros.ros.runner report "${REPORT[@]}"
+RC=$?
+destroy_hosts
+trap - EXIT
+exit $RC

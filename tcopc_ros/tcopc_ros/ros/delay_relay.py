@@ -121,6 +121,11 @@ def declare_relay_params(node) -> tuple[dict, dict]:
         "publish_log": P.get("publish_log", True, "Publish relay/log"),
         "spin_margin": P.get("spin_margin", 0.0, "Busy-wait this long before a release, s",
                              lower=0.0, upper=0.01),
+        "time_base": P.get("time_base", "source", "Send time of a sample: 'source' (its "
+                           "publication timestamp: needs the hosts' clocks synchronized) or "
+                           "'reception' (when it reached the relay: needs no synchronized "
+                           "clock, adds the transport latency to the injected delay)",
+                           choices=("source", "reception")),
         "release_window": P.get("release_window", 0.0002, "Releases are grouped on a grid of this "
                                 "period (a sample leaves at most this late, never early), s; "
                                 "0: every release on its own wake-up", lower=0.0, upper=0.01),
@@ -178,6 +183,8 @@ class RelayRun:
         names = self.names = p["node_names"]
         m = self.m = len(names)
         self.dof = p["dof"]
+        #: send times from the relay's own reception clock (no synchronized clocks needed)
+        self.reception = p["time_base"] == "reception"
         self.hw = f"{node.get_namespace().rstrip('/')}/{node.get_name()}"
         pub_q, sub_q = qos("stream"), qos("stream_reader")
         self.subs, self.pubs, self.profs, self.in_topics = [], [], [], []
@@ -324,6 +331,8 @@ class RelayRun:
                 if got is None:
                     break
                 payload, source_ns, gid = got
+                if self.reception:
+                    source_ns = reader.last_received_ns
                 if gid is not None and not guard.accept(topics[k], gid):
                     self.foreign[k] += 1
                     n = self.throttle(f"foreign{k}")
@@ -345,6 +354,12 @@ class RelayRun:
             try:
                 info = json.loads(msg[0].data)
                 self.t0_epoch = float(info["t0_epoch"])
+                if self.p["time_base"] == "reception":
+                    # the run start on this host's clock: when run/info arrived plus the
+                    # hub's own lead time (no assumption about the hub's clock)
+                    arrived = (msg[1].get("received_timestamp") or time.time_ns()) * 1e-9
+                    lead = self.t0_epoch - float(info.get("announced_epoch", self.t0_epoch))
+                    self.t0_epoch = arrived + lead
                 self.t0 = self.t0_epoch - epoch_minus_mono
                 self.log.info(f"run start received (t0 in {self.t0 - clock():+.3f} s)")
             except (ValueError, KeyError, TypeError):

@@ -103,10 +103,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--namespace", default=T.DEFAULT_NAMESPACE)
     parser.add_argument("--nodes", required=True, help="comma-separated node names")
     parser.add_argument("--timeout", type=float, default=60.0)
+    parser.add_argument("--until-done", type=float, default=0.0, metavar="S",
+                        help="once connected, also wait (up to S s) until the hub reports its "
+                        "final status (a hub that runs on another machine)")
     args = parser.parse_args(argv)
     mon = Monitor(args.namespace)
     try:
         why = mon.wait_connected([n for n in args.nodes.split(",") if n], args.timeout)
+        if not why:
+            print("graph: connected", flush=True)
+        if not why and args.until_done > 0:
+            end = time.monotonic() + args.until_done
+            while mon.hub.get("status") not in T.FINAL_HUB_STATUSES and time.monotonic() < end:
+                mon.spin(0.2)
+            print(f"graph: hub {mon.hub.get('status', 'unknown')}", flush=True)
     except KeyboardInterrupt:
         why = "interrupted"
     finally:
@@ -114,8 +124,8 @@ def main(argv: list[str] | None = None) -> int:
     if why:
         print(f"graph: {why}", file=sys.stderr)
         return 1
-    print("graph: connected")
     return 0
+
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -137,15 +137,26 @@ class EmulatedHosts:
         one host each.
     """
 
-    def __init__(self, roles: list[str]) -> None:
+    def __init__(self, roles: list[str], token: str | None = None) -> None:
         if len(roles) > 250:
             raise HostsError(f"--hosts netns: expected at most 250 hosts, got {len(roles)}")
-        self.token = secrets.token_hex(4)
+        self.token = token or secrets.token_hex(4)
         self.switch = f"{PREFIX}{self.token}-switch"
         self.hosts = {role: Host(role, f"{PREFIX}{self.token}-h{k + 1}", f"{SUBNET}.{k + 1}")
                       for k, role in enumerate(roles)}
         self.marker = MARKER_DIR / f"hosts-{self.token}.json"
         self.created: list[str] = []
+
+    @classmethod
+    def from_token(cls, token: str) -> EmulatedHosts:
+        """The hosts a runner created (its marker names the roles), e.g. to destroy them."""
+        marker = MARKER_DIR / f"hosts-{token}.json"
+        try:
+            roles = list(json.loads(marker.read_text(encoding="utf-8"))["roles"])
+        except (OSError, ValueError, KeyError) as exc:
+            raise HostsError(f"--hosts netns: expected the marker {marker}, got "
+                             f"{type(exc).__name__}") from None
+        return cls(roles, token)
 
     @property
     def namespaces(self) -> list[str]:
@@ -228,9 +239,51 @@ class EmulatedHosts:
         self.created = []
         self.marker.unlink(missing_ok=True)
 
-    def describe(self) -> dict:
+    def describe(self, traffic: bool = True) -> dict:
         """What ``run.json`` records: process → namespace/address, and the transport."""
-        return {"mode": "netns", "switch": self.switch, "subnet": f"{SUBNET}.0/24",
-                "hosts": {r: h.to_dict() for r, h in self.hosts.items()},
-                "transport": "UDPv4 only (Fast DDS profile config/fastdds_udp.xml), "
-                             "ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET"}
+        out = {"mode": "netns", "switch": self.switch, "subnet": f"{SUBNET}.0/24",
+               "hosts": {r: h.to_dict() for r, h in self.hosts.items()},
+               "transport": "UDPv4 only (Fast DDS profile config/fastdds_udp.xml), "
+                            "ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET"}
+        if traffic:
+            # every host's eth0 since the namespaces were made: the run's whole traffic
+            out["traffic"] = self.counters()
+        return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m tcopc_ros.ros.hosts check|create|destroy|clean-stale`` (the shell runner).
+
+    ``create --roles a,b,...`` prints ``token TOKEN`` and one ``ROLE NAMESPACE ADDRESS`` line
+    per host; ``destroy --token TOKEN`` removes them. One-line errors, exit 2.
+    """
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(prog="python -m tcopc_ros.ros.hosts")
+    ap.add_argument("action", choices=("check", "create", "destroy", "clean-stale"))
+    ap.add_argument("--roles", default="")
+    ap.add_argument("--token", default="")
+    args = ap.parse_args(argv)
+    try:
+        if args.action == "check":
+            check_supported()
+        elif args.action == "clean-stale":
+            for name in clean_stale():
+                print(f"removed {name}")
+        elif args.action == "create":
+            hosts = EmulatedHosts([r for r in args.roles.split(",") if r])
+            hosts.create()
+            print(f"token {hosts.token}")
+            for role, host in hosts.hosts.items():
+                print(f"{role} {host.namespace} {host.address}")
+        else:
+            EmulatedHosts.from_token(args.token).destroy()
+    except HostsError as exc:
+        print(f"run_network.sh: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

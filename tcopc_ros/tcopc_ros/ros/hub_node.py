@@ -274,6 +274,7 @@ class HubRun:
             "hub_stiffness": p["hub_stiffness"], "alpha_max": p["alpha_max"],
             "force_limit": p["force_limit"], "speed_limit": p["speed_limit"],
             "max_lag": p["max_lag"], "t0_monotonic": self.t0, "t0_epoch": t0_epoch,
+            "announced_epoch": time.time(),
             "host": socket.gethostname(), "namespace": self.node.get_namespace(),
             "state_fields": T.state_fields(self.m, self.dof), "state_batch": self.batch,
             "relay_log_fields": list(T.relay_log_fields(self.dof)),

@@ -116,6 +116,8 @@ class RawReader:
 
     def __init__(self, subscription, capacity: int = 512) -> None:
         self.subscription = subscription
+        #: when the last sample taken reached this process (epoch ns, this host's clock)
+        self.last_received_ns = 0
         self._fast = _LIB is not None
         if self._fast:
             take, _set_cb, rcutils, _ew = _LIB
@@ -145,12 +147,14 @@ class RawReader:
             if self._take(*self._args) != 0:
                 return None
             msg, info = self._msg, self._info
+            self.last_received_ns = info.received_timestamp
             return (ctypes.string_at(msg.buffer, msg.buffer_length), info.source_timestamp,
                     bytes(info.publisher_gid.data))
         sub = self.subscription
         res = sub.handle.take_message(sub.msg_type, True)
         if res is None:
             return None
+        self.last_received_ns = int(res[1].get("received_timestamp") or 0)
         return res[0], int(res[1].get("source_timestamp") or 0), None
 
     def close(self) -> None:

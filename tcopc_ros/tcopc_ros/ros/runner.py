@@ -399,7 +399,6 @@ def _run(args, argv0, out, sc, paths, here, external, hosts) -> int:
     cpu_window = None
     shm_removed: list[str] = []
     connect_s = None
-    counters_before = None
     own_netns = None
     hub_status = None
     shm = ShmTracker()
@@ -456,7 +455,6 @@ def _run(args, argv0, out, sc, paths, here, external, hosts) -> int:
             t0 = float((monitor.info or {}).get("t0_monotonic") or time.monotonic())
             cpu_window = CpuWindow({n: p.pid for n, p in procs.items()})
             cpu_window.schedule(t0, t0 + sc.duration)
-            counters_before = hosts.counters() if hosts is not None else None
             reason = _follow(args, sc, procs, monitor, interrupted, shm)
             hub_status = monitor.hub.get("status")
     finally:
@@ -479,25 +477,20 @@ def _run(args, argv0, out, sc, paths, here, external, hosts) -> int:
             signal.signal(s, h)
     extra = {"connect_s": connect_s, "started_here": here, "external": external,
              "cpu_window": cpu_window.report(1.0 / sc.dt, len(names)) if cpu_window else None,
-             "hosts": _hosts_report(hosts, counters_before),
+             "hosts": hosts_report(hosts),
              "intrusions": intrusion_report(out), "hub_status": hub_status,
              "shm_files_owned": len(shm.seen), "shm_files_removed": shm_removed}
     return finish(out, sc, codes, stopped_how, reason, bool(interrupted["sig"]),
                   int(env["ROS_DOMAIN_ID"]), args.namespace, argv0, extra)
 
 
-def _hosts_report(hosts, before) -> dict:
+def hosts_report(hosts) -> dict:
     """run.json's ``hosts``: where each process ran, the transport, the traffic per host."""
     if hosts is None:
         return {"mode": "single", "host": socket.gethostname(),
                 "transport": "Fast DDS shared memory (and UDP on loopback), "
                              "ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST"}
-    report = hosts.describe()
-    after = hosts.counters()
-    if before is not None:
-        report["traffic"] = {role: {k: after[role].get(k, 0) - before.get(role, {}).get(k, 0)
-                                    for k in after[role]} for role in after}
-    return report
+    return hosts.describe()
 
 
 def _follow(args, sc, procs, monitor, interrupted, shm: ShmTracker) -> str:
@@ -510,7 +503,7 @@ def _follow(args, sc, procs, monitor, interrupted, shm: ShmTracker) -> str:
     while True:
         if hub_here and procs[HUB].poll() is not None:
             break
-        if not hub_here and monitor.hub.get("status") in FINAL_HUB_STATUSES:
+        if not hub_here and monitor.hub.get("status") in T.FINAL_HUB_STATUSES:
             break
         if interrupted["sig"]:
             reason = "interrupted"
@@ -541,10 +534,6 @@ def _follow(args, sc, procs, monitor, interrupted, shm: ShmTracker) -> str:
     if tty and not args.quiet:
         print()
     return reason
-
-
-#: Hub statuses (its diagnostics' ``status`` value) that end a run.
-FINAL_HUB_STATUSES = ("completed", "diverged", "stopped", "intrusion")
 
 
 def finish(out: Path, sc, codes: dict, stopped_how: dict, reason: str, interrupted: bool,
@@ -623,6 +612,9 @@ def report_main(argv: list[str] | None = None) -> int:
     ap.add_argument("--domain-id", type=int, default=0)
     ap.add_argument("--namespace", default=T.DEFAULT_NAMESPACE)
     ap.add_argument("--runner", default="run_network.sh")
+    ap.add_argument("--hosts-token", default="", help="the emulated hosts of the run (netns)")
+    ap.add_argument("--started", default="", help="processes started here, comma-separated")
+    ap.add_argument("--external", default="", help="external nodes, comma-separated")
     a = ap.parse_args(argv)
     out = Path(a.out)
     from ..scenario import load_scenario
@@ -634,8 +626,16 @@ def report_main(argv: list[str] | None = None) -> int:
         code, _, h = rest.partition(":")
         codes[node] = int(code)
         how[node] = h or "exited"
+    hosts = None
+    if a.hosts_token:
+        from .hosts import EmulatedHosts
+
+        hosts = EmulatedHosts.from_token(a.hosts_token)
+    extra = {"started_here": [n for n in a.started.split(",") if n],
+             "external": [n for n in a.external.split(",") if n],
+             "hosts": hosts_report(hosts), "intrusions": intrusion_report(out)}
     return finish(out, sc, codes, how, a.reason, a.interrupted, a.domain_id, a.namespace,
-                  a.runner)
+                  a.runner, extra)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -29,7 +29,7 @@ __all__ = [
     "RELAY_FORWARD", "RELAY_BACKWARD", "RELAY_STATUS", "QosSpec", "QOS",
     "FLOAT64_MULTI_ARRAY", "STRING", "DIAGNOSTIC_ARRAY", "STATUS_CODES",
     "RELAY_INFO", "RELAY_STATUS_FAULT", "RELAY_STATUS_ALL", "relay_log_fields",
-    "STATE_BATCH_PERIOD", "state_batch_rows",
+    "STATE_BATCH_PERIOD", "state_batch_rows", "FINAL_HUB_STATUSES",
 ]
 
 DEFAULT_NAMESPACE = "/tcopc"
@@ -193,6 +193,10 @@ RELAY_STATUS = {"stale": 0.0, "forwarded": 1.0}
 #: Gilbert-Elliott), "silenced" by a silence window (the link was down).
 RELAY_STATUS_FAULT = {"lost": 2.0, "silenced": 3.0}
 RELAY_STATUS_ALL = {**RELAY_STATUS, **RELAY_STATUS_FAULT}
+
+#: The hub's final statuses (its diagnostics' ``status`` value, its summary's ``status``):
+#: the run is over.
+FINAL_HUB_STATUSES = ("completed", "diverged", "stopped", "intrusion")
 
 #: Diagnostic levels (diagnostic_msgs/DiagnosticStatus): OK, WARN, ERROR, STALE.
 STATUS_CODES = {"OK": 0, "WARN": 1, "ERROR": 2, "STALE": 3}
