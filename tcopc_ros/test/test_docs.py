@@ -33,3 +33,33 @@ def test_readme_names_the_two_commands():
     for name in ("method.md", "models.md", "scenarios.md", "cli.md", "results.md"):
         assert (DOCS / name).is_file()
         assert f"docs/{name}" in readme
+
+
+def _anchors(md: str) -> set[str]:
+    """GitHub-style anchors of a markdown file's headings."""
+    out = set()
+    for line in md.splitlines():
+        if line.startswith("#"):
+            text = line.lstrip("#").strip().lower()
+            text = re.sub(r"[^\w\- ]", "", text).replace(" ", "-")
+            out.add(text)
+    return out
+
+
+def test_relative_links_in_the_docs_resolve():
+    """Every relative link of README.md and docs/*.md names a file that exists (and a heading)."""
+    root = DOCS.parent
+    broken = []
+    for page in [root / "README.md", *sorted(DOCS.glob("*.md"))]:
+        text = page.read_text(encoding="utf-8")
+        for target in re.findall(r"\]\(([^)\s]+)\)", text):
+            if re.match(r"[a-z]+://|mailto:", target):
+                continue
+            path, _, anchor = target.partition("#")
+            dest = (page.parent / path).resolve() if path else page
+            if not dest.exists():
+                broken.append(f"{page.name}: {target} (no such file)")
+            elif anchor and dest.suffix == ".md" and anchor not in _anchors(
+                    dest.read_text(encoding="utf-8")):
+                broken.append(f"{page.name}: {target} (no such heading)")
+    assert not broken, "\n".join(broken)

@@ -78,6 +78,10 @@ def build_parser(prog: str = "run_network") -> argparse.ArgumentParser:
     ap.add_argument("--external", type=_roles, metavar="NAME[,NAME...]",
                     help="do not start these remote nodes: wait for them (nodes we did not "
                     "write, see docs/contract.md) and run with them")
+    ap.add_argument("--discovery", choices=("localhost", "subnet"), default="localhost",
+                    help="localhost: every process on this machine (default); subnet: a "
+                    "deployment over several machines with --only (UDP, needs ROS_DOMAIN_ID "
+                    "set the same on every machine; docs/deploy.md)")
     ap.add_argument("--strict-graph", action="store_true",
                     help="on an intrusion (an unexpected publisher on a link topic) hold the "
                     "hub and stop the run (exit 3)")
@@ -332,8 +336,9 @@ def _process_env(env: dict, node: str, rt_priority: int) -> dict:
     return penv
 
 
-def _netns_env(env: dict) -> dict:
-    """The environment of processes on emulated hosts: subnet discovery, UDP only."""
+def _udp_env(env: dict) -> dict:
+    """The environment of a run over a network (emulated hosts, or several machines):
+    subnet discovery, UDP only."""
     env = dict(env)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
     profile = fastdds_profile("fastdds_udp.xml")
@@ -352,6 +357,14 @@ def run(args, argv0: str = "run_network") -> int:
         overrides = parse_param_overrides(args.set)
         if args.strict_graph:
             overrides.setdefault(HUB, {})["strict_graph"] = True
+        if args.discovery == "subnet":
+            if args.hosts == "netns":
+                raise ConfigError("--discovery", "localhost with --hosts netns (the emulated "
+                                  "hosts use their own subnet)", "subnet")
+            if not os.environ.get("ROS_DOMAIN_ID", "").isdigit():
+                raise ConfigError("ROS_DOMAIN_ID", "a domain id set in the environment (the "
+                                  "same on every machine of the deployment) with --discovery "
+                                  "subnet", os.environ.get("ROS_DOMAIN_ID") or "nothing")
         if args.hosts == "netns":
             from .hosts import EmulatedHosts, check_supported, clean_stale
 
@@ -376,8 +389,8 @@ def run(args, argv0: str = "run_network") -> int:
 
 def _run(args, argv0, out, sc, paths, here, external, hosts) -> int:
     env = ros_env()
-    if hosts is not None:
-        env = _netns_env(env)
+    if hosts is not None or args.discovery == "subnet":
+        env = _udp_env(env)
     for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "RMW_FASTRTPS_PUBLICATION_MODE",
                 "FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
         if key in env:
