@@ -57,8 +57,13 @@ def one(m: int, rate: float, duration: float, folder: Path, rt: int) -> dict:
     hub = json.loads((out / "logs" / "hub.summary.json").read_text()) \
         if (out / "logs" / "hub.summary.json").exists() else {}
     window = info.get("cpu_window") or {}
+    ready_cpu = {}
+    for f in sorted((out / "logs").glob("*.summary.json")):
+        value = json.loads(f.read_text()).get("cpu_at_ready_s")
+        if value is not None:
+            ready_cpu[f.name.split(".")[0]] = round(value, 3)
     res = {"m": m, "rate": rate, "exit_code": code, "status": info["status"],
-           "connect_s": info.get("connect_s"),
+           "connect_s": info.get("connect_s"), "cpu_at_ready_s": ready_cpu,
            "cpu_us_per_link_step": window.get("cpu_us_per_link_step"),
            "cpu_window_s": window.get("cpu_s"),
            "ticks_per_s": net["hub_ticks_per_s"], "period_p99_ms": _ms(net["hub_period_p99"]),
@@ -115,6 +120,7 @@ def main(argv=None) -> int:
     print(f"  CPU per link-step    {'-' if cpu is None else f'{cpu:.1f}'} us (all processes, "
           "run window only)")
     print(f"  connected in         {base.get('connect_s') or 0:.2f} s")
+    print(f"  CPU s at ready       {base.get('cpu_at_ready_s')}")
     results = {"base": base, "sweep": {}}
     if not args.no_sweep:
         for rate in [float(r) for r in args.rates.split(",")]:

@@ -60,7 +60,7 @@ from ..core.faults import (
 from ..errors import ConfigError
 from ..wire import topics as T
 from ..wire.cdr import DecodeError, decode_values, encode_rows
-from .diagnostics import Throttle, diag_array, diag_status, percentile, write_summary
+from .diagnostics import Throttle, cpu_s, diag_array, diag_status, percentile, write_summary
 from .graph_guard import SourceGuard
 from .lifecycle import run_node
 from .parameters import Params
@@ -129,8 +129,8 @@ def declare_relay_params(node) -> tuple[dict, dict]:
         "release_window": P.get("release_window", 0.0002, "Releases are grouped on a grid of this "
                                 "period (a sample leaves at most this late, never early), s; "
                                 "0: every release on its own wake-up", lower=0.0, upper=0.01),
-        "poll_period": P.get("poll_period", 0.0005, "Before the run starts, check for run/info "
-                             "this often, s",
+        "poll_period": P.get("poll_period", 0.01, "Before the run starts, check for run/info "
+                             "this often, s (a sample wakes the relay at once)",
                              lower=0.00005, upper=0.1),
         "diagnostics_period": P.get("diagnostics_period", 1.0, "Diagnostics period, s",
                                     lower=0.01),
@@ -229,6 +229,7 @@ class RelayRun:
         self.t0: float | None = None
         self.t0_epoch: float | None = None
         self.counter = 0
+        self.cpu_at_ready: float | None = None
         self.throttle = Throttle(1.0)
         self.nan_values = (math.nan,) * self.dof
         # Blind sleeps (not woken by arrivals) only as long as the shortest delay allows:
@@ -436,6 +437,7 @@ class RelayRun:
                     ready = True
                     self.pub_ready.publish(String(data=json.dumps(
                         {"role": "relay", "node": self.node.get_name()})))
+                    self.cpu_at_ready = cpu_s()
             if now >= log_next:
                 log_next = now + p["log_period"]
                 self.publish_log()
@@ -492,7 +494,7 @@ class RelayRun:
             "in_flight_at_stop": in_flight, "pending_without_t0": len(self.pending_no_t0),
             "lateness_p50": percentile(lat, 50), "lateness_p99": percentile(lat, 99),
             "lateness_max": float(lat.max()) if lat.size else float("nan"),
-            "released": int(lat.size),
+            "released": int(lat.size), "cpu_at_ready_s": self.cpu_at_ready,
         }
         write_summary(self.p["summary_file"], summary)
         self.log.info(f"stopped: forwarded {sum(self.forwarded)}, stale {sum(self.stale)}, "

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-__all__ = ["diag_status", "diag_array", "Throttle", "percentile", "write_summary"]
+__all__ = ["diag_status", "diag_array", "Throttle", "percentile", "write_summary", "cpu_s"]
 
 
 def diag_status(name: str, hardware_id: str, level: int, message: str,
@@ -62,6 +62,14 @@ class Throttle:
 def percentile(values, q: float) -> float:
     arr = np.asarray(values, dtype=float)
     return float(np.percentile(arr, q)) if arr.size else float("nan")
+
+
+def cpu_s() -> float:
+    """CPU this process used so far (user + system, all threads), s."""
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return ru.ru_utime + ru.ru_stime
 
 
 def write_summary(path: str, data: dict) -> None:

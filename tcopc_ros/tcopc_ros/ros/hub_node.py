@@ -32,7 +32,7 @@ from ..wire import topics as T
 from ..wire.cdr import encode_f64, encode_rows
 from ..wire.hub_driver import HubDriver
 from ..wire.samples import read_sample
-from .diagnostics import Throttle, diag_array, diag_status, percentile, write_summary
+from .diagnostics import Throttle, cpu_s, diag_array, diag_status, percentile, write_summary
 from .graph_guard import Intrusion, SourceGuard
 from .lifecycle import run_node
 from .parameters import Params
@@ -232,25 +232,33 @@ class HubRun:
                 pass
 
     def _missing(self) -> list[str]:
-        """The endpoints the graph does not show yet (empty: every link is connected)."""
+        """The endpoints the graph does not show yet (empty: every link is connected).
+
+        The hub's own matched counts are checked first: they cost nothing, while each graph
+        query costs ~50 µs here (a dozen per link) — made only once the cheap ones pass.
+        """
         p, node = self.p, self.node
-        miss = []
         need = 2 if (p["wait_for_recorder"] and p["wait_for_link_recorder"]) else 1
+        miss = []
         for i, n in enumerate(self.names):
             if self.pub_cmd[i].get_subscription_count() < need:
                 miss.append(f"{T.cmd_out(n)} (relay)")
+            if self.sub_force[i].handle.get_publisher_count() < 1:
+                miss.append(f"{T.force_in(n)} (relay)")
+        if p["wait_for_recorder"] and self.pub_state.get_subscription_count() < 1:
+            miss.append(f"{T.HUB_STATE} (recorder)")
+        if miss:
+            return miss
+        for n in self.names:
             if node.count_subscribers(T.cmd_in(n)) < need or \
                     node.count_publishers(T.cmd_in(n)) < 1:
                 miss.append(f"{T.cmd_in(n)} (relay->{n})")
             if node.count_subscribers(T.force_out(n)) < need or \
                     node.count_publishers(T.force_out(n)) < 1:
                 miss.append(f"{T.force_out(n)} ({n}->relay)")
-            if self.sub_force[i].handle.get_publisher_count() < 1 or \
-                    node.count_subscribers(T.force_in(n)) < need:
-                miss.append(f"{T.force_in(n)} (relay)")
+            if node.count_subscribers(T.force_in(n)) < need:
+                miss.append(f"{T.force_in(n)} (recorder)")
         if p["wait_for_recorder"]:
-            if self.pub_state.get_subscription_count() < 1:
-                miss.append(f"{T.HUB_STATE} (recorder)")
             if node.count_subscribers(T.RELAY_LOG) < 1 or node.count_publishers(T.RELAY_LOG) < 1:
                 miss.append(f"{T.RELAY_LOG} (relay->recorder)")
             if node.count_subscribers(T.RUN_INFO) < 1:
@@ -284,6 +292,7 @@ class HubRun:
         }
         self.guard.pin()
         self.pub_info.publish(String(data=json.dumps(info)))
+        self.cpu_at_ready = cpu_s()
 
     # -------------------------------------------------------------- tick loop
     def tick_loop(self) -> str:
@@ -470,6 +479,7 @@ class HubRun:
             "intrusion_stop": self.stop_for_intrusion.describe()
             if self.stop_for_intrusion else None,
             "sample_sources_checked": all(r.identifies_publishers for r in self.readers),
+            "cpu_at_ready_s": self.cpu_at_ready,
             "energy_final": float(driver.last.energy) if driver.last is not None else 0.0,
             "energy_min": float(driver.min_energy) if driver.last is not None else 0.0,
             "controller": p["controller"],

@@ -41,7 +41,7 @@ from std_msgs.msg import Float64MultiArray, String
 
 from ..errors import ConfigError
 from ..wire import topics as T
-from .diagnostics import diag_array, diag_status, write_summary
+from .diagnostics import cpu_s, diag_array, diag_status, write_summary
 from .lifecycle import run_node
 from .parameters import Params
 from .qos import qos
@@ -200,6 +200,7 @@ def _body(node, stop) -> int:
         return got
 
     flush_next = time.monotonic() + flush_period
+    cpu_at_ready = cpu_s()
     enter_realtime(node)   # the runners give the recorder the lowest real-time priority
     try:
         while not stop:
@@ -227,7 +228,8 @@ def _body(node, stop) -> int:
     write_summary(summary_file, {"node": "recorder", "status": "closed", "bag": str(path),
                                  "messages": sum(counts), "per_topic": per_topic,
                                  "flush_period": flush_period,
-                                 "chunks_flushed": flusher.flushes})
+                                 "chunks_flushed": flusher.flushes,
+                                 "cpu_at_ready_s": cpu_at_ready})
     log.info(f"bag closed: {sum(counts)} messages in {path}")
     return 0
 

@@ -26,7 +26,7 @@ from ..core.remote import DEFAULT_FOLLOWER_BANDWIDTH, RemoteNode, RemoteNodeMode
 from ..errors import ConfigError
 from ..wire import topics as T
 from ..wire.samples import remote_command
-from .diagnostics import Throttle, diag_array, diag_status, write_summary
+from .diagnostics import Throttle, cpu_s, diag_array, diag_status, write_summary
 from .graph_guard import SourceGuard
 from .lifecycle import run_node
 from .parameters import Params
@@ -113,6 +113,7 @@ def _body(node, stop) -> int:
     guard = SourceGuard(node, [(T.cmd_in(link), 0, [("", relay_name or hub_name)]),
                                (T.force_out(link), 0, [("", node.get_name())])], on_intrusion)
     ready = False
+    cpu_at_ready = None
     hw = f"{node.get_namespace().rstrip('/')}/{node.get_name()}"
     throttle = Throttle(1.0)
     received = rejected = foreign = published = 0
@@ -129,6 +130,7 @@ def _body(node, stop) -> int:
             guard.pin()
             pub_ready.publish(String(data=json.dumps({"role": "remote", "link": link,
                                                       "node": node.get_name()})))
+            cpu_at_ready = cpu_s()
         while True:
             got = reader.take()
             if got is None:
@@ -169,6 +171,7 @@ def _body(node, stop) -> int:
     write_summary(summary_file, {"node": link, "status": "stopped", "received": received,
                                  "rejected": rejected, "foreign": foreign,
                                  "published": published, "model": source,
+                                 "cpu_at_ready_s": cpu_at_ready,
                                  "intrusions": guard.report()})
     log.info(f"stopped: received {received}, rejected {rejected}, foreign {foreign}, "
              f"published {published}")
