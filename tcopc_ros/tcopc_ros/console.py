@@ -14,7 +14,7 @@ from typing import NoReturn
 from .errors import ConfigError
 
 __all__ = ["OneLineParser", "argparse_message", "fail", "make_output_dir", "Progress",
-           "positive_float"]
+           "positive_float", "int_range"]
 
 EXIT_USAGE = 2
 
@@ -78,6 +78,22 @@ def positive_float(field: str) -> Callable[[str], float]:
                 f"{field}: expected a number > 0, got {text!r}") from None
         if not (value > 0 and value < float("inf")):
             raise argparse.ArgumentTypeError(f"{field}: expected a number > 0, got {text!r}")
+        return value
+
+    return parse
+
+
+def int_range(field: str, lower: int, upper: int) -> Callable[[str], int]:
+    """argparse type: an integer ``lower..upper``, with an error naming ``field``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = lower - 1
+        if not lower <= value <= upper:
+            raise argparse.ArgumentTypeError(
+                f"{field}: expected an integer {lower}..{upper}, got {text!r}")
         return value
 
     return parse

@@ -2,12 +2,12 @@
 
 A scenario fixes everything a run needs: sampling period, duration, the hub,
 the operator input, the controller and the remote nodes with their delays.
-See ``docs/scenarios.md`` for the schema. YAML is read with ``safe_load``.
+See ``docs/scenarios.md`` for the schema. YAML is read with :class:`YamlLoader`
+(``safe_load`` with YAML 1.2's floats: ``1e-3`` is a number).
 """
 
 from __future__ import annotations
 
-import csv
 import math
 import re
 from dataclasses import dataclass, field, replace
@@ -24,16 +24,18 @@ from .core.faults import FaultConfig, link_faults_from_config
 from .core.hub import HubModel, output_feedback_passivity_index
 from .core.inputs import OperatorInput, input_from_config
 from .core.remote import DEFAULT_FOLLOWER_BANDWIDTH, RemoteNodeModel
+from .core.traces import MAX_TRACE_BYTES, TraceFiles, read_bounded_text
 from .errors import ConfigError
 
 __all__ = ["BUILTIN_SCENARIOS", "NODE_NAME_RE", "RESERVED_NODE_NAMES", "NodeSpec", "Scenario",
-           "check_document", "load_scenario", "parse_scenario", "parse_q_text",
-           "validate_node_names"]
+           "YamlLoader", "check_document", "load_scenario", "load_yaml_file", "load_yaml_text",
+           "yaml_safe_load",
+           "parse_scenario", "parse_q_text", "validate_node_names"]
 
 BUILTIN_SCENARIOS = ("paper-impulse", "paper-sine")
 
 _TOP_KEYS = {"name", "dt", "duration", "dof", "hub", "input", "controller", "nodes", "divergence",
-             "fault_seed"}
+             "fault_seed", "files"}
 _HUB_KEYS = {"model", "mass", "damping", "stiffness", "xi"}
 _CONTROLLER_KEYS = {"kind", "solver", "q", "alpha_max"}
 _NODE_KEYS = {"name", "impedance", "follower_bandwidth", "delay", "faults"}
@@ -48,6 +50,11 @@ RESERVED_NODE_NAMES = ("hub", "delay_relay", "recorder")
 MAX_SCENARIO_BYTES = 1 << 20
 MAX_SCENARIO_VALUES = 100_000
 MAX_SCENARIO_DEPTH = 32
+#: Largest total size of trace files embedded in a run's scenario source (``run/info``), bytes;
+#: larger traces travel in the run folder only (``traces/``).
+MAX_EMBEDDED_BYTES = 4 << 20
+#: Folder of a run folder (or ``tcopc_sim`` output folder) that holds the scenario's trace files.
+TRACES_DIR = "traces"
 
 
 @dataclass(frozen=True)
@@ -91,6 +98,11 @@ class Scenario:
         the hub speed exceeds this, m/s, or any signal becomes non-finite.
     source : dict
         The validated raw mapping (for writing parameter files and reports).
+    base_dir : str or None
+        Folder relative trace file names are read from.
+    trace_texts : dict
+        Name (as written in ``source``) → content of every trace file the scenario
+        uses (see :meth:`self_contained_source` and :func:`save_scenario_folder`).
     """
 
     name: str
@@ -106,6 +118,7 @@ class Scenario:
     source: dict
     base_dir: str | None = None
     fault_seed: int = 0
+    trace_texts: dict[str, str] = field(default_factory=dict)
 
     @property
     def steps(self) -> int:
@@ -115,6 +128,19 @@ class Scenario:
     @property
     def node_names(self) -> list[str]:
         return [n.name for n in self.nodes]
+
+    def self_contained_source(self, limit: int = MAX_EMBEDDED_BYTES) -> dict:
+        """:attr:`source` with the trace files' contents embedded (``files:``), when they fit.
+
+        Parsed again (any base folder, any machine) it gives the same scenario without
+        reading a file: this is the scenario the hub publishes in ``run/info``, so a bag
+        carries its traces. Traces larger than ``limit`` bytes in total are left out (the
+        run folder's ``traces/`` still has them).
+        """
+        source = dict(self.source)
+        if self.trace_texts and sum(len(t) for t in self.trace_texts.values()) <= limit:
+            source["files"] = dict(sorted(self.trace_texts.items()))
+        return source
 
     def with_overrides(self, controller: str | None = None, solver: str | None = None,
                        q: Any = None, duration: float | None = None,
@@ -133,6 +159,69 @@ class Scenario:
         if dt is not None:
             raw["dt"] = dt
         return parse_scenario(raw, base_dir=Path(self.base_dir) if self.base_dir else None)
+
+
+def _trace_file_fields(raw: dict) -> list[tuple[dict, str]]:
+    """``(mapping, field)`` of every trace ``file`` reference in a scenario mapping."""
+    refs = []
+    if isinstance(raw.get("input"), dict) and raw["input"].get("type") == "trace":
+        refs.append((raw["input"], "input.file"))
+    for i, node in enumerate(raw.get("nodes") or []):
+        delay = node.get("delay") if isinstance(node, dict) else None
+        if isinstance(delay, dict) and delay.get("type") == "trace":
+            refs.append((delay, f"nodes[{i}].delay.file"))
+    return refs
+
+
+def _copy_name(name: str, text: str, taken: dict[str, str]) -> str:
+    """A file name for the copy of trace ``name`` in ``traces/``, not ``taken`` by other text."""
+    base = re.sub(r"[^A-Za-z0-9._-]", "_", Path(name).name).lstrip(".") or "trace.csv"
+    stem, dot, suffix = base.rpartition(".")
+    stem, suffix = (stem, dot + suffix) if dot and stem else (base, "")
+    candidate, k = base, 1
+    while taken.get(candidate, text) != text:
+        k += 1
+        candidate = f"{stem}-{k}{suffix}"
+    taken[candidate] = text
+    return candidate
+
+
+def save_scenario_folder(scenario: Scenario, out: str | Path) -> Scenario:
+    """Write ``out/scenario.yaml`` and copies of its trace files in ``out/traces/``.
+
+    The written scenario names its traces relative to ``out`` (``traces/d.csv``), so the
+    folder can be moved or copied anywhere and still loads. The copies are the texts
+    the scenario was built from (:attr:`Scenario.trace_texts`), not a second read.
+
+    Returns
+    -------
+    Scenario
+        The scenario as written (``base_dir`` = ``out``), equal to ``scenario`` in
+        everything but its file names.
+
+    Raises
+    ------
+    OSError
+        When ``out`` cannot be written (the caller names its option).
+    """
+    out = Path(out)
+    raw = yaml.safe_load(yaml.safe_dump(scenario.source))
+    raw.pop("files", None)
+    taken: dict[str, str] = {}
+    names = {}
+    for mapping, _field in _trace_file_fields(raw):
+        name = mapping["file"]
+        if name not in names:
+            names[name] = f"{TRACES_DIR}/{_copy_name(name, scenario.trace_texts[name], taken)}"
+        mapping["file"] = names[name]
+    if taken:
+        (out / TRACES_DIR).mkdir(parents=True, exist_ok=True)
+        for copy, text in taken.items():
+            (out / TRACES_DIR / copy).write_text(text, encoding="utf-8")
+    (out / "scenario.yaml").write_text(yaml.safe_dump(raw, sort_keys=False), encoding="utf-8")
+    embedded = {names[n]: t for n, t in scenario.trace_texts.items() if n in names}
+    moved = parse_scenario({**raw, "files": embedded} if embedded else raw, base_dir=out)
+    return replace(moved, source=raw)
 
 
 def validate_node_names(names: Any, field: str) -> list[str]:
@@ -183,38 +272,80 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     if text_name in BUILTIN_SCENARIOS:
         text = resources.files("tcopc_ros").joinpath("scenarios", f"{text_name}.yaml").read_text(
             encoding="utf-8")
-        return parse_scenario(_safe_yaml(text, text_name), base_dir=None)
+        return parse_scenario(load_yaml_text(text, text_name), base_dir=None)
     path = Path(text_name)
     if not path.is_file():
         if path.suffix in (".yaml", ".yml") or "/" in text_name:
             raise ConfigError("scenario", "a readable scenario file", f"{text_name} (not found)")
         raise ConfigError("scenario", "one of " + ", ".join(BUILTIN_SCENARIOS) + " or a YAML file",
                           text_name)
-    try:
-        size = path.stat().st_size
-        if size > MAX_SCENARIO_BYTES:
-            raise ConfigError("scenario", f"a YAML file of at most {MAX_SCENARIO_BYTES} bytes",
-                              f"{text_name} ({size} bytes)")
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
-        raise ConfigError("scenario", "a readable UTF-8 YAML file",
-                          f"{text_name} ({reason})") from None
-    return parse_scenario(_safe_yaml(text, text_name), base_dir=path.parent)
+    return parse_scenario(load_yaml_file(path, "scenario"), base_dir=path.parent)
 
 
-def _safe_yaml(text: str, origin: str) -> Any:
-    """``yaml.safe_load`` (plain data only: nothing is constructed or run); one-line errors."""
+class YamlLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` (plain data only: nothing is constructed or run) with YAML 1.2 floats.
+
+    PyYAML follows YAML 1.1, whose float pattern needs a dot and a signed exponent, so
+    ``1e-3`` or ``1.5e9`` load as strings. YAML 1.2 (and rcl's parameter-file parser) read
+    them as numbers; so does this loader. Everything else is ``safe_load``'s.
+    """
+
+
+YamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)[eE][-+]?[0-9]+$"),
+    list("-+.0123456789"))
+
+
+def yaml_safe_load(text: str) -> Any:
+    """``yaml.safe_load`` with :class:`YamlLoader` (raises ``yaml.YAMLError`` as it does)."""
+    return yaml.load(text, Loader=YamlLoader)  # noqa: S506 - a SafeLoader subclass
+
+
+def load_yaml_text(text: str, origin: str, field: str = "scenario") -> Any:
+    """Load YAML text with :class:`YamlLoader`; one-line :class:`ConfigError` naming ``field``.
+
+    The one YAML front end for what users write (scenario files, ``--set`` values, and
+    any other file that reuses it): numbers in exponent form are numbers everywhere.
+
+    Parameters
+    ----------
+    text : str
+        The document.
+    origin : str
+        Where it came from (a path or a name), for the error message.
+    field : str
+        The field the error names (``scenario``, ``study``, ...).
+    """
     try:
-        return yaml.safe_load(text)
+        return yaml_safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ConfigError("scenario", "well-formed YAML", f"<malformed YAML in {origin}{where}>") \
+        raise ConfigError(field, "well-formed YAML", f"<malformed YAML in {origin}{where}>") \
             from None
     except RecursionError:
-        raise ConfigError("scenario", f"YAML nested at most {MAX_SCENARIO_DEPTH} levels deep",
+        raise ConfigError(field, f"YAML nested at most {MAX_SCENARIO_DEPTH} levels deep",
                           f"<too deeply nested YAML in {origin}>") from None
+
+
+#: The former private name of :func:`load_yaml_text`.
+_safe_yaml = load_yaml_text
+
+
+def load_yaml_file(path: str | Path, field: str = "scenario",
+                   max_bytes: int = MAX_SCENARIO_BYTES) -> Any:
+    """Read a UTF-8 YAML file of at most ``max_bytes`` bytes with :func:`load_yaml_text`.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``field``: a missing, unreadable, too large, non-UTF-8 or malformed file.
+    """
+    shown = str(path)
+    text = read_bounded_text(path, shown, field, max_bytes, "YAML file",
+                             "a readable UTF-8 YAML file")
+    return load_yaml_text(text, shown, field)
 
 
 def check_document(raw: Any) -> None:
@@ -263,8 +394,11 @@ def _key_text(key: Any) -> str:
 
 def _check_keys(mapping: Any, allowed: set[str], field: str) -> dict:
     if not isinstance(mapping, dict):
-        raise ConfigError(field or "scenario",
-                          "a mapping" + ("" if field else " of scenario fields"), mapping)
+        if not field:  # the whole document: describe it, never echo a file that is not ours
+            kind = {str: "text", list: "list", type(None): "empty document"}.get(
+                type(mapping), type(mapping).__name__)
+            raise ConfigError("scenario", "a mapping of scenario fields", f"<YAML {kind}>")
+        raise ConfigError(field, "a mapping", mapping)
     unknown = sorted(set(map(str, mapping)) - allowed)
     if unknown:
         key = _key_text(unknown[0])
@@ -330,7 +464,8 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
                               "(a larger value voids the guarantee)", xi_raw)
         xi = float(xi_raw)
 
-    operator_input = input_from_config(raw["input"], base_dir)
+    traces = TraceFiles(base_dir, _embedded_files(raw.get("files")))
+    operator_input = input_from_config(raw["input"], base_dir, traces)
 
     nodes_raw = raw["nodes"]
     if not isinstance(nodes_raw, list) or not nodes_raw:
@@ -366,16 +501,10 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
             raise ConfigError(exc.field.replace(f"nodes[{node_name}]", field), exc.expected,
                               exc.actual) from None
         delay_cfg = node_raw.get("delay", {"type": "constant", "round_trip": 0.0})
-        try:
-            forward = delay_profile_from_config(delay_cfg, "forward", f"{field}.delay", base_dir)
-            backward = delay_profile_from_config(delay_cfg, "backward", f"{field}.delay",
-                                                 base_dir)
-        except (UnicodeDecodeError, csv.Error, ValueError) as exc:
-            if isinstance(exc, ConfigError):
-                raise
-            # core.delay reads trace CSVs; a binary or NUL-containing file is a bad file too
-            raise ConfigError(f"{field}.delay.file", "a readable UTF-8 CSV of 'time,round-trip "
-                              "delay' numbers", f"<{type(exc).__name__}>") from None
+        forward = delay_profile_from_config(delay_cfg, "forward", f"{field}.delay", base_dir,
+                                            traces)
+        backward = delay_profile_from_config(delay_cfg, "backward", f"{field}.delay", base_dir,
+                                             traces)
         faults = link_faults_from_config(node_raw.get("faults"), f"{field}.faults")
         nodes.append(NodeSpec(model, dict(delay_cfg), forward, backward, faults))
 
@@ -403,10 +532,33 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
             not 0 <= fault_seed < 2**31:
         raise ConfigError("fault_seed", "an integer 0 .. 2^31-1", fault_seed)
 
+    unused = sorted(set(traces.embedded) - set(traces.texts))
+    if unused:
+        raise ConfigError(f"files.{_key_text(unused[0])}", "the name of a trace file the scenario "
+                          "uses (input.file or nodes[i].delay.file)", "an unused entry")
     source = yaml.safe_load(yaml.safe_dump(raw))
     return Scenario(name, dt, duration, dof, hub, xi, operator_input, controller, tuple(nodes),
                     speed_limit, source, str(base_dir) if base_dir is not None else None,
-                    fault_seed=fault_seed)
+                    fault_seed=fault_seed, trace_texts=dict(traces.texts))
+
+
+def _embedded_files(files: Any) -> dict[str, str]:
+    """A scenario's ``files:`` mapping (file name → content), validated."""
+    if files is None:
+        return {}
+    if not isinstance(files, dict):
+        raise ConfigError("files", "a mapping of trace file names to their CSV text",
+                          f"<a YAML {type(files).__name__}>")
+    for key, text in files.items():
+        if not isinstance(key, str) or not key:
+            raise ConfigError("files", "file names (text) as keys", _key_text(key))
+        if not isinstance(text, str):
+            raise ConfigError(f"files.{_key_text(key)}", "the file's CSV text",
+                              f"<a YAML {type(text).__name__}>")
+        if len(text) > MAX_TRACE_BYTES:
+            raise ConfigError(f"files.{_key_text(key)}", f"at most {MAX_TRACE_BYTES} characters",
+                              f"<{len(text)} characters>")
+    return dict(files)
 
 
 def replace_scenario(scenario: Scenario, **changes: Any) -> Scenario:

@@ -365,8 +365,10 @@ def test_bag_rebuilt_by_bagrecover(tmp_path):
     (bag / "bag.mcap.truncated").write_bytes(b"\0" * 1234)
     out = tmp_path / "out"
     stdout = io.StringIO()
-    assert analyze([tmp_path], out, figures=False, stdout=stdout) == 0
-    b = json.loads((out / "report.json").read_text())["faults"]["bag"]
+    assert analyze([tmp_path], out, figures=False, stdout=stdout) == 3   # incomplete run
+    r = json.loads((out / "report.json").read_text())
+    assert not r["complete"] and r["completion"]["hub_final_missing"] is True   # logs/, no status
+    b = r["faults"]["bag"]
     assert b["recovered"] and b["recovered_by"] == "bagrecover" and not b["truncated"]
     assert b["truncated_file_size"] == 1234 and b["truncated_file"].endswith("bag.mcap.truncated")
     assert (b["steps_recorded"], b["steps_planned"], b["last_step"]) == (2000, 3000, 1999)
@@ -387,7 +389,7 @@ def test_cut_mcap_read_by_the_analysis(tmp_path):
     data = f.read_bytes()
     f.write_bytes(data[: int(0.7 * len(data))])
     out = tmp_path / "out"
-    assert analyze([bag], out, figures=False, quiet=True) == 0
+    assert analyze([bag], out, figures=False, quiet=True) == 3     # analyzed; incomplete
     b = json.loads((out / "report.json").read_text())["faults"]["bag"]
     assert b["recovered"] and b["truncated"] and b["recovered_by"] == "tcopc_analyze"
     assert b["file_size"] == int(0.7 * len(data)) and 0 < b["bytes_used"] < b["file_size"]

@@ -123,7 +123,8 @@ def test_truncated_mcap_is_recovered_and_says_how_much(tmp_path, capsys, good):
     out = tmp_path / "out"
     code = main([str(bag), "--out", str(out), "--no-figures"])
     captured = capsys.readouterr()
-    assert code == 0, captured.err
+    assert code == 3, captured.err          # analyzed, but the run is incomplete
+    assert "INCOMPLETE run" in captured.out
     warning = [x for x in captured.err.splitlines() if "warning" in x]
     assert len(warning) == 1 and "truncated MCAP: recovered" in warning[0]
     r = json.loads((out / "report.json").read_text())

@@ -90,6 +90,10 @@ BAD_FILES = {
         + "\ncontroller:", 1), "a YAML alias bomb (10^10 values once expanded)"),
     "bad_params.yaml": (lambda _t: "/**/hub:\n  ros__parameters:\n    q: [1, 2\n",
                         "a ROS parameter file that is not YAML"),
+    "trace_passwd.yaml": (_edit("input:\n  type: impulse\n  magnitude: 1.0   # N*s\n"
+                                "  time: 0.0        # s",
+                                "input: {type: trace, file: /etc/passwd}"),
+                          "the operator input is a trace file that is not CSV (/etc/passwd)"),
 }
 
 
@@ -233,6 +237,9 @@ CASES: list[Case] = [
          "parameter bag_path", out="/proc/tcopc_bad_input"),
     # overrides and ROS arguments
     *_cli("unknown process in --set", ("--set", "nosuch.rate=1"), "--set", NETWORK_CLI),
+    *_cli("unknown parameter in --set", ("--set", "hub.nonexistent=3"), "--set hub.nonexistent",
+          NETWORK_CLI),
+    *_cli("trace file not CSV", ("--scenario", "{d}/trace_passwd.yaml"), "input.file"),
     *_cli("xi above the hub's index", ("--set", "hub.xi=100"), "--set hub.xi", NETWORK_CLI),
     Case("xi above the hub's index", "hub_node", (*HUB2, "-p", "q:=[1.0, 1.0]", "-p",
                                                   "xi:=100.0"), "parameter xi"),

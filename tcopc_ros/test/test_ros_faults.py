@@ -141,8 +141,11 @@ def _check_runner_run(out: Path, res: subprocess.CompletedProcess):
 _ANALYSES: dict = {}
 
 
-def _analysis(bag: Path, key: str | None = None) -> dict:
-    """``tcopc_analyze`` on a run folder or bag (once per ``key``): exit 0, its report."""
+def _analysis(bag: Path, key: str | None = None, complete: bool = True) -> dict:
+    """``tcopc_analyze`` on a run folder or bag (once per ``key``): its report.
+
+    Exit 0 (3 for a recording that does not cover the whole run: ``complete=False``).
+    """
     from tcopc_ros.analysis import analyze
 
     key = key or str(bag)
@@ -150,7 +153,10 @@ def _analysis(bag: Path, key: str | None = None) -> dict:
         dest = bag.parent / f"{bag.name}.analysis{len(_ANALYSES)}"
         code = analyze([bag], dest, quiet=True, figures=False)
         report = json.loads((dest / "report.json").read_text())
-        assert code == 0, (report["invariants"]["failed"], report["faults"]["summary"])
+        assert code == (0 if complete else 3), (report["invariants"]["failed"],
+                                                report["faults"]["summary"],
+                                                report["completion"])
+        assert report["complete"] is complete
         assert report["invariants"]["hold"]
         _ANALYSES[key] = report
     return _ANALYSES[key]
@@ -639,8 +645,9 @@ def test_remote_node_sigkill_and_restart(tmp_path):
     # the hub resumed with the restarted node: fresh node2 forces again
     after = wall > t_back - t0
     assert fresh[after, 1].sum() >= 30, fresh[after, 1].sum()
-    # tcopc_analyze: node2's outage (nothing from the node; held; resumed), nothing else
-    f = _analysis(out)["faults"]
+    # tcopc_analyze: node2's outage (nothing from the node; held; resumed), nothing else;
+    # the hub of this 60 s run was stopped early: an incomplete run (exit 3)
+    f = _analysis(out, complete=False)["faults"]
     g = f["outages"]["per_link"]["node2"]["longest"]
     _outage_covers(g, wall, gone)
     assert g["cause"] == "node_silent", g
@@ -709,7 +716,8 @@ def test_relay_and_recorder_sigkill(tmp_path):
     assert drop.size == 1 and seq[drop[0] + 1:].min() == 0, drop
     assert len(_relay_info(out / "bag")) == 2
     # tcopc_analyze: one relay restart (seq and relay/info) and the outage of every link
-    f = _analysis(out)["faults"]
+    # (the hub was stopped early: an incomplete run)
+    f = _analysis(out, complete=False)["faults"]
     rel = f["relay"]
     assert rel["restarts"] == 1 and rel["instances"] == 2, rel
     assert set(rel["detected_by"]) == {"relay/log seq", "relay/info"}
@@ -727,7 +735,7 @@ def test_relay_and_recorder_sigkill(tmp_path):
     ok, _why = bag_is_readable(out / "bag_b")
     assert not ok
     # tcopc_analyze reads the cut file as it is (its complete chunks) ...
-    cut = _analysis(out / "bag_b", "bag_b cut")["faults"]["bag"]
+    cut = _analysis(out / "bag_b", "bag_b cut", complete=False)["faults"]["bag"]
     assert cut["recovered"] and cut["truncated"] and cut["recovered_by"] == "tcopc_analyze"
     assert 0 < cut["bytes_used"] <= cut["file_size"]
     report = recover_bag(out / "bag_b")
@@ -742,7 +750,7 @@ def test_relay_and_recorder_sigkill(tmp_path):
     # what it kept is the same data as the complete bag
     np.testing.assert_array_equal(rec_b.state["energy"], st["energy"][:steps_b.size])
     # ... and the rebuilt bag is reported as recovered, with the same steps
-    fixed = _analysis(out / "bag_b", "bag_b recovered")["faults"]["bag"]
+    fixed = _analysis(out / "bag_b", "bag_b recovered", complete=False)["faults"]["bag"]
     assert fixed["recovered"] and fixed["recovered_by"] == "bagrecover"
     assert fixed["truncated_file"] is not None and fixed["last_step"] == steps_b.size - 1
     assert cut["last_step"] == fixed["last_step"] and cut["messages"] == report.messages

@@ -2,7 +2,7 @@
 
 * No ``shell=True``, ``eval``/``exec``, ``pickle``/``marshal``/``shelve``, ``os.system``,
   ``yaml.load`` without a safe loader, ``allow_pickle=True`` in the package or the scripts
-  (:data:`ALLOWED` lists every deliberate exception — there are none).
+  (:data:`ALLOWED` lists every deliberate exception: one, the scenario loader).
 * Discovery stays on loopback: the runners force ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
   and drop ``ROS_LOCALHOST_ONLY`` whatever the caller's environment says.
 * YAML (scenarios, parameter files, ``--set`` values) is read with the safe loader: a
@@ -42,8 +42,12 @@ FORBIDDEN = {
     "allow_pickle=True": re.compile(r"allow_pickle\s*=\s*True"),
     "__import__(": re.compile(r"__import__\s*\("),
 }
-#: Deliberate exceptions: {(relative path, pattern name): why}. None are needed today.
-ALLOWED: dict[tuple[str, str], str] = {}
+#: Deliberate exceptions: {(relative path, pattern name): why}.
+ALLOWED: dict[tuple[str, str], str] = {
+    ("tcopc_ros/tcopc_ros/scenario.py", "yaml.load( without SafeLoader"):
+        "yaml_safe_load: the one yaml.load, with YamlLoader (a yaml.SafeLoader subclass that "
+        "adds YAML 1.2's float rule); the tag tests below load through it",
+}
 #: In shell scripts: no eval, and no unquoted expansion handed to a shell.
 SHELL_FORBIDDEN = {
     "eval": re.compile(r"(^|[;&|]\s*|\s)eval\s"),

@@ -1,9 +1,12 @@
 """The analysis of recorded runs end to end: :func:`analyze` (what ``tcopc_analyze`` runs).
 
-Exit codes: 0 the report was written and every invariant holds; 1 the report
-was written and an invariant failed; 2 bad input (missing, corrupt, empty or
-truncated-beyond-recovery bag, missing topic, unusable output folder, a
-scenario ``--compare-sim`` cannot rebuild): one line on stderr, nothing written.
+Exit codes: 0 the report was written, every invariant holds and the run is
+complete; 1 the report was written and an invariant failed; 2 bad input (missing,
+corrupt, empty or truncated-beyond-recovery bag, missing topic, unusable output
+folder, a scenario ``--compare-sim`` cannot rebuild): one line on stderr, nothing
+written; 3 the report was written and every invariant holds on what was recorded,
+but the run is incomplete (:mod:`.completion`: fewer steps than planned, stopped
+early, or no final hub status). 1 wins over 3.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import numpy as np
 from ..errors import ConfigError
 from .accounting import Recomputed, recompute
 from .bagio import BagError, read_bag
+from .completion import completion, hub_final_status
 from .faults import fault_report
 from .invariants import Check, check_all
 from .network import network_metrics
@@ -26,10 +30,10 @@ from .recording import Recording, full_scenario, reconstruct, run_label
 from .report import markdown_multi, markdown_single, multi_report, run_report, write_report
 
 __all__ = ["analyze", "analyze_recordings", "load_recordings", "RunAnalysis", "EXIT_OK",
-           "EXIT_INVARIANT", "EXIT_BAD_INPUT", "PROG"]
+           "EXIT_INVARIANT", "EXIT_BAD_INPUT", "EXIT_INCOMPLETE", "PROG"]
 
 PROG = "tcopc_analyze"
-EXIT_OK, EXIT_INVARIANT, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_OK, EXIT_INVARIANT, EXIT_BAD_INPUT, EXIT_INCOMPLETE = 0, 1, 2, 3
 
 
 @dataclass
@@ -48,6 +52,10 @@ class RunAnalysis:
     def failed(self) -> list[Check]:
         return [c for c in self.checks if c.status == "fail"]
 
+    @property
+    def complete(self) -> bool:
+        return bool(self.report["complete"])
+
 
 def _unique_labels(paths: list[Path]) -> list[str]:
     labels, seen = [], {}
@@ -62,8 +70,13 @@ def load_recordings(bags: list[str | Path], recover: bool = True) -> list[Record
     """Read and reconstruct every bag (BagError on the first bad one)."""
     paths = [Path(b) for b in bags]
     labels = _unique_labels(paths)
-    return [reconstruct(read_bag(p, recover=recover), p, label)
-            for p, label in zip(paths, labels)]
+    out = []
+    for p, label in zip(paths, labels):
+        raw = read_bag(p, recover=recover)
+        rec = reconstruct(raw, p, label)
+        rec.hub_final = hub_final_status(raw, rec.run_dir)
+        out.append(rec)
+    return out
 
 
 def _node_velocity(rec: Recording) -> np.ndarray | None:
@@ -111,7 +124,8 @@ def _analyze_one(rec: Recording, out_dir: Path, compare_sim: bool, figures: bool
         fig_paths = [p.name for p in write_all([series], out_dir)]
     if compare_sim:
         compare = _compare(rec, result, summary, series, out_dir, figures)
-    report = run_report(rec, rc, summary, network, checks, fig_paths, compare, faults)
+    report = run_report(rec, rc, summary, network, checks, fig_paths, compare, faults,
+                        completion(rec, rec.hub_final))
     return RunAnalysis(rec, rc, checks, report, out_dir, series)
 
 
@@ -161,7 +175,8 @@ def analyze_recordings(recordings: list[Recording], out: Path, compare_sim: bool
         dirs = [str(r.out_dir.relative_to(out)) for r in runs]
         report = multi_report([r.report for r in runs], dirs, overlay)
         write_report(out, report, markdown_multi(report))
-    code = EXIT_INVARIANT if any(r.failed for r in runs) else EXIT_OK
+    code = EXIT_INVARIANT if any(r.failed for r in runs) else \
+        EXIT_INCOMPLETE if not all(r.complete for r in runs) else EXIT_OK
     return code, runs, report
 
 
@@ -173,6 +188,8 @@ def _line(run: RunAnalysis, out: Path) -> str:
            for e in link.values() if e.get("relay_log") and e["relay_log"]["samples"]]
     verdict = ("invariants hold" if not run.failed else
                "FAILED " + ", ".join(c.name for c in run.failed))
+    if not run.complete:
+        verdict = f"INCOMPLETE run ({r['completion']['summary']}); {verdict} on the recorded steps"
     return (f"{PROG}: {run.rec.label}: {r['steps']} steps {r['controller']}/{r['solver']}: "
             f"{verdict}; |E recomputed - reported| max {acc['energy_max_abs_diff']:.3g} J, "
             f"min energy {acc['recomputed_min_energy']:.3g} J, network loss "
@@ -205,7 +222,8 @@ def analyze(bags: list[str | Path], out: str | Path, compare_sim: bool = False, 
     Returns
     -------
     int
-        0 written and every invariant holds, 1 an invariant failed, 2 bad input.
+        0 written, every invariant holds and the run is complete; 1 an invariant
+        failed; 2 bad input; 3 every invariant holds but a run is incomplete.
     """
     from ..console import make_output_dir
 

@@ -126,6 +126,8 @@ class Recording:
         :attr:`relay` came in; rows of a restarted relay come in later messages.
     run_dir : Path or None
         The run folder (``RUN`` for ``RUN/bag``; the bag's folder otherwise).
+    hub_final : dict or None
+        How the hub said it stopped (:func:`tcopc_ros.analysis.completion.hub_final_status`).
     """
 
     label: str
@@ -159,6 +161,7 @@ class Recording:
     relay_infos: list[tuple[float, dict]] = field(default_factory=list)
     relay_batch: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     run_dir: Path | None = None
+    hub_final: dict | None = None
 
     @property
     def n(self) -> int:

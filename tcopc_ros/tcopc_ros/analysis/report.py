@@ -1,8 +1,9 @@
 """``report.json`` and ``report.md``: assemble and write the analysis of one or more runs.
 
 Single bag: ``report.json``'s top level has every ``tcopc_sim`` ``summary.json``
-key plus ``label``, ``bag``, ``run``, ``accounting``, ``network``, ``faults``,
-``invariants``, ``figures``, ``exit_code`` (and ``compare_sim`` when asked).
+key plus ``label``, ``bag``, ``run``, ``complete``, ``completion``, ``accounting``,
+``network``, ``faults``, ``invariants``, ``figures``, ``exit_code`` (and
+``compare_sim`` when asked).
 Several bags: ``{"kind": "tcopc_ros.analysis.multi", "runs": [<single-run
 report>, ...], ...}``, each run also written to ``runs/<label>/``. See docs/analyze.md.
 """
@@ -32,15 +33,20 @@ HEADLINE_KEYS = ("controller", "solver", "steps", "diverged", "passive", "min_en
 
 def run_report(rec: Recording, rc: Recomputed, summary: dict, network: dict,
                checks: list[Check], figures: list[str], compare: dict | None,
-               faults: dict | None = None) -> dict:
+               faults: dict | None = None, completion: dict | None = None) -> dict:
     """The report of one run (see the module docstring).
 
-    ``faults`` is :func:`tcopc_ros.analysis.faults.fault_report` (computed here if None).
+    ``faults`` is :func:`tcopc_ros.analysis.faults.fault_report` and ``completion``
+    :func:`tcopc_ros.analysis.completion.completion` (computed here if None).
     """
     if faults is None:
         from .faults import fault_report
 
         faults = fault_report(rec)
+    if completion is None:
+        from .completion import completion as completion_of
+
+        completion = completion_of(rec, rec.hub_final)
     st = rec.state
     diff = np.abs(rc.energy - st["energy"][:, 0])
     diff[rc.anchors] = 0.0
@@ -78,12 +84,14 @@ def run_report(rec: Recording, rc: Recomputed, summary: dict, network: dict,
             "recomputed_final_energy": float(rc.energy[-1]),
             "anchored_steps": [int(rec.steps[a]) for a in rc.anchors],
         },
+        "complete": completion["complete"],
+        "completion": completion,
         "network": network,
         "faults": faults,
         "invariants": {"hold": not failed, "failed": failed,
                        "checks": [c.as_dict() for c in checks]},
         "figures": figures,
-        "exit_code": 1 if failed else 0,
+        "exit_code": 1 if failed else 0 if completion["complete"] else 3,
     })
     if compare is not None:
         report["compare_sim"] = compare
@@ -93,18 +101,21 @@ def run_report(rec: Recording, rc: Recomputed, summary: dict, network: dict,
 def multi_report(reports: list[dict], dirs: list[str], overlay: list[str]) -> dict:
     """The report of several runs."""
     failed = {r["label"]: r["invariants"]["failed"] for r in reports if r["invariants"]["failed"]}
-    table = {key: [r.get(key) for r in reports] for key in HEADLINE_KEYS}
+    incomplete = [r["label"] for r in reports if not r["complete"]]
+    table = {key: [r.get(key) for r in reports] for key in ("complete", *HEADLINE_KEYS)}
     return {
         "kind": KIND + ".multi",
         "labels": [r["label"] for r in reports],
         "run_dirs": dirs,
         "invariants_hold": not failed,
         "failed": failed,
+        "complete": not incomplete,
+        "incomplete": incomplete,
         "comparison": table,
         "faults": {r["label"]: r["faults"]["summary"] for r in reports if "faults" in r},
         "overlay_figures": overlay,
         "runs": reports,
-        "exit_code": 1 if failed else 0,
+        "exit_code": 1 if failed else 3 if incomplete else 0,
     }
 
 
@@ -321,6 +332,9 @@ def markdown_single(report: dict) -> str:
              f"Q weights {_v(report['weights'])}, ξ = {report['xi']:g} N·s/m, "
              f"ΔT = {report['dt']:g} s; {report['steps']} of {report['steps_planned']} steps "
              "recorded.", ""]
+    if not report["complete"]:
+        lines += [f"> **Incomplete run:** {report['completion']['summary']}. The invariants "
+                  "below hold or fail for the recorded steps only.", ""]
     if bag["recovered"]:
         lines += [f"> **Truncated bag:** {bag['warnings'][0] if bag['warnings'] else ''}", ""]
     for w in bag["warnings"][1 if bag["recovered"] else 0:]:
@@ -359,8 +373,12 @@ def markdown_multi(report: dict) -> str:
     lines = [f"# Analysis of {len(labels)} runs", "",
              ("**All invariants hold in every run.**" if report["invariants_hold"] else
               "**FAILED:** " + "; ".join(f"{k}: {', '.join(v)}"
-                                         for k, v in report["failed"].items())), "",
-             "| key | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]
+                                         for k, v in report["failed"].items()))]
+    if report["incomplete"]:
+        lines += ["", "**INCOMPLETE:** " + "; ".join(
+            f"{r['label']}: {r['completion']['summary']}" for r in report["runs"]
+            if not r["complete"])]
+    lines += ["", "| key | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]
     for key, values in report["comparison"].items():
         lines.append(f"| {key} | " + " | ".join(_v(v) for v in values) + " |")
     if report.get("faults"):

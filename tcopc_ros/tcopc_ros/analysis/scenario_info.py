@@ -19,7 +19,9 @@ import numpy as np
 import yaml
 
 from ..core.delay import DelayProfile, delay_profile_from_config
+from ..core.traces import TraceFiles
 from ..errors import ConfigError
+from ..scenario import load_yaml_file
 
 __all__ = ["hub_parameters", "hub_parameters_info", "hub_parameters_file", "hub_params_file",
            "delay_profiles",
@@ -126,6 +128,8 @@ def delay_profiles(source: dict | None, names: list[str],
     out: dict[str, tuple[DelayProfile, DelayProfile]] = {}
     if not isinstance(source, dict) or not isinstance(source.get("nodes"), list):
         return out
+    embedded = source.get("files")
+    files = TraceFiles(base_dir, embedded if isinstance(embedded, dict) else None)
     for i, node in enumerate(source["nodes"]):
         if not isinstance(node, dict):
             continue
@@ -134,9 +138,10 @@ def delay_profiles(source: dict | None, names: list[str],
             continue
         cfg = node.get("delay", {"type": "constant", "round_trip": 0.0})
         try:
-            out[name] = (delay_profile_from_config(cfg, "forward", f"nodes[{i}].delay", base_dir),
+            out[name] = (delay_profile_from_config(cfg, "forward", f"nodes[{i}].delay", base_dir,
+                                                   files),
                          delay_profile_from_config(cfg, "backward", f"nodes[{i}].delay",
-                                                   base_dir))
+                                                   base_dir, files))
         except (ConfigError, OSError):
             continue
     return out
@@ -160,6 +165,10 @@ def speed_limit(source: dict | None, info: dict | None = None) -> float:
 def scenario_source(info: dict, run_dir: Path) -> tuple[dict | None, str, Path | None]:
     """The run's scenario mapping: run/info's JSON, else ``run_dir/scenario.yaml``.
 
+    run/info's scenario embeds the contents of its trace files (``files:``, see
+    :meth:`tcopc_ros.scenario.Scenario.self_contained_source`), so it rebuilds without
+    the run folder; a run folder's scenario.yaml names copies in ``run_dir/traces/``.
+
     Returns ``(mapping or None, where it came from or why it is missing, base folder)``.
     """
     src = info.get("scenario")
@@ -168,8 +177,8 @@ def scenario_source(info: dict, run_dir: Path) -> tuple[dict | None, str, Path |
     path = run_dir / "scenario.yaml"
     if path.is_file():
         try:
-            loaded = yaml.safe_load(path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+            loaded = load_yaml_file(path)
+        except ConfigError as exc:
             return None, f"run/info has no scenario and {path} is unreadable ({exc})", None
         if isinstance(loaded, dict):
             return loaded, str(path), run_dir

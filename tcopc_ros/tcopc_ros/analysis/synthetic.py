@@ -33,7 +33,7 @@ import numpy as np
 from ..wire import topics as T
 from ..wire.cdr import encode_f64, encode_rows
 
-__all__ = ["write_bag", "synthesize", "SynthTruth", "T0_EPOCH", "run_info"]
+__all__ = ["write_bag", "synthesize", "SynthTruth", "T0_EPOCH", "run_info", "hub_diagnostic"]
 
 #: Run start used by the synthetic bags, s since the epoch (an exact integer of ns).
 T0_EPOCH = 1_700_000_000.0
@@ -49,6 +49,48 @@ def _string_cdr(text: str) -> bytes:
     store = _typestore()
     msg = store.types["std_msgs/msg/String"](data=text)
     return bytes(store.serialize_cdr(msg, "std_msgs/msg/String"))
+
+
+def _diagnostics_cdr(statuses: list[dict]) -> bytes:
+    """A ``diagnostic_msgs/DiagnosticArray`` of ``statuses`` (name, hardware_id, level,
+    message, values: key → text), as the nodes publish it."""
+    store = _typestore()
+    types = store.types
+    arr = types["diagnostic_msgs/msg/DiagnosticArray"](
+        header=types["std_msgs/msg/Header"](
+            stamp=types["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id=""),
+        status=[types["diagnostic_msgs/msg/DiagnosticStatus"](
+            level=int(st.get("level", 0)), name=st["name"], message=st.get("message", ""),
+            hardware_id=st.get("hardware_id", ""),
+            values=[types["diagnostic_msgs/msg/KeyValue"](key=str(k), value=str(v))
+                    for k, v in st.get("values", {}).items()]) for st in statuses])
+    return bytes(store.serialize_cdr(arr, "diagnostic_msgs/msg/DiagnosticArray"))
+
+
+def hub_diagnostic(status: str, step: int, energy: float, min_energy: float,
+                   namespace: str = "/tcopc", controller: str = "tcopc") -> dict:
+    """The hub's ``/diagnostics`` status (the keys the analysis and the monitor read)."""
+    level = {"completed": 0, "running": 0, "stopped": 1, "diverged": 2}.get(status, 0)
+    return {"name": f"tcopc: hub ({controller})", "hardware_id": f"{namespace}/hub",
+            "level": level, "message": status,
+            "values": {"status": status, "step": step, "energy": f"{energy:.6g}",
+                       "min_energy": f"{min_energy:.6g}"}}
+
+
+def _hub_diagnostics(energy: np.ndarray, dt: float, final: str | None,
+                     controller: str) -> list[tuple[float, list[dict]]]:
+    """The hub's ``/diagnostics`` of a run of ``energy.size`` steps: one status per second
+    of run time, then the ``final`` status (None: the hub was killed, no final status)."""
+    per_second = int(round(1.0 / dt))
+    steps = energy.size
+    out = [(k * dt, [hub_diagnostic("running", k, float(energy[k - 1]),
+                                    float(energy[:k].min()), controller=controller)])
+           for k in range(per_second, steps + 1, per_second)]
+    if final is not None and steps:
+        out.append((steps * dt + 0.01, [hub_diagnostic(final, steps, float(energy[-1]),
+                                                       float(energy.min()),
+                                                       controller=controller)]))
+    return out
 
 
 def run_info(names: list[str], dof: int, dt: float, steps: int, controller: str, solver: str,
@@ -74,7 +116,8 @@ def write_bag(path: str | Path, info: dict, states: np.ndarray, *,
               raw_messages: dict[str, list[tuple[float, bytes]]] | None = None,
               skip_topics: tuple[str, ...] = (),
               relay_info: list[tuple[float, dict]] | None = None,
-              custom_data: dict[str, str] | None = None) -> Path:
+              custom_data: dict[str, str] | None = None,
+              diagnostics: list[tuple[float, list[dict]]] | None = None) -> Path:
     """Write a network-run bag.
 
     Parameters
@@ -103,6 +146,9 @@ def write_bag(path: str | Path, info: dict, states: np.ndarray, *,
     custom_data : dict, optional
         ``metadata.yaml`` custom data (e.g. ``{"tcopc_ros.recovered": "1"}``, what
         ``bagrecover`` writes).
+    diagnostics : list of (float, list of dict), optional
+        ``/diagnostics`` messages: recorder time (s since the start) and the statuses
+        (see :func:`hub_diagnostic`).
     """
     from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -147,6 +193,10 @@ def write_bag(path: str | Path, info: dict, states: np.ndarray, *,
             continue
         c = add_topic(rel, T.FLOAT64_MULTI_ARRAY)
         items.extend((stamp(float(tk)), c, encode_f64(v)) for tk, v in zip(t, values))
+    if diagnostics:
+        c = add_topic(T.DIAGNOSTICS, T.DIAGNOSTIC_ARRAY)
+        items.extend((stamp(float(t)), c, _diagnostics_cdr(statuses))
+                     for t, statuses in diagnostics)
     for rel, msgs in (raw_messages or {}).items():
         c = next((i for i, (name, _) in enumerate(topics) if name == rel), None)
         if c is None:
@@ -159,7 +209,8 @@ def write_bag(path: str | Path, info: dict, states: np.ndarray, *,
     writer.open()
     try:
         ns = namespace.rstrip("/")
-        conns = [writer.add_connection(f"{ns}/{rel}" if ns else f"/{rel}", msgtype,
+        conns = [writer.add_connection(rel if rel.startswith("/") else
+                                       f"{ns}/{rel}" if ns else f"/{rel}", msgtype,
                                        typestore=store) for rel, msgtype in topics]
         write = writer.write
         for st, c, data in items:
@@ -241,7 +292,9 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
                links: bool = True, relay_log: bool = True, storage: str = "mcap",
                node_latency: float = 5e-5, recorder_latency: float = 1e-4,
                hub_offset: float = 2e-5, write: bool = True,
-               faults: dict | None = None, fault_seed: int = 0) -> SynthTruth:
+               faults: dict | None = None, fault_seed: int = 0,
+               diagnostics: bool = False, stop_after: float | None = None,
+               stopped_by: str = "SIGKILL") -> SynthTruth:
     """Simulate a network run message by message and write it as a bag.
 
     Parameters
@@ -277,6 +330,13 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
         the relay does (seeded with ``fault_seed``); ``relay/info`` is then recorded.
     fault_seed : int
         Seed of the injected faults (one stream per link and direction).
+    diagnostics : bool
+        Record the hub's ``/diagnostics`` status: once per second while it runs and
+        its final status (``completed`` or ``diverged``) at the end.
+    stop_after : float, optional
+        The hub stops after this many seconds of the run (``run/info`` still plans the
+        whole scenario): killed (``stopped_by="SIGKILL"``: no final status) or stopped by
+        a signal (``"SIGINT"``: final status ``stopped``).
     """
     from ..core.faults import (
         LOST,
@@ -314,6 +374,9 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
     fault_counts = {(i, d): [0, 0] for i in range(m) for d in (0, 1)}
 
     steps = sc.steps
+    planned = steps
+    if stop_after is not None:
+        steps = min(steps, int(round(stop_after / step_dt)))
     heap: list = []
     counter = 0
     seq = {(i, d): 0 for i in range(m) for d in (0, 1)}
@@ -399,7 +462,7 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
         if driver.diverged:          # the hub node stops at the step it detects divergence
             states = states[:n + 1]
             break
-    release_until(math.inf)
+    release_until(math.inf if stop_after is None else steps * step_dt)
     steps = states.shape[0]
 
     relay_rows = np.asarray(rows, dtype=float).reshape(-1, len(T.RELAY_LOG_FIELDS))
@@ -426,12 +489,20 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
                       "delay": delay_cfg, "faults": fault_desc, "fault_seed": fault_seed,
                       "status_codes": T.RELAY_STATUS_ALL, "started_epoch": T0_EPOCH - 0.5}
         truth.relay_info = relay_info
+    diags = None
+    if diagnostics:
+        final = "diverged" if driver.diverged else "completed" if stop_after is None else \
+            "stopped" if stopped_by != "SIGKILL" else None
+        diags = _hub_diagnostics(states[:, T.state_slices(m, dof)["energy"]][:, 0], step_dt,
+                                 final, sc.controller.kind)
     if write:
-        info = run_info(names, dof, step_dt, steps, sc.controller.kind, sc.controller.solver,
+        info = run_info(names, dof, step_dt, planned if stop_after is not None else steps,
+                        sc.controller.kind, sc.controller.solver,
                         [float(x) for x in sc.controller.q.reshape(-1)], sc.xi,
-                        scenario=sc.source, scenario_name=sc.name)
+                        scenario=sc.self_contained_source(), scenario_name=sc.name)
         write_bag(path, info, states, relay_rows=relay_rows if relay_log else None,
                   links=link_data if links else None, storage=storage,
                   recorder_latency=recorder_latency,
-                  relay_info=[(0.0, relay_info)] if relay_info is not None else None)
+                  relay_info=[(0.0, relay_info)] if relay_info is not None else None,
+                  diagnostics=diags)
     return truth

@@ -2,10 +2,12 @@
 
     tcopc_analyze BAG [BAG ...] --out DIR [--compare-sim] [--no-figures] [--no-recover] [--quiet]
 
-Exit codes: 0 report written and every invariant holds; 1 report written and an
-invariant failed (each failure on one stderr line: the check, the first failing
-step and time); 2 bad input (one-line error, nothing written) or an unexpected error
-(one line; ``TCOPC_DEBUG=1`` shows the traceback). See docs/analyze.md.
+Exit codes: 0 report written, every invariant holds and the run is complete; 1 report
+written and an invariant failed (each failure on one stderr line: the check, the first
+failing step and time); 2 bad input (one-line error, nothing written) or an unexpected
+error (one line; ``TCOPC_DEBUG=1`` shows the traceback); 3 report written, every
+invariant holds, but the run is incomplete (cut short, stopped, or no final hub status).
+See docs/analyze.md.
 """
 
 from __future__ import annotations
@@ -24,7 +26,8 @@ def build_parser() -> OneLineParser:
         description="Analyze recorded TCoPC network runs: recompute the energy accounting, "
                     "check the invariants, measure rates, delays and loss, write "
                     "report.json, report.md and figures.",
-        epilog="Exit codes: 0 invariants hold, 1 an invariant failed, 2 bad input.")
+        epilog="Exit codes: 0 invariants hold (complete run), 1 an invariant failed, 2 bad "
+               "input, 3 invariants hold but the run is incomplete.")
     parser.add_argument("bags", nargs="+", metavar="BAG",
                         help="bag folder (with metadata.yaml), run folder holding bag/, or a "
                              ".mcap/.db3 file; several bags are analyzed one by one and "

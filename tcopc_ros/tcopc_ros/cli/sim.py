@@ -1,5 +1,8 @@
 """``tcopc_sim``: run a scenario offline and write ``summary.json`` and the paper's figures.
 
+The output folder also gets the scenario that ran (``scenario.yaml``, overrides applied)
+and copies of its trace files (``traces/``), so it can be moved and re-run anywhere.
+
 Exit codes: 0 written; 2 bad arguments or configuration (one-line error, nothing
 written); 1 the run could not complete (out of memory, a write failed: one line;
 ``summary.json``, written last and atomically, is then absent).
@@ -15,7 +18,7 @@ from pathlib import Path
 from ..console import OneLineParser, Progress, fail, make_output_dir, positive_float
 from ..core.controller import CONTROLLERS, SOLVERS
 from ..errors import ConfigError
-from ..scenario import BUILTIN_SCENARIOS, load_scenario, parse_q_text
+from ..scenario import BUILTIN_SCENARIOS, load_scenario, parse_q_text, save_scenario_folder
 
 PROG = "tcopc_sim"
 
@@ -108,6 +111,7 @@ def _run(args, scenario, out: Path) -> int:
     from ..sim.engine import run
     from ..sim.summary import summarize, write_json
 
+    scenario = save_scenario_folder(scenario, out)   # scenario.yaml and traces/: what runs
     start = time.perf_counter()
     result = run(scenario, engine=args.engine,
                  progress=Progress(f"{PROG} {scenario.name}/{scenario.controller.kind}"))

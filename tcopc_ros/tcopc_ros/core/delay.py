@@ -13,7 +13,6 @@ already been released is *stale* and is dropped and counted, never applied.
 from __future__ import annotations
 
 import bisect
-import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
+from .traces import TraceFiles
 
 __all__ = ["DelayProfile", "ConstantDelay", "SinusoidDelay", "TraceDelay", "DelayLine",
            "delay_profile_from_config"]
@@ -102,30 +102,19 @@ class TraceDelay(DelayProfile):
                               "a negative or non-finite delay")
 
     @classmethod
-    def from_csv(cls, path: str | Path, share: float = 1.0,
-                 field: str = "delay.file") -> TraceDelay:
-        """Read a CSV of ``time,delay`` rows (s); a non-numeric header row is skipped."""
-        times, values = [], []
+    def from_csv(cls, path: str | Path, share: float = 1.0, field: str = "delay.file",
+                 files: TraceFiles | None = None) -> TraceDelay:
+        """Read a CSV of ``time,delay`` rows (s), see :func:`.traces.parse_trace_text`.
+
+        ``files`` (default: the file system) is where ``path`` is looked up.
+        """
+        files = files if files is not None else TraceFiles()
+        name = str(path)
+        times, values = files.read(name, field, "time,delay")
         try:
-            with open(path, newline="", encoding="utf-8") as handle:
-                for lineno, row in enumerate(csv.reader(handle), start=1):
-                    if not row or row[0].strip().startswith("#"):
-                        continue
-                    try:
-                        t, v = float(row[0]), float(row[1])
-                    except (ValueError, IndexError):
-                        if lineno == 1:
-                            continue
-                        raise ConfigError(field, "rows of 'time,delay' numbers",
-                                          f"line {lineno}: {','.join(row)}") from None
-                    times.append(t)
-                    values.append(v)
-        except OSError as exc:
-            raise ConfigError(field, "a readable CSV file", f"{path} ({exc.strerror})") from None
-        except (UnicodeDecodeError, csv.Error) as exc:
-            raise ConfigError(field, "a UTF-8 CSV file of time,delay rows",
-                              f"{path} ({type(exc).__name__})") from None
-        return cls(times, values, share)
+            return cls(times, values, share)
+        except ConfigError as exc:
+            raise ConfigError(field, f"{exc.expected} in {name}", exc.actual) from None
 
     def delay(self, t: float) -> float:
         return float(np.interp(t, self.times, self.values))
@@ -135,12 +124,14 @@ class TraceDelay(DelayProfile):
 
 
 def delay_profile_from_config(cfg: dict, direction: str, field: str,
-                              base_dir: Path | None = None) -> DelayProfile:
+                              base_dir: Path | None = None,
+                              files: TraceFiles | None = None) -> DelayProfile:
     """Build one direction's profile from a scenario's ``delay`` mapping.
 
     ``cfg`` has ``type`` (``constant``, ``sinusoid`` or ``trace``) and its
     parameters; ``split`` is the forward share of the round trip (default 0.5).
-    ``direction`` is ``"forward"`` or ``"backward"``.
+    ``direction`` is ``"forward"`` or ``"backward"``. A trace ``file`` is looked up in
+    ``files`` (embedded contents, then disk), by default on disk relative to ``base_dir``.
     """
     if not isinstance(cfg, dict):
         raise ConfigError(field, "a mapping with 'type'", cfg)
@@ -157,10 +148,10 @@ def delay_profile_from_config(cfg: dict, direction: str, field: str,
         return SinusoidDelay(a, amplitude, omega, share)
     if kind == "trace":
         path = cfg.get("file")
-        if not isinstance(path, str):
+        if not isinstance(path, str) or not path:
             raise ConfigError(f"{field}.file", "a CSV path of 'time,round-trip delay' rows", path)
-        full = Path(path) if base_dir is None or Path(path).is_absolute() else base_dir / path
-        return TraceDelay.from_csv(full, share, f"{field}.file")
+        files = files if files is not None else TraceFiles(base_dir)
+        return TraceDelay.from_csv(path, share, f"{field}.file", files)
     raise ConfigError(f"{field}.type", "one of constant, sinusoid, trace", kind)
 
 

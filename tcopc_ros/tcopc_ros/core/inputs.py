@@ -9,9 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
+from .traces import MAX_TRACE_BYTES, TraceFiles, read_trace_csv
 
 __all__ = ["OperatorInput", "ImpulseInput", "SineSumInput", "TraceInput", "input_from_config",
-           "read_trace_csv", "MAX_FORCE"]
+           "read_trace_csv", "MAX_FORCE", "MAX_TRACE_BYTES"]
 
 #: Largest operator force (N) or impulse (N*s) a scenario may ask for. Energies are
 #: quadratic in the forces; far beyond this, float64 arithmetic overflows.
@@ -81,8 +82,13 @@ class TraceInput(OperatorInput):
         return float(np.interp(n * dt, self.times, self.values, left=0.0, right=0.0))
 
 
-def input_from_config(cfg: dict, base_dir: Path | None = None) -> OperatorInput:
-    """Build the operator input from a scenario's ``input`` mapping."""
+def input_from_config(cfg: dict, base_dir: Path | None = None,
+                      files: TraceFiles | None = None) -> OperatorInput:
+    """Build the operator input from a scenario's ``input`` mapping.
+
+    A trace ``file`` is looked up in ``files`` (embedded contents, then disk), by
+    default on disk relative to ``base_dir``.
+    """
     if not isinstance(cfg, dict):
         raise ConfigError("input", "a mapping with 'type'", cfg)
     kind = cfg.get("type")
@@ -100,59 +106,15 @@ def input_from_config(cfg: dict, base_dir: Path | None = None) -> OperatorInput:
                                   for i, w in enumerate(omegas)))
     if kind == "trace":
         path = cfg.get("file")
-        if not isinstance(path, str):
+        if not isinstance(path, str) or not path:
             raise ConfigError("input.file", "a CSV path of 'time,force' rows", path)
-        full = Path(path) if base_dir is None or Path(path).is_absolute() else base_dir / path
-        times, values = read_trace_csv(full, path, "input.file", "time,force")
-        return TraceInput(times, values)
-    raise ConfigError("input.type", "one of impulse, sine, trace", kind)
-
-
-#: Largest trace file read (bytes); a recorded force trace is far smaller.
-MAX_TRACE_BYTES = 64 << 20
-
-
-def read_trace_csv(full: Path, shown: str, field: str,
-                   columns: str) -> tuple[list[float], list[float]]:
-    """Read ``time,value`` rows: ``#`` comment lines, a non-numeric first row is a header.
-
-    Only numbers are read (``float`` of each cell); nothing in the file is
-    interpreted otherwise. Errors (unreadable, not UTF-8, a bad row, no rows)
-    raise :class:`ConfigError` naming ``field``.
-    """
-    expected = f"a readable UTF-8 CSV of '{columns}' numbers"
-    try:
-        size = full.stat().st_size
-        if size > MAX_TRACE_BYTES:
-            raise ConfigError(field, f"a CSV file of at most {MAX_TRACE_BYTES} bytes",
-                              f"{shown} ({size} bytes)")
-        text = full.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(field, expected, f"{shown} ({exc.strerror or exc})") from None
-    except (UnicodeDecodeError, ValueError):  # ValueError: e.g. a NUL in the path
-        raise ConfigError(field, expected, f"{shown} (not UTF-8 text)") from None
-    times: list[float] = []
-    values: list[float] = []
-    first = True
-    for lineno, line in enumerate(text.splitlines(), start=1):
-        stripped = line.strip()
-        if not stripped or stripped.startswith("#"):
-            continue
-        cells = stripped.split(",")
+        files = files if files is not None else TraceFiles(base_dir)
+        times, values = files.read(path, "input.file", "time,force")
         try:
-            t, v = float(cells[0]), float(cells[1])
-        except (ValueError, IndexError):
-            if first and len(cells) >= 2:
-                first = False
-                continue  # a header row such as "time,force"
-            raise ConfigError(field, f"rows of '{columns}' numbers",
-                              f"line {lineno}: {stripped[:60]}") from None
-        first = False
-        times.append(t)
-        values.append(v)
-    if not times:
-        raise ConfigError(field, f"at least one '{columns}' row", f"{shown} (no data rows)")
-    return times, values
+            return TraceInput(times, values)
+        except ConfigError as exc:
+            raise ConfigError(exc.field, f"{exc.expected} in {path}", exc.actual) from None
+    raise ConfigError("input.type", "one of impulse, sine, trace", kind)
 
 
 def _finite(value, field: str, lower: float = -math.inf, upper: float = math.inf) -> float:

@@ -8,7 +8,7 @@ Run as a module it prepares a run folder for ``scripts/run_network.sh``::
 
     python -m tcopc_ros.ros.params --scenario paper-impulse --out DIR [--controller ...]
 
-which writes ``DIR/params/*.yaml`` and ``DIR/scenario.yaml`` and prints
+which writes ``DIR/params/*.yaml``, ``DIR/scenario.yaml`` and ``DIR/traces/`` and prints
 ``<process> <node-name> <params-file>`` lines (one line names a failure, exit 2).
 """
 
@@ -20,11 +20,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from ..core.controller import CONTROLLERS
 from ..errors import ConfigError, TcopcError
-from ..scenario import Scenario, load_scenario, parse_q_text
+from ..scenario import Scenario, load_scenario, parse_q_text, save_scenario_folder
 from ..wire.node_params import (
     HUB,
     RECORDER,
@@ -86,22 +84,26 @@ def prepare_scenario(scenario: str, controller: str | None = None, q: str | None
 def prepare_run(out: str | Path, scenario: Scenario, *,
                 overrides: dict[str, dict[str, Any]] | None = None,
                 **kwargs) -> dict[str, Path]:
-    """Create the run folder layout (``params/``, ``logs/``, ``scenario.yaml``) and the params.
+    """Create the run folder layout (``params/``, ``logs/``, ``scenario.yaml``, ``traces/``).
 
     Everything is validated first: on a ConfigError nothing has been created or written.
+    The folder is self-contained: ``traces/`` holds copies of the scenario's trace files,
+    ``scenario.yaml`` names them relative to the folder, the nodes read those copies, and
+    the hub's ``scenario_json`` (run/info) embeds their contents
+    (:func:`~tcopc_ros.scenario.save_scenario_folder`).
     """
     out = Path(out)
     if (out / "bag").exists():
         raise ConfigError("--out", "a run folder without a previous bag/", str(out))
     if out.exists() and not out.is_dir():
         raise ConfigError("--out", "a folder", f"{out} (a file)")
-    params = build_params(scenario, overrides=overrides, out=out, run_dir=out, **kwargs)
+    build_params(scenario, overrides=overrides, out=out, run_dir=out, **kwargs)  # validate
     try:
         (out / "logs").mkdir(parents=True, exist_ok=True)
         (out / "params").mkdir(parents=True, exist_ok=True)
-        (out / "scenario.yaml").write_text(yaml.safe_dump(scenario.source, sort_keys=False),
-                                           encoding="utf-8")
-        return write_param_files(scenario, out / "params", params=params)
+        in_folder = save_scenario_folder(scenario, out)
+        params = build_params(in_folder, overrides=overrides, out=out, run_dir=out, **kwargs)
+        return write_param_files(in_folder, out / "params", params=params)
     except OSError as exc:
         raise ConfigError("--out", "a writable folder", f"{out} ({exc.strerror})") from None
 

@@ -3,6 +3,7 @@
 Layout of ``--out DIR`` (the same for ``scripts/run_network.sh``)::
 
     DIR/scenario.yaml          the scenario with the command-line overrides applied
+    DIR/traces/                copies of its trace files (scenario.yaml names them relatively)
     DIR/params/<node>.yaml     --params-file of each process (tcopc_ros.ros.params)
     DIR/logs/<node>.log        stdout+stderr of each process
     DIR/logs/<node>.summary.json   what each process reports at exit
@@ -44,7 +45,7 @@ def build_parser(prog: str = "run_network") -> argparse.ArgumentParser:
     ``--duration`` and ``--rate`` stay text here: :func:`prepare_scenario` converts and
     validates them with the scenario, so both runners report them the same way.
     """
-    from ..console import OneLineParser, positive_float
+    from ..console import OneLineParser, int_range, positive_float
 
     ap = OneLineParser(prog=prog, description="Run the TCoPC ROS 2 node network.")
     ap.add_argument("--scenario", default="paper-impulse", help="built-in name or YAML file")
@@ -59,7 +60,7 @@ def build_parser(prog: str = "run_network") -> argparse.ArgumentParser:
                     help="record only hub/state, relay/log, run/info, /diagnostics")
     ap.add_argument("--connect-timeout", type=positive_float("--connect-timeout"), default=60.0)
     ap.add_argument("--stop-timeout", type=positive_float("--stop-timeout"), default=5.0)
-    ap.add_argument("--rt-priority", type=_rt_priority, default=10,
+    ap.add_argument("--rt-priority", type=int_range("--rt-priority", 0, 99), default=10,
                     help="SCHED_FIFO priority for hub, relay and remote nodes (default 10; "
                     "0: normal scheduling; falls back to normal when not permitted)")
     ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
@@ -67,18 +68,6 @@ def build_parser(prog: str = "run_network") -> argparse.ArgumentParser:
                     "(repeatable; the value is read as YAML)")
     ap.add_argument("--quiet", action="store_true", help="no progress line")
     return ap
-
-
-def _rt_priority(text: str) -> int:
-    """argparse type of ``--rt-priority``: an integer 0..99."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if not 0 <= value <= 99:
-        raise argparse.ArgumentTypeError(
-            f"--rt-priority: expected an integer 0..99, got {text!r}")
-    return value
 
 
 def _namespace(text: str) -> str:
@@ -421,7 +410,11 @@ def report_main(argv: list[str] | None = None) -> int:
     out = Path(a.out)
     from ..scenario import load_scenario
 
-    sc = load_scenario(str(out / "scenario.yaml"))
+    try:
+        sc = load_scenario(str(out / "scenario.yaml"))
+    except TcopcError as exc:
+        print(f"{a.runner}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 1
     codes, how = {}, {}
     for item in filter(None, a.codes.split(",")):
         node, _, rest = item.partition("=")

@@ -20,7 +20,8 @@ from typing import Any
 import yaml
 
 from ..errors import ConfigError
-from ..scenario import Scenario
+from ..scenario import Scenario, yaml_safe_load
+from .param_names import check_parameter_name
 
 __all__ = ["HUB", "RELAY", "RECORDER", "OUTPUT_PATH_PARAMETERS", "scenario_to_params",
            "apply_overrides", "build_params", "write_param_files", "parse_param_overrides"]
@@ -115,7 +116,8 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
         "summary_file": summary(HUB),
         "drain_time": float(1.0 + max(_max_round_trip(spec) for spec in scenario.nodes)),
         "scenario_name": scenario.name,
-        "scenario_json": json.dumps(scenario.source, sort_keys=True),
+        # with the traces' contents: run/info's scenario rebuilds without the run folder
+        "scenario_json": json.dumps(scenario.self_contained_source(), sort_keys=True),
     }
     relay: dict[str, Any] = {
         "node_names": list(names),
@@ -155,8 +157,10 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
 def parse_param_overrides(items: list[str] | None) -> dict[str, dict[str, Any]]:
     """``["hub.fault_energy_offset=-0.5", ...]`` → ``{"hub": {"fault_energy_offset": -0.5}}``.
 
-    The value is read as YAML (so ``1e-3``, ``true``, ``[1, 2]`` keep their types); it
-    must be a scalar or a list of scalars of one type (what a ROS 2 parameter can hold).
+    The value is read as YAML by the scenario files' loader
+    (:func:`~tcopc_ros.scenario.yaml_safe_load`: ``1e-3``, ``true``, ``[1, 2]`` keep their
+    types); it must be a scalar or a list of scalars of one type (what a ROS 2 parameter
+    can hold).
     """
     out: dict[str, dict[str, Any]] = {}
     for item in items or []:
@@ -165,7 +169,7 @@ def parse_param_overrides(items: list[str] | None) -> dict[str, dict[str, Any]]:
         if not eq or not dot or not node or not name:
             raise ConfigError("--set", "NODE.PARAM=VALUE (e.g. hub.rate=500)", item)
         try:
-            value = yaml.safe_load(text)
+            value = yaml_safe_load(text)
         except yaml.YAMLError:
             raise ConfigError(f"--set {key}", "a YAML scalar or list as the value", text) \
                 from None
@@ -216,7 +220,9 @@ def apply_overrides(all_params: dict[str, dict], overrides: dict[str, dict[str, 
                     out: str | Path | None = None) -> dict[str, dict]:
     """Merge ``--set`` overrides into the processes' parameters and validate the result.
 
-    Every process's merged parameters are checked with the rules its node applies at
+    Only parameters the process declares are accepted
+    (:func:`~tcopc_ros.wire.param_names.check_parameter_name`: the error names the close
+    matches). Every process's merged parameters are checked with the rules its node applies at
     start-up (the hub's :func:`~tcopc_ros.wire.hub_driver.hub_core_from_params`, the remote
     node's model, the relay's delay profiles), so a bad ``--set`` is a one-line error
     before anything is started or written. Overrides of output paths
@@ -228,10 +234,12 @@ def apply_overrides(all_params: dict[str, dict], overrides: dict[str, dict[str, 
         Naming ``--set NODE.PARAM``.
     """
     merged = {node: dict(values) for node, values in all_params.items()}
+    links = list(all_params.get(HUB, {}).get("node_names", []))
     for node, values in (overrides or {}).items():
         if node not in merged:
             raise ConfigError("--set", "a process name: " + ", ".join(merged), node)
         for key, value in values.items():
+            check_parameter_name(node, key, all_params[node], links)
             field = f"--set {node}.{key}"
             head, dot, rest = key.partition(".")
             if dot and isinstance(merged[node].get(head), dict):
