@@ -3,7 +3,7 @@
 :class:`tcopc_ros.ros.monitor.RunView` gets ``run/info``, ``hub/state`` (one row per
 message, or several rows), ``relay/log`` (with or without extra value columns) and
 ``/diagnostics`` as the network sends them; its snapshot must say what they say. The
-network tests are in test_monitor_network.py.
+network tests are in test_ros_trace_run.py.
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ the run folder (``prepare_run``, both runners) and ``tcopc_sim``'s output folder
 copies of the traces and a ``scenario.yaml`` naming them relative to the folder; the
 hub's ``run/info`` scenario embeds their contents. Moved anywhere (the original files
 deleted), the folder loads, and a bag alone still rebuilds its scenario for
-``--compare-sim`` (issue 12, item 1). The network version is in test_run_folder_network.py.
+``--compare-sim`` (issue 12, item 1). The network version is in test_ros_trace_run.py.
 """
 
 from __future__ import annotations
