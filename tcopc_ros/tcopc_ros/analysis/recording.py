@@ -132,9 +132,11 @@ class Recording:
     run_dir : Path or None
         The run folder (``RUN`` for ``RUN/bag``; the bag's folder otherwise).
     diagnostics : list of dict
-        The tcopc nodes' ``/diagnostics`` statuses whose message is not a plain
-        ``running`` (``time`` s since the run start, ``name``, ``hardware_id``, ``level``,
-        ``message``): final statuses, intrusions, divergence.
+        Every status the tcopc nodes of this run put on ``/diagnostics`` (``time`` s since
+        the run start, ``name``, ``hardware_id``, ``level``, ``message``, ``values``): the
+        hub's final status, intrusions, divergence.
+    hub_final : dict or None
+        How the hub said it stopped (:func:`tcopc_ros.analysis.completion.hub_final_status`).
     """
 
     label: str
@@ -169,6 +171,7 @@ class Recording:
     relay_batch: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     run_dir: Path | None = None
     diagnostics: list[dict] = field(default_factory=list)
+    hub_final: dict | None = None
 
     @property
     def n(self) -> int:
@@ -333,17 +336,18 @@ def reconstruct(raw: RawBag, source: str | Path, label: str | None = None) -> Re
             rec.links.setdefault(name, {})[kind] = LinkStream(
                 name, kind, t, values, hub_step, int(ok.size - ok.sum()))
     _links_from_relay_log(rec)
-    rec.diagnostics = _notable_diagnostics(topics.get(T.DIAGNOSTICS), t0_ns)
+    rec.diagnostics = _tcopc_statuses(topics.get(T.DIAGNOSTICS), t0_ns, raw.namespace)
     return rec
 
 
-def _notable_diagnostics(td: TopicData | None, t0_ns) -> list[dict]:
-    """The tcopc statuses on /diagnostics that say more than ``running``."""
+def _tcopc_statuses(td: TopicData | None, t0_ns, namespace: str) -> list[dict]:
+    """Every tcopc node's status on /diagnostics of this run's namespace, in order."""
     if td is None or td.count == 0:
         return []
     from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS2_JAZZY)
+    prefix = namespace.rstrip("/") + "/"
     out = []
     for k in range(td.count):
         try:
@@ -351,11 +355,15 @@ def _notable_diagnostics(td: TopicData | None, t0_ns) -> list[dict]:
         except Exception:  # noqa: BLE001 - a malformed diagnostics message is skipped
             continue
         for st in msg.status:
-            if not st.name.startswith("tcopc:") or st.message == "running":
+            if not st.name.startswith("tcopc:"):
                 continue
+            if namespace and not st.hardware_id.startswith(prefix):
+                continue  # another network's node on the same domain
             out.append({"time": float((td.stamps[k] - t0_ns) * 1e-9), "name": st.name,
-                        "hardware_id": st.hardware_id, "level": int(st.level),
-                        "message": st.message})
+                        "hardware_id": st.hardware_id, "level": int(st.level[0])
+                        if isinstance(st.level, (bytes, bytearray)) else int(st.level),
+                        "message": st.message,
+                        "values": {kv.key: kv.value for kv in st.values}})
     return out
 
 
