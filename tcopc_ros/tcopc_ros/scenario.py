@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from .core.controller import CONTROLLERS, SOLVERS, ControllerConfig
+from .core.controller import BOUND_POLICIES, CONTROLLERS, SOLVERS, ControllerConfig
 from .core.delay import DelayProfile, delay_profile_from_config
 from .core.faults import FaultConfig, link_faults_from_config
 from .core.hub import HubModel, output_feedback_passivity_index
@@ -35,7 +35,7 @@ BUILTIN_SCENARIOS = ("paper-impulse", "paper-sine")
 _TOP_KEYS = {"name", "dt", "duration", "dof", "hub", "input", "controller", "nodes", "divergence",
              "fault_seed"}
 _HUB_KEYS = {"model", "mass", "damping", "stiffness", "xi"}
-_CONTROLLER_KEYS = {"kind", "solver", "q", "alpha_max"}
+_CONTROLLER_KEYS = {"kind", "solver", "q", "alpha_max", "bound_policy"}
 _NODE_KEYS = {"name", "impedance", "follower_bandwidth", "delay", "faults"}
 _DIVERGENCE_KEYS = {"speed_limit"}
 
@@ -386,10 +386,14 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
     solver = ctrl_raw.get("solver", "exact")
     if solver not in SOLVERS:
         raise ConfigError("controller.solver", "one of " + ", ".join(SOLVERS), solver)
+    bound_policy = ctrl_raw.get("bound_policy", "carry")
+    if bound_policy not in BOUND_POLICIES:
+        raise ConfigError("controller.bound_policy", "one of " + ", ".join(BOUND_POLICIES),
+                          bound_policy)
     q = ctrl_raw.get("q", [1.0] * len(nodes))
     try:
         controller = ControllerConfig.build(kind, solver, q, len(nodes), xi,
-                                            ctrl_raw.get("alpha_max"))
+                                            ctrl_raw.get("alpha_max"), bound_policy)
     except ConfigError as exc:
         if exc.field in ("q", "alpha_max"):
             raise ConfigError(f"controller.{exc.field}", exc.expected, exc.actual) from None

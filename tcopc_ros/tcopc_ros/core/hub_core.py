@@ -111,6 +111,16 @@ class HubCore:
         self._weights = [float(w) for w in config.weights]
         self._alpha_max = [float(a) for a in config.alpha_max]
         self._c_max = config.total_damping_max
+        # bound_policy "redistribute": the bounded Q-optimal split (None: "carry", c·w)
+        splitter = config.bounded_split
+        self._split = splitter.split if splitter is not None else None
+        if splitter is not None:
+            # a held hub (c = ∞) is shared by the unbounded links; bounded ones sit at α_max
+            self._brake_gain = splitter.brake_shares
+            self._brake_alpha = [a if isfinite(a) else math.inf for a in self._alpha_max]
+        else:
+            self._brake_gain = self._weights
+            self._brake_alpha = [math.inf] * m
         self._dt = hub.dt
         self._d = hub.feedthrough
         model = hub.model
@@ -274,14 +284,17 @@ class HubCore:
             c = solve_exact_total_damping(energy / dt, 0 + free * free, 0 + f_sum * free, d,
                                           self._xi, self._c_max)
             if c == BRAKE:
-                gain = self._weights
-                alpha = [math.inf] * self._m
+                gain = self._brake_gain
+                alpha = self._brake_alpha[:]
                 y = 0.0
                 direction = free / d
                 braked = True
             else:
                 y = free * (1.0 / (1.0 + d * c))
-                gain = alpha = [c * w for w in self._weights]
+                if self._split is None:
+                    gain = alpha = [c * w for w in self._weights]
+                else:
+                    gain = alpha = self._split(c)
                 direction = y
         energy_unc = energy + dt * (self._xi * (0 + y * y) + (0 + f_sum * y))
         dir_y = 0 + direction * y
@@ -309,19 +322,29 @@ class HubCore:
         if kind == "tcopc":
             c = solve_exact_total_damping(self.energy / dt, p2, sum(map(mul, f_sum, free)), d,
                                           self._xi, self._c_max)
+            if self._split is not None:
+                # bound_policy "redistribute": the bounded Q-optimal split of c
+                return self._exact_output(c, free, self._brake_gain, self._brake_alpha,
+                                          self._split)
             weights = self._weights
         else:
             link_g = [sum(map(mul, h, free)) for h in held]
             alphas, c = solve_link_damping_exact([e / dt for e in self._link_energy], link_g, p2,
                                                  d, self._alpha_max)
             weights = [a / c for a in alphas] if c not in (0.0, BRAKE) else [1.0 / m] * m
+        return self._exact_output(c, free, weights, [math.inf] * m,
+                                  lambda total: [total * w for w in weights])
+
+    def _exact_output(self, c, free, brake_gain, brake_alpha, split):
+        """``(alpha, y, gain, direction, braked)`` of an exact step with total damping ``c``."""
         if c == BRAKE:
             # Infinite damping holds the hub (y = 0); the damping force is the
             # finite limit of c·y, i.e. p_F/d, shared by the weights.
-            return [math.inf] * m, [0.0] * self.dof, weights, [f / d for f in free], True
-        scale = 1.0 / (1.0 + d * c)
+            d = self._d
+            return brake_alpha[:], [0.0] * self.dof, brake_gain, [f / d for f in free], True
+        scale = 1.0 / (1.0 + self._d * c)
         y = [f * scale for f in free]
-        alpha = [c * w for w in weights]
+        alpha = split(c)
         return alpha, y, alpha, y, False
 
     def _solve_explicit(self, f_sum, held):
@@ -333,9 +356,14 @@ class HubCore:
         elif self._kind == "tcopc":
             e_obs = self.energy / dt + self._xi * y2 + sum(map(mul, f_sum, y))
             c = solve_explicit_total_damping(e_obs, y2)
-            # The paper's weighted pseudo-inverse; with a broadcast output it
-            # equals c·w (the tests check this against weighted_pseudo_inverse).
-            alpha = [min(c * w, a_max) for w, a_max in zip(self._weights, self._alpha_max)]
+            if self._split is not None:
+                # bound_policy "redistribute": the bounded Q-optimal split (total ≤ Σα_max)
+                alpha = self._split(c)
+            else:
+                # The paper's weighted pseudo-inverse; with a broadcast output it equals
+                # c·w (the tests check this against weighted_pseudo_inverse), each link
+                # clipped at its bound.
+                alpha = [min(c * w, a_max) for w, a_max in zip(self._weights, self._alpha_max)]
         else:
             alpha = [min(solve_explicit_total_damping(e / dt + sum(map(mul, h, y)), y2), a_max)
                      for e, h, a_max in zip(self._link_energy, held, self._alpha_max)]

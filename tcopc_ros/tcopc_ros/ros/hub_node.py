@@ -23,7 +23,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64MultiArray, String
 
-from ..core.controller import CONTROLLERS, SOLVERS
+from ..core.controller import BOUND_POLICIES, CONTROLLERS, SOLVERS
 from ..wire import topics as T
 from ..wire.cdr import encode_f64
 from ..wire.hub_driver import HubDriver
@@ -65,6 +65,8 @@ def declare_hub_params(node) -> dict:
                    kind="double_array")
     p["alpha_max"] = P.get("alpha_max", [], "Damping bound per link, N*s/m (0 = unbounded)",
                            kind="double_array")
+    p["bound_policy"] = P.get("bound_policy", "carry", "How damping bounds apply",
+                              choices=BOUND_POLICIES)
     p["input_source"] = P.get("input_source", "scenario",
                               "Operator force: scenario input or the hub/operator_force topic",
                               choices=("scenario", "topic"))
@@ -176,6 +178,7 @@ def _body(node, stop) -> int:
         "controller": p["controller"], "solver": p["solver"], "q": p["q"], "xi": p["xi"],
         "hub_mass": p["hub_mass"], "hub_damping": p["hub_damping"],
         "hub_stiffness": p["hub_stiffness"], "alpha_max": p["alpha_max"],
+        "bound_policy": p["bound_policy"],
         "force_limit": p["force_limit"], "speed_limit": p["speed_limit"],
         "t0_monotonic": t0, "t0_epoch": t0_epoch, "host": socket.gethostname(),
         "state_fields": T.state_fields(m, dof), "relay_log_fields": list(T.RELAY_LOG_FIELDS),

@@ -65,7 +65,7 @@ def hub_core_from_params(p: dict) -> HubCore:
         raise ConfigError("parameter alpha_max", f"{m} bounds (0 = unbounded)", alpha_max)
     try:
         config = ControllerConfig.build(str(p["controller"]), str(p["solver"]), q_arg, m,
-                                        xi, alpha_max)
+                                        xi, alpha_max, str(p.get("bound_policy", "carry")))
     except ConfigError as exc:
         raise ConfigError(f"parameter {exc.field}", exc.expected, exc.actual) from None
     return HubCore(ImplicitEulerHub(model, 1.0 / rate), config, dof)
