@@ -5,7 +5,10 @@ A :class:`~tcopc_ros.sim.simulator.SimResult` is assembled from the recording
 :mod:`.accounting`, where available; the hub's reports otherwise) and passed to
 :func:`tcopc_ros.sim.summary.summarize`, so every key has exactly the offline
 definition. The recording does not hold the followers' internal states: the
-``follower_*`` arrays are NaN (no summary key uses them).
+``follower_*`` arrays are NaN and the synchronization keys are null (listed in
+``metrics_unavailable``). The nodes' forces as sent are their ``force_out``
+topics held onto the hub's steps by the recorder's clock (zero before a node's
+first message); without them (``--no-links``) the transparency keys are null.
 """
 
 from __future__ import annotations
@@ -16,12 +19,18 @@ from typing import Any
 import numpy as np
 
 from ..sim.simulator import SimResult
-from ..sim.summary import summarize
+from ..sim.summary import SYNC_KEYS, TRANSPARENCY_KEYS, summarize
 from ..wire import topics as T
 from .accounting import Recomputed
 from .recording import Recording
 
-__all__ = ["as_sim_result", "recorded_summary"]
+__all__ = ["as_sim_result", "recorded_summary", "SYNC_UNAVAILABLE", "SENT_UNAVAILABLE"]
+
+#: Why a recording has no synchronization metrics (the lead plans a reconstruction).
+SYNC_UNAVAILABLE = ("a network recording has no follower positions (remote nodes publish "
+                    "only their force)")
+#: Why a recording may have no transparency metrics.
+SENT_UNAVAILABLE = "the nodes' force_out topics were not recorded (--no-links)"
 
 
 def _scenario_view(rec: Recording) -> SimpleNamespace:
@@ -46,6 +55,10 @@ def as_sim_result(rec: Recording, rc: Recomputed) -> SimResult:
             sel = (r[:, 0] == i) & (r[:, 1] == direction) & (r[:, 6] == T.RELAY_STATUS["stale"]) \
                 if r.size else []
             stale.append(int(np.sum(sel)))
+    unavailable = {key: SYNC_UNAVAILABLE for key in SYNC_KEYS}
+    forces_sent = _forces_sent(rec)
+    if forces_sent is None:
+        unavailable.update({key: SENT_UNAVAILABLE for key in TRANSPARENCY_KEYS})
     return SimResult(
         scenario=_scenario_view(rec),  # type: ignore[arg-type]
         time=rec.time,
@@ -66,7 +79,18 @@ def as_sim_result(rec: Recording, rc: Recomputed) -> SimResult:
         braked=st["braked"][:, 0] != 0.0,
         diverged=bool(np.any(st["diverged"][:, 0] != 0.0)),
         stale_dropped=stale,
+        forces_sent=forces_sent,
+        unavailable=unavailable,
     )
+
+
+def _forces_sent(rec: Recording) -> np.ndarray | None:
+    """Each node's ``force_out`` on the hub's steps, (N, M, dof); None if one is not recorded."""
+    streams = [rec.stream(name, "force_out") for name in rec.names]
+    if any(s is None for s in streams):
+        return None
+    sent = np.stack([rec.on_hub_steps(s) for s in streams], axis=1)
+    return np.where(np.isnan(sent), 0.0, sent)  # NaN: before the node's first message
 
 
 def recorded_summary(rec: Recording, rc: Recomputed) -> dict[str, Any]:

@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["BRAKE", "HOLD_RATIO", "solve_exact_total_damping", "energy_after",
-           "solve_explicit_total_damping",
-           "solve_link_damping_exact"]
+__all__ = ["BRAKE", "HOLD_RATIO", "LINK_SCALE_MIN", "solve_exact_total_damping", "energy_after",
+           "solve_explicit_total_damping", "solve_link_damping_exact", "link_scale_exact",
+           "link_needs", "link_feasible"]
 
 #: Sentinel total damping meaning "infinite damping": the hub is held (y = 0).
 BRAKE = math.inf
@@ -159,9 +159,13 @@ def solve_link_damping_exact(link_e: list[float], link_g: list[float], p2: float
                              alpha_max: list[float]) -> tuple[list[float], float]:
     """Per-link (decentralized) joint solve: every link keeps its own energy ≥ 0.
 
-    Link ``i`` needs ``e_i + s·g_i + α_i s² P ≥ 0`` with ``s = 1/(1 + d Σα)``.
-    The largest feasible ``s`` (least total damping) is found by bisection;
-    the slack is handed to the links in need, so ``Σα = (1/s − 1)/d`` exactly.
+    Link ``i`` needs ``e_i + s·g_i + α_i s² P ≥ 0`` with ``s = 1/(1 + d Σα)``; the
+    least total damping is the largest feasible ``s``. Multiplied by ``s²P``,
+    feasibility reads ``h(s) = (P/d)·s(1 − s) − Σ_i max(0, −e_i − s g_i) ≥ 0``: a
+    concave quadratic minus a convex piecewise-linear function, so ``h`` is concave
+    and its largest root is found in closed form on the linear piece that holds it
+    (:func:`link_scale_exact`). The slack is handed to the links in need, so
+    ``Σα = (1/s − 1)/d`` exactly.
 
     Parameters
     ----------
@@ -180,38 +184,13 @@ def solve_link_damping_exact(link_e: list[float], link_g: list[float], p2: float
         Per-link damping and the total; ``c = BRAKE`` for a held hub.
     """
     m = len(link_e)
-
-    def needs(s: float) -> list[float]:
-        out = []
-        scale = s * s * p2
-        for i in range(m):
-            deficit = -(link_e[i] + s * link_g[i])
-            if deficit <= 0.0:
-                out.append(0.0)
-            else:
-                # scale can underflow to 0 for tiny motions: then no finite damping helps.
-                out.append(deficit / scale if scale > 0.0 else math.inf)
-        return out
-
     if p2 <= 0.0 or all(link_e[i] + link_g[i] >= 0.0 for i in range(m)):
         return [0.0] * m, 0.0
-
-    def feasible(s: float) -> bool:
-        return sum(needs(s)) <= (1.0 / s - 1.0) / d
-
-    lo, hi = 1.0 / (1.0 + HOLD_RATIO), 1.0
-    if not feasible(lo):
+    s = link_scale_exact(link_e, link_g, p2, d)
+    if s is None:
         return [0.0] * m, BRAKE
-    for _ in range(80):
-        mid = 0.5 * (lo + hi)
-        if feasible(mid):
-            lo = mid
-        else:
-            hi = mid
-        if hi - lo <= 1e-15 * hi:
-            break
-    c = (1.0 / lo - 1.0) / d
-    need = needs(lo)
+    c = (1.0 / s - 1.0) / d
+    need = link_needs(link_e, link_g, p2, s)
     total = sum(need)
     slack = c - total
     alphas = [n + slack * n / total for n in need] if total > 0.0 else [c / m] * m
@@ -219,3 +198,92 @@ def solve_link_damping_exact(link_e: list[float], link_g: list[float], p2: float
         alphas = [min(a, amax) for a, amax in zip(alphas, alpha_max)]
         c = sum(alphas)
     return alphas, c
+
+
+def link_needs(link_e: list[float], link_g: list[float], p2: float, s: float) -> list[float]:
+    """Damping each link needs at the scale ``s``: ``max(0, −e_i − s g_i)/(s² P)``, N·s/m."""
+    out = []
+    scale = s * s * p2
+    for e, g in zip(link_e, link_g):
+        deficit = -(e + s * g)
+        if deficit <= 0.0:
+            out.append(0.0)
+        else:
+            # scale can underflow to 0 for tiny motions: then no finite damping helps.
+            out.append(deficit / scale if scale > 0.0 else math.inf)
+    return out
+
+
+def link_feasible(link_e: list[float], link_g: list[float], p2: float, d: float,
+                  s: float) -> bool:
+    """Whether the links' needs at ``s`` fit the total damping ``(1/s − 1)/d`` (in floats)."""
+    return sum(link_needs(link_e, link_g, p2, s)) <= (1.0 / s - 1.0) / d
+
+
+#: Smallest scale ``s = 1/(1 + d c)`` before the hub counts as held.
+LINK_SCALE_MIN = 1.0 / (1.0 + HOLD_RATIO)
+
+
+def link_scale_exact(link_e: list[float], link_g: list[float], p2: float,
+                     d: float) -> float | None:
+    """Largest scale ``s ∈ [s_min, 1]`` at which every link can keep its energy ≥ 0.
+
+    ``None`` when even ``s_min`` (:data:`LINK_SCALE_MIN`) is infeasible (hold the hub).
+    The root of ``h`` is computed on its linear piece (the breakpoints are
+    ``t_i = −e_i/g_i``), checked with :func:`link_feasible` in floating point and
+    nudged down if round-off left it a hair infeasible; a bisection settles the
+    (never observed) case that the nudges do not.
+    """
+    s_min = LINK_SCALE_MIN
+    if not link_feasible(link_e, link_g, p2, d, s_min):
+        return None
+    a = p2 / d
+    m = len(link_e)
+    # the largest breakpoint in (s_min, 1) with h >= 0 starts the piece holding the root
+    lo, hi = s_min, 1.0
+    for i in range(m):
+        g = link_g[i]
+        t = -link_e[i] / g if g != 0.0 else math.nan
+        if s_min < t < 1.0:
+            deficit = 0.0
+            for k in range(m):
+                deficit = deficit + max(0.0, -(link_e[k] + t * link_g[k]))
+            if a * t * (1.0 - t) - deficit >= 0.0:
+                lo = max(lo, t)
+            else:
+                hi = min(hi, t)
+    for i in range(m):  # the piece ends at the next breakpoint above lo
+        g = link_g[i]
+        t = -link_e[i] / g if g != 0.0 else math.nan
+        if lo < t < hi:
+            hi = t
+    mid = 0.5 * (lo + hi)
+    e_in = g_in = 0.0
+    for k in range(m):
+        inside = link_e[k] + mid * link_g[k] < 0.0
+        e_in = e_in + (link_e[k] if inside else 0.0)
+        g_in = g_in + (link_g[k] if inside else 0.0)
+    # h = −a s² + b s + e_in on the piece; its larger root, without cancellation
+    b = a + g_in
+    root = math.sqrt(max(0.0, b * b + 4.0 * a * e_in))
+    s = (b + root) / (2.0 * a) if b >= 0.0 else -2.0 * e_in / (b - root)
+    s = min(max(s, lo), hi)
+    for _ in range(8):
+        if link_feasible(link_e, link_g, p2, d, s):
+            return s
+        s = max(s_min, s * (1.0 - 1e-15))
+    return _bisect_link_scale(link_e, link_g, p2, d)
+
+
+def _bisect_link_scale(link_e: list[float], link_g: list[float], p2: float, d: float) -> float:
+    """Bisection for :func:`link_scale_exact` (``s_min`` is known to be feasible)."""
+    lo, hi = LINK_SCALE_MIN, 1.0
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        if link_feasible(link_e, link_g, p2, d, mid):
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo <= 1e-15 * hi:
+            break
+    return lo

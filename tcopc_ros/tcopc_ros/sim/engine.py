@@ -1,18 +1,19 @@
-"""Simulation engines: ``reference`` (object by object) and ``fast`` (same core, batched).
+"""Simulation engines: ``reference`` (object by object) and ``fast`` (same core, leaner).
 
 The fast engine runs exactly the same hub kernel (:meth:`HubCore.step_raw`)
 step by step, but
 
 - computes every delay line's release schedule up front
   (:func:`~tcopc_ros.core.delay.release_schedule`, the vectorized twin of
-  :class:`~tcopc_ros.core.delay.DelayLine`), and
-- advances the remote nodes (linear, time-invariant) in blocks with lifted
-  state-space matrices.
+  :class:`~tcopc_ros.core.delay.DelayLine`),
+- steps only the node states that reach the force on plain floats
+  (:class:`~.nodes.NodeModel`; the batch engine repeats these operations bit for
+  bit on arrays), and
+- computes the followers' velocity and position, which do not feed back, after
+  the run in blocks with lifted state-space matrices (:class:`LiftedNode`).
 
-This is valid because a node's output at step ``j`` depends on hub outputs at
-least one forward lag earlier, so the hub can run a whole round-trip lag
-``K`` ahead of what the nodes have been computed for. The two engines agree
-to round-off (the parity tests check ``rtol = 1e-9``).
+The two engines agree to round-off (the parity tests check ``1e-9`` of each
+signal's scale).
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ import gc
 from collections.abc import Callable
 from contextlib import contextmanager
 from itertools import chain
+from math import isfinite
+from operator import mul
 
 import numpy as np
 
@@ -29,9 +32,11 @@ from ..core.hub import ImplicitEulerHub
 from ..core.hub_core import HubCore
 from ..core.remote import RemoteNode
 from ..scenario import Scenario
+from .metrics import row_dot
+from .nodes import NodeModel
 from .simulator import SimResult, simulate
 
-__all__ = ["run", "simulate_fast", "LiftedNode"]
+__all__ = ["run", "simulate_fast", "LiftedNode", "link_schedules"]
 
 _MAX_BLOCK = 256
 
@@ -41,17 +46,19 @@ class LiftedNode:
 
     Parameters
     ----------
-    node : RemoteNode
-        Supplies the discrete matrices (``a``, ``b``, ``c``, ``d``) and the state.
+    node : RemoteNode or NodeModel
+        Supplies the discrete matrices (``a``, ``b``, ``c``, ``d``); the state starts at zero.
     block : int
         Largest block length.
+    dof : int
+        Degrees of freedom (independent copies of the model).
     """
 
-    def __init__(self, node: RemoteNode, block: int) -> None:
+    def __init__(self, node: RemoteNode | NodeModel, block: int, dof: int = 1) -> None:
         a, b, c, d = node.a, node.b, node.c, node.d
         nx = a.shape[0]
         self.block = block
-        self.state = node.state.copy()
+        self.state = np.zeros((nx, dof))
         powers = [np.eye(nx)]
         for _ in range(block):
             powers.append(a @ powers[-1])
@@ -115,6 +122,89 @@ def _simulate_fast(scenario: Scenario,
     dt, dof, total = scenario.dt, scenario.dof, scenario.steps
     m = len(scenario.nodes)
     hub = HubCore(ImplicitEulerHub(scenario.hub, dt), scenario.controller, dof)
+    fwd, bwd, stale = link_schedules(scenario)
+    models = [NodeModel(RemoteNode(spec.model, dt, dof)) for spec in scenario.nodes]
+    fwd_l = [f.tolist() for f in fwd]
+    bwd_l = [b.tolist() for b in bwd]
+    f_op = scenario.operator_input.forces(total, dt).tolist()
+    op_rows = [[f] * dof for f in f_op]
+
+    # Per node: its force rows as sent, step by step (the hub reads them delayed).
+    sent: list[list[list[float]]] = [[] for _ in range(m)]
+    outputs: list[list[float]] = []    # y per step: what the nodes read, delayed
+    records: list[tuple] = []
+    record, emit = records.append, outputs.append
+    zero_row = [0.0] * dof
+    limit2 = scenario.speed_limit ** 2
+    diverged = False
+    stride = max(1, total // 50)
+    step_raw = hub.step_raw
+    links = list(zip(fwd_l, bwd_l, sent, ([model.force_stepper() for _ in range(dof)]
+                                          for model in models)))
+    n_done = 0
+    for n in range(total):
+        rows = []
+        for f_idx, b_idx, history, steppers in links:
+            j = f_idx[n]
+            command = outputs[j] if j >= 0 else zero_row
+            if dof == 1:
+                row = [steppers[0](command[0])]
+            else:
+                row = [st(u) for st, u in zip(steppers, command)]
+            history.append(row)
+            k = b_idx[n]
+            rows.append(history[k] if k >= 0 else zero_row)
+        raw = step_raw(op_rows[n], rows)
+        record((raw, raw[1][:], hub._x, hub._v, hub.operator_work, hub._dissipated[:]))
+        y = raw[0]
+        emit(y)
+        n_done = n + 1
+        # Divergence: the run is cut at the first bad step (that step included).
+        if not sum(map(mul, y, y)) <= limit2 or not isfinite(raw[5]):
+            diverged = True
+            break
+        if progress is not None and n % stride == 0:
+            progress(n, total)
+    if progress is not None:
+        progress(n_done, total)
+
+    raws, rec_recv, rec_x, rec_v, rec_w, rec_diss = zip(*records) if records else ((),) * 6
+    rec_y, _, rec_gain, rec_dir, rec_alpha, rec_e, rec_eu, rec_brake = (
+        zip(*raws) if raws else ((),) * 8)
+    with np.errstate(all="ignore"):
+        x = _stack(rec_x, (n_done, dof))
+        y = _stack(rec_y, (n_done, dof))
+        v = _stack(rec_v, (n_done, dof))
+        model = scenario.hub
+        hub_energy = 0.5 * model.mass * row_dot(v, v) + 0.5 * model.stiffness * row_dot(x, x)
+        received = _stack((r for rows in rec_recv for r in rows), (n_done, m, dof))
+        modified = received + (_stack(rec_gain, (n_done, m, 1))
+                               * _stack(rec_dir, (n_done, 1, dof)))
+        forces_sent = np.stack([_stack(h[:n_done], (n_done, dof)) for h in sent], axis=1)
+        follower = _followers(models, fwd, y, n_done)
+    return SimResult(
+        scenario=scenario, time=np.arange(n_done) * dt,
+        operator_force=np.repeat(np.asarray(f_op[:n_done])[:, None], dof, axis=1),
+        output=y, hub_position=x,
+        forces_received=received, forces_modified=modified,
+        alpha=_stack(rec_alpha, (n_done, m)), energy=np.array(rec_e),
+        energy_uncontrolled=np.array(rec_eu), hub_energy=hub_energy,
+        operator_work=np.array(rec_w), dissipated=_stack(rec_diss, (n_done, m)),
+        follower_velocity=follower[:, :, 1, :], follower_position=follower[:, :, 2, :],
+        braked=np.array(rec_brake, dtype=bool), diverged=diverged, stale_dropped=stale,
+        forces_sent=forces_sent)
+
+
+def link_schedules(scenario: Scenario) -> tuple[list[np.ndarray], list[np.ndarray], list[int]]:
+    """Release schedules of every link: ``(forward, backward, stale counts)``.
+
+    ``forward[i][n]`` is the hub step whose output node ``i`` holds at step ``n``
+    (it reads before the hub sends), ``backward[i][n]`` the node step whose force
+    the hub holds at step ``n`` (−1: nothing yet); see
+    :func:`~tcopc_ros.core.delay.release_schedule`. Stale counts: forward links, then
+    backward links.
+    """
+    total, dt = scenario.steps, scenario.dt
     fwd, bwd, stale = [], [], []
     for spec in scenario.nodes:
         idx, st = release_schedule(spec.forward, total, dt, receiver_first=True)
@@ -124,99 +214,24 @@ def _simulate_fast(scenario: Scenario,
         idx, st = release_schedule(spec.backward, total, dt, receiver_first=False)
         bwd.append(idx)
         stale.append(st)
-    steps_idx = np.arange(total)
-    lags = []
-    for i in range(m):
-        lf = steps_idx - fwd[i]
-        lb = steps_idx - bwd[i]
-        lag_f = int(lf[fwd[i] >= 0].min()) if np.any(fwd[i] >= 0) else total
-        lag_b = int(lb[bwd[i] >= 0].min()) if np.any(bwd[i] >= 0) else total
-        lags.append(lag_f + lag_b)
-    block = max(1, min(min(lags), _MAX_BLOCK, total))
-    lifted = [LiftedNode(RemoteNode(spec.model, dt, dof), block) for spec in scenario.nodes]
-    node_out = np.zeros((m, total, 3, dof))
-    node_done = [0] * m
-    outputs = np.zeros((total, dof))
-    f_op = scenario.operator_input.forces(total, dt).tolist()
+    return fwd, bwd, stale
 
-    records: list[tuple] = []
-    record = records.append
-    limit2 = scenario.speed_limit ** 2
-    diverged = False
-    n_done = 0
-    stride = max(1, total // 50)
-    zero_row = [0.0] * dof
-    step_raw = hub.step_raw
-    op_rows = [[f] * dof for f in f_op]
-    for n0 in range(0, total, block):
-        n1 = min(total, n0 + block)
-        for i in range(m):
-            # Every node sample whose command is already known (sent before n0).
-            stop = int(np.searchsorted(fwd[i], n0, side="left"))
-            start = node_done[i]
-            if stop > start:
-                idx = fwd[i][start:stop]
-                u = np.where((idx >= 0)[:, None], outputs[np.maximum(idx, 0)], 0.0)
-                node_out[i, start:stop] = lifted[i].run(u)
-                node_done[i] = stop
-        per_link = []
-        for i in range(m):
-            idx = bwd[i][n0:n1]
-            block_rows = node_out[i, np.maximum(idx, 0), 0, :].tolist()
-            if idx[0] < 0:
-                block_rows = [r if k >= 0 else zero_row for r, k in zip(block_rows, idx.tolist())]
-            per_link.append(block_rows)
-        for op_row, rows in zip(op_rows[n0:n1], zip(*per_link)):
-            raw = step_raw(op_row, rows)
-            record((raw, raw[1][:], hub._x, hub._v, hub.operator_work, hub._dissipated[:]))
-        block_y = np.array([r[0][0] for r in records[n0:n1]]).reshape(n1 - n0, dof)
-        outputs[n0:n1] = block_y
-        # Divergence: checked per block, the run is cut at the first bad step.
-        with np.errstate(all="ignore"):
-            bad = ~(np.sum(block_y * block_y, axis=1) <= limit2) | ~np.isfinite(
-                np.array([r[0][5] for r in records[n0:n1]]))
-        if np.any(bad):
-            n_done = n0 + int(np.argmax(bad)) + 1
-            diverged = True
-            break
-        n_done = n1
-        if progress is not None and (n0 // block) % max(1, stride // block) == 0:
-            progress(n1, total)
-    # Remaining node samples (for the follower-state plots).
-    for i in range(m):
-        start, stop = node_done[i], n_done
-        if stop > start:
-            idx = fwd[i][start:stop]
-            u = np.where((idx >= 0)[:, None], outputs[np.maximum(idx, 0)], 0.0)
-            node_out[i, start:stop] = lifted[i].run(u)
-    if progress is not None:
-        progress(n_done, total)
 
-    del records[n_done:]
-    raws, rec_recv, rec_x, rec_v, rec_w, rec_diss = zip(*records) if records else ((),) * 6
-    rec_y, _, rec_gain, rec_dir, rec_alpha, rec_e, rec_eu, rec_brake = (
-        zip(*raws) if raws else ((),) * 8)
-    with np.errstate(all="ignore"):
-        x = _stack(rec_x, (n_done, dof))
-        y = _stack(rec_y, (n_done, dof))
-        v = _stack(rec_v, (n_done, dof))
-        model = scenario.hub
-        hub_energy = 0.5 * model.mass * np.sum(v * v, axis=1) + 0.5 * model.stiffness * np.sum(
-            x * x, axis=1)
-        received = _stack((r for rows in rec_recv for r in rows), (n_done, m, dof))
-        modified = received + (_stack(rec_gain, (n_done, m, 1))
-                               * _stack(rec_dir, (n_done, 1, dof)))
-    return SimResult(
-        scenario=scenario, time=np.arange(n_done) * dt,
-        operator_force=np.repeat(np.asarray(f_op[:n_done])[:, None], dof, axis=1),
-        output=y, hub_position=x,
-        forces_received=received, forces_modified=modified,
-        alpha=_stack(rec_alpha, (n_done, m)), energy=np.array(rec_e),
-        energy_uncontrolled=np.array(rec_eu), hub_energy=hub_energy,
-        operator_work=np.array(rec_w), dissipated=_stack(rec_diss, (n_done, m)),
-        follower_velocity=np.moveaxis(node_out[:, :n_done, 1, :], 0, 1),
-        follower_position=np.moveaxis(node_out[:, :n_done, 2, :], 0, 1),
-        braked=np.array(rec_brake, dtype=bool), diverged=diverged, stale_dropped=stale)
+def _followers(models: list[NodeModel], fwd: list[np.ndarray], y: np.ndarray,
+               n_done: int) -> np.ndarray:
+    """Every node's outputs ``[F, v_f, x_f]`` for the commands it read, (N, M, 3, dof).
+
+    The followers do not feed back, so their states are computed after the run, in
+    blocks (:class:`LiftedNode`); only ``v_f`` and ``x_f`` are used.
+    """
+    dof = y.shape[1]
+    out = np.zeros((n_done, len(models), 3, dof))
+    block = max(1, min(_MAX_BLOCK, n_done))
+    for i, model in enumerate(models):
+        idx = fwd[i][:n_done]
+        commands = np.where((idx >= 0)[:, None], y[np.maximum(idx, 0)], 0.0)
+        out[:, i] = LiftedNode(model, block, dof).run(commands)
+    return out
 
 
 def run(scenario: Scenario, engine: str = "fast",

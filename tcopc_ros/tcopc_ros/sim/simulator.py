@@ -49,6 +49,12 @@ class SimResult:
     braked: np.ndarray                  # (N,) bool
     diverged: bool = False
     stale_dropped: list[int] = field(default_factory=list)
+    #: (N, M, dof) N, each node's force as it sent it (before the backward delay); None:
+    #: not available (the transparency metrics are then null)
+    forces_sent: np.ndarray | None = None
+    #: summary keys this result cannot supply, with the reason (e.g. a network
+    #: recording has no follower positions); :func:`~.summary.summarize` writes them as null
+    unavailable: dict[str, str] = field(default_factory=dict)
 
     @property
     def steps(self) -> int:
@@ -95,6 +101,7 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
         "operator_work": np.zeros(total), "dissipated": np.zeros((total, m)),
         "follower_velocity": np.zeros((total, m, dof)),
         "follower_position": np.zeros((total, m, dof)), "braked": np.zeros(total, dtype=bool),
+        "forces_sent": np.zeros((total, m, dof)),
     }
     received = np.zeros((m, dof))
     op = np.zeros(dof)
@@ -106,6 +113,7 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
         for i in range(m):
             force = nodes[i].step(forward[i].receive(t))
             backward[i].send(t, force)
+            rec["forces_sent"][n, i] = force
             rec["follower_velocity"][n, i] = nodes[i].follower_velocity
             rec["follower_position"][n, i] = nodes[i].follower_position
         for i in range(m):
