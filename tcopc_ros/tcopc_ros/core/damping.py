@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 __all__ = ["BRAKE", "HOLD_RATIO", "LINK_SCALE_MIN", "solve_exact_total_damping", "energy_after",
            "solve_explicit_total_damping", "solve_link_damping_exact", "link_scale_exact",
            "link_needs", "link_feasible"]
@@ -287,3 +289,193 @@ def _bisect_link_scale(link_e: list[float], link_g: list[float], p2: float, d: f
         if hi - lo <= 1e-15 * hi:
             break
     return lo
+
+
+# ----------------------------------------------------------------------------------------
+# Vectorized twins over many runs (the batch engine). Each repeats its scalar original's
+# floating-point operations in the same order, branch by branch (a parity test checks the
+# bits): keep the two in step when changing either. Arrays have the run axis last.
+
+def _where_min(a, b):
+    """Python's ``min(a, b)`` elementwise: ``b`` only where ``b < a``."""
+    return np.where(b < a, b, a)
+
+
+def _where_max(a, b):
+    """Python's ``max(a, b)`` elementwise: ``b`` only where ``b > a``."""
+    return np.where(b > a, b, a)
+
+
+def energy_after_many(e, p2, g, d, xi, c):
+    """:func:`energy_after` over arrays."""
+    with np.errstate(all="ignore"):
+        s = 1.0 / (1.0 + d * c)
+        out = e + (xi + c) * p2 * s * s + g * s
+    return np.where(c == BRAKE, e, out)
+
+
+def solve_exact_total_damping_many(e, p2, g, d, xi, c_max):
+    """:func:`solve_exact_total_damping` over arrays of runs (all arguments broadcast)."""
+    e, p2, g, d, xi, c_max = np.broadcast_arrays(*(np.asarray(v, dtype=float)
+                                                   for v in (e, p2, g, d, xi, c_max)))
+    with np.errstate(all="ignore"):
+        a0 = e + xi * p2 + g
+        zero = (a0 >= 0.0) | (p2 <= 0.0)
+        a2 = e * d * d
+        a1 = 2.0 * e * d + p2 + d * g
+        disc = a1 * a1 - 4.0 * a2 * a0
+        root = np.sqrt(disc)
+        pos = ~zero & (a2 > 0.0)
+        den = -a1 - root
+        c_pos = np.where(a1 >= 0.0,
+                         np.where(den < 0.0, 2.0 * a0 / den, np.sqrt(-a0) / np.sqrt(a2)),
+                         (-a1 + root) / (2.0 * a2))
+        lin = ~zero & ~pos & (a2 == 0.0) & (a1 > 0.0)
+        neg = ~zero & ~pos & ~lin & (a2 < 0.0)
+        best = neg & ((disc < 0.0) | (a1 <= 0.0))
+        c_neg = 2.0 * a0 / (-a1 - root)
+        solved = pos | lin | (neg & ~best)
+        c = np.where(pos, c_pos, np.where(lin, -a0 / a1, c_neg))
+        brake = ~zero & ~solved & ~best          # includes NaN signals
+        bad = solved & ~(np.isfinite(c) & ~(c < 0.0))
+        brake |= bad
+        solved &= ~bad
+        # Round-off guard: nudge c up until the computed energy is non-negative (4 tries).
+        ok = np.zeros_like(solved)
+        for _ in range(4):
+            ok |= solved & (energy_after_many(e, p2, g, d, xi, c) >= 0.0)
+            c = np.where(solved & ~ok, c * (1.0 + 1e-12) + 1e-300, c)
+        c = np.where(solved & ~ok, BRAKE, c)
+        c = np.where(solved & (d * c > HOLD_RATIO), BRAKE, c)
+        out = np.where(solved, _where_min(c, c_max), 0.0)
+        out = np.where(brake, _where_min(np.full_like(c, BRAKE), c_max), out)
+    if np.any(best):
+        out = np.where(best, _best_effort_damping_many(e, p2, g, d, xi, c_max), out)
+    return out
+
+
+def _best_effort_damping_many(e, p2, g, d, xi, c_max):
+    """:func:`_best_effort_damping` over arrays."""
+    with np.errstate(all="ignore"):
+        s_min = np.where(c_max == math.inf, 0.0, 1.0 / (1.0 + d * c_max))
+        a = p2 * (xi - 1.0 / d)
+        b = p2 / d + g
+
+        def value(s):
+            return e + a * s * s + b * s
+
+        best = np.ones_like(e)
+        best_value = value(best)
+        for cand, valid in ((s_min, True),
+                            (_where_min(np.ones_like(e), _where_max(s_min, -b / (2.0 * a))),
+                             a < 0.0)):
+            v = value(cand)
+            take = valid & (v > best_value)
+            best = np.where(take, cand, best)
+            best_value = np.where(take, v, best_value)
+        out = _where_min((1.0 / best - 1.0) / d, c_max)
+    return np.where(best <= 0.0, BRAKE, out)
+
+
+def solve_explicit_total_damping_many(e_observed, y2, c_max=math.inf):
+    """:func:`solve_explicit_total_damping` over arrays."""
+    with np.errstate(all="ignore"):
+        c = _where_min(-e_observed / y2, np.broadcast_to(c_max, np.shape(y2)))
+    return np.where((e_observed >= 0.0) | ~(y2 > 0.0), 0.0, c)
+
+
+def link_needs_many(link_e, link_g, p2, s):
+    """:func:`link_needs` over arrays: ``link_e``, ``link_g`` shape (M, ...), the rest (...)."""
+    with np.errstate(all="ignore"):
+        scale = s * s * p2
+        deficit = -(link_e + s * link_g)
+        need = np.where(scale > 0.0, deficit / scale, math.inf)
+    return np.where(deficit <= 0.0, 0.0, need)
+
+
+def _sum_rows(values):
+    """``sum(values)`` as Python sums a list: from 0, row by row (axis 0)."""
+    out = 0.0 + values[0]
+    for row in values[1:]:
+        out = out + row
+    return out
+
+
+def link_feasible_many(link_e, link_g, p2, d, s):
+    """:func:`link_feasible` over arrays."""
+    with np.errstate(all="ignore"):
+        return _sum_rows(link_needs_many(link_e, link_g, p2, s)) <= (1.0 / s - 1.0) / d
+
+
+def solve_link_damping_exact_many(link_e, link_g, p2, d, alpha_max):
+    """:func:`solve_link_damping_exact` over runs: ``link_*``, ``alpha_max`` (M, K); p2, d (K,).
+
+    Returns ``(alphas (M, K), c (K,))``.
+    """
+    m, k = link_e.shape
+    with np.errstate(all="ignore"):
+        trivial = (p2 <= 0.0) | np.all(link_e + link_g >= 0.0, axis=0)
+        s = np.ones(k)
+        held = np.zeros(k, dtype=bool)
+        todo = np.nonzero(~trivial)[0]
+        if todo.size:
+            sub = link_scale_exact_many(link_e[:, todo], link_g[:, todo], p2[todo], d[todo])
+            held[todo] = np.isnan(sub)
+            s[todo] = np.where(np.isnan(sub), 1.0, sub)
+        c = (1.0 / s - 1.0) / d
+        need = link_needs_many(link_e, link_g, p2, s)
+        total = _sum_rows(need)
+        slack = c - total
+        alphas = np.where(total > 0.0, need + slack * need / total, c / m)
+        clip = np.any(alphas > alpha_max, axis=0)
+        clipped = _where_min(alphas, alpha_max)
+        alphas = np.where(clip, clipped, alphas)
+        c = np.where(clip, _sum_rows(clipped), c)
+    quiet = trivial | held
+    alphas = np.where(quiet, 0.0, alphas)
+    c = np.where(trivial, 0.0, np.where(held, BRAKE, c))
+    return alphas, c
+
+
+def link_scale_exact_many(link_e, link_g, p2, d):
+    """:func:`link_scale_exact` over runs; NaN where it returns None (hold the hub)."""
+    s_min = LINK_SCALE_MIN
+    m = link_e.shape[0]
+    with np.errstate(all="ignore"):
+        feasible_min = link_feasible_many(link_e, link_g, p2, d, s_min)
+        a = p2 / d
+        lo = np.full_like(a, s_min)
+        hi = np.ones_like(a)
+        breaks = np.where(link_g != 0.0, -link_e / link_g, math.nan)   # (M, K)
+        for i in range(m):
+            t = breaks[i]
+            inside = (s_min < t) & (t < 1.0)
+            deficit = 0.0
+            for k in range(m):
+                term = -(link_e[k] + t * link_g[k])
+                deficit = deficit + np.where(term > 0.0, term, 0.0)
+            up = a * t * (1.0 - t) - deficit >= 0.0
+            lo = np.where(inside & up, _where_max(lo, t), lo)
+            hi = np.where(inside & ~up, _where_min(hi, t), hi)
+        for i in range(m):
+            t = breaks[i]
+            hi = np.where((lo < t) & (t < hi), t, hi)
+        mid = 0.5 * (lo + hi)
+        e_in = g_in = 0.0
+        for k in range(m):
+            inside = link_e[k] + mid * link_g[k] < 0.0
+            e_in = e_in + np.where(inside, link_e[k], 0.0)
+            g_in = g_in + np.where(inside, link_g[k], 0.0)
+        b = a + g_in
+        rad = b * b + 4.0 * a * e_in
+        root = np.sqrt(np.where(rad > 0.0, rad, 0.0))
+        s = np.where(b >= 0.0, (b + root) / (2.0 * a), -2.0 * e_in / (b - root))
+        s = _where_min(_where_max(s, lo), hi)
+        done = np.zeros(s.shape, dtype=bool)
+        for _ in range(8):
+            done |= link_feasible_many(link_e, link_g, p2, d, s)
+            s = np.where(done, s, _where_max(np.full_like(s, s_min), s * (1.0 - 1e-15)))
+    for j in np.nonzero(~done & feasible_min)[0]:
+        s[j] = _bisect_link_scale(link_e[:, j].tolist(), link_g[:, j].tolist(), float(p2[j]),
+                                  float(d[j]))
+    return np.where(feasible_min, s, math.nan)

@@ -22,7 +22,7 @@ import numpy as np
 from ..errors import ConfigError
 
 __all__ = ["validate_q", "distribution_weights", "weighted_pseudo_inverse", "water_fill",
-           "bounded_split", "BoundedSplit"]
+           "bounded_split", "BoundedSplit", "water_fill_many"]
 
 
 def validate_q(q: Sequence[float] | Sequence[Sequence[float]] | np.ndarray, size: int,
@@ -319,3 +319,33 @@ class BoundedSplit:
         if self.diagonal:
             return water_fill(total, self.weights, self.bounds)
         return [float(a) for a in bounded_split(total, self.q, self.bounds)]
+
+
+def water_fill_many(total: np.ndarray, weights: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+    """:func:`water_fill` over runs: ``total`` (K,), ``weights`` and ``bounds`` (M, K).
+
+    The same rounds in the same floating-point order, run by run (the batch
+    engine's twin; a parity test checks the bits). Returns α, shape (M, K).
+    """
+    m = weights.shape[0]
+    saturated = np.zeros(weights.shape, dtype=bool)
+    out = np.array(bounds, dtype=float)
+    pending = np.ones(total.shape, dtype=bool)
+    with np.errstate(all="ignore"):
+        for _ in range(m + 1):
+            fixed = np.zeros(total.shape)
+            free_weight = np.zeros(total.shape)
+            for i in range(m):
+                fixed = np.where(saturated[i], fixed + bounds[i], fixed)
+                free_weight = np.where(saturated[i], free_weight, free_weight + weights[i])
+            all_bounds = pending & ~(free_weight > 0.0)
+            pending &= ~all_bounds                       # ``out`` holds the bounds already
+            level = (total - fixed) / free_weight
+            grow = ~saturated & (level * weights > bounds)
+            final = pending & ~np.any(grow, axis=0)
+            out = np.where(final, np.where(saturated, bounds, level * weights), out)
+            pending &= ~final
+            if not np.any(pending):
+                break
+            saturated |= grow & pending
+    return out
