@@ -309,48 +309,58 @@ def _where_max(a, b):
 def energy_after_many(e, p2, g, d, xi, c):
     """:func:`energy_after` over arrays."""
     with np.errstate(all="ignore"):
-        s = 1.0 / (1.0 + d * c)
-        out = e + (xi + c) * p2 * s * s + g * s
-    return np.where(c == BRAKE, e, out)
+        return _energy_after_many(e, p2, g, d, xi, c)
+
+
+def _energy_after_many(e, p2, g, d, xi, c):
+    s = 1.0 / (1.0 + d * c)
+    return np.where(c == BRAKE, e, e + (xi + c) * p2 * s * s + g * s)
 
 
 def solve_exact_total_damping_many(e, p2, g, d, xi, c_max):
-    """:func:`solve_exact_total_damping` over arrays of runs (all arguments broadcast)."""
-    e, p2, g, d, xi, c_max = np.broadcast_arrays(*(np.asarray(v, dtype=float)
-                                                   for v in (e, p2, g, d, xi, c_max)))
+    """:func:`solve_exact_total_damping` over arrays of runs (all of one shape)."""
     with np.errstate(all="ignore"):
         a0 = e + xi * p2 + g
         zero = (a0 >= 0.0) | (p2 <= 0.0)
+        if np.all(zero):
+            return np.zeros(np.shape(a0))
         a2 = e * d * d
         a1 = 2.0 * e * d + p2 + d * g
         disc = a1 * a1 - 4.0 * a2 * a0
         root = np.sqrt(disc)
         pos = ~zero & (a2 > 0.0)
         den = -a1 - root
-        c_pos = np.where(a1 >= 0.0,
-                         np.where(den < 0.0, 2.0 * a0 / den, np.sqrt(-a0) / np.sqrt(a2)),
-                         (-a1 + root) / (2.0 * a2))
-        lin = ~zero & ~pos & (a2 == 0.0) & (a1 > 0.0)
-        neg = ~zero & ~pos & ~lin & (a2 < 0.0)
-        best = neg & ((disc < 0.0) | (a1 <= 0.0))
-        c_neg = 2.0 * a0 / (-a1 - root)
-        solved = pos | lin | (neg & ~best)
-        c = np.where(pos, c_pos, np.where(lin, -a0 / a1, c_neg))
-        brake = ~zero & ~solved & ~best          # includes NaN signals
+        c = np.where(a1 >= 0.0, np.where(den < 0.0, 2.0 * a0 / den, np.sqrt(-a0) / np.sqrt(a2)),
+                     (-a1 + root) / (2.0 * a2))
+        rest = ~zero & ~pos
+        best = None
+        solved = pos
+        if np.any(rest):
+            lin = rest & (a2 == 0.0) & (a1 > 0.0)
+            neg = rest & ~lin & (a2 < 0.0)
+            best = neg & ((disc < 0.0) | (a1 <= 0.0))
+            c = np.where(lin, -a0 / a1, np.where(neg, 2.0 * a0 / den, c))
+            solved = pos | lin | (neg & ~best)
+            # the rest of ``rest`` (a2 = 0 with a1 <= 0, or NaN signals) holds the hub
+            brake = rest & ~solved & ~best
+        else:
+            brake = np.zeros_like(pos)
         bad = solved & ~(np.isfinite(c) & ~(c < 0.0))
         brake |= bad
         solved &= ~bad
         # Round-off guard: nudge c up until the computed energy is non-negative (4 tries).
-        ok = np.zeros_like(solved)
-        for _ in range(4):
-            ok |= solved & (energy_after_many(e, p2, g, d, xi, c) >= 0.0)
-            c = np.where(solved & ~ok, c * (1.0 + 1e-12) + 1e-300, c)
-        c = np.where(solved & ~ok, BRAKE, c)
-        c = np.where(solved & (d * c > HOLD_RATIO), BRAKE, c)
+        short = solved & ~(_energy_after_many(e, p2, g, d, xi, c) >= 0.0)
+        for _ in range(3):
+            if not np.any(short):
+                break
+            c = np.where(short, c * (1.0 + 1e-12) + 1e-300, c)
+            short &= ~(_energy_after_many(e, p2, g, d, xi, c) >= 0.0)
+        c = np.where(short | (d * c > HOLD_RATIO), BRAKE, c)
         out = np.where(solved, _where_min(c, c_max), 0.0)
-        out = np.where(brake, _where_min(np.full_like(c, BRAKE), c_max), out)
-    if np.any(best):
-        out = np.where(best, _best_effort_damping_many(e, p2, g, d, xi, c_max), out)
+        out = np.where(brake, _where_min(BRAKE, c_max), out)
+    if best is not None and np.any(best):
+        j = np.nonzero(best)[0]
+        out[j] = _best_effort_damping_many(e[j], p2[j], g[j], d[j], xi[j], c_max[j])
     return out
 
 
@@ -367,8 +377,7 @@ def _best_effort_damping_many(e, p2, g, d, xi, c_max):
         best = np.ones_like(e)
         best_value = value(best)
         for cand, valid in ((s_min, True),
-                            (_where_min(np.ones_like(e), _where_max(s_min, -b / (2.0 * a))),
-                             a < 0.0)):
+                            (_where_min(1.0, _where_max(s_min, -b / (2.0 * a))), a < 0.0)):
             v = value(cand)
             take = valid & (v > best_value)
             best = np.where(take, cand, best)

@@ -234,35 +234,49 @@ class _Batch:
 
     # ------------------------------------------------------------------ running
     def run(self, progress: Callable[[int], None]) -> list[dict[str, Any]]:
+        with np.errstate(all="ignore"):
+            return self._run(progress)
+
+    def _run(self, progress: Callable[[int], None]) -> list[dict[str, Any]]:
         k, m, dof, dt, total = self.k, self.m, self.dof, self.dt, self.total
         ring = self.ring
         y_ring = np.zeros((ring + 1, k, dof))
         f_ring = np.zeros((ring + 1, k, m, dof))
-        acc = _Accumulators(k, m, dof, self.tail_ring)
+        acc = _Accumulators(k, m, dof, self.tail_ring, self.hub)
         hub = self.hub
-        active = np.arange(k)               # original index of each run still stepping
+        active = None                       # original index of each run still stepping
         cols = np.arange(k)[:, None]
         nodes = np.arange(m)[None, :]
+        limit2 = self.limit2
         results: list[dict | None] = [None] * k
         stride = max(1, total // 50)
         for n in range(total):
-            commands = y_ring[self.slot_fwd[n, active], cols]             # (K, M, dof)
+            if active is None:              # every run still steps: plain slices
+                slot_fwd, slot_bwd, f_op = self.slot_fwd[n], self.slot_bwd[n], self.f_op[n]
+            else:
+                slot_fwd = self.slot_fwd[n, active]
+                slot_bwd = self.slot_bwd[n, active]
+                f_op = self.f_op[n, active]
+            commands = y_ring[slot_fwd, cols]                              # (K, M, dof)
             sent = self._node_forces(commands)
             f_ring[n % ring] = sent
-            rows = f_ring[self.slot_bwd[n, active], cols, nodes]
-            f_op = np.repeat(self.f_op[n, active][:, None], dof, axis=1)
+            rows = f_ring[slot_bwd, cols, nodes]
+            f_op = f_op[:, None] if dof == 1 else np.repeat(f_op[:, None], dof, axis=1)
             y, gain, direction, _alpha, braked = hub.step(f_op, rows)
             y_ring[n % ring] = y
             follower = self.follower.step(commands)
-            acc.add(n, hub, y, gain, direction, braked, sent, follower, dt)
-            with np.errstate(invalid="ignore"):
-                bad = ~(row_dot(y, y) <= self.limit2[active]) | ~np.isfinite(hub.energy)
+            y2 = row_dot(y, y)
+            acc.add(n, hub, y, y2, gain, direction, braked, sent, follower, dt)
+            bad = ~(y2 <= limit2) | ~np.isfinite(hub.energy)
             if np.any(bad):
+                index = np.arange(k) if active is None else active
                 for j in np.nonzero(bad)[0]:
-                    results[active[j]] = self._summary(active[j], acc.stats(j, n + 1, hub,
-                                                                             dt, True))
+                    results[index[j]] = self._summary(index[j], acc.stats(j, n + 1, hub, dt,
+                                                                           True))
                 keep = ~bad
-                active, cols = active[keep], cols[:np.count_nonzero(keep)]
+                active = index[keep]
+                cols = cols[:active.size]
+                limit2 = limit2[keep]
                 y_ring, f_ring = y_ring[:, keep], f_ring[:, keep]
                 hub.select(keep)
                 acc.select(keep)
@@ -272,7 +286,8 @@ class _Batch:
                     break
             if n % stride == 0:
                 progress(n)
-        for j, r in enumerate(active):
+        index = np.arange(k) if active is None else active
+        for j, r in enumerate(index):
             results[r] = self._summary(r, acc.stats(j, total, hub, dt, False))
         progress(total)
         return results  # type: ignore[return-value]
@@ -293,9 +308,9 @@ class _Accumulators:
 
     _FIELDS = ("peak", "last_exceed", "min_energy", "hub_energy_max", "injected", "peak_mod",
                "sq_mod", "sq_recv", "sq_sync", "sq_transp", "sq_exerted", "node_energy",
-               "node_energy_min", "node_power_peak", "braked")
+               "node_energy_min", "node_power_peak", "braked", "half_mass", "half_k")
 
-    def __init__(self, k: int, m: int, dof: int, tail: int) -> None:
+    def __init__(self, k: int, m: int, dof: int, tail: int, hub: HubBatch) -> None:
         self.peak = np.full(k, -np.inf)
         self.last_exceed = np.full(k, -1)
         self.min_energy = np.full(k, np.inf)
@@ -311,6 +326,9 @@ class _Accumulators:
         self.node_energy_min = np.full((k, m), np.inf)
         self.node_power_peak = np.full((k, m), -np.inf)
         self.braked = np.zeros(k, dtype=np.int64)
+        self.half_mass = 0.5 * hub.mass
+        self.half_k = 0.5 * hub.k
+        self.exact = hub.solver == "exact"
         self.tail = tail
         self.speeds = np.zeros((tail, k))   # ring of the last ``tail`` speeds
 
@@ -319,37 +337,43 @@ class _Accumulators:
             setattr(self, name, getattr(self, name)[keep])
         self.speeds = self.speeds[:, keep]
 
-    def add(self, n: int, hub: HubBatch, y, gain, direction, braked, sent, follower,
+    def add(self, n: int, hub: HubBatch, y, y2, gain, direction, braked, sent, follower,
             dt: float) -> None:
-        """Fold step ``n`` in (the same expressions as :func:`~.summary.stats_from_result`)."""
-        with np.errstate(all="ignore"):
-            speed = np.sqrt(row_dot(y, y))
-            self.speeds[n % self.tail] = speed
-            self.peak = np.maximum(self.peak, speed)
-            self.last_exceed = np.where(speed > 0.01 * self.peak, n, self.last_exceed)
-            self.min_energy = np.minimum(self.min_energy, hub.energy)
-            hub_energy = 0.5 * hub.mass * row_dot(hub.v, hub.v) + 0.5 * hub.k * row_dot(
-                hub.x, hub.x)
-            self.hub_energy_max = np.maximum(self.hub_energy_max, hub_energy)
-            self.injected = np.maximum(self.injected, hub.operator_work)
-            held = hub.held
-            modified = held + gain[:, :, None] * direction[:, None, :]
-            modification = modified - held
-            finite = np.where(np.isfinite(modification), np.abs(modification), np.nan)
-            self.peak_mod = np.fmax(self.peak_mod, np.fmax.reduce(finite, axis=(1, 2)))
-            self.sq_mod = self.sq_mod + row_dot(modification, modification)
-            self.sq_recv = self.sq_recv + row_dot(held, held)
-            lag = hub.x[:, None, :] - follower
-            self.sq_sync = self.sq_sync + row_dot(lag, lag)
-            exerted = metrics.node_sum(sent)
-            error = metrics.node_sum(modified) - exerted
-            self.sq_transp = self.sq_transp + row_dot(error, error)
-            self.sq_exerted = self.sq_exerted + row_dot(exerted, exerted)
-            power = row_dot(modified, y[:, None, :])
-            self.node_energy = self.node_energy + dt * power
-            self.node_energy_min = np.minimum(self.node_energy_min, self.node_energy)
-            self.node_power_peak = np.maximum(self.node_power_peak, np.abs(power))
-            self.braked = self.braked + braked
+        """Fold step ``n`` in (the same expressions as :func:`~.summary.stats_from_result`).
+
+        ``y2 = row_dot(y, y)``; the caller's ``np.errstate`` silences overflow warnings.
+        """
+        speed = np.sqrt(y2)
+        self.speeds[n % self.tail] = speed
+        self.peak = np.maximum(self.peak, speed)
+        self.last_exceed[speed > 0.01 * self.peak] = n
+        np.minimum(self.min_energy, hub.energy, out=self.min_energy)
+        v2 = y2 if self.exact else row_dot(hub.v, hub.v)   # exact solver: v = y
+        hub_energy = self.half_mass * v2 + self.half_k * row_dot(hub.x, hub.x)
+        np.maximum(self.hub_energy_max, hub_energy, out=self.hub_energy_max)
+        np.maximum(self.injected, hub.operator_work, out=self.injected)
+        held = hub.held
+        modified = held + gain[:, :, None] * direction[:, None, :]
+        modification = modified - held
+        size = np.abs(modification)
+        peak = size.max(axis=(1, 2))
+        if not np.all(np.isfinite(peak)):  # non-finite entries do not count (nanmax)
+            peak = np.fmax.reduce(np.where(np.isfinite(modification), size, np.nan),
+                                  axis=(1, 2))
+        self.peak_mod = np.fmax(self.peak_mod, peak)
+        self.sq_mod += row_dot(modification, modification)
+        self.sq_recv += row_dot(held, held)
+        lag = hub.x[:, None, :] - follower
+        self.sq_sync += row_dot(lag, lag)
+        exerted = metrics.node_sum(sent)
+        error = metrics.node_sum(modified) - exerted
+        self.sq_transp += row_dot(error, error)
+        self.sq_exerted += row_dot(exerted, exerted)
+        power = row_dot(modified, y[:, None, :])
+        self.node_energy = self.node_energy + dt * power
+        np.minimum(self.node_energy_min, self.node_energy, out=self.node_energy_min)
+        np.maximum(self.node_power_peak, np.abs(power), out=self.node_power_peak)
+        self.braked += braked
 
     def stats(self, j: int, steps: int, hub: HubBatch, dt: float, diverged: bool) -> RunStats:
         """:class:`RunStats` of run ``j`` after ``steps`` steps (``stale_dropped`` left 0)."""
