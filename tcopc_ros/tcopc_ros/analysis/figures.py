@@ -15,7 +15,9 @@ per run, one panel per node where nodes would otherwise share an axis.
 - ``dissipation.png``: cumulative dissipated energy and each node's share
   (the weights w prescribed by Q as black markers);
 - ``delays.png``: per link and direction, target and actual injected delay
-  against send time (relay/log; the recorder-timestamp estimate in grey).
+  against send time (relay/log; the recorder-timestamp estimate in grey);
+- ``energy_power.png``: each node's energy flow ``E_i`` against its power ``P_i``
+  and time, one 3-D curve per node (and run), as ``tcopc_sim`` draws it.
 
 Long series are reduced to a min/max envelope of at most ~6000 points per
 line, so narrow spikes stay visible.
@@ -32,12 +34,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ..sim.figures import active_window  # noqa: E402
+from ..sim.figures import active_window, energy_power_figure  # noqa: E402
 from ..sim.simulator import SimResult  # noqa: E402
 
 __all__ = ["Series", "write_all", "FIGURES", "DELAY_FIGURE"]
 
-FIGURES = ("states.png", "energy.png", "forces.png", "alpha.png", "dissipation.png")
+FIGURES = ("states.png", "energy.png", "forces.png", "alpha.png", "dissipation.png",
+           "energy_power.png")
 DELAY_FIGURE = "delays.png"
 _MAX_POINTS = 6000
 
@@ -327,14 +330,26 @@ def fig_delays(series: list[Series], path: Path) -> Path | None:
     return _save(fig, path)
 
 
+def fig_energy_power(series: list[Series], path: Path) -> Path:
+    """``energy_power.png``: the offline figure's 3-D curves (node, or run: node)."""
+    single = len(series) == 1
+    runs = [(s.result, s.names if single else [f"{s.label}: {n}" for n in s.names])
+            for s in series]
+    fig = energy_power_figure(runs, _title(series), _t_end(series))
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def write_all(series: list[Series], out_dir: Path, delays: bool = True) -> list[Path]:
-    """Write the five paper figures (and ``delays.png``) into ``out_dir``."""
+    """Write the paper figures (and ``delays.png``) into ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [fig_states(series, out_dir / "states.png"),
              fig_energy(series, out_dir / "energy.png"),
              fig_forces(series, out_dir / "forces.png"),
              fig_alpha(series, out_dir / "alpha.png"),
              fig_dissipation(series, out_dir / "dissipation.png")]
+    paths.append(fig_energy_power(series, out_dir / "energy_power.png"))
     if delays:
         p = fig_delays(series, out_dir / DELAY_FIGURE)
         if p is not None:

@@ -5,7 +5,9 @@
   operator work;
 - ``forces.png``: each node's force as received and after the controller;
 - ``alpha.png``: damping per node (steps where the hub was held are shaded);
-- ``dissipation.png``: cumulative dissipated energy per node and final shares.
+- ``dissipation.png``: cumulative dissipated energy per node and final shares;
+- ``energy_power.png``: each node's energy flow ``E_i`` against its power ``P_i`` and
+  time, one 3-D curve per node (the paper's impulse figure, panels b and d).
 """
 
 from __future__ import annotations
@@ -18,11 +20,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from . import metrics  # noqa: E402
 from .simulator import SimResult  # noqa: E402
 
-__all__ = ["write_figures", "FIGURES"]
+__all__ = ["write_figures", "FIGURES", "energy_power_figure"]
 
-FIGURES = ("states.png", "energy.png", "forces.png", "alpha.png", "dissipation.png")
+FIGURES = ("states.png", "energy.png", "forces.png", "alpha.png", "dissipation.png",
+           "energy_power.png")
 
 
 def _title(result: SimResult) -> str:
@@ -148,7 +152,43 @@ def write_figures(result: SimResult, out_dir: Path) -> list[Path]:
         axes[1].text(i, min(s + 0.03, 0.95), f"{s:.4g}", ha="center", fontsize=8)
     fig.suptitle(_title(result), fontsize=9)
     paths.append(_save(fig, out_dir / "dissipation.png"))
+    paths.append(_save(energy_power_figure([(result, names)], _title(result),
+                                           t_end if zoom else None), out_dir / "energy_power.png"))
     return paths
+
+
+def energy_power_figure(runs, title: str, t_end: float | None = None, max_points: int = 4000):
+    """Energy flow against power and time per node: one 3-D curve per node (and run).
+
+    ``E_i[n] = Σ ΔT·u'_iᵀy`` and ``P_i = u'_iᵀy`` (:mod:`.metrics`), the paper's
+    impulse-response panels. ``runs`` is a list of ``(SimResult, labels)``, one label
+    per node; several runs share the axes. Time beyond ``t_end`` (s) is left out;
+    long runs are thinned to ``max_points`` samples per curve.
+    """
+    fig = plt.figure(figsize=(9, 6.5))
+    ax = fig.add_subplot(projection="3d")
+    color = 0
+    for result, labels in runs:
+        if not result.steps:
+            continue
+        with np.errstate(all="ignore"):
+            power = metrics.node_power(result.forces_modified, result.output)
+            energy = metrics.node_energy(power, result.scenario.dt)
+        t = result.time
+        keep = slice(None) if t_end is None else t <= t_end
+        t, power, energy = t[keep], power[keep], energy[keep]
+        step = max(1, int(np.ceil(t.size / max_points)))
+        for i, label in enumerate(labels):
+            p = np.where(np.isfinite(power[::step, i]), power[::step, i], np.nan)
+            e = np.where(np.isfinite(energy[::step, i]), energy[::step, i], np.nan)
+            ax.plot(t[::step], p, e, lw=0.9, color=f"C{color}", label=label)
+            color += 1
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("power P_i = u'_i·y [W]")
+    ax.set_zlabel("energy E_i [J]")
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title(title, fontsize=9)
+    return fig
 
 
 def _save(fig, path: Path) -> Path:
