@@ -318,33 +318,44 @@ def _energy_after_many(e, p2, g, d, xi, c):
 
 
 def solve_exact_total_damping_many(e, p2, g, d, xi, c_max):
-    """:func:`solve_exact_total_damping` over arrays of runs (all of one shape)."""
+    """:func:`solve_exact_total_damping` over 1-D arrays of runs (all of one length).
+
+    Each branch's formulas are evaluated on the runs that take it only.
+    """
     with np.errstate(all="ignore"):
         a0 = e + xi * p2 + g
-        zero = (a0 >= 0.0) | (p2 <= 0.0)
-        if np.all(zero):
-            return np.zeros(np.shape(a0))
+        out = np.zeros(a0.shape)
+        j = np.flatnonzero(~((a0 >= 0.0) | (p2 <= 0.0)))
+        if j.size == 0:
+            return out
+        e, p2, g, d, xi, c_max, a0 = (v[j] for v in (e, p2, g, d, xi, c_max, a0))
         a2 = e * d * d
         a1 = 2.0 * e * d + p2 + d * g
-        disc = a1 * a1 - 4.0 * a2 * a0
-        root = np.sqrt(disc)
-        pos = ~zero & (a2 > 0.0)
-        den = -a1 - root
-        c = np.where(a1 >= 0.0, np.where(den < 0.0, 2.0 * a0 / den, np.sqrt(-a0) / np.sqrt(a2)),
-                     (-a1 + root) / (2.0 * a2))
-        rest = ~zero & ~pos
-        best = None
-        solved = pos
-        if np.any(rest):
-            lin = rest & (a2 == 0.0) & (a1 > 0.0)
-            neg = rest & ~lin & (a2 < 0.0)
-            best = neg & ((disc < 0.0) | (a1 <= 0.0))
-            c = np.where(lin, -a0 / a1, np.where(neg, 2.0 * a0 / den, c))
-            solved = pos | lin | (neg & ~best)
-            # the rest of ``rest`` (a2 = 0 with a1 <= 0, or NaN signals) holds the hub
-            brake = rest & ~solved & ~best
-        else:
-            brake = np.zeros_like(pos)
+        c = np.full(j.size, math.nan)
+        pos = a2 > 0.0
+        i = np.flatnonzero(pos)
+        if i.size:
+            a0i, a1i, a2i = a0[i], a1[i], a2[i]
+            root = np.sqrt(a1i * a1i - 4.0 * a2i * a0i)
+            den = -a1i - root
+            c[i] = np.where(a1i >= 0.0,
+                            np.where(den < 0.0, 2.0 * a0i / den, np.sqrt(-a0i) / np.sqrt(a2i)),
+                            (-a1i + root) / (2.0 * a2i))
+        lin = ~pos & (a2 == 0.0) & (a1 > 0.0)
+        if np.any(lin):
+            c[lin] = -a0[lin] / a1[lin]
+        neg = ~pos & ~lin & (a2 < 0.0)
+        best = np.zeros(j.size, dtype=bool)
+        i = np.flatnonzero(neg)
+        if i.size:
+            a0i, a1i, a2i = a0[i], a1[i], a2[i]
+            disc = a1i * a1i - 4.0 * a2i * a0i
+            effort = (disc < 0.0) | (a1i <= 0.0)
+            best[i] = effort
+            c[i] = np.where(effort, math.nan, 2.0 * a0i / (-a1i - np.sqrt(disc)))
+        solved = pos | lin | (neg & ~best)
+        # the rest (a2 = 0 with a1 <= 0, or NaN signals) and failed roots hold the hub
+        brake = ~solved & ~best
         bad = solved & ~(np.isfinite(c) & ~(c < 0.0))
         brake |= bad
         solved &= ~bad
@@ -356,11 +367,11 @@ def solve_exact_total_damping_many(e, p2, g, d, xi, c_max):
             c = np.where(short, c * (1.0 + 1e-12) + 1e-300, c)
             short &= ~(_energy_after_many(e, p2, g, d, xi, c) >= 0.0)
         c = np.where(short | (d * c > HOLD_RATIO), BRAKE, c)
-        out = np.where(solved, _where_min(c, c_max), 0.0)
-        out = np.where(brake, _where_min(BRAKE, c_max), out)
-    if best is not None and np.any(best):
-        j = np.nonzero(best)[0]
-        out[j] = _best_effort_damping_many(e[j], p2[j], g[j], d[j], xi[j], c_max[j])
+        res = np.where(solved, _where_min(c, c_max), _where_min(BRAKE, c_max))
+        i = np.flatnonzero(best)
+        if i.size:
+            res[i] = _best_effort_damping_many(e[i], p2[i], g[i], d[i], xi[i], c_max[i])
+        out[j] = res
     return out
 
 

@@ -37,7 +37,7 @@ from ..errors import ConfigError
 from ..scenario import Scenario
 from . import metrics
 from .batch_hub import HubBatch, kernel_key
-from .engine import link_schedules
+from .engine import link_schedules, single_threaded_blas
 from .metrics import row_dot
 from .nodes import NodeModel, force_states
 from .summary import RunStats, summary_from_stats
@@ -90,6 +90,11 @@ def run_batch(scenarios: Sequence[Scenario],
     """
     if not scenarios:
         return []
+    with single_threaded_blas():
+        return _run_batch(scenarios, progress, max_batch)
+
+
+def _run_batch(scenarios, progress, max_batch) -> list[dict[str, Any]]:
     keys = sorted({structure_key(sc) for sc in scenarios})
     if len(keys) > 1:
         raise ConfigError("scenarios", "runs of one structure (nodes, dof, dt, steps) per batch",

@@ -133,8 +133,9 @@ class HubBatch:
         dt = self.dt
         d = self.d[:, None]
         with np.errstate(all="ignore"):
-            ok = np.isfinite(row_dot(rows, np.ones_like(rows)))
-            held = np.where(ok[..., None], rows, self.held)
+            ok = np.isfinite(rows[..., 0] if self.dof == 1 else
+                             row_dot(rows, np.ones_like(rows)))   # finite sum(row)
+            held = rows if np.all(ok) else np.where(ok[..., None], rows, self.held)
             self.held = held
             f_sum = _sum_nodes(held)
             free = d * (self.m_over_dt[:, None] * self.v - self.k[:, None] * self.x + f_op
@@ -148,7 +149,8 @@ class HubBatch:
             dir_y = row_dot(direction, y)
             dp = gain * dir_y[:, None]
             self.dissipated = self.dissipated + dt * dp
-            self.link_energy = self.link_energy + dt * (row_dot(held, y[:, None, :]) + dp)
+            if self.kind == "tdpa":  # the per-link energies are read by tdpa only
+                self.link_energy = self.link_energy + dt * (row_dot(held, y[:, None, :]) + dp)
             self.energy = energy_unc + dt * _sum_nodes(dp)
             if self.solver == "exact":
                 new_v = y
@@ -182,6 +184,8 @@ class HubBatch:
         braked = c == BRAKE
         scale = 1.0 / (1.0 + self.d * c)
         y_free = free * scale[:, None]
+        if not np.any(braked):
+            return alpha_finite, y_free, alpha_finite, y_free, braked
         y = np.where(braked[:, None], 0.0, y_free)
         direction = np.where(braked[:, None], free / self.d[:, None], y_free)
         alpha = np.where(braked[:, None], brake_alpha, alpha_finite)

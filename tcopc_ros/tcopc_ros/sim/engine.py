@@ -36,7 +36,7 @@ from .metrics import row_dot
 from .nodes import NodeModel
 from .simulator import SimResult, simulate
 
-__all__ = ["run", "simulate_fast", "LiftedNode", "link_schedules"]
+__all__ = ["run", "simulate_fast", "LiftedNode", "link_schedules", "single_threaded_blas"]
 
 _MAX_BLOCK = 256
 
@@ -93,6 +93,30 @@ def _stack(rows, shape: tuple[int, ...]) -> np.ndarray:
     return np.fromiter(chain.from_iterable(rows), dtype=float, count=count).reshape(shape)
 
 
+_BLAS = None
+
+
+@contextmanager
+def single_threaded_blas():
+    """Limit BLAS to one thread inside (restored on exit).
+
+    The simulators' matrices are tiny (a node model, a 3x3 Q): with OpenBLAS'
+    threads each product wakes a thread pool, which on a busy machine costs
+    milliseconds of spinning per call (measured: building a node 2.9 ms of CPU with
+    one thread, 9 ms with two). threadpoolctl's controller is built once per process.
+    """
+    global _BLAS
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:  # pragma: no cover - pinned in requirements.txt
+        yield
+        return
+    if _BLAS is None:
+        _BLAS = ThreadpoolController()
+    with _BLAS.limit(limits=1, user_api="blas"):
+        yield
+
+
 @contextmanager
 def _gc_paused():
     """Pause the cyclic garbage collector (restored on exit, also on error).
@@ -113,7 +137,7 @@ def _gc_paused():
 def simulate_fast(scenario: Scenario,
                   progress: Callable[[int, int], None] | None = None) -> SimResult:
     """Run a scenario with the fast engine; same result as :func:`simulate`."""
-    with _gc_paused():
+    with _gc_paused(), single_threaded_blas():
         return _simulate_fast(scenario, progress)
 
 
