@@ -154,7 +154,7 @@ class HubCore:
 
     @property
     def link_energy(self) -> np.ndarray:
-        """Per-link observed energy (used by ``tdpa``), J."""
+        """Per-link observed energy ``ΔT Σ u'_iᵀy``, J (kept by ``tdpa`` only; zeros otherwise)."""
         return np.array(self._link_energy)
 
     @property
@@ -239,11 +239,13 @@ class HubCore:
         energy_unc = self.energy + dt * (self._xi * y2 + sum(map(mul, f_sum, y)))
         dir_y = sum(map(mul, direction, y))
         link_energy, dissipated = self._link_energy, self._dissipated
+        tdpa = self._kind == "tdpa"
         dissipated_power = 0.0
         for i in range(m):
             dp = gain[i] * dir_y
             dissipated[i] += dt * dp
-            link_energy[i] += dt * (sum(map(mul, held[i], y)) + dp)
+            if tdpa:  # the per-link energies are tdpa's observers
+                link_energy[i] += dt * (sum(map(mul, held[i], y)) + dp)
             dissipated_power += dp
         self.energy = energy_unc + dt * dissipated_power
 
@@ -268,11 +270,13 @@ class HubCore:
         held = self._held
         f_sum = 0
         for i, row in enumerate(rows):
-            if isfinite(row[0]):
-                held[i] = [row[0]]
+            h = row[0]
+            if isfinite(h):
+                held[i] = [h]
             else:
                 self.rejected_forces += 1
-            f_sum += held[i][0]
+                h = held[i][0]
+            f_sum += h
         v, x = self._v[0], self._x[0]
         free = d * (self._m_over_dt * v - self._k * x + f_op[0] - f_sum)
         energy = self.energy
@@ -298,12 +302,11 @@ class HubCore:
                 direction = y
         energy_unc = energy + dt * (self._xi * (0 + y * y) + (0 + f_sum * y))
         dir_y = 0 + direction * y
-        link_energy, dissipated = self._link_energy, self._dissipated
+        dissipated = self._dissipated
         dissipated_power = 0.0
         for i, g in enumerate(gain):
             dp = g * dir_y
             dissipated[i] += dt * dp
-            link_energy[i] += dt * ((0 + held[i][0] * y) + dp)
             dissipated_power += dp
         self.energy = energy_unc + dt * dissipated_power
         self.operator_work += dt * (0 + f_op[0] * y)

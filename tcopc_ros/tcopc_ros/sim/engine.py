@@ -10,7 +10,7 @@ step by step, but
   (:class:`~.nodes.NodeModel`; the batch engine repeats these operations bit for
   bit on arrays), and
 - computes the followers' velocity and position, which do not feed back, after
-  the run in blocks with lifted state-space matrices (:class:`LiftedNode`).
+  the run by filtering the commands each node read.
 
 The two engines agree to round-off (the parity tests check ``1e-9`` of each
 signal's scale).
@@ -33,56 +33,10 @@ from ..core.hub_core import HubCore
 from ..core.remote import RemoteNode
 from ..scenario import Scenario
 from .metrics import row_dot
-from .nodes import NodeModel
+from .nodes import NodeModel, force_states
 from .simulator import SimResult, simulate
 
-__all__ = ["run", "simulate_fast", "LiftedNode", "link_schedules", "single_threaded_blas"]
-
-_MAX_BLOCK = 256
-
-
-class LiftedNode:
-    """A :class:`RemoteNode`'s discrete model evaluated over blocks of inputs.
-
-    Parameters
-    ----------
-    node : RemoteNode or NodeModel
-        Supplies the discrete matrices (``a``, ``b``, ``c``, ``d``); the state starts at zero.
-    block : int
-        Largest block length.
-    dof : int
-        Degrees of freedom (independent copies of the model).
-    """
-
-    def __init__(self, node: RemoteNode | NodeModel, block: int, dof: int = 1) -> None:
-        a, b, c, d = node.a, node.b, node.c, node.d
-        nx = a.shape[0]
-        self.block = block
-        self.state = np.zeros((nx, dof))
-        powers = [np.eye(nx)]
-        for _ in range(block):
-            powers.append(a @ powers[-1])
-        self.a_pow = np.array(powers)                                  # (block+1, nx, nx)
-        self.obs = np.einsum("on,knm->kom", c, self.a_pow[:block])     # C A^k
-        self.ctrl = np.einsum("knm,m->kn", self.a_pow[:block], b)      # A^k B
-        markov = np.zeros((block, c.shape[0]))
-        markov[0] = d
-        markov[1:] = np.einsum("on,kn->ko", c, self.ctrl[:block - 1])  # C A^(k-1) B
-        lag = np.arange(block)[:, None] - np.arange(block)[None, :]
-        self.toeplitz = np.where((lag >= 0)[..., None], markov[np.clip(lag, 0, None)], 0.0)
-
-    def run(self, inputs: np.ndarray) -> np.ndarray:
-        """Apply ``inputs`` (L, dof); return outputs (L, 3, dof) = [force, v_f, x_f]."""
-        out = np.empty((inputs.shape[0], self.obs.shape[1], inputs.shape[1]))
-        for start in range(0, inputs.shape[0], self.block):
-            u = inputs[start:start + self.block]
-            n = u.shape[0]
-            x0 = self.state
-            out[start:start + n] = (np.einsum("kon,nd->kod", self.obs[:n], x0)
-                                    + np.einsum("kmo,md->kod", self.toeplitz[:n, :n], u))
-            self.state = self.a_pow[n] @ x0 + np.einsum("mn,md->nd", self.ctrl[:n][::-1], u)
-        return out
-
+__all__ = ["run", "simulate_fast", "link_schedules", "single_threaded_blas"]
 
 def _stack(rows, shape: tuple[int, ...]) -> np.ndarray:
     """Flatten an iterable of equal-length float lists into an array of ``shape``.
@@ -163,23 +117,23 @@ def _simulate_fast(scenario: Scenario,
     diverged = False
     stride = max(1, total // 50)
     step_raw = hub.step_raw
-    links = list(zip(fwd_l, bwd_l, sent, ([model.force_stepper() for _ in range(dof)]
-                                          for model in models)))
+    steppers = [[model.force_stepper() for _ in range(dof)] for model in models]
+    # one DOF: the stepper itself; several: one stepper per DOF, row by row
+    node_step = [s[0] if dof == 1 else (lambda u, s=s: [st(x) for st, x in zip(s, u)])
+                 for s in steppers]
+    links = list(zip(fwd_l, bwd_l, sent, node_step))
     n_done = 0
     for n in range(total):
         rows = []
-        for f_idx, b_idx, history, steppers in links:
+        for f_idx, b_idx, history, step in links:
             j = f_idx[n]
             command = outputs[j] if j >= 0 else zero_row
-            if dof == 1:
-                row = [steppers[0](command[0])]
-            else:
-                row = [st(u) for st, u in zip(steppers, command)]
+            row = [step(command[0])] if dof == 1 else step(command)
             history.append(row)
             k = b_idx[n]
             rows.append(history[k] if k >= 0 else zero_row)
         raw = step_raw(op_rows[n], rows)
-        record((raw, raw[1][:], hub._x, hub._v, hub.operator_work, hub._dissipated[:]))
+        record((raw, hub._x, hub._v, hub.operator_work))
         y = raw[0]
         emit(y)
         n_done = n + 1
@@ -192,7 +146,7 @@ def _simulate_fast(scenario: Scenario,
     if progress is not None:
         progress(n_done, total)
 
-    raws, rec_recv, rec_x, rec_v, rec_w, rec_diss = zip(*records) if records else ((),) * 6
+    raws, rec_x, rec_v, rec_w = zip(*records) if records else ((),) * 4
     rec_y, _, rec_gain, rec_dir, rec_alpha, rec_e, rec_eu, rec_brake = (
         zip(*raws) if raws else ((),) * 8)
     with np.errstate(all="ignore"):
@@ -201,10 +155,13 @@ def _simulate_fast(scenario: Scenario,
         v = _stack(rec_v, (n_done, dof))
         model = scenario.hub
         hub_energy = 0.5 * model.mass * row_dot(v, v) + 0.5 * model.stiffness * row_dot(x, x)
-        received = _stack((r for rows in rec_recv for r in rows), (n_done, m, dof))
-        modified = received + (_stack(rec_gain, (n_done, m, 1))
-                               * _stack(rec_dir, (n_done, 1, dof)))
         forces_sent = np.stack([_stack(h[:n_done], (n_done, dof)) for h in sent], axis=1)
+        received = _held(forces_sent, [b[:n_done] for b in bwd])
+        gain = _stack(rec_gain, (n_done, m))
+        direction = _stack(rec_dir, (n_done, dof))
+        modified = received + gain[:, :, None] * direction[:, None, :]
+        # the hub's running sum, Σ ΔT·gain_i·(directionᵀy), step by step
+        dissipated = np.cumsum(dt * (gain * row_dot(direction, y)[:, None]), axis=0)
         follower = _followers(models, fwd, y, n_done)
     return SimResult(
         scenario=scenario, time=np.arange(n_done) * dt,
@@ -213,10 +170,24 @@ def _simulate_fast(scenario: Scenario,
         forces_received=received, forces_modified=modified,
         alpha=_stack(rec_alpha, (n_done, m)), energy=np.array(rec_e),
         energy_uncontrolled=np.array(rec_eu), hub_energy=hub_energy,
-        operator_work=np.array(rec_w), dissipated=_stack(rec_diss, (n_done, m)),
-        follower_velocity=follower[:, :, 1, :], follower_position=follower[:, :, 2, :],
+        operator_work=np.array(rec_w), dissipated=dissipated,
+        follower_velocity=follower[:, :, 0, :], follower_position=follower[:, :, 1, :],
         braked=np.array(rec_brake, dtype=bool), diverged=diverged, stale_dropped=stale,
         forces_sent=forces_sent)
+
+
+def _held(sent: np.ndarray, backward: list[np.ndarray]) -> np.ndarray:
+    """The rows the hub held at each step, (N, M, dof): the newest released sample per link,
+    its previous row kept where a sample is not finite (as :class:`HubCore` does)."""
+    n, m, dof = sent.shape
+    out = np.zeros_like(sent)
+    steps = np.arange(n)
+    for i, idx in enumerate(backward):
+        rows = np.where((idx >= 0)[:, None], sent[np.maximum(idx, 0), i], 0.0)
+        valid = np.isfinite(row_dot(rows, np.ones_like(rows)))
+        last = np.maximum.accumulate(np.where(valid, steps, -1))
+        out[:, i] = np.where((last >= 0)[:, None], rows[np.maximum(last, 0)], 0.0)
+    return out
 
 
 def link_schedules(scenario: Scenario) -> tuple[list[np.ndarray], list[np.ndarray], list[int]]:
@@ -243,18 +214,26 @@ def link_schedules(scenario: Scenario) -> tuple[list[np.ndarray], list[np.ndarra
 
 def _followers(models: list[NodeModel], fwd: list[np.ndarray], y: np.ndarray,
                n_done: int) -> np.ndarray:
-    """Every node's outputs ``[F, v_f, x_f]`` for the commands it read, (N, M, 3, dof).
+    """Every follower's velocity and position for the commands it read, (N, M, 2, dof).
 
-    The followers do not feed back, so their states are computed after the run, in
-    blocks (:class:`LiftedNode`); only ``v_f`` and ``x_f`` are used.
+    They do not feed back, so they are filtered after the run (the discrete transfer
+    functions of the states that reach them, by ``scipy.signal.lfilter``).
     """
+    from scipy.signal import lfilter, ss2tf
+
     dof = y.shape[1]
-    out = np.zeros((n_done, len(models), 3, dof))
-    block = max(1, min(_MAX_BLOCK, n_done))
+    out = np.zeros((n_done, len(models), 2, dof))
     for i, model in enumerate(models):
         idx = fwd[i][:n_done]
         commands = np.where((idx >= 0)[:, None], y[np.maximum(idx, 0)], 0.0)
-        out[:, i] = LiftedNode(model, block, dof).run(commands)
+        for k, row in enumerate((1, 2)):
+            sel = force_states(model.a, model.c[row])
+            if not sel:
+                out[:, i, k] = model.d[row] * commands
+                continue
+            num, den = ss2tf(model.a[np.ix_(sel, sel)], model.b[sel][:, None],
+                             model.c[row, sel][None, :], [[model.d[row]]])
+            out[:, i, k] = lfilter(num[0], den, commands, axis=0)
     return out
 
 
