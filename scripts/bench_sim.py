@@ -11,6 +11,7 @@ Usage: bench_sim.py [--repeat N] [--scenario NAME]
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
@@ -38,17 +39,20 @@ def main() -> int:
     scenario = load_scenario(args.scenario).with_overrides(controller=args.controller)
     print(f"{args.scenario}/{args.controller}: {scenario.steps} steps at dt = {scenario.dt:g} s, "
           f"{len(scenario.nodes)} nodes, {args.repeat} runs each")
-    medians = {}
+    medians, cpu_medians = {}, {}
     for engine in ("fast", "reference"):
         repeat = args.repeat if engine == "fast" else max(3, args.repeat // 3)
         wall, cpu = measure(scenario, engine, repeat)
         medians[engine] = statistics.median(wall)
+        cpu_medians[engine] = statistics.median(cpu)
         print(f"  {engine:9s} wall median {statistics.median(wall) * 1e3:7.1f} ms "
               f"(min {min(wall) * 1e3:.1f}, max {max(wall) * 1e3:.1f}); "
               f"cpu median {statistics.median(cpu) * 1e3:.1f} ms; "
               f"{statistics.median(wall) / scenario.steps * 1e6:.2f} us/step")
-    print(f"  speed-up fast vs reference: {medians['reference'] / medians['fast']:.1f}x; "
-          f"target <= 200 ms: {'met' if medians['fast'] <= 0.2 else 'MISSED'}")
+    print(f"  speed-up fast vs reference: {medians['reference'] / medians['fast']:.1f}x wall, "
+          f"{cpu_medians['reference'] / cpu_medians['fast']:.1f}x CPU; "
+          f"target <= 200 ms: {'met' if medians['fast'] <= 0.2 else 'MISSED'}; "
+          f"load average {os.getloadavg()[0]:.2f}")
     return 0
 
 
