@@ -21,7 +21,7 @@ with ``|·|`` the Euclidean norm over the degrees of freedom.
 - **transparency error**: ``rms(Σ_i u'_i − Σ_i f_i)``, N — the force the network
   applies to the hub (what the operator feels through it) against the force the
   environments exert at that instant, undelayed; relative: divided by
-  ``rms(Σ_i f_i)``;
+  ``rms(Σ_i f_i)`` (0 when both are 0, NaN when only the latter is);
 - **energy flow** ``E_i[n] = Σ_{k≤n} ΔT·P_i[k]`` and **power** ``P_i[n] = u'_iᵀy``
   of node ``i``: final and minimum ``E_i`` (J) and peak ``|P_i|`` (W).
 
