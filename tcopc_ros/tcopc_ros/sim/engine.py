@@ -110,7 +110,7 @@ def _simulate_fast(scenario: Scenario,
     # Per node: its force rows as sent, step by step (the hub reads them delayed).
     sent: list[list[list[float]]] = [[] for _ in range(m)]
     outputs: list[list[float]] = []    # y per step: what the nodes read, delayed
-    records: list[tuple] = []
+    records: list[tuple] = []         # HubCore.step_raw's tuple per step
     record, emit = records.append, outputs.append
     zero_row = [0.0] * dof
     limit2 = scenario.speed_limit ** 2
@@ -122,7 +122,10 @@ def _simulate_fast(scenario: Scenario,
     node_step = [s[0] if dof == 1 else (lambda u, s=s: [st(x) for st, x in zip(s, u)])
                  for s in steppers]
     links = list(zip(fwd_l, bwd_l, sent, node_step))
-    n_done = 0
+    exact = scenario.controller.solver == "exact"
+    velocities: list[list[float]] = []   # the hub's velocity after each step (explicit only)
+    keep_velocity = velocities.append
+    n_done = total
     for n in range(total):
         rows = []
         for f_idx, b_idx, history, step in links:
@@ -133,26 +136,30 @@ def _simulate_fast(scenario: Scenario,
             k = b_idx[n]
             rows.append(history[k] if k >= 0 else zero_row)
         raw = step_raw(op_rows[n], rows)
-        record((raw, hub._x, hub._v, hub.operator_work))
+        record(raw)
         y = raw[0]
         emit(y)
-        n_done = n + 1
+        if not exact:
+            keep_velocity(hub._v)
         # Divergence: the run is cut at the first bad step (that step included).
         if not sum(map(mul, y, y)) <= limit2 or not isfinite(raw[5]):
             diverged = True
+            n_done = n + 1
             break
         if progress is not None and n % stride == 0:
             progress(n, total)
     if progress is not None:
         progress(n_done, total)
 
-    raws, rec_x, rec_v, rec_w = zip(*records) if records else ((),) * 4
     rec_y, _, rec_gain, rec_dir, rec_alpha, rec_e, rec_eu, rec_brake = (
-        zip(*raws) if raws else ((),) * 8)
+        zip(*records) if records else ((),) * 8)
     with np.errstate(all="ignore"):
-        x = _stack(rec_x, (n_done, dof))
         y = _stack(rec_y, (n_done, dof))
-        v = _stack(rec_v, (n_done, dof))
+        v = y if exact else _stack(velocities, (n_done, dof))   # exact: the output is v
+        # the hub's running sums, step by step: x += ΔT·v, W += ΔT·f_opᵀv
+        x = np.cumsum(dt * v, axis=0)
+        operator_force = np.repeat(np.asarray(f_op[:n_done])[:, None], dof, axis=1)
+        operator_work = np.cumsum(dt * row_dot(operator_force, v))
         model = scenario.hub
         hub_energy = 0.5 * model.mass * row_dot(v, v) + 0.5 * model.stiffness * row_dot(x, x)
         forces_sent = np.stack([_stack(h[:n_done], (n_done, dof)) for h in sent], axis=1)
@@ -164,13 +171,12 @@ def _simulate_fast(scenario: Scenario,
         dissipated = np.cumsum(dt * (gain * row_dot(direction, y)[:, None]), axis=0)
         follower = _followers(models, fwd, y, n_done)
     return SimResult(
-        scenario=scenario, time=np.arange(n_done) * dt,
-        operator_force=np.repeat(np.asarray(f_op[:n_done])[:, None], dof, axis=1),
+        scenario=scenario, time=np.arange(n_done) * dt, operator_force=operator_force,
         output=y, hub_position=x,
         forces_received=received, forces_modified=modified,
         alpha=_stack(rec_alpha, (n_done, m)), energy=np.array(rec_e),
         energy_uncontrolled=np.array(rec_eu), hub_energy=hub_energy,
-        operator_work=np.array(rec_w), dissipated=dissipated,
+        operator_work=operator_work, dissipated=dissipated,
         follower_velocity=follower[:, :, 0, :], follower_position=follower[:, :, 1, :],
         braked=np.array(rec_brake, dtype=bool), diverged=diverged, stale_dropped=stale,
         forces_sent=forces_sent)
