@@ -37,7 +37,7 @@ TABLE_I = ((10.0, 5.0, 400.0), (-10.0, -5.0, -400.0), (-20.0, -10.0, -800.0))
 
 
 def variations(base: str, runs: int, duration: float, seed: int) -> list[dict]:
-    """Scenario mappings with varied impedances and delays (plain data, cheap to pickle)."""
+    """Scenario mappings with varied impedances and delays (plain data for the workers)."""
     rng = np.random.default_rng(seed)
     source = load_scenario(base).source
     out = []
