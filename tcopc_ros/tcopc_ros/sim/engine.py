@@ -1,18 +1,19 @@
-"""Simulation engines: ``reference`` (object by object) and ``fast`` (same core, batched).
+"""Simulation engines: ``reference`` (object by object) and ``fast`` (same core, leaner).
 
 The fast engine runs exactly the same hub kernel (:meth:`HubCore.step_raw`)
 step by step, but
 
 - computes every delay line's release schedule up front
   (:func:`~tcopc_ros.core.delay.release_schedule`, the vectorized twin of
-  :class:`~tcopc_ros.core.delay.DelayLine`), and
-- advances the remote nodes (linear, time-invariant) in blocks with lifted
-  state-space matrices.
+  :class:`~tcopc_ros.core.delay.DelayLine`),
+- steps only the node states that reach the force on plain floats
+  (:class:`~.nodes.NodeModel`; the batch engine repeats these operations bit for
+  bit on arrays), and
+- computes the followers' velocity and position, which do not feed back, after
+  the run by filtering the commands each node read.
 
-This is valid because a node's output at step ``j`` depends on hub outputs at
-least one forward lag earlier, so the hub can run a whole round-trip lag
-``K`` ahead of what the nodes have been computed for. The two engines agree
-to round-off (the parity tests check ``rtol = 1e-9``).
+The two engines agree to round-off (the parity tests check ``1e-9`` of each
+signal's scale).
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ import gc
 from collections.abc import Callable
 from contextlib import contextmanager
 from itertools import chain
+from math import isfinite
+from operator import mul
 
 import numpy as np
 
@@ -29,53 +32,11 @@ from ..core.hub import ImplicitEulerHub
 from ..core.hub_core import HubCore
 from ..core.remote import RemoteNode
 from ..scenario import Scenario
+from .metrics import row_dot
+from .nodes import NodeModel, force_states
 from .simulator import SimResult, simulate
 
-__all__ = ["run", "simulate_fast", "LiftedNode"]
-
-_MAX_BLOCK = 256
-
-
-class LiftedNode:
-    """A :class:`RemoteNode`'s discrete model evaluated over blocks of inputs.
-
-    Parameters
-    ----------
-    node : RemoteNode
-        Supplies the discrete matrices (``a``, ``b``, ``c``, ``d``) and the state.
-    block : int
-        Largest block length.
-    """
-
-    def __init__(self, node: RemoteNode, block: int) -> None:
-        a, b, c, d = node.a, node.b, node.c, node.d
-        nx = a.shape[0]
-        self.block = block
-        self.state = node.state.copy()
-        powers = [np.eye(nx)]
-        for _ in range(block):
-            powers.append(a @ powers[-1])
-        self.a_pow = np.array(powers)                                  # (block+1, nx, nx)
-        self.obs = np.einsum("on,knm->kom", c, self.a_pow[:block])     # C A^k
-        self.ctrl = np.einsum("knm,m->kn", self.a_pow[:block], b)      # A^k B
-        markov = np.zeros((block, c.shape[0]))
-        markov[0] = d
-        markov[1:] = np.einsum("on,kn->ko", c, self.ctrl[:block - 1])  # C A^(k-1) B
-        lag = np.arange(block)[:, None] - np.arange(block)[None, :]
-        self.toeplitz = np.where((lag >= 0)[..., None], markov[np.clip(lag, 0, None)], 0.0)
-
-    def run(self, inputs: np.ndarray) -> np.ndarray:
-        """Apply ``inputs`` (L, dof); return outputs (L, 3, dof) = [force, v_f, x_f]."""
-        out = np.empty((inputs.shape[0], self.obs.shape[1], inputs.shape[1]))
-        for start in range(0, inputs.shape[0], self.block):
-            u = inputs[start:start + self.block]
-            n = u.shape[0]
-            x0 = self.state
-            out[start:start + n] = (np.einsum("kon,nd->kod", self.obs[:n], x0)
-                                    + np.einsum("kmo,md->kod", self.toeplitz[:n, :n], u))
-            self.state = self.a_pow[n] @ x0 + np.einsum("mn,md->nd", self.ctrl[:n][::-1], u)
-        return out
-
+__all__ = ["run", "simulate_fast", "link_schedules", "single_threaded_blas"]
 
 def _stack(rows, shape: tuple[int, ...]) -> np.ndarray:
     """Flatten an iterable of equal-length float lists into an array of ``shape``.
@@ -84,6 +45,30 @@ def _stack(rows, shape: tuple[int, ...]) -> np.ndarray:
     """
     count = int(np.prod(shape))
     return np.fromiter(chain.from_iterable(rows), dtype=float, count=count).reshape(shape)
+
+
+_BLAS = None
+
+
+@contextmanager
+def single_threaded_blas():
+    """Limit BLAS to one thread inside (restored on exit).
+
+    The simulators' matrices are tiny (a node model, a 3x3 Q): with OpenBLAS'
+    threads each product wakes a thread pool, which on a busy machine costs
+    milliseconds of spinning per call (measured: building a node 2.9 ms of CPU with
+    one thread, 9 ms with two). threadpoolctl's controller is built once per process.
+    """
+    global _BLAS
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:  # pragma: no cover - pinned in requirements.txt
+        yield
+        return
+    if _BLAS is None:
+        _BLAS = ThreadpoolController()
+    with _BLAS.limit(limits=1, user_api="blas"):
+        yield
 
 
 @contextmanager
@@ -106,7 +91,7 @@ def _gc_paused():
 def simulate_fast(scenario: Scenario,
                   progress: Callable[[int, int], None] | None = None) -> SimResult:
     """Run a scenario with the fast engine; same result as :func:`simulate`."""
-    with _gc_paused():
+    with _gc_paused(), single_threaded_blas():
         return _simulate_fast(scenario, progress)
 
 
@@ -115,6 +100,112 @@ def _simulate_fast(scenario: Scenario,
     dt, dof, total = scenario.dt, scenario.dof, scenario.steps
     m = len(scenario.nodes)
     hub = HubCore(ImplicitEulerHub(scenario.hub, dt), scenario.controller, dof)
+    fwd, bwd, stale = link_schedules(scenario)
+    models = [NodeModel(RemoteNode(spec.model, dt, dof)) for spec in scenario.nodes]
+    fwd_l = [f.tolist() for f in fwd]
+    bwd_l = [b.tolist() for b in bwd]
+    f_op = scenario.operator_input.forces(total, dt).tolist()
+    op_rows = [[f] * dof for f in f_op]
+
+    # Per node: its force rows as sent, step by step (the hub reads them delayed).
+    sent: list[list[list[float]]] = [[] for _ in range(m)]
+    outputs: list[list[float]] = []    # y per step: what the nodes read, delayed
+    records: list[tuple] = []         # HubCore.step_raw's tuple per step
+    record, emit = records.append, outputs.append
+    zero_row = [0.0] * dof
+    limit2 = scenario.speed_limit ** 2
+    diverged = False
+    stride = max(1, total // 50)
+    step_raw = hub.step_raw
+    steppers = [[model.force_stepper() for _ in range(dof)] for model in models]
+    # one DOF: the stepper itself; several: one stepper per DOF, row by row
+    node_step = [s[0] if dof == 1 else (lambda u, s=s: [st(x) for st, x in zip(s, u)])
+                 for s in steppers]
+    links = list(zip(fwd_l, bwd_l, sent, node_step))
+    exact = scenario.controller.solver == "exact"
+    velocities: list[list[float]] = []   # the hub's velocity after each step (explicit only)
+    keep_velocity = velocities.append
+    n_done = total
+    for n in range(total):
+        rows = []
+        for f_idx, b_idx, history, step in links:
+            j = f_idx[n]
+            command = outputs[j] if j >= 0 else zero_row
+            row = [step(command[0])] if dof == 1 else step(command)
+            history.append(row)
+            k = b_idx[n]
+            rows.append(history[k] if k >= 0 else zero_row)
+        raw = step_raw(op_rows[n], rows)
+        record(raw)
+        y = raw[0]
+        emit(y)
+        if not exact:
+            keep_velocity(hub._v)
+        # Divergence: the run is cut at the first bad step (that step included).
+        if not sum(map(mul, y, y)) <= limit2 or not isfinite(raw[5]):
+            diverged = True
+            n_done = n + 1
+            break
+        if progress is not None and n % stride == 0:
+            progress(n, total)
+    if progress is not None:
+        progress(n_done, total)
+
+    rec_y, _, rec_gain, rec_dir, rec_alpha, rec_e, rec_eu, rec_brake = (
+        zip(*records) if records else ((),) * 8)
+    with np.errstate(all="ignore"):
+        y = _stack(rec_y, (n_done, dof))
+        v = y if exact else _stack(velocities, (n_done, dof))   # exact: the output is v
+        # the hub's running sums, step by step: x += ΔT·v, W += ΔT·f_opᵀv
+        x = np.cumsum(dt * v, axis=0)
+        operator_force = np.repeat(np.asarray(f_op[:n_done])[:, None], dof, axis=1)
+        operator_work = np.cumsum(dt * row_dot(operator_force, v))
+        model = scenario.hub
+        hub_energy = 0.5 * model.mass * row_dot(v, v) + 0.5 * model.stiffness * row_dot(x, x)
+        forces_sent = np.stack([_stack(h[:n_done], (n_done, dof)) for h in sent], axis=1)
+        received = _held(forces_sent, [b[:n_done] for b in bwd])
+        gain = _stack(rec_gain, (n_done, m))
+        direction = _stack(rec_dir, (n_done, dof))
+        modified = received + gain[:, :, None] * direction[:, None, :]
+        # the hub's running sum, Σ ΔT·gain_i·(directionᵀy), step by step
+        dissipated = np.cumsum(dt * (gain * row_dot(direction, y)[:, None]), axis=0)
+        follower = _followers(models, fwd, y, n_done)
+    return SimResult(
+        scenario=scenario, time=np.arange(n_done) * dt, operator_force=operator_force,
+        output=y, hub_position=x,
+        forces_received=received, forces_modified=modified,
+        alpha=_stack(rec_alpha, (n_done, m)), energy=np.array(rec_e),
+        energy_uncontrolled=np.array(rec_eu), hub_energy=hub_energy,
+        operator_work=operator_work, dissipated=dissipated,
+        follower_velocity=follower[:, :, 0, :], follower_position=follower[:, :, 1, :],
+        braked=np.array(rec_brake, dtype=bool), diverged=diverged, stale_dropped=stale,
+        forces_sent=forces_sent)
+
+
+def _held(sent: np.ndarray, backward: list[np.ndarray]) -> np.ndarray:
+    """The rows the hub held at each step, (N, M, dof): the newest released sample per link,
+    its previous row kept where a sample is not finite (as :class:`HubCore` does)."""
+    n, m, dof = sent.shape
+    out = np.zeros_like(sent)
+    steps = np.arange(n)
+    for i, idx in enumerate(backward):
+        rows = np.where((idx >= 0)[:, None], sent[np.maximum(idx, 0), i], 0.0)
+        valid = np.isfinite(row_dot(rows, np.ones_like(rows)))
+        last = np.maximum.accumulate(np.where(valid, steps, -1))
+        out[:, i] = np.where((last >= 0)[:, None], rows[np.maximum(last, 0)], 0.0)
+    return out
+
+
+def link_schedules(scenario: Scenario) -> tuple[list[np.ndarray], list[np.ndarray], list[int]]:
+    """Release schedules of every link: ``(forward, backward, stale counts)``.
+
+    ``forward[i][n]`` is the hub step whose output node ``i`` holds at step ``n``
+    (it reads before the hub sends), ``backward[i][n]`` the node step whose force
+    the hub holds at step ``n`` (−1: nothing yet); see
+    :func:`~tcopc_ros.core.delay.release_schedule`. Stale counts: forward links, then
+    backward links.
+    """
+    total, dt = scenario.steps, scenario.dt
     fwd, bwd, stale = [], [], []
     for spec in scenario.nodes:
         idx, st = release_schedule(spec.forward, total, dt, receiver_first=True)
@@ -124,99 +215,32 @@ def _simulate_fast(scenario: Scenario,
         idx, st = release_schedule(spec.backward, total, dt, receiver_first=False)
         bwd.append(idx)
         stale.append(st)
-    steps_idx = np.arange(total)
-    lags = []
-    for i in range(m):
-        lf = steps_idx - fwd[i]
-        lb = steps_idx - bwd[i]
-        lag_f = int(lf[fwd[i] >= 0].min()) if np.any(fwd[i] >= 0) else total
-        lag_b = int(lb[bwd[i] >= 0].min()) if np.any(bwd[i] >= 0) else total
-        lags.append(lag_f + lag_b)
-    block = max(1, min(min(lags), _MAX_BLOCK, total))
-    lifted = [LiftedNode(RemoteNode(spec.model, dt, dof), block) for spec in scenario.nodes]
-    node_out = np.zeros((m, total, 3, dof))
-    node_done = [0] * m
-    outputs = np.zeros((total, dof))
-    f_op = scenario.operator_input.forces(total, dt).tolist()
+    return fwd, bwd, stale
 
-    records: list[tuple] = []
-    record = records.append
-    limit2 = scenario.speed_limit ** 2
-    diverged = False
-    n_done = 0
-    stride = max(1, total // 50)
-    zero_row = [0.0] * dof
-    step_raw = hub.step_raw
-    op_rows = [[f] * dof for f in f_op]
-    for n0 in range(0, total, block):
-        n1 = min(total, n0 + block)
-        for i in range(m):
-            # Every node sample whose command is already known (sent before n0).
-            stop = int(np.searchsorted(fwd[i], n0, side="left"))
-            start = node_done[i]
-            if stop > start:
-                idx = fwd[i][start:stop]
-                u = np.where((idx >= 0)[:, None], outputs[np.maximum(idx, 0)], 0.0)
-                node_out[i, start:stop] = lifted[i].run(u)
-                node_done[i] = stop
-        per_link = []
-        for i in range(m):
-            idx = bwd[i][n0:n1]
-            block_rows = node_out[i, np.maximum(idx, 0), 0, :].tolist()
-            if idx[0] < 0:
-                block_rows = [r if k >= 0 else zero_row for r, k in zip(block_rows, idx.tolist())]
-            per_link.append(block_rows)
-        for op_row, rows in zip(op_rows[n0:n1], zip(*per_link)):
-            raw = step_raw(op_row, rows)
-            record((raw, raw[1][:], hub._x, hub._v, hub.operator_work, hub._dissipated[:]))
-        block_y = np.array([r[0][0] for r in records[n0:n1]]).reshape(n1 - n0, dof)
-        outputs[n0:n1] = block_y
-        # Divergence: checked per block, the run is cut at the first bad step.
-        with np.errstate(all="ignore"):
-            bad = ~(np.sum(block_y * block_y, axis=1) <= limit2) | ~np.isfinite(
-                np.array([r[0][5] for r in records[n0:n1]]))
-        if np.any(bad):
-            n_done = n0 + int(np.argmax(bad)) + 1
-            diverged = True
-            break
-        n_done = n1
-        if progress is not None and (n0 // block) % max(1, stride // block) == 0:
-            progress(n1, total)
-    # Remaining node samples (for the follower-state plots).
-    for i in range(m):
-        start, stop = node_done[i], n_done
-        if stop > start:
-            idx = fwd[i][start:stop]
-            u = np.where((idx >= 0)[:, None], outputs[np.maximum(idx, 0)], 0.0)
-            node_out[i, start:stop] = lifted[i].run(u)
-    if progress is not None:
-        progress(n_done, total)
 
-    del records[n_done:]
-    raws, rec_recv, rec_x, rec_v, rec_w, rec_diss = zip(*records) if records else ((),) * 6
-    rec_y, _, rec_gain, rec_dir, rec_alpha, rec_e, rec_eu, rec_brake = (
-        zip(*raws) if raws else ((),) * 8)
-    with np.errstate(all="ignore"):
-        x = _stack(rec_x, (n_done, dof))
-        y = _stack(rec_y, (n_done, dof))
-        v = _stack(rec_v, (n_done, dof))
-        model = scenario.hub
-        hub_energy = 0.5 * model.mass * np.sum(v * v, axis=1) + 0.5 * model.stiffness * np.sum(
-            x * x, axis=1)
-        received = _stack((r for rows in rec_recv for r in rows), (n_done, m, dof))
-        modified = received + (_stack(rec_gain, (n_done, m, 1))
-                               * _stack(rec_dir, (n_done, 1, dof)))
-    return SimResult(
-        scenario=scenario, time=np.arange(n_done) * dt,
-        operator_force=np.repeat(np.asarray(f_op[:n_done])[:, None], dof, axis=1),
-        output=y, hub_position=x,
-        forces_received=received, forces_modified=modified,
-        alpha=_stack(rec_alpha, (n_done, m)), energy=np.array(rec_e),
-        energy_uncontrolled=np.array(rec_eu), hub_energy=hub_energy,
-        operator_work=np.array(rec_w), dissipated=_stack(rec_diss, (n_done, m)),
-        follower_velocity=np.moveaxis(node_out[:, :n_done, 1, :], 0, 1),
-        follower_position=np.moveaxis(node_out[:, :n_done, 2, :], 0, 1),
-        braked=np.array(rec_brake, dtype=bool), diverged=diverged, stale_dropped=stale)
+def _followers(models: list[NodeModel], fwd: list[np.ndarray], y: np.ndarray,
+               n_done: int) -> np.ndarray:
+    """Every follower's velocity and position for the commands it read, (N, M, 2, dof).
+
+    They do not feed back, so they are filtered after the run (the discrete transfer
+    functions of the states that reach them, by ``scipy.signal.lfilter``).
+    """
+    from scipy.signal import lfilter, ss2tf
+
+    dof = y.shape[1]
+    out = np.zeros((n_done, len(models), 2, dof))
+    for i, model in enumerate(models):
+        idx = fwd[i][:n_done]
+        commands = np.where((idx >= 0)[:, None], y[np.maximum(idx, 0)], 0.0)
+        for k, row in enumerate((1, 2)):
+            sel = force_states(model.a, model.c[row])
+            if not sel:
+                out[:, i, k] = model.d[row] * commands
+                continue
+            num, den = ss2tf(model.a[np.ix_(sel, sel)], model.b[sel][:, None],
+                             model.c[row, sel][None, :], [[model.d[row]]])
+            out[:, i, k] = lfilter(num[0], den, commands, axis=0)
+    return out
 
 
 def run(scenario: Scenario, engine: str = "fast",
