@@ -269,13 +269,24 @@ def check_split(rec: Recording, rc: Recomputed, tol: float) -> Check:
     alpha = rec.state["alpha"]
     finite = np.all(np.isfinite(alpha), axis=1)
     c = alpha.sum(axis=1)
+    # bound_policy redistribute: a saturated link's excess goes to the others, so the split
+    # is Q's only at steps where no link is at its bound (and the shares follow it only if
+    # no step saturated); carry keeps α = c·w at every step
+    bounds = np.asarray([b if b and b > 0 else np.inf for b in rec.info.get("alpha_max") or []]
+                        or [np.inf] * rec.m, dtype=float)
+    saturated = np.zeros(alpha.shape[0], dtype=bool)
+    if rec.info.get("bound_policy") == "redistribute" and np.any(np.isfinite(bounds)):
+        saturated = np.any(alpha >= bounds[None, :] * (1 - 1e-12), axis=1) & finite
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio_dev = np.abs(alpha - c[:, None] * w[None, :]).max(axis=1) / np.where(c > 0, c, 1.0)
-    ratio_dev = np.where(finite & (c > 0), ratio_dev, 0.0)
+    ratio_dev = np.where(finite & (c > 0) & ~saturated, ratio_dev, 0.0)
     total = rc.dissipated.sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         shares = rc.dissipated / np.where(total > 0, total, 1.0)[:, None]
     share_dev = np.where(total > tol, np.abs(shares - w[None, :]).max(axis=1), 0.0)
+    if saturated.any():
+        # from the first saturated step on, the shares are the bounded problem's, not w
+        share_dev[int(np.argmax(saturated)):] = 0.0
     share_dev = np.where(np.isnan(share_dev), np.inf, share_dev)
     bad = (ratio_dev > RATIO_TOLERANCE) | (share_dev > SHARE_TOLERANCE)
     final_total = float(total[-1]) if total.size else 0.0

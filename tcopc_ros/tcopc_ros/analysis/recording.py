@@ -237,8 +237,10 @@ def full_scenario(rec: Recording):
         raise ConfigError("scenario.nodes", f"the recorded nodes {rec.names} (dof {rec.dof})",
                           f"<{sc.node_names} (dof {sc.dof})>")
     bounds = sc.controller.alpha_max
+    policy = rec.info.get("bound_policy") or getattr(sc.controller, "bound_policy", "carry")
     cfg = ControllerConfig.build(rec.controller, rec.solver, rec.q, rec.m, rec.xi,
-                                 None if np.all(np.isinf(bounds)) else bounds)
+                                 None if np.all(np.isinf(bounds)) else bounds,
+                                 bound_policy=policy)
     return replace_scenario(sc, dt=rec.dt, duration=rec.n * rec.dt, xi=rec.xi, controller=cfg)
 
 

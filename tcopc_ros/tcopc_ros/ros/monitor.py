@@ -423,7 +423,7 @@ class Tap:
         from rclpy.signals import SignalHandlerOptions
         from std_msgs.msg import Float64MultiArray, String
 
-        from ._rosutil import qos
+        from .qos import qos
 
         self.ns = "/" + namespace.strip("/") if namespace.strip("/") else "/"
         self.context = rclpy.Context()
