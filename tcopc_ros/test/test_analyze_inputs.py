@@ -172,7 +172,7 @@ def test_unwritable_output_is_bad_input(tmp_path, capsys, good):
 def test_fast_sqlite_read_equals_rosbags_reader(good):
     from rosbags.rosbag2 import Reader
 
-    from tcopc_ros.analysis.bagio import read_bag
+    from tcopc_ros.wire.bag.reader import read_bag
 
     raw = read_bag(good / "sqlite")
     assert raw.storage == "sqlite3" and not raw.warnings

@@ -324,7 +324,7 @@ def test_compare_sim_reports_differences_and_overlays(tmp_path):
 def test_fast_mcap_scan_equals_rosbags_reader(sine_run):
     from rosbags.rosbag2 import Reader
 
-    from tcopc_ros.analysis.bagio import read_bag
+    from tcopc_ros.wire.bag.reader import read_bag
 
     bag = sine_run[2].path
     raw = read_bag(bag)

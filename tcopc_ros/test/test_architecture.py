@@ -95,5 +95,6 @@ def test_parts_import_only_the_layers_below():
 def test_nothing_below_the_nodes_imports_rclpy():
     loaded = _loaded(["tcopc_ros.wire.topics", "tcopc_ros.wire.cdr", "tcopc_ros.wire.node_params",
                       "tcopc_ros.wire.hub_driver", "tcopc_ros.wire.samples", "tcopc_ros.analysis",
-                      "tcopc_ros.console"])
+                      "tcopc_ros.console", "tcopc_ros.wire.bag.reader", "tcopc_ros.wire.bag.writer",
+                      "tcopc_ros.wire.bag.recover", "tcopc_ros.wire.bag.run_bag"])
     assert "rclpy" not in loaded

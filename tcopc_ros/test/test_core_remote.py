@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
 
 from tcopc_ros.core.remote import DEFAULT_FOLLOWER_BANDWIDTH, RemoteNode, RemoteNodeModel
 from tcopc_ros.core.tf_parse import parse_tf, relative_degree, tf_coefficients
@@ -175,3 +177,52 @@ def test_parse_tf_zero_denominator_is_a_config_error():
     # Regression (see test_remote_zero_denominator_is_a_config_error).
     with pytest.raises(ConfigError):
         parse_tf("s/(s-s)", field="z")
+
+
+# The analysis evaluates transfer-function text without python-control (the same
+# evaluator over numpy coefficient pairs): it must give python-control's coefficients.
+_LEAVES = st.one_of(st.just("s"), st.sampled_from(["1", "2", "0.5", "15", "400", "1e-3", "3.7"]))
+_EXPRESSIONS = st.recursive(_LEAVES, lambda inner: st.one_of(
+    st.tuples(inner, st.sampled_from(["+", "-", "*", "/"]), inner).map(
+        lambda t: f"({t[0]} {t[1]} {t[2]})"),
+    st.tuples(inner, st.integers(0, 3)).map(lambda t: f"{t[0]}^{t[1]}"),
+    inner.map(lambda e: f"-{e}")), max_leaves=8)
+
+
+def _python_control_coefficients(text: str):
+    """The coefficients python-control computes for ``text`` (the models' path)."""
+    import ast
+
+    import control as ct
+
+    from tcopc_ros.core.tf_parse import _evaluate
+
+    tree = ast.parse(text.replace("^", "**"), mode="eval")
+    value = _evaluate(tree, ct.tf("s"), "z", text)
+    return tf_coefficients(ct.tf([value], [1.0]) if isinstance(value, float) else value)
+
+
+@settings(max_examples=300, deadline=None, derandomize=True, database=None)
+@given(text=_EXPRESSIONS)
+@example(text="((s / s) - (s / s)) + 1")      # a zero numerator gets the denominator 1
+@example(text="(1 / (s - s)) + 1")             # a zero denominator is an error
+@example(text="2 - (s^2 / (0.5 * s)) ^ 3")
+def test_rational_coefficients_equal_python_control_to_the_bit(text):
+    from tcopc_ros.core.tf_parse import rational_coefficients
+
+    try:
+        expected = _python_control_coefficients(text)
+    except (ValueError, ZeroDivisionError, ConfigError):
+        with pytest.raises(ConfigError):
+            rational_coefficients(text, "z")
+        return
+    try:
+        num, den = rational_coefficients(text, "z")
+    except ConfigError:
+        # refused by the checks after the evaluation: python-control's values fail them too
+        coefs = np.abs(np.concatenate(expected))
+        coefs = coefs[coefs != 0.0]
+        assert (not np.any(expected[0]) or max(c.size for c in expected) > 17
+                or np.any(coefs < 1e-100) or np.any(coefs > 1e100)), text
+        return
+    assert np.array_equal(num, expected[0]) and np.array_equal(den, expected[1]), text

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -115,7 +114,7 @@ _RECORDINGS: dict = {}
 
 def _read(bag: Path):
     """read_recording, once per bag (several tests check the same run)."""
-    from tcopc_ros.ros.bagread import read_recording
+    from tcopc_ros.wire.bag.recording import read_recording
 
     key = str(bag)
     if key not in _RECORDINGS:
@@ -326,10 +325,10 @@ class Network:
 
 class LiveHub:
     """Follow ``hub/state`` in a recording while it is written (the recorder flushes a chunk
-    every 0.25 s; :class:`tcopc_ros.ros.bagrecover.McapTail` reads the complete ones)."""
+    every 0.25 s; :class:`tcopc_ros.wire.bag.mcap_scan.McapTail` reads the complete ones)."""
 
     def __init__(self, mcap: Path, m: int = 3, dof: int = 1) -> None:
-        from tcopc_ros.ros.bagrecover import McapTail
+        from tcopc_ros.wire.bag.mcap_scan import McapTail
         from tcopc_ros.wire.topics import state_slices
 
         self.tail = McapTail(mcap)
@@ -341,8 +340,7 @@ class LiveHub:
     def update(self) -> None:
         from tcopc_ros.wire.cdr import decode_f64
 
-        for cid, _stamp, data in self.tail.poll():
-            topic = self.tail.channels[cid][1]
+        for topic, _stamp, data in self.tail.poll():
             if topic == f"{NS}/hub/state":
                 arr = decode_f64(data)
                 self.wall.append(float(arr[self.sl["wall_time"]][0]))
@@ -593,7 +591,7 @@ def test_link_silent_then_back(timing_run):
 
 # ------------------------------------------ a remote node killed, restarted
 def test_remote_node_sigkill_and_restart(tmp_path):
-    from tcopc_ros.ros.bagread import read_recording
+    from tcopc_ros.wire.bag.recording import read_recording
 
     out = tmp_path / "nodekill"
     net = Network(out, 60.0, [f"hub.input_time={IMPULSE_AT}"])
@@ -653,8 +651,8 @@ def test_remote_node_sigkill_and_restart(tmp_path):
 
 # --------------------------- the relay killed, restarted; a recorder killed
 def test_relay_and_recorder_sigkill(tmp_path):
-    from tcopc_ros.ros.bagread import read_recording
-    from tcopc_ros.ros.bagrecover import bag_is_readable, recover_bag
+    from tcopc_ros.wire.bag.recording import read_recording
+    from tcopc_ros.wire.bag.recover import bag_is_readable, recover_bag
 
     out = tmp_path / "relaykill"
     net = Network(out, 60.0, [f"hub.input_time={IMPULSE_AT}"])
@@ -753,7 +751,7 @@ def test_relay_and_recorder_sigkill(tmp_path):
 
 # ------------------------------------------------------------ CPU starvation
 def test_cpu_starvation_late_ticks_guarantee_holds(tmp_path):
-    from tcopc_ros.ros.bagread import read_recording
+    from tcopc_ros.wire.bag.recording import read_recording
 
     out = tmp_path / "starved"
     cmd = [sys.executable, str(RUN_PY), "--scenario", "paper-impulse", "--controller", "tcopc",
@@ -819,50 +817,3 @@ def test_cpu_starvation_late_ticks_guarantee_holds(tmp_path):
         "period_p99": hub["period_p99"], "period_max": hub["period_max"],
         "late_max_s": float(late.max()), "energy_min": float(rec.state["energy"].min()),
         "faults": f}))
-
-
-# ------------------------------------------------- offline: bag recovery
-def test_bagrecover_truncated_file_offline(tmp_path):
-    """A bag cut after its last flushed chunk (plus a torn record) is rebuilt exactly."""
-    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
-
-    from tcopc_ros.ros.bagrecover import bag_is_readable, recover_bag, scan_mcap
-    from tcopc_ros.ros.recorder import ChunkFlusher, bag_qos
-    from tcopc_ros.wire.cdr import encode_f64
-
-    ts = get_typestore(Stores.ROS2_JAZZY)
-    bag = tmp_path / "bag"
-    w = Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP)
-    w.open()
-    conn = w.add_connection("/t/hub/state", "std_msgs/msg/Float64MultiArray", typestore=ts,
-                            offered_qos_profiles=[bag_qos("analysis")])
-    flusher = ChunkFlusher(w)
-    assert flusher.available and flusher.flush(force=True)
-    for i in range(500):
-        w.write(conn, 1_000 + i, encode_f64([float(i)] * 8))
-        if i % 100 == 99:
-            assert flusher.flush()
-    flushed = (bag / "bag.mcap").stat().st_size
-    for i in range(500, 550):
-        w.write(conn, 1_000 + i, encode_f64([float(i)] * 8))
-    w.close()
-    full = (bag / "bag.mcap").read_bytes()
-    with Reader(bag) as reader:            # the empty schema chunk does not upset a reader
-        assert reader.message_count == 550
-    killed = tmp_path / "killed"
-    killed.mkdir()
-    (killed / "killed.mcap").write_bytes(full[:flushed + 100])   # + a torn chunk
-    scan = scan_mcap(killed / "killed.mcap")
-    assert scan.chunks == 6 and len(scan.messages) == 500 and not scan.complete
-    assert scan.stop_reason.startswith("torn record")
-    assert not bag_is_readable(killed)[0]
-    rep = recover_bag(killed)
-    assert rep.status == "recovered" and rep.messages == 500, rep
-    assert rep.kept_as is not None and rep.kept_as.exists()
-    with Reader(killed) as reader:
-        got = [(t, bytes(d)) for _c, t, d in reader.messages()]
-    assert [t for t, _ in got] == list(range(1_000, 1_500))
-    assert got[123][1] == encode_f64([123.0] * 8)
-    assert recover_bag(killed).status == "intact"
-    shutil.rmtree(killed)

@@ -49,7 +49,7 @@ def _no_traceback(out: Path) -> None:
 
 
 def test_tcopc_impulse_energy_nonnegative_and_settles(tcopc_run):
-    from tcopc_ros.ros.bagread import read_recording
+    from tcopc_ros.wire.bag.recording import read_recording
 
     out, res = tcopc_run
     assert res.returncode == 0, res.stdout + res.stderr
@@ -99,9 +99,9 @@ def test_bag_metadata_and_diagnostics(tcopc_run):
 
 def test_parity_recorded_forces_through_offline_core(tcopc_run):
     """The hub node's core, fed the received-force sequence, equals the offline core exactly."""
-    from tcopc_ros.ros.bagread import read_recording
     from tcopc_ros.scenario import load_scenario
     from tcopc_ros.sim.simulator import build_network
+    from tcopc_ros.wire.bag.recording import read_recording
 
     out, _res = tcopc_run
     st = read_recording(out / "bag").state
@@ -166,7 +166,7 @@ def test_no_controller_diverges_reported_and_clean(tmp_path):
     assert all(c == 0 for c in run["exit_codes"].values()), run["exit_codes"]
     _no_traceback(out)
     assert "DIVERGED" in (out / "logs" / "hub.log").read_text()
-    from tcopc_ros.ros.bagread import read_recording
+    from tcopc_ros.wire.bag.recording import read_recording
 
     rec = read_recording(out / "bag")
     assert rec.state["diverged"][-1, 0] == 1.0
@@ -191,7 +191,7 @@ def test_shell_runner_same_layout_equivalent_run(tmp_path, tcopc_run):
     for f in (out / "params").iterdir():   # the same parameters except the output paths
         assert f.read_text().replace(str(out), "X") == \
             (py_out / "params" / f.name).read_text().replace(str(py_out), "X")
-    from tcopc_ros.ros.bagread import read_recording
+    from tcopc_ros.wire.bag.recording import read_recording
 
     sa, sb = read_recording(py_out / "bag").state, read_recording(out / "bag").state
     assert np.all(sb["energy"] >= -1e-9)

@@ -180,7 +180,8 @@ def test_bags_from_elsewhere_are_parsed_as_data(tmp_path):
 
 
 def test_bag_readers_use_only_rosbags_and_json():
-    for path in [PACKAGE / "ros" / "bagread.py", *sorted((PACKAGE / "analysis").glob("*.py"))]:
+    for path in [*sorted((PACKAGE / "wire" / "bag").glob("*.py")),
+                 *sorted((PACKAGE / "analysis").glob("*.py"))]:
         if not path.exists():
             continue
         text = _code(path)

@@ -1,8 +1,9 @@
 """Analysis of recorded network runs (``tcopc_analyze``): read, recompute, check, report.
 
-Modules: :mod:`.bagio` (open bags with rosbags), :mod:`.mcapscan` (fast and
-cut-tolerant MCAP message scan), :mod:`.decode` (bulk CDR decoding),
-:mod:`.recording` (signals on the hub's time base), :mod:`.accounting`
+Bags are read by the wire layer's bag reader (:mod:`tcopc_ros.wire.bag.reader`:
+rosbags validates, one MCAP scanner extracts, cut files are salvaged) and decoded
+with :mod:`tcopc_ros.wire.cdr_bulk`. Modules: :mod:`.recording` (signals on the
+hub's time base), :mod:`.accounting`
 (energy recomputation), :mod:`.invariants`, :mod:`.network` (rates, delays,
 loss), :mod:`.runsummary` (``summary.json`` keys), :mod:`.compare`
 (``--compare-sim``), :mod:`.figures`, :mod:`.report`, :mod:`.api`,

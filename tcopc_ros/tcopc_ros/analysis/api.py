@@ -17,8 +17,8 @@ from typing import TextIO
 import numpy as np
 
 from ..errors import ConfigError
+from ..wire.bag.reader import BagError, read_bag
 from .accounting import Recomputed, recompute
-from .bagio import BagError, read_bag
 from .faults import fault_report
 from .invariants import Check, check_all
 from .network import network_metrics

@@ -31,7 +31,7 @@ Sources (times in s since the run start, as everywhere in the analysis):
   re-anchored) is replayed exactly, with ``max_lag`` from the run folder's
   ``params/hub.yaml`` (default 0.02 s);
 - **bag** — a cut MCAP file read by the analysis, or a bag rebuilt by
-  ``python -m tcopc_ros.ros.bagrecover`` (``metadata.yaml`` custom data
+  ``python -m tcopc_ros.wire.bag.recover`` (``metadata.yaml`` custom data
   ``tcopc_ros.recovered``; the damaged original kept as ``*.mcap.truncated``).
 
 ``detected`` lists one short line per detected fault and ``summary`` joins
@@ -644,7 +644,7 @@ def _bag(rec: Recording) -> dict:
             custom = {}
         if isinstance(custom, dict) and str(custom.get("tcopc_ros.recovered", "")) == "1":
             out.update(recovered=True, recovered_by="bagrecover",
-                       reason="rebuilt by python -m tcopc_ros.ros.bagrecover from a file "
+                       reason="rebuilt by python -m tcopc_ros.wire.bag.recover from a file "
                               "without footer (killed recorder)")
     cut = sorted(folder.glob("*.mcap.truncated"))
     if cut:

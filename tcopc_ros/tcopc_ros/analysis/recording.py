@@ -23,8 +23,8 @@ from ..core.controller import ControllerConfig
 from ..core.delay import DelayProfile
 from ..errors import ConfigError
 from ..wire import topics as T
-from .bagio import BagError, RawBag, TopicData
-from .decode import DecodeError, decode_each_f64, decode_json_string, stack_f64
+from ..wire.bag.reader import BagError, RawBag, TopicData
+from ..wire.cdr_bulk import DecodeError, decode_each_f64, decode_json_string, stack_f64
 from .scenario_info import (
     delay_profiles,
     hub_parameters,

@@ -3,15 +3,15 @@
 Parsing a full :class:`~tcopc_ros.scenario.Scenario` imports python-control
 (seconds of start-up); the analysis only needs the hub's mass and stiffness
 (for its stored energy), the delay profiles (targets when ``relay/log`` is
-missing) and the divergence limit. The hub admittance text is evaluated
-numerically here: ``1/Y(s) = m·s + b + k/s`` at three real points gives
-``m, b, k`` and a fourth point checks the shape. The full scenario is built
-only for ``--compare-sim``.
+missing) and the divergence limit. The hub admittance text is evaluated by the
+scenario's own parser without python-control
+(:func:`tcopc_ros.core.tf_parse.rational_coefficients`): ``1/Y(s) = m·s + b + k/s``
+at three real points gives ``m, b, k`` and a fourth point checks the shape. The
+full scenario is built only for ``--compare-sim``.
 """
 
 from __future__ import annotations
 
-import ast
 import math
 from pathlib import Path
 
@@ -19,44 +19,12 @@ import numpy as np
 import yaml
 
 from ..core.delay import DelayProfile, delay_profile_from_config
+from ..core.tf_parse import rational_coefficients
 from ..errors import ConfigError
 
 __all__ = ["hub_parameters", "hub_parameters_info", "hub_parameters_file", "hub_params_file",
            "delay_profiles",
            "speed_limit", "scenario_source"]
-
-_MAX_POWER = 8
-
-
-def _value(node: ast.AST, s: float) -> float:
-    if isinstance(node, ast.Expression):
-        return _value(node.body, s)
-    if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) \
-            and not isinstance(node.value, bool):
-        return float(node.value)
-    if isinstance(node, ast.Name) and node.id == "s":
-        return s
-    if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.UAdd, ast.USub)):
-        v = _value(node.operand, s)
-        return -v if isinstance(node.op, ast.USub) else v
-    if isinstance(node, ast.BinOp):
-        a = _value(node.left, s)
-        if isinstance(node.op, (ast.Pow, ast.BitXor)):
-            if not (isinstance(node.right, ast.Constant) and isinstance(node.right.value, int)
-                    and 0 <= node.right.value <= _MAX_POWER):
-                raise ValueError("unsupported power")
-            return a ** node.right.value
-        b = _value(node.right, s)
-        if isinstance(node.op, ast.Add):
-            return a + b
-        if isinstance(node.op, ast.Sub):
-            return a - b
-        if isinstance(node.op, ast.Mult):
-            return a * b
-        if isinstance(node.op, ast.Div):
-            return a / b
-    raise ValueError("unsupported expression")
-
 
 def hub_parameters(source: dict | None) -> tuple[float, float, float] | None:
     """``(mass kg, damping N·s/m, stiffness N/m)`` of a scenario's hub, or None if unknown."""
@@ -66,17 +34,19 @@ def hub_parameters(source: dict | None) -> tuple[float, float, float] | None:
     try:
         if "model" not in hub:
             return float(hub["mass"]), float(hub["damping"]), float(hub["stiffness"])
-        tree = ast.parse(str(hub["model"]).replace("^", "**"), mode="eval")
+        num, den = rational_coefficients(str(hub["model"]), "hub.model")
+
+        def impedance(s: float) -> float:   # 1/Y(s) = m s + b + k/s
+            return float(np.polyval(den, s) / np.polyval(num, s))
+
         points = (1.0, 2.0, 4.0)
         a = np.array([[s, 1.0, 1.0 / s] for s in points])
-        z = np.array([1.0 / _value(tree, s) for s in points])
-        m, b, k = np.linalg.solve(a, z)
+        m, b, k = np.linalg.solve(a, np.array([impedance(s) for s in points]))
         s = 3.0
-        check = 1.0 / _value(tree, s)
-        if not math.isclose(check, m * s + b + k / s, rel_tol=1e-9, abs_tol=1e-12):
+        if not math.isclose(impedance(s), m * s + b + k / s, rel_tol=1e-9, abs_tol=1e-12):
             return None
         return float(m), float(b), float(k)
-    except (KeyError, TypeError, ValueError, SyntaxError, ZeroDivisionError,
+    except (KeyError, TypeError, ValueError, ConfigError, ZeroDivisionError,
             np.linalg.LinAlgError):
         return None
 

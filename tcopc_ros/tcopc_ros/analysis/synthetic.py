@@ -31,7 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from ..wire import topics as T
-from ..wire.cdr import encode_f64, encode_rows
+from ..wire.bag.run_bag import write_bag
+from ..wire.run_info import hub_run_info, relay_run_info
 
 __all__ = ["write_bag", "synthesize", "SynthTruth", "T0_EPOCH", "run_info"]
 
@@ -39,136 +40,15 @@ __all__ = ["write_bag", "synthesize", "SynthTruth", "T0_EPOCH", "run_info"]
 T0_EPOCH = 1_700_000_000.0
 
 
-def _typestore():
-    from rosbags.typesys import Stores, get_typestore
-
-    return get_typestore(Stores.ROS2_JAZZY)
-
-
-def _string_cdr(text: str) -> bytes:
-    store = _typestore()
-    msg = store.types["std_msgs/msg/String"](data=text)
-    return bytes(store.serialize_cdr(msg, "std_msgs/msg/String"))
-
-
 def run_info(names: list[str], dof: int, dt: float, steps: int, controller: str, solver: str,
              q: list[float], xi: float, scenario: dict | None = None,
              scenario_name: str = "synthetic", t0_epoch: float = T0_EPOCH) -> dict:
-    """A ``run/info`` mapping with the hub node's keys."""
-    m = len(names)
-    return {
-        "kind": "tcopc_ros.run", "scenario_name": scenario_name, "scenario": scenario or {},
-        "node_names": list(names), "dof": dof, "rate": 1.0 / dt, "dt": dt, "steps": steps,
-        "controller": controller, "solver": solver, "q": list(q), "xi": xi,
-        "t0_monotonic": 0.0, "t0_epoch": t0_epoch, "host": "synthetic",
-        "state_fields": T.state_fields(m, dof), "relay_log_fields": list(T.RELAY_LOG_FIELDS),
-        "namespace": "/tcopc",
-    }
-
-
-def write_bag(path: str | Path, info: dict, states: np.ndarray, *,
-              relay_rows: np.ndarray | None = None,
-              links: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
-              storage: str = "mcap", namespace: str = "/tcopc",
-              recorder_latency: float = 1e-4, relay_period: float = 0.05,
-              raw_messages: dict[str, list[tuple[float, bytes]]] | None = None,
-              skip_topics: tuple[str, ...] = (),
-              relay_info: list[tuple[float, dict]] | None = None,
-              custom_data: dict[str, str] | None = None) -> Path:
-    """Write a network-run bag.
-
-    Parameters
-    ----------
-    path : path
-        Bag folder to create (must not exist).
-    info : dict
-        ``run/info`` content (see :func:`run_info`).
-    states : ndarray, shape (N, state_size)
-        ``hub/state`` rows; recorded at ``wall_time + recorder_latency``.
-    relay_rows : ndarray, shape (R, 7), optional
-        ``relay/log`` rows, published in batches: the rows released in each
-        ``relay_period`` (s), as the relay does.
-    links : dict, optional
-        Relative link topic → ``(t, values)`` (s since the start, (K, dof)).
-    storage : str
-        ``"mcap"`` or ``"sqlite3"``.
-    raw_messages : dict, optional
-        Relative topic → ``[(t, cdr bytes), ...]`` written as Float64MultiArray
-        as they are (malformed payloads for tests).
-    skip_topics : tuple of str
-        Relative topics to leave out (a bag with a missing topic).
-    relay_info : list of (float, dict), optional
-        ``relay/info`` messages (JSON ``std_msgs/String``): recorder time (s since
-        the start) and content, one per relay start.
-    custom_data : dict, optional
-        ``metadata.yaml`` custom data (e.g. ``{"tcopc_ros.recovered": "1"}``, what
-        ``bagrecover`` writes).
-    """
-    from rosbags.rosbag2 import StoragePlugin, Writer
-
-    store = _typestore()
-    t0_ns = int(round(float(info["t0_epoch"]) * 1e9))
-    lat = int(round(recorder_latency * 1e9))
-
-    def stamp(t: float) -> int:
-        return t0_ns + int(round(t * 1e9)) + lat
-
-    items: list[tuple[int, int, bytes]] = []   # (stamp, connection index, data)
-    topics: list[tuple[str, str]] = []
-
-    def add_topic(rel: str, msgtype: str) -> int:
-        topics.append((rel, msgtype))
-        return len(topics) - 1
-
-    if T.RUN_INFO not in skip_topics:
-        c = add_topic(T.RUN_INFO, T.STRING)
-        items.append((stamp(0.0) - lat, c, _string_cdr(json.dumps(info))))
-    if T.HUB_STATE not in skip_topics:
-        c = add_topic(T.HUB_STATE, T.FLOAT64_MULTI_ARRAY)
-        wall = T.state_slices(len(info["node_names"]), int(info["dof"]))["wall_time"].start
-        items.extend((stamp(float(row[wall])), c, encode_f64(row)) for row in states)
-    if relay_rows is not None and len(relay_rows) and T.RELAY_LOG not in skip_topics:
-        c = add_topic(T.RELAY_LOG, T.FLOAT64_MULTI_ARRAY)
-        # Rows are logged when released, or (dropped by an injected fault, t_release NaN)
-        # when received.
-        when = np.where(np.isfinite(relay_rows[:, 5]), relay_rows[:, 5], relay_rows[:, 3])
-        order = np.argsort(when, kind="stable")
-        rows, when = relay_rows[order], when[order]
-        window = np.floor(when / relay_period).astype(np.int64)
-        cuts = np.nonzero(np.diff(window))[0] + 1
-        for batch, t_batch in zip(np.split(rows, cuts), np.split(when, cuts)):
-            items.append((stamp(float(t_batch.max())), c, encode_rows(batch)))
-    if relay_info and T.RELAY_INFO not in skip_topics:
-        c = add_topic(T.RELAY_INFO, T.STRING)
-        items.extend((stamp(float(t)), c, _string_cdr(json.dumps(content)))
-                     for t, content in relay_info)
-    for rel, (t, values) in (links or {}).items():
-        if rel in skip_topics:
-            continue
-        c = add_topic(rel, T.FLOAT64_MULTI_ARRAY)
-        items.extend((stamp(float(tk)), c, encode_f64(v)) for tk, v in zip(t, values))
-    for rel, msgs in (raw_messages or {}).items():
-        c = next((i for i, (name, _) in enumerate(topics) if name == rel), None)
-        if c is None:
-            c = add_topic(rel, T.FLOAT64_MULTI_ARRAY)
-        items.extend((stamp(tk), c, data) for tk, data in msgs)
-    items.sort(key=lambda it: it[0])
-
-    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-    writer = Writer(Path(path), version=9, storage_plugin=plugin)
-    writer.open()
-    try:
-        ns = namespace.rstrip("/")
-        conns = [writer.add_connection(f"{ns}/{rel}" if ns else f"/{rel}", msgtype,
-                                       typestore=store) for rel, msgtype in topics]
-        write = writer.write
-        for st, c, data in items:
-            write(conns[c], st, data)
-        for key, value in (custom_data or {}).items():
-            writer.set_custom_data(key, value)
-    finally:
-        writer.close()
-    return Path(path)
+    """A ``run/info`` mapping for a hand-built bag: the hub's keys, without its model."""
+    p = {"node_names": names, "dof": dof, "rate": 1.0 / dt, "controller": controller,
+         "solver": solver, "q": q, "xi": xi, "scenario_name": scenario_name,
+         "scenario_json": json.dumps(scenario or {})}
+    return hub_run_info(p, steps=steps, t0_monotonic=0.0, t0_epoch=t0_epoch, host="synthetic",
+                        namespace="/tcopc")
 
 
 # ------------------------------------------------------------------------ synthesize
@@ -287,8 +167,10 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
         stream_rng,
     )
     from ..core.remote import RemoteNode
-    from ..wire.hub_driver import HubDriver, validate_sample
+    from ..wire.cdr import decode_f64, encode_f64
+    from ..wire.hub_driver import HubDriver
     from ..wire.node_params import scenario_to_params
+    from ..wire.samples import read_sample, remote_command
 
     sc = _scenario(scenario, controller, solver, q, duration, dt)
     names = sc.node_names
@@ -298,6 +180,7 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
     params["fault_after"] = float(fault_after)
     driver = HubDriver(params)
     nodes = [RemoteNode(spec.model, step_dt, dof) for spec in sc.nodes]
+    command_limit = 1e6   # the remote node's default command limit, m/s
     profiles = [(spec.forward, spec.backward) for spec in sc.nodes]
     drop_every = drop_every or {}
     bad_forces = {k: set(v) for k, v in (bad_forces or {}).items()}
@@ -322,17 +205,17 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
     rows: list[tuple] = []
     rec: dict[str, tuple[list, list]] = {}
     published = [0] * m
-    inbox: list[list[np.ndarray]] = [[] for _ in range(m)]
+    inbox: list[list[bytes]] = [[] for _ in range(m)]   # CDR forces taken at the next step
     states = np.empty((steps, T.state_size(m, dof)))
 
-    def record(topic: str, t: float, value: np.ndarray) -> None:
+    def record(topic: str, t: float, value) -> None:
         if links:
             entry = rec.setdefault(topic, ([], []))
             entry[0].append(t)
             entry[1].append(value)
 
-    def send(i: int, d: int, t: float, value: np.ndarray) -> None:
-        """A sample leaves its publisher at ``t``; the relay gets it unless it is lost."""
+    def send(i: int, d: int, t: float, value: bytes) -> None:
+        """A sample (CDR bytes) leaves its publisher at ``t``; the relay gets it unless lost."""
         nonlocal counter
         k = sent_count[(i, d)]
         sent_count[(i, d)] += 1
@@ -361,41 +244,49 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
                 last_sent[(i, d)] = t_send
                 rows.append((i, d, s, t_send, target, t_rel, 1.0))
                 if d == 0:
-                    record(T.cmd_in(names[i]), t_rel, value)
-                    force = nodes[i].step(value)
+                    record(T.cmd_in(names[i]), t_rel, decode_f64(value))
+                    # the remote node's own path: validate, step the model, encode
+                    force, _why = remote_command(nodes[i], value, dof, command_limit)
+                    if force is None:
+                        continue
                     j = published[i]
                     published[i] += 1
                     if j in bad_forces.get(names[i], ()):
-                        force = np.full(dof, np.nan)
+                        force = encode_f64(np.full(dof, np.nan))
                     t_pub = t_rel + node_latency
-                    record(T.force_out(names[i]), t_pub, force)
+                    record(T.force_out(names[i]), t_pub, decode_f64(force))
                     send(i, 1, t_pub, force)
                 else:
-                    record(T.force_in(names[i]), t_rel, value)
+                    record(T.force_in(names[i]), t_rel, decode_f64(value))
                     inbox[i].append(value)
             else:
                 rows.append((i, d, s, t_send, target, t_rel, 0.0))
 
-    forces = np.full((m, dof), np.nan)
-    fresh = np.zeros(m)
+    # The hub node's tick: take every force that arrived, validate each (read_sample), keep
+    # the newest valid one per link (a NaN row: none, the core holds the last), step, publish.
+    no_sample = [math.nan] * dof
+    forces = [no_sample] * m
+    fresh = [0.0] * m
     for n in range(steps):
         wall = n * step_dt + hub_offset
         release_until(wall)
         for i in range(m):
             got = None
-            for vals in inbox[i]:
-                if validate_sample(vals, dof, force_limit) is None:
+            for raw in inbox[i]:
+                vals, why = read_sample(raw, dof, force_limit)
+                if why is None:
                     got = vals
                 else:
                     driver.rejected[i] += 1
             inbox[i].clear()
-            forces[i] = np.nan if got is None else got
+            forces[i] = no_sample if got is None else got
             fresh[i] = 0.0 if got is None else 1.0
-        states[n] = driver.step(n, forces, fresh, wall)
-        y = driver.last.output.copy()
+        states[n] = driver.step_rows(n, forces, fresh, wall)
+        y = driver.last.output
+        command = encode_f64(y)
         for i in range(m):
             record(T.cmd_out(names[i]), wall, y)
-            send(i, 0, wall, y)
+            send(i, 0, wall, command)
         if driver.diverged:          # the hub node stops at the step it detects divergence
             states = states[:n + 1]
             break
@@ -422,14 +313,11 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
         nodes_src = (sc.source or {}).get("nodes") if isinstance(sc.source, dict) else None
         delay_cfg = {n.get("name"): n.get("delay") for n in nodes_src or []
                      if isinstance(n, dict) and isinstance(n.get("delay"), dict)}
-        relay_info = {"kind": "tcopc_ros.relay", "node": "delay_relay", "node_names": names,
-                      "delay": delay_cfg, "faults": fault_desc, "fault_seed": fault_seed,
-                      "status_codes": T.RELAY_STATUS_ALL, "started_epoch": T0_EPOCH - 0.5}
+        relay_info = relay_run_info(names, delay_cfg, fault_desc, fault_seed, T0_EPOCH - 0.5)
         truth.relay_info = relay_info
     if write:
-        info = run_info(names, dof, step_dt, steps, sc.controller.kind, sc.controller.solver,
-                        [float(x) for x in sc.controller.q.reshape(-1)], sc.xi,
-                        scenario=sc.source, scenario_name=sc.name)
+        info = hub_run_info(params, steps=sc.steps, t0_monotonic=0.0, t0_epoch=T0_EPOCH,
+                            host="synthetic", namespace="/tcopc")
         write_bag(path, info, states, relay_rows=relay_rows if relay_log else None,
                   links=link_data if links else None, storage=storage,
                   recorder_latency=recorder_latency,

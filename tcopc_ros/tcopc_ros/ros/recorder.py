@@ -1,9 +1,10 @@
 """ROS 2 node ``recorder``: raw subscriptions → a rosbag2 bag (MCAP by default) via ``rosbags``.
 
 It subscribes with ``raw=True`` (the CDR bytes as received) to every topic of
-the run (:func:`tcopc_ros.wire.topics.network_topics`) and writes them with
-``rosbags.rosbag2.Writer`` (format version 9, the ROS 2 Jazzy type store for
-message definitions and type hashes, the QoS each topic is published with).
+the run (:func:`tcopc_ros.wire.bag.writer.recorded_topics`) and writes them with
+the bag layer's :class:`~tcopc_ros.wire.bag.writer.BagWriter` (rosbags ``Writer``,
+format version 9, the ROS 2 Jazzy type store for message definitions and type
+hashes, the QoS each topic is published with).
 The timestamp of a message is its reception time (ns since the epoch).
 
 On SIGINT/SIGTERM it drains what is still queued, then closes the bag (which
@@ -17,7 +18,7 @@ chunk, with the schemas and channels, right after start-up). A recorder killed
 with SIGKILL leaves an MCAP file of complete chunks (plus possibly one torn
 record) without footer and no ``metadata.yaml``: at most the last
 ``flush_period + poll_period`` s of data are lost, and
-:func:`tcopc_ros.ros.bagrecover.recover_bag` rebuilds a readable bag from it.
+:func:`tcopc_ros.wire.bag.recover.recover_bag` rebuilds a readable bag from it.
 """
 
 from __future__ import annotations
@@ -27,20 +28,11 @@ import time
 from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rosbags.interfaces import (
-    Qos,
-    QosDurability,
-    QosHistory,
-    QosLiveliness,
-    QosReliability,
-    QosTime,
-)
-from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import Float64MultiArray, String
 
 from ..errors import ConfigError
 from ..wire import topics as T
+from ..wire.bag.writer import BagWriter, qos_kind, recorded_topics
 from ._rosutil import (
     Params,
     diag_array,
@@ -51,72 +43,10 @@ from ._rosutil import (
     write_summary,
 )
 
-__all__ = ["main", "bag_qos", "recorded_topics", "ChunkFlusher"]
+__all__ = ["main"]
 
 _ROS_TYPES = {T.FLOAT64_MULTI_ARRAY: Float64MultiArray, T.STRING: String,
               T.DIAGNOSTIC_ARRAY: DiagnosticArray}
-
-
-def _qos_kind(topic: str) -> str:
-    if topic in (T.RUN_INFO, T.RELAY_INFO):
-        return "latched"
-    if topic == T.DIAGNOSTICS:
-        return "diagnostics"
-    if topic in (T.HUB_STATE, T.RELAY_LOG):
-        return "analysis"
-    return "stream"
-
-
-def bag_qos(kind: str) -> Qos:
-    """The offered QoS of a topic kind, as rosbags stores it in the bag metadata."""
-    spec = T.QOS[kind]
-    zero = QosTime(0, 0)
-    return Qos(QosHistory.KEEP_LAST, spec.depth,
-               QosReliability.RELIABLE if spec.reliability == "reliable"
-               else QosReliability.BEST_EFFORT,
-               QosDurability.TRANSIENT_LOCAL if spec.durability == "transient_local"
-               else QosDurability.VOLATILE,
-               zero, zero, QosLiveliness.AUTOMATIC, zero, False)
-
-
-def recorded_topics(names: list[str], links: bool = True) -> list[tuple[str, str]]:
-    """(topic, type) the recorder records: the run's topics and the relay's ``relay/info``."""
-    return [*T.network_topics(names, links=links), (T.RELAY_INFO, T.STRING)]
-
-
-class ChunkFlusher:
-    """Close the pending MCAP chunk of a rosbags ``Writer`` and flush the file to the OS.
-
-    Uses rosbags' MCAP storage internals (``Writer.storage``: ``chunk``,
-    ``close_chunk()``, ``bio``; rosbags 0.11). When they are missing (another
-    storage or rosbags version) :attr:`available` is False and :meth:`flush`
-    does nothing: the bag is still complete after SIGINT/SIGTERM.
-    """
-
-    def __init__(self, writer: Writer) -> None:
-        self.storage = getattr(writer, "storage", None)
-        st = self.storage
-        self.available = bool(st is not None and hasattr(st, "close_chunk")
-                              and hasattr(st, "chunk") and hasattr(st, "bio")
-                              and hasattr(getattr(st, "chunk", None), "bio"))
-        self.flushes = 0
-
-    def flush(self, force: bool = False) -> bool:
-        """Write the pending chunk (if it holds messages, or ``force``) and flush; True if so."""
-        if not self.available:
-            return False
-        st = self.storage
-        chunk = st.chunk
-        if not chunk.msgs and not (force and chunk.bio.tell()):
-            return False
-        if not chunk.msgs:
-            # a chunk of schema/channel records only: MCAP writers give it times 0
-            chunk.message_start_time = 0
-            chunk.message_end_time = 0
-        st.close_chunk()
-        st.bio.flush()
-        self.flushes += 1
-        return True
 
 
 def _body(node, stop) -> int:
@@ -149,27 +79,23 @@ def _body(node, stop) -> int:
     if not path.parent.is_dir():
         raise ConfigError("parameter bag_path", "a path in an existing folder", bag_path)
 
-    typestore = get_typestore(Stores.ROS2_JAZZY)
     try:
-        writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP if storage == "mcap"
-                        else StoragePlugin.SQLITE3)
-        writer.open()
+        writer = BagWriter(path, storage)
     except OSError as exc:
         raise ConfigError("parameter bag_path", "a bag folder that can be created",
                           f"{bag_path} ({exc.strerror or exc})") from None
     subs, conns = [], []
     for topic, typ in topics:
         full = node.resolve_topic_name(topic)
-        kind = _qos_kind(topic)
-        conns.append(writer.add_connection(full, typ, typestore=typestore,
-                                           offered_qos_profiles=[bag_qos(kind)]))
+        kind = qos_kind(topic)
+        conns.append(writer.add_topic(full, typ, kind))
         sub_q = qos(kind)
         if kind in ("stream", "analysis", "diagnostics"):
             sub_q.depth = 20000   # 20 s at 1 kHz: a starved recorder catches up
         subs.append(node.create_subscription(_ROS_TYPES[typ], topic, lambda _m: None, sub_q,
                                              raw=True))
     writer.set_custom_data("tcopc_ros.recorder", "1")
-    flusher = ChunkFlusher(writer)
+    flusher = writer.flusher
     if storage == "mcap" and flush_period > 0:
         if flusher.available:
             flusher.flush(force=True)   # schemas and channels on disk before any message

@@ -1,10 +1,13 @@
-"""Decode recorded CDR payloads in bulk: Float64MultiArray stacks and std_msgs/String.
+"""Recorded CDR payloads in bulk (Float64MultiArray stacks) and the std_msgs/String codec.
 
 A Float64MultiArray with an empty layout (what every node of this package
 publishes) is 20 bytes of prefix and ``8·n`` bytes of data; messages of one
 topic share the same length, so they are joined and viewed as one
 ``(K, n)`` array after a vectorized check of the prefix. Anything else is
 decoded one by one with :func:`tcopc_ros.wire.cdr.decode_f64`.
+
+``std_msgs/msg/String`` (``run/info``, ``relay/info``: JSON text) is encoded and
+decoded here too, so a bag written offline carries the bytes rclpy would publish.
 """
 
 from __future__ import annotations
@@ -13,9 +16,10 @@ import json
 
 import numpy as np
 
-from ..wire.cdr import DecodeError, decode_f64
+from .cdr import DecodeError, decode_f64
 
-__all__ = ["stack_f64", "decode_each_f64", "decode_string", "DecodeError"]
+__all__ = ["stack_f64", "decode_each_f64", "encode_string", "decode_string",
+           "decode_json_string", "DecodeError"]
 
 _PREFIX = 20
 _LE_HEADER = np.frombuffer(b"\x00\x01\x00\x00", dtype=np.uint8)
@@ -84,6 +88,12 @@ def decode_each_f64(payloads: list) -> tuple[list[np.ndarray], int]:
         except DecodeError:
             bad += 1
     return out, bad
+
+
+def encode_string(text: str) -> bytes:
+    """CDR bytes of a ``std_msgs/msg/String`` (little endian, NUL-terminated, as rclpy sends)."""
+    raw = text.encode("utf-8") + b"\x00"
+    return b"\x00\x01\x00\x00" + len(raw).to_bytes(4, "little") + raw
 
 
 def decode_string(payload) -> str:

@@ -3,15 +3,16 @@
 Accepted paths: a bag folder (with ``metadata.yaml``), a run folder that holds
 ``bag/``, or a storage file (``.mcap``, ``.db3``). rosbags opens and validates
 the bag (metadata, storage plugin, connections and their message counts); the
-payloads of an MCAP bag are then extracted with :func:`~.mcapscan.scan_mcap`
+payloads of an MCAP bag are then extracted with :func:`~.mcap_scan.scan_mcap`
 (same messages, several times faster), those of a sqlite3 bag with one query
 per topic on the database connection rosbags opened; both are checked against
 rosbags' per-topic counts and fall back to ``Reader.messages()`` (with a
 warning) on any disagreement.
 
 A cut MCAP file (a recorder that was killed, a partial copy) does not open in
-rosbags; with ``recover=True`` every complete chunk before the cut is read and
-:attr:`RawBag.recovered` says how much. Every other failure raises
+rosbags; with ``recover=True`` :func:`salvage_mcap` reads every complete chunk
+before the cut and :attr:`RawBag.recovered` says how much (the same function
+feeds :func:`~.recover.recover_bag`). Every other failure raises
 :class:`BagError` with a one-line reason.
 """
 
@@ -23,11 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import TcopcError
-from ..wire import topics as T
-from .mcapscan import McapScanError, payload_list, payload_matrix, scan_mcap
+from ...errors import TcopcError
+from .. import topics as T
+from .mcap_scan import McapScanError, payload_list, payload_matrix, scan_mcap
 
-__all__ = ["BagError", "TopicData", "RawBag", "resolve_bag", "read_bag"]
+__all__ = ["BagError", "TopicData", "RawBag", "resolve_bag", "read_bag", "salvage_mcap"]
 
 
 class BagError(TcopcError):
@@ -50,12 +51,19 @@ class TopicData:
     payloads : list or ndarray
         CDR bytes of each message: a list of bytes-like objects, or a (K, L)
         uint8 matrix when every message has L bytes (fast MCAP path).
+    topic : str
+        The name as recorded (``/tcopc/hub/state``).
+    qos : str
+        The offered QoS profiles as the bag stores them (YAML text; MCAP channel
+        metadata), "" when not read.
     """
 
     name: str
     msgtype: str
     stamps: np.ndarray
     payloads: list | np.ndarray
+    topic: str = ""
+    qos: str = ""
 
     @property
     def count(self) -> int:
@@ -112,11 +120,10 @@ def resolve_bag(path: str | Path) -> tuple[Path, str]:
     if p.is_dir():
         if not (p / "metadata.yaml").is_file() and (p / "bag").is_dir():
             p = p / "bag"  # a run folder (runner layout: DIR/bag/)
+        files = sorted(p.glob("*.mcap")) + sorted(p.glob("*.db3"))
         if (p / "metadata.yaml").is_file():
-            files = sorted(p.glob("*.mcap")) + sorted(p.glob("*.db3"))
             kind = "sqlite3" if files and files[0].suffix == ".db3" else "mcap"
             return p, kind
-        files = sorted(p.glob("*.mcap")) + sorted(p.glob("*.db3"))
         if len(files) == 1:
             return files[0], "mcap" if files[0].suffix == ".mcap" else "sqlite3"
         if not files:
@@ -136,13 +143,38 @@ def _one_line(exc: BaseException) -> str:
     return text.rstrip(".")
 
 
-def _storage_files(reader, target: Path) -> list[Path]:
+def _storage_files(reader) -> list[Path]:
     """Storage files behind an open rosbags Reader (directory or single file)."""
     storage = reader.storage
     subs = getattr(storage, "storages", None)
     if subs is None:
         return [Path(storage.path)]
     return [Path(s.path) for s in subs]
+
+
+def _fast_read(reader, kind: str, expected: dict[str, int],
+               warnings: list[str]) -> dict[str, tuple]:
+    """Every topic's (stamps, payloads) by the fast path, or {} (then rosbags reads them).
+
+    The fast path's per-topic counts must equal rosbags' (the bag's metadata); any
+    failure or disagreement is a warning and an empty result.
+    """
+    what = "MCAP scan" if kind == "mcap" else "sqlite3 read"
+    try:
+        if kind == "mcap":
+            parts, _channels, _results = _scan_files(_storage_files(reader))
+            by_topic = {t: _join(*v) for t, v in parts.items()}
+        else:
+            by_topic = _sqlite_topics(reader)
+    except (McapScanError, OSError, AttributeError, sqlite3.Error) as exc:
+        warnings.append(f"fast {what} failed ({_one_line(exc)}); read with rosbags")
+        return {}
+    counts = {t: len(v[0]) for t, v in by_topic.items()}
+    if by_topic and any(counts.get(t, 0) != n for t, n in expected.items() if n):
+        warnings.append(f"fast {what} disagrees with the bag's message counts; read with "
+                        "rosbags")
+        return {}
+    return by_topic
 
 
 def read_bag(path: str | Path, recover: bool = True) -> RawBag:
@@ -169,42 +201,17 @@ def read_bag(path: str | Path, recover: bool = True) -> RawBag:
         reader.open()
     except Exception as exc:  # noqa: BLE001 - rosbags/sqlite/yaml errors all mean "bad bag"
         if kind == "mcap" and recover:
-            return _recover(target, path, exc)
+            return _read_cut(target, path, exc)
         raise BagError(f"{path}: cannot open the bag ({_one_line(exc)})") from None
     try:
         conns = list(reader.connections)
         expected = {c.topic: c.msgcount for c in conns}
         types = {c.topic: c.msgtype for c in conns}
-        by_topic: dict[str, tuple] = {}
-        rosbag_compressed = bool(getattr(reader, "compression_mode", None))
         warnings: list[str] = []
-        if kind == "mcap" and not rosbag_compressed:
-            try:
-                files = _storage_files(reader, target)
-                parts, _results = _scan_files(files)
-                by_topic = {t: _join(*v) for t, v in parts.items()}
-            except (McapScanError, OSError, AttributeError) as exc:
-                warnings.append(f"fast MCAP scan failed ({_one_line(exc)}); read with rosbags")
-                by_topic = {}
-            counts = {t: len(v[0]) for t, v in by_topic.items()}
-            if by_topic and any(counts.get(t, 0) != n for t, n in expected.items() if n):
-                warnings.append("fast MCAP scan disagrees with the bag's message counts; "
-                                "read with rosbags")
-                by_topic = {}
-        if kind == "sqlite3" and not rosbag_compressed:
-            try:
-                by_topic = _sqlite_topics(reader)
-            except Exception as exc:  # noqa: BLE001 - fall back to Reader.messages()
-                warnings.append(f"fast sqlite3 read failed ({_one_line(exc)}); read with "
-                                "rosbags")
-                by_topic = {}
-            counts = {t: len(v[0]) for t, v in by_topic.items()}
-            if by_topic and any(counts.get(t, 0) != n for t, n in expected.items() if n):
-                warnings.append("fast sqlite3 read disagrees with the bag's message counts; "
-                                "read with rosbags")
-                by_topic = {}
+        by_topic: dict[str, tuple] = {}
+        if not getattr(reader, "compression_mode", None):
+            by_topic = _fast_read(reader, kind, expected, warnings)
         if not by_topic:
-            by_topic = {}
             for conn, stamp, data in reader.messages():
                 entry = by_topic.get(conn.topic)
                 if entry is None:
@@ -221,7 +228,7 @@ def read_bag(path: str | Path, recover: bool = True) -> RawBag:
             reader.close()
         except Exception:  # noqa: BLE001
             pass
-    return _assemble(target, kind, by_topic, types, None, warnings, path)
+    return _assemble(target, kind, by_topic, types, {}, None, warnings, path)
 
 
 def _sqlite_topics(reader) -> dict[str, tuple[list, list]]:
@@ -246,25 +253,28 @@ def _sqlite_topics(reader) -> dict[str, tuple[list, list]]:
     return out
 
 
-def _scan_files(files: list[Path], types: dict[str, str] | None = None,
-                complete: bool = True) -> tuple[dict[str, tuple[list, list]], list]:
-    """Scan MCAP files; topic → (stamp parts, payload parts), and the scan results."""
+def _scan_files(files: list[Path], salvage: bool = False) -> tuple[dict, dict, list]:
+    """Scan MCAP files: topic → (stamp parts, payload parts), topic → Channel, scan results.
+
+    Without ``salvage`` every file must be complete (McapScanError otherwise); with it,
+    each file is read up to its first cut or damaged record.
+    """
     out: dict[str, tuple[list, list]] = {}
+    channels: dict = {}
     results = []
     for f in files:
-        res = scan_mcap(f)
-        if complete and not res.complete:
+        res = scan_mcap(f, stop_at_damage=salvage, verify_crc=salvage)
+        if not salvage and not res.complete:
             raise McapScanError(res.stop_reason)
         results.append(res)
-        for cid, (topic, schema) in res.channels.items():
-            if types is not None:
-                types.setdefault(topic, schema)
+        for cid, channel in res.channels.items():
+            channels.setdefault(channel.topic, channel)
             if cid not in res.stamps:
                 continue
-            entry = out.setdefault(topic, ([], []))
+            entry = out.setdefault(channel.topic, ([], []))
             entry[0].extend(res.stamps[cid])
             entry[1].extend(res.payloads[cid])
-    return out, results
+    return out, channels, results
 
 
 def _join(stamp_parts: list, payload_parts: list) -> tuple[np.ndarray, list | np.ndarray]:
@@ -275,42 +285,65 @@ def _join(stamp_parts: list, payload_parts: list) -> tuple[np.ndarray, list | np
     return stamps, matrix if matrix is not None else payload_list(payload_parts)
 
 
-def _recover(target: Path, shown: str | Path, exc: BaseException) -> RawBag:
+def salvage_mcap(path: str | Path) -> RawBag:
+    """Read the complete chunks of an MCAP bag without rosbags (a cut or damaged recording).
+
+    Each ``.mcap`` file of the bag (or the file given) is read up to its first cut or
+    damaged record (chunk CRCs are checked where stored). :attr:`RawBag.recovered`
+    says how much was read (None when every file was intact); each
+    :class:`TopicData` keeps the recorded topic name and offered QoS.
+
+    Raises
+    ------
+    BagError
+        No MCAP file, not an MCAP file, or no complete chunk with messages.
+    """
+    target = Path(path)
     files = [target] if target.is_file() else sorted(target.glob("*.mcap"))
     if not files:
-        raise BagError(f"{shown}: cannot open the bag ({_one_line(exc)})") from None
-    types: dict[str, str] = {}
-    details = []
-    total_used = total_size = chunks = 0
+        raise BagError(f"{path}: no .mcap file to read")
     try:
-        parts, results = _scan_files(files, types, complete=False)
-    except (McapScanError, OSError) as scan_exc:
-        raise BagError(f"{shown}: cannot open the bag ({_one_line(exc)}; "
-                       f"{_one_line(scan_exc)})") from None
-    if all(r.complete for r in results):
-        # The data is intact: rosbags refused something else (e.g. metadata.yaml).
-        raise BagError(f"{shown}: cannot open the bag ({_one_line(exc)})") from None
+        parts, channels, results = _scan_files(files, salvage=True)
+    except (McapScanError, OSError) as exc:
+        raise BagError(f"{path}: {_one_line(exc)}") from None
     by_topic = {t: _join(*v) for t, v in parts.items()}
-    for f, res in zip(files, results):
-        total_used += res.bytes_used
-        total_size += res.file_size
-        chunks += res.chunks
-        if res.stop_reason:
-            details.append(f"{f.name}: {res.stop_reason}")
+    details = [f"{f.name}: {r.stop_reason}" for f, r in zip(files, results) if r.stop_reason]
     n = sum(len(v[0]) for v in by_topic.values())
     if n == 0:
-        raise BagError(f"{shown}: truncated MCAP with no complete chunk, nothing to recover "
-                       f"({'; '.join(details) or _one_line(exc)})")
-    recovered = {"reason": "; ".join(details) or _one_line(exc), "rosbags_error": _one_line(exc),
-                 "bytes_used": total_used, "file_size": total_size, "messages": n,
-                 "chunks": chunks}
-    warning = (f"truncated MCAP: recovered {n} messages from {chunks} complete chunk(s) "
-               f"({total_used} of {total_size} bytes); {recovered['reason']}")
-    return _assemble(target, "mcap", by_topic, types, recovered, [warning], shown)
+        raise BagError(f"{path}: truncated MCAP with no complete chunk, nothing to recover "
+                       f"({'; '.join(details) or 'no messages'})")
+    recovered = None
+    if not all(r.complete for r in results):
+        recovered = {"reason": "; ".join(details), "bytes_used": sum(r.bytes_used for r in results),
+                     "file_size": sum(r.file_size for r in results), "messages": n,
+                     "chunks": sum(r.chunks for r in results)}
+    types = {t: c.schema for t, c in channels.items()}
+    qos = {t: c.metadata.get("offered_qos_profiles", "") for t, c in channels.items()}
+    return _assemble(target, "mcap", by_topic, types, qos, recovered, [], path)
 
 
-def _assemble(target: Path, kind: str, by_topic: dict[str, tuple],
-              types: dict[str, str], recovered: dict | None, warnings: list[str],
+def _read_cut(target: Path, shown: str | Path, exc: BaseException) -> RawBag:
+    """:func:`read_bag` of an MCAP bag rosbags refused: its complete chunks, if it was cut."""
+    try:
+        raw = salvage_mcap(target)
+    except BagError as salvage_exc:
+        text = str(salvage_exc).removeprefix(f"{target}: ")
+        if "nothing to recover" in text:
+            raise BagError(f"{shown}: {text}") from None
+        raise BagError(f"{shown}: cannot open the bag ({_one_line(exc)}; {text})") from None
+    if raw.recovered is None:
+        # The data is intact: rosbags refused something else (e.g. metadata.yaml).
+        raise BagError(f"{shown}: cannot open the bag ({_one_line(exc)})") from None
+    raw.recovered["rosbags_error"] = _one_line(exc)
+    r = raw.recovered
+    raw.warnings.append(f"truncated MCAP: recovered {r['messages']} messages from "
+                        f"{r['chunks']} complete chunk(s) ({r['bytes_used']} of {r['file_size']} "
+                        f"bytes); {r['reason']}")
+    return raw
+
+
+def _assemble(target: Path, kind: str, by_topic: dict[str, tuple], types: dict[str, str],
+              qos: dict[str, str], recovered: dict | None, warnings: list[str],
               shown: str | Path) -> RawBag:
     total = sum(len(v[0]) for v in by_topic.values())
     if total == 0:
@@ -334,5 +367,6 @@ def _assemble(target: Path, kind: str, by_topic: dict[str, tuple],
             st = st[order]
         if not isinstance(payloads, np.ndarray):
             payloads = list(payloads)
-        topics[rel] = TopicData(rel, types.get(topic, ""), st, payloads)
+        topics[rel] = TopicData(rel, types.get(topic, ""), st, payloads, topic,
+                                qos.get(topic, ""))
     return RawBag(Path(target), kind, namespace, topics, total, recovered, warnings)

@@ -1,20 +1,25 @@
-"""A sequential MCAP record scanner: fast message extraction, tolerant of a cut file.
+"""The MCAP record scanner: fast message extraction, tolerant of a cut or damaged file.
 
-rosbags opens and validates every bag (:mod:`tcopc_ros.analysis.bagio`); this
-scanner only extracts the message payloads of an MCAP file in one pass
+rosbags opens and validates every bag (:mod:`.reader`); this scanner only
+extracts the message payloads of an MCAP file in one pass
 (``struct.unpack_from`` on one in-memory buffer, payloads kept as zero-copy
 memoryviews), which is several times faster than iterating
-``Reader.messages()`` for the ~10⁶ small messages of a long recording.
+``Reader.messages()`` (and than the official ``mcap`` reader) for the ~10⁶
+small messages of a long recording.
 
 Chunks followed by their message index records (what rosbags and rosbag2
 write) are read vectorized: the index gives every message's offset, and the
 payloads of a channel whose messages have one length become one
-``(K, L)`` uint8 matrix. Other chunks are read record by record.
+``(K, L)`` uint8 matrix. Other chunks are read record by record. A chunk
+counts only as a whole: its messages are added once all its records parse.
 
-It also reads a file that has no footer or summary section (a recorder that
-was killed, or a file that was cut): records are read in order until the
-first one that does not fit in the file; every complete chunk before it is
-recovered and :attr:`ScanResult.complete` is False.
+A file without footer or summary section (a recorder that was killed, a file
+that was cut) is read up to the first record that does not fit in the file;
+every complete chunk before it is kept and :attr:`ScanResult.complete` is
+False. With ``stop_at_damage`` a malformed record (a chunk whose size,
+compression or CRC does not check out, e.g. the zeros a power cut leaves)
+ends the scan the same way instead of raising: what the recovery of a torn
+recording needs. :class:`McapTail` follows a file while it is being written.
 
 Format reference: the MCAP specification (records are ``opcode u8, length
 u64, content``; strings and byte arrays are ``u32`` length prefixed).
@@ -23,13 +28,16 @@ u64, content``; strings and byte arrays are ``u32`` length prefixed).
 from __future__ import annotations
 
 import struct
+from binascii import crc32
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["MAGIC", "McapScanError", "ScanResult", "scan_mcap", "payload_list", "payload_matrix"]
+__all__ = ["MAGIC", "Channel", "McapScanError", "ScanResult", "McapTail", "scan_mcap",
+           "payload_list", "payload_matrix"]
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -45,7 +53,26 @@ _CHUNK = struct.Struct("<QQQI")
 
 
 class McapScanError(ValueError):
-    """The file is not a readable MCAP file (the message names the problem)."""
+    """The file is not a readable MCAP file (the message names the problem).
+
+    Attributes
+    ----------
+    offset : int or None
+        Byte offset of the record that is malformed, when known.
+    """
+
+    def __init__(self, message: str, offset: int | None = None) -> None:
+        super().__init__(message)
+        self.offset = offset
+
+
+class Channel(NamedTuple):
+    """An MCAP channel: topic, schema (message type) name, message encoding, metadata."""
+
+    topic: str
+    schema: str
+    encoding: str = "cdr"
+    metadata: dict = {}
 
 
 @dataclass
@@ -55,7 +82,7 @@ class ScanResult:
     Attributes
     ----------
     channels : dict
-        Channel id → ``(topic, schema name)``.
+        Channel id → :class:`Channel`.
     stamps : dict
         Channel id → list of parts of log times (ns), in file order.
     payloads : dict
@@ -74,7 +101,7 @@ class ScanResult:
         Number of chunks read.
     """
 
-    channels: dict[int, tuple[str, str]] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
     stamps: dict[int, list] = field(default_factory=dict)
     payloads: dict[int, list] = field(default_factory=dict)
     complete: bool = False
@@ -86,6 +113,14 @@ class ScanResult:
     @property
     def message_count(self) -> int:
         return sum(len(part) for parts in self.stamps.values() for part in parts)
+
+    def merge(self, part: ScanResult) -> None:
+        """Add the channels and messages of ``part`` (a chunk read on its own)."""
+        self.channels.update(part.channels)
+        for cid, parts in part.stamps.items():
+            self.stamps.setdefault(cid, []).extend(parts)
+            self.payloads.setdefault(cid, []).extend(part.payloads[cid])
+        self.chunks += part.chunks
 
 
 def _decompressors() -> dict[str, Callable[[bytes], bytes]]:
@@ -109,7 +144,7 @@ def _decompressors() -> dict[str, Callable[[bytes], bytes]]:
 
 
 class _Truncated(Exception):
-    """A record extends past the end of its buffer."""
+    """A record extends past the end of its buffer (argument: the record's offset)."""
 
 
 def _string(buf: memoryview, pos: int, end: int) -> tuple[str, int]:
@@ -127,19 +162,41 @@ def _add(res: ScanResult, cid: int, stamps, payloads) -> None:
     res.payloads.setdefault(cid, []).append(payloads)
 
 
+def _channel(buf: memoryview, body: int, nxt: int, pos: int,
+             schemas: dict[int, str]) -> tuple[int, Channel]:
+    """``(id, Channel)`` of the channel record whose content is ``buf[body:nxt]``."""
+    try:
+        cid, sid = struct.unpack_from("<HH", buf, body)
+        topic, p = _string(buf, body + 4, nxt)
+        encoding, p = _string(buf, p, nxt)
+        if p + 4 > nxt:
+            raise _Truncated
+        (size,) = _U32.unpack_from(buf, p)
+        p += 4
+        end = p + size
+        if end > nxt:
+            raise _Truncated
+        metadata = {}
+        while p < end:
+            key, p = _string(buf, p, end)
+            metadata[key], p = _string(buf, p, end)
+    except (_Truncated, struct.error):
+        raise McapScanError(f"malformed channel record at offset {pos}", pos) from None
+    return cid, Channel(topic, schemas.get(sid, ""), encoding, metadata)
+
+
 def _records(buf: memoryview, pos: int, end: int, res: ScanResult, schemas: dict[int, str],
-             top: bool) -> int:
+             top: bool, verify_crc: bool = False) -> int:
     """Read the records of ``buf[pos:end]`` one by one into ``res``; return the offset reached.
 
     Used for the top level of the file and for chunks without a message index.
-    Raises ``_Truncated`` (offset reached as its argument) when a record does
-    not fit, McapScanError on a malformed record.
+    Raises ``_Truncated`` (the cut record's offset as its argument) when a record
+    does not fit, McapScanError on a malformed record.
     """
     unpack_rec, unpack_msg = _REC.unpack_from, _MSG.unpack_from
     lists: dict[int, tuple[list, list]] = {}
-    pending: tuple | None = None     # (chunk data, start offset) waiting for its indexes
+    pending: tuple | None = None     # (chunk record offset, body, end) waiting for its indexes
     index: dict[int, np.ndarray] = {}
-    cut = False
     try:
         while pos < end:
             if pos + 9 > end:
@@ -154,11 +211,12 @@ def _records(buf: memoryview, pos: int, end: int, res: ScanResult, schemas: dict
                 pos = nxt
                 continue
             if pending is not None:
-                _chunk(pending[0], pending[1], index, res, schemas)
+                _chunk(buf, pending, index, res, schemas, verify_crc)
                 pending, index = None, {}
             if op == _OP_MESSAGE:
                 if length < 22:
-                    raise McapScanError(f"invalid message record length {length} at offset {pos}")
+                    raise McapScanError(f"invalid message record length {length} at offset {pos}",
+                                        pos)
                 cid, _seq, log_time, _pub = unpack_msg(buf, body)
                 entry = lists.get(cid)
                 if entry is None:
@@ -167,46 +225,45 @@ def _records(buf: memoryview, pos: int, end: int, res: ScanResult, schemas: dict
                 entry[1].append(buf[body + 22:nxt])
             elif op == _OP_CHUNK:
                 if not top:
-                    raise McapScanError(f"nested MCAP chunk at offset {pos}")
-                pending = (_chunk_data(buf, body, nxt, pos), pos)
+                    raise McapScanError(f"nested MCAP chunk at offset {pos}", pos)
+                pending = (pos, body, nxt)
             elif op == _OP_SCHEMA:
                 try:
                     (sid,) = _U16.unpack_from(buf, body)
                     name, _ = _string(buf, body + 2, nxt)
                 except (_Truncated, struct.error):
-                    raise McapScanError(f"malformed schema record at offset {pos}") from None
+                    raise McapScanError(f"malformed schema record at offset {pos}", pos) from None
                 schemas[sid] = name
             elif op == _OP_CHANNEL:
-                try:
-                    cid, sid = struct.unpack_from("<HH", buf, body)
-                    topic, _ = _string(buf, body + 4, nxt)
-                except (_Truncated, struct.error):
-                    raise McapScanError(f"malformed channel record at offset {pos}") from None
-                res.channels[cid] = (topic, schemas.get(sid, ""))
+                cid, channel = _channel(buf, body, nxt, pos, schemas)
+                res.channels[cid] = channel
             elif top and op in (_OP_DATA_END, _OP_FOOTER):
                 res.complete = True
-                return nxt
+                pos = nxt
+                break
             elif op == 0 or op > 0x0F:
-                raise McapScanError(f"unknown record opcode 0x{op:02x} at offset {pos}")
+                raise McapScanError(f"unknown record opcode 0x{op:02x} at offset {pos}", pos)
             pos = nxt
     except _Truncated:
-        cut = True
-        raise
-    finally:
-        # A complete chunk before a cut (or the end) is still read; after a cut its
-        # indexes may be incomplete, so it is then scanned record by record.
+        # A complete chunk before a cut is still read; its indexes may be incomplete,
+        # so it is scanned record by record.
         if pending is not None:
-            _chunk(pending[0], pending[1], {} if cut else index, res, schemas)
+            _chunk(buf, pending, {}, res, schemas, verify_crc)
+        raise
+    else:
+        if pending is not None:
+            _chunk(buf, pending, index, res, schemas, verify_crc)
+    finally:
         for cid, (stamps, payloads) in lists.items():
             _add(res, cid, stamps, payloads)
     return pos
 
 
-def _chunk_data(buf: memoryview, body: int, nxt: int, pos: int) -> memoryview:
+def _chunk_data(buf: memoryview, body: int, nxt: int, pos: int, verify_crc: bool) -> memoryview:
     """The uncompressed records of the chunk record at ``pos``."""
     if nxt - body < 40:
-        raise McapScanError(f"invalid chunk record length {nxt - body} at offset {pos}")
-    _start, _stop, size, _crc = _CHUNK.unpack_from(buf, body)
+        raise McapScanError(f"invalid chunk record length {nxt - body} at offset {pos}", pos)
+    _start, _stop, size, crc = _CHUNK.unpack_from(buf, body)
     try:
         compression, p = _string(buf, body + 28, nxt)
         if p + 8 > nxt:
@@ -215,45 +272,52 @@ def _chunk_data(buf: memoryview, body: int, nxt: int, pos: int) -> memoryview:
         if p + 8 + csize > nxt:
             raise _Truncated
     except _Truncated:
-        raise McapScanError(f"malformed chunk record at offset {pos}") from None
+        raise McapScanError(f"malformed chunk record at offset {pos}", pos) from None
     data = buf[p + 8:p + 8 + csize]
     if compression:
         codecs = _decompressors()
         if compression not in codecs:
-            raise McapScanError(f"unsupported chunk compression {compression!r}")
+            raise McapScanError(f"unsupported chunk compression {compression!r}", pos)
         try:
             data = memoryview(codecs[compression](bytes(data)))
         except Exception as exc:  # noqa: BLE001 - any codec error is a corrupt chunk
             raise McapScanError(f"chunk at offset {pos} does not decompress "
-                                f"({type(exc).__name__})") from None
+                                f"({type(exc).__name__})", pos) from None
     if len(data) != size:
-        raise McapScanError(f"chunk at offset {pos}: {len(data)} bytes, expected {size}")
+        raise McapScanError(f"chunk at offset {pos}: {len(data)} bytes, expected {size}", pos)
+    if verify_crc and crc and crc32(data) != crc:
+        raise McapScanError(f"chunk at offset {pos}: CRC mismatch", pos)
     return data
 
 
 def _message_index(buf: memoryview, body: int, nxt: int, pos: int) -> tuple[int, np.ndarray]:
     """``(channel id, (K, 2) array of (log time, offset))`` of a MessageIndex record."""
     if nxt - body < 6:
-        raise McapScanError(f"malformed message index at offset {pos}")
+        raise McapScanError(f"malformed message index at offset {pos}", pos)
     (cid,) = _U16.unpack_from(buf, body)
     (nbytes,) = _U32.unpack_from(buf, body + 2)
     if nbytes % 16 or body + 6 + nbytes > nxt:
-        raise McapScanError(f"malformed message index at offset {pos}")
+        raise McapScanError(f"malformed message index at offset {pos}", pos)
     entries = np.frombuffer(buf, dtype="<u8", count=nbytes // 8, offset=body + 6)
     return cid, entries.reshape(-1, 2)
 
 
-def _chunk(data: memoryview, pos: int, index: dict[int, np.ndarray], res: ScanResult,
-           schemas: dict[int, str]) -> None:
-    """Read one chunk: vectorized through its message index when it has one."""
-    res.chunks += 1
-    size = len(data)
-    if not index or not _chunk_indexed(data, index, res, schemas):
+def _chunk(buf: memoryview, record: tuple[int, int, int], index: dict[int, np.ndarray],
+           res: ScanResult, schemas: dict[int, str], verify_crc: bool) -> None:
+    """Read one chunk (vectorized through its message index when it has one) into ``res``."""
+    pos, body, nxt = record
+    data = _chunk_data(buf, body, nxt, pos, verify_crc)
+    part = ScanResult(chunks=1)
+    if not index or not _chunk_indexed(data, index, part, schemas):
+        part = ScanResult(chunks=1)
         try:
-            _records(data, 0, size, res, schemas, top=False)
+            _records(data, 0, len(data), part, schemas, top=False)
         except _Truncated:
-            raise McapScanError(f"corrupt chunk at offset {pos} (a record overruns it)") \
-                from None
+            raise McapScanError(f"corrupt chunk at offset {pos} (a record overruns it)",
+                                pos) from None
+        except McapScanError as exc:
+            raise McapScanError(f"corrupt chunk at offset {pos} ({exc})", pos) from None
+    res.merge(part)
 
 
 def _chunk_indexed(data: memoryview, index: dict[int, np.ndarray], res: ScanResult,
@@ -282,7 +346,7 @@ def _chunk_indexed(data: memoryview, index: dict[int, np.ndarray], res: ScanResu
     for lo, hi in zip(starts[starts < stops], stops[starts < stops]):
         try:
             _records(data, int(lo), int(hi), res, schemas, top=False)
-        except _Truncated:
+        except (_Truncated, McapScanError):
             return False
     stamps_all = u8[(offs + 15)[:, None] + np.arange(8)].copy().view("<u8")[:, 0]
     for cid in np.unique(cids):
@@ -320,13 +384,37 @@ def payload_matrix(parts: list) -> np.ndarray | None:
     return mats[0] if len(mats) == 1 else np.concatenate(mats)
 
 
-def scan_mcap(path: str | Path) -> ScanResult:
+def _scan_body(buf: memoryview, pos: int, res: ScanResult, schemas: dict[int, str],
+               stop_at_damage: bool, verify_crc: bool) -> None:
+    """Scan the records from ``pos`` on; set ``bytes_used``, ``complete``, ``stop_reason``."""
+    size = len(buf)
+    try:
+        res.bytes_used = _records(buf, pos, size, res, schemas, top=True, verify_crc=verify_crc)
+    except _Truncated as cut:
+        at = cut.args[0] if cut.args else pos
+        res.bytes_used = at
+        res.stop_reason = f"the file ends inside a record at byte {at} of {size} " \
+                          "(cut or not closed)"
+    except McapScanError as exc:
+        if not stop_at_damage or exc.offset is None:
+            raise
+        res.bytes_used = exc.offset
+        res.stop_reason = f"damaged record at byte {exc.offset} of {size}: {exc}"
+
+
+def scan_mcap(path: str | Path, *, stop_at_damage: bool = False,
+              verify_crc: bool = False) -> ScanResult:
     """Read every message of an MCAP file (see the module docstring).
 
     Parameters
     ----------
     path : str or Path
         The ``.mcap`` file.
+    stop_at_damage : bool
+        A malformed record ends the scan (``complete`` False, ``stop_reason`` says
+        where) instead of raising; everything before it is kept.
+    verify_crc : bool
+        Check each chunk's CRC where the writer stored one (rosbags stores none).
 
     Returns
     -------
@@ -336,30 +424,62 @@ def scan_mcap(path: str | Path) -> ScanResult:
     Raises
     ------
     McapScanError
-        Not an MCAP file, or a malformed record before the point of truncation.
+        Not an MCAP file, or (without ``stop_at_damage``) a malformed record before
+        the point of truncation.
     OSError
         The file cannot be read.
     """
     data = Path(path).read_bytes()
-    buf = memoryview(data)
     res = ScanResult(file_size=len(data))
     if not data:
         raise McapScanError("the file is empty (0 bytes)")
     if data[:8] != MAGIC:
         raise McapScanError("not an MCAP file (bad magic)")
-    schemas: dict[int, str] = {}
-    pos = 8
     if len(data) < 17 or data[8] != _OP_HEADER:
         res.stop_reason = "the file ends inside the MCAP header"
         return res
-    try:
-        res.bytes_used = _records(buf, pos, len(data), res, schemas, top=True)
-    except _Truncated as cut:
-        at = cut.args[0] if cut.args else pos
-        res.bytes_used = at
-        res.stop_reason = (f"the file ends inside a record at byte {at} of {len(data)} "
-                           "(cut or not closed)")
-        return res
-    if not res.complete:
+    _scan_body(memoryview(data), 8, res, {}, stop_at_damage, verify_crc)
+    if not res.complete and not res.stop_reason:
         res.stop_reason = f"no end-of-data record: the file ends after byte {res.bytes_used}"
     return res
+
+
+class McapTail:
+    """Follow an MCAP file while it is written: the messages of its complete records so far.
+
+    Each :meth:`poll` reads only what was appended since the previous call, up to
+    the last complete record. The recorder writes a complete chunk every
+    ``flush_period`` s, so a live recording can be followed about that late.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.mcap`` file being written.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.offset = 8           # after the magic
+        self.channels: dict[int, Channel] = {}
+        self._schemas: dict[int, str] = {}
+
+    def poll(self) -> list[tuple[str, int, memoryview]]:
+        """New ``(topic, log_time_ns, payload)`` messages since the last call, by log time."""
+        try:
+            with open(self.path, "rb") as fh:
+                fh.seek(self.offset)
+                data = fh.read()
+        except OSError:
+            return []
+        part = ScanResult(channels=self.channels)
+        _scan_body(memoryview(data), 0, part, self._schemas, stop_at_damage=False,
+                   verify_crc=False)
+        self.offset += part.bytes_used
+        out = []
+        for cid, parts in part.stamps.items():
+            topic = self.channels[cid].topic if cid in self.channels else ""
+            stamps = np.concatenate([np.asarray(p, dtype=np.int64) for p in parts])
+            out.extend(zip([topic] * stamps.size, stamps.tolist(),
+                           payload_list(part.payloads[cid])))
+        out.sort(key=lambda item: item[1])
+        return out

@@ -1,0 +1,81 @@
+"""The JSON descriptions a run publishes: ``run/info`` (the hub) and ``relay/info`` (the relay).
+
+Both are ``std_msgs/msg/String`` messages holding a JSON object, published once
+with transient-local ("latched") QoS, so a recording describes itself: the hub's
+parameters, the layouts of ``hub/state`` and ``relay/log``, the run start; the
+relay's delay profiles and injected faults. Built here from the nodes'
+parameters, so a bag written offline (``tcopc_sim --bag``, the synthetic bags)
+carries exactly the keys a network run records.
+"""
+
+from __future__ import annotations
+
+import json
+
+from . import topics as T
+
+__all__ = ["hub_run_info", "relay_run_info", "HUB_INFO_OPTIONAL"]
+
+#: Hub parameters copied into ``run/info`` when they are set (the analysis reads the
+#: hub model and the limits from them; older bags lack them).
+HUB_INFO_OPTIONAL = ("hub_mass", "hub_damping", "hub_stiffness", "alpha_max", "force_limit",
+                     "speed_limit")
+
+
+def hub_run_info(p: dict, *, steps: int, t0_monotonic: float, t0_epoch: float, host: str,
+                 namespace: str) -> dict:
+    """The hub's ``run/info`` mapping.
+
+    Parameters
+    ----------
+    p : dict
+        Hub-node parameter values (:func:`tcopc_ros.wire.node_params.scenario_to_params`
+        ``["hub"]``, with the node's defaults).
+    steps : int
+        Planned steps (0: until stopped).
+    t0_monotonic, t0_epoch : float
+        Run start: the hub's monotonic clock and the wall clock (s since the epoch).
+    host, namespace : str
+        Where the hub runs, and the namespace of the run's topics.
+    """
+    names = list(p["node_names"])
+    dof = int(p["dof"])
+    rate = float(p["rate"])
+    info = {
+        "kind": "tcopc_ros.run", "scenario_name": p.get("scenario_name", ""),
+        "scenario": json.loads(p.get("scenario_json") or "{}"), "node_names": names,
+        "dof": dof, "rate": rate, "dt": 1.0 / rate, "steps": int(steps),
+        "controller": p["controller"], "solver": p["solver"], "q": list(p["q"]),
+        "xi": float(p["xi"]),
+    }
+    info.update({key: p[key] for key in HUB_INFO_OPTIONAL if key in p})
+    info.update({
+        "t0_monotonic": t0_monotonic, "t0_epoch": t0_epoch, "host": host,
+        "state_fields": T.state_fields(len(names), dof),
+        "relay_log_fields": list(T.RELAY_LOG_FIELDS), "namespace": namespace,
+    })
+    return info
+
+
+def relay_run_info(names: list[str], delay: dict, faults: dict, fault_seed: int,
+                   started_epoch: float, node: str = "delay_relay") -> dict:
+    """The relay's ``relay/info`` mapping.
+
+    Parameters
+    ----------
+    names : list of str
+        Link names, in the run's order.
+    delay : dict
+        Link name → the delay configuration the relay runs (scenario form).
+    faults : dict
+        ``"<link>/<direction>"`` → injected fault mapping (active streams only).
+    fault_seed : int
+        Seed of the injected faults.
+    started_epoch : float
+        When the relay started, s since the epoch.
+    node : str
+        The relay node's name.
+    """
+    return {"kind": "tcopc_ros.relay", "node": node, "node_names": list(names),
+            "delay": delay, "faults": faults, "fault_seed": fault_seed,
+            "status_codes": T.RELAY_STATUS_ALL, "started_epoch": started_epoch}
