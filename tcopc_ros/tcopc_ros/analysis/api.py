@@ -81,7 +81,18 @@ def _title(rec: Recording) -> str:
             f"Q={q_text} (recorded)")
 
 
-def _analyze_one(rec: Recording, out_dir: Path, compare_sim: bool, figures: bool) -> RunAnalysis:
+def export_trajectories(rec: Recording, result, out_dir: Path, fmt: str) -> Path:
+    """Write a recording's time series (the ``tcopc_sim --trajectories`` columns) to
+    ``out_dir/trajectories.<fmt>``; a recording adds ``wall_time`` and ``energy_reported``."""
+    from ..sim.trajectories import FORMATS, trajectory_columns, write_trajectories
+
+    columns = trajectory_columns(result, {"wall_time": rec.wall,
+                                          "energy_reported": rec.state["energy"][:, 0]})
+    return write_trajectories(columns, out_dir / f"trajectories{FORMATS[fmt]}", fmt)
+
+
+def _analyze_one(rec: Recording, out_dir: Path, compare_sim: bool, figures: bool,
+                 export: str | None = None, reference: Recording | None = None) -> RunAnalysis:
     from ..sim.summary import summarize
     from .runsummary import as_sim_result
 
@@ -97,7 +108,7 @@ def _analyze_one(rec: Recording, out_dir: Path, compare_sim: bool, figures: bool
     series = None
     fig_paths: list[str] = []
     out_dir.mkdir(parents=True, exist_ok=True)
-    if figures or compare_sim:
+    if figures or compare_sim or reference is not None:
         from .figures import Series
 
         series = Series(rec.label, result, rec.weights, _title(rec),
@@ -109,28 +120,42 @@ def _analyze_one(rec: Recording, out_dir: Path, compare_sim: bool, figures: bool
         from .figures import write_all
 
         fig_paths = [p.name for p in write_all([series], out_dir)]
-    if compare_sim:
-        compare = _compare(rec, result, summary, series, out_dir, figures)
+    if compare_sim or reference is not None:
+        compare = _compare(rec, result, summary, series, out_dir, figures, reference)
     report = run_report(rec, rc, summary, network, checks, fig_paths, compare, faults)
+    if export:
+        report["trajectories"] = export_trajectories(rec, result, out_dir, export).name
     return RunAnalysis(rec, rc, checks, report, out_dir, series)
 
 
-def _compare(rec, result, summary, series, out_dir: Path, figures: bool) -> dict:
+def _compare(rec, result, summary, series, out_dir: Path, figures: bool,
+             reference: Recording | None = None) -> dict:
+    """The ``compare_sim`` section: the run against a fresh offline simulation of its
+    scenario, or (``reference``) against another recorded run, e.g. its offline bag."""
     from ..sim.summary import summarize
     from .compare import compare_signals, compare_summaries, simulate_like
+    from .runsummary import as_sim_result
 
     start = time.perf_counter()
-    sim = simulate_like(rec)
+    if reference is None:
+        sim = simulate_like(rec)
+        ref = {"kind": "simulation"}
+        label, title = "simulation", f"{rec.label} (offline simulation)"
+        velocity, velocity_label = sim.follower_velocity, "follower velocity"
+    else:
+        sim = as_sim_result(reference, recompute(reference))
+        ref = {"kind": "bag", "label": reference.label, "path": str(reference.source)}
+        label, title = reference.label, f"{reference.label} (recorded)"
+        velocity, velocity_label = _node_velocity(reference), "command received (cmd_in)"
     sim_summary = summarize(sim)
-    out = {"summary": compare_summaries(summary, sim_summary),
+    out = {"reference": ref, "summary": compare_summaries(summary, sim_summary),
            "signals": compare_signals(result, sim), "sim_summary": sim_summary,
            "sim_wall_time_s": time.perf_counter() - start, "figures": []}
     if figures:
         from .figures import Series, write_all
 
-        sim_series = Series("simulation", sim, rec.weights, f"{rec.label} (offline simulation)",
-                            node_velocity=sim.follower_velocity,
-                            node_velocity_label="follower velocity")
+        sim_series = Series(label, sim, rec.weights, title, node_velocity=velocity,
+                            node_velocity_label=velocity_label)
         recorded = Series(f"{rec.label} (recorded)", series.result, series.weights, series.title,
                           energy_reported=None, node_velocity=series.node_velocity)
         sub = out_dir / "compare_sim"
@@ -140,7 +165,9 @@ def _compare(rec, result, summary, series, out_dir: Path, figures: bool) -> dict
 
 
 def analyze_recordings(recordings: list[Recording], out: Path, compare_sim: bool = False,
-                       figures: bool = True) -> tuple[int, list[RunAnalysis], dict]:
+                       figures: bool = True, export: str | None = None,
+                       reference: Recording | None = None,
+                       ) -> tuple[int, list[RunAnalysis], dict]:
     """Analyze loaded recordings into ``out``; return (exit code, per-run results, report)."""
     from .figures import write_all
 
@@ -148,7 +175,7 @@ def analyze_recordings(recordings: list[Recording], out: Path, compare_sim: bool
     runs = []
     for rec in recordings:
         run_dir = out if single else out / "runs" / rec.label
-        runs.append(_analyze_one(rec, run_dir, compare_sim, figures))
+        runs.append(_analyze_one(rec, run_dir, compare_sim, figures, export, reference))
     if single:
         report = runs[0].report
         write_report(out, report, markdown_single(report))
@@ -184,6 +211,7 @@ def _line(run: RunAnalysis, out: Path) -> str:
 
 def analyze(bags: list[str | Path], out: str | Path, compare_sim: bool = False, *,
             figures: bool = True, recover: bool = True, quiet: bool = False,
+            export: str | None = None, compare_bag: str | Path | None = None,
             stdout: TextIO | None = None, stderr: TextIO | None = None) -> int:
     """Analyze recorded bags into ``out`` (``report.json``, ``report.md``, figures).
 
@@ -201,6 +229,12 @@ def analyze(bags: list[str | Path], out: str | Path, compare_sim: bool = False, 
         Read what is there in a cut MCAP file (False: exit 2 instead).
     quiet : bool
         No summary line on stdout (errors and failures still go to stderr).
+    compare_bag : path, optional
+        Compare each run with this recorded run instead of a fresh simulation (e.g. the
+        offline bag ``tcopc_sim --bag`` wrote for the same scenario); excludes ``compare_sim``.
+    export : {"parquet", "csv"}, optional
+        Also write each run's time series (``trajectories.parquet``/``.csv``, the
+        columns of ``tcopc_sim --trajectories``).
 
     Returns
     -------
@@ -218,10 +252,23 @@ def analyze(bags: list[str | Path], out: str | Path, compare_sim: bool = False, 
 
     if not bags:
         return error("no bag given")
+    if compare_sim and compare_bag is not None:
+        return error("--compare-sim and --compare-bag: give one reference, not both")
     try:
         recordings = load_recordings(list(bags), recover=recover)
     except BagError as exc:
         return error(str(exc))
+    reference = None
+    if compare_bag is not None:
+        try:
+            reference = reconstruct(read_bag(compare_bag, recover=recover), compare_bag)
+        except BagError as exc:
+            return error(f"--compare-bag: {exc}")
+        for rec in recordings:
+            if rec.names != reference.names or rec.dof != reference.dof:
+                return error(f"--compare-bag: {rec.source} has the nodes {rec.names} (dof "
+                             f"{rec.dof}), {compare_bag} has {reference.names} (dof "
+                             f"{reference.dof})")
     if compare_sim:
         for rec in recordings:
             try:
@@ -235,7 +282,8 @@ def analyze(bags: list[str | Path], out: str | Path, compare_sim: bool = False, 
     for rec in recordings:
         for w in rec.raw.warnings:
             stderr.write(f"{PROG}: warning: {rec.label}: {w}\n")
-    code, runs, _report = analyze_recordings(recordings, out_dir, compare_sim, figures)
+    code, runs, _report = analyze_recordings(recordings, out_dir, compare_sim, figures, export,
+                                             reference)
     for run in runs:
         for c in run.failed:
             stderr.write(f"{PROG}: {run.rec.label}: invariant {c.name} FAILED: {c.detail}\n")

@@ -293,8 +293,13 @@ def _faults_md(f: dict) -> list[str]:
 
 
 def _compare_md(cmp: dict) -> list[str]:
-    lines = ["## Recorded vs offline simulation (--compare-sim)", "",
-             "| key | recorded | simulated | difference |", "|---|---|---|---|"]
+    ref = cmp.get("reference") or {"kind": "simulation"}
+    if ref["kind"] == "bag":
+        title, other = f"Recorded vs the bag {ref['label']} (--compare-bag)", ref["label"]
+    else:
+        title, other = "Recorded vs offline simulation (--compare-sim)", "simulated"
+    lines = [f"## {title}", "",
+             f"| key | recorded | {other} | difference |", "|---|---|---|---|"]
     for key, e in cmp["summary"].items():
         d = e.get("diff", e.get("equal"))
         lines.append(f"| {key} | {_v(e.get('recorded'))} | {_v(e.get('sim'))} | {_v(d)} |")

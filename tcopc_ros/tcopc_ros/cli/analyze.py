@@ -1,6 +1,7 @@
 """``tcopc_analyze``: analyze recorded network runs (rosbag2, MCAP or sqlite3).
 
-    tcopc_analyze BAG [BAG ...] --out DIR [--compare-sim] [--no-figures] [--no-recover] [--quiet]
+    tcopc_analyze BAG [BAG ...] --out DIR [--compare-sim | --compare-bag REF_BAG]
+                  [--export parquet|csv] [--no-figures] [--no-recover] [--quiet]
 
 Exit codes: 0 report written and every invariant holds; 1 report written and an
 invariant failed (each failure on one stderr line: the check, the first failing
@@ -33,6 +34,14 @@ def build_parser() -> OneLineParser:
     parser.add_argument("--compare-sim", action="store_true",
                         help="also run the offline simulator on each bag's scenario, overlay "
                              "and report the differences")
+    parser.add_argument("--compare-bag", metavar="REF_BAG",
+                        help="compare each bag with this recorded run instead of a fresh "
+                             "simulation, e.g. the offline bag tcopc_sim --bag wrote for the "
+                             "same scenario (a network run against its offline twin)")
+    parser.add_argument("--export", choices=("parquet", "csv"),
+                        help="also write each run's time series, one column per signal (the "
+                             "columns of tcopc_sim --trajectories), to trajectories.parquet or "
+                             "trajectories.csv")
     parser.add_argument("--no-figures", action="store_true",
                         help="write report.json and report.md only")
     parser.add_argument("--no-recover", action="store_true",
@@ -52,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return analyze(args.bags, args.out, compare_sim=args.compare_sim,
                        figures=not args.no_figures, recover=not args.no_recover,
-                       quiet=args.quiet)
+                       quiet=args.quiet, export=args.export, compare_bag=args.compare_bag)
     except Exception as exc:  # noqa: BLE001 - one line, not a traceback (TCOPC_DEBUG=1: raise)
         if os.environ.get("TCOPC_DEBUG"):
             raise

@@ -1,4 +1,5 @@
-"""``tcopc_sim``: run a scenario offline and write ``summary.json`` and the paper's figures.
+"""``tcopc_sim``: run a scenario offline; write ``summary.json``, the paper's figures and, on
+request, the time series (``--trajectories``) and the run as a network run's bag (``--bag``).
 
 Exit codes: 0 written; 2 bad arguments or configuration (one-line error, nothing
 written); 1 the run could not complete (out of memory, a write failed: one line;
@@ -34,7 +35,14 @@ def build_parser() -> OneLineParser:
     parser.add_argument("--engine", choices=("fast", "reference"), default="fast",
                         help="simulation engine (identical results; 'reference' steps the "
                              "delay-line objects one sample at a time)")
-    parser.add_argument("--no-figures", action="store_true", help="write summary.json only")
+    parser.add_argument("--no-figures", action="store_true", help="write no figures")
+    parser.add_argument("--trajectories", nargs="?", const="parquet", choices=("parquet", "csv"),
+                        help="also write the time series, one column per signal, to "
+                             "trajectories.parquet (default) or trajectories.csv")
+    parser.add_argument("--bag", nargs="?", const="mcap", choices=("mcap", "sqlite3"),
+                        help="also write the run as the rosbag2 bag a network run leaves (same "
+                             "topics, types and layouts) to OUT/bag (MCAP by default): "
+                             "tcopc_analyze OUT reads it")
     parser.add_argument("--out", required=True, help="output folder (created if missing)")
     return parser
 
@@ -87,6 +95,9 @@ def main(argv: list[str] | None = None) -> int:
         scenario = _load(args)
         check_fits_in_memory(scenario)
         out = make_output_dir(args.out)
+        if args.bag and (out / "bag").exists():
+            raise ConfigError("--bag", f"no bag folder in --out yet (it writes {out / 'bag'})",
+                              "<it exists>")
     except ConfigError as exc:
         fail(PROG, exc)
     faulty = [n.name for n in scenario.nodes if any(f.active for f in n.faults.values())]
@@ -119,6 +130,15 @@ def _run(args, scenario, out: Path) -> int:
         from ..sim.figures import write_figures
 
         write_figures(result, out)
+    if args.trajectories:
+        from ..sim.trajectories import FORMATS, trajectory_columns, write_trajectories
+
+        write_trajectories(trajectory_columns(result),
+                           out / f"trajectories{FORMATS[args.trajectories]}", args.trajectories)
+    if args.bag:
+        from ..sim.bag import write_offline_bag
+
+        write_offline_bag(result, out / "bag", storage=args.bag)
     tmp = out / ".summary.json.tmp"
     write_json(tmp, summary)
     os.replace(tmp, out / "summary.json")
