@@ -100,3 +100,43 @@ def test_lying_hub_is_flagged(runs, tmp_path, capsys):
     assert check["max_deviation"] == pytest.approx(0.5)
     assert "energy_matches_report FAILED" in err and "first at step 1000" in err
     assert "Traceback" not in err
+
+
+def test_network_bag_opens_with_rosbags_and_mcap_like_its_offline_twin(runs, tmp_path):
+    """A network bag and the offline bag of the same scenario: both open with rosbags and the
+    official mcap reader (message for message what the bag layer reads), carry the same
+    topics, types and run/info keys, and compare directly (--compare-bag)."""
+    from mcap.reader import make_reader
+    from rosbags.rosbag2 import Reader
+
+    from tcopc_ros.cli import sim as sim_cli
+    from tcopc_ros.wire.bag.reader import read_bag
+    from tcopc_ros.wire.cdr_bulk import decode_json_string
+
+    offline = tmp_path / "offline"
+    assert sim_cli.main(["--scenario", "paper-impulse", "--controller", "tcopc", "--duration",
+                         "2", "--no-figures", "--bag", "--out", str(offline)]) == 0
+    infos, types = [], []
+    for bag in (runs[0] / "bag", offline / "bag"):
+        raw = read_bag(bag)
+        ours = {td.topic: sorted((int(s), td.payload(k)) for k, s in enumerate(td.stamps))
+                for td in raw.topics.values()}
+        with Reader(bag) as reader:
+            assert {c.topic: c.msgcount for c in reader.connections} == \
+                {t: len(m) for t, m in ours.items()}
+        by_mcap: dict = {}
+        with open(next(bag.glob("*.mcap")), "rb") as fh:
+            for _schema, channel, message in make_reader(fh).iter_messages():
+                by_mcap.setdefault(channel.topic, []).append((message.log_time,
+                                                              bytes(message.data)))
+        assert {t: sorted(m) for t, m in by_mcap.items()} == ours, bag
+        infos.append(decode_json_string(raw.topics["run/info"].payload(0)))
+        types.append({td.name: td.msgtype for td in raw.topics.values()})
+    assert set(infos[0]) == set(infos[1])
+    net_types, off_types = types
+    assert {t: net_types[t] for t in off_types} == off_types   # same topics, same types
+    out = tmp_path / "cmp"
+    assert analyze([runs[0]], out, figures=False, quiet=True, compare_bag=offline / "bag") == 0
+    cmp = json.loads((out / "report.json").read_text())["compare_sim"]
+    assert cmp["reference"]["kind"] == "bag" and cmp["signals"]["steps_compared"] == 2000
+    assert cmp["summary"]["steps"]["diff"] == 0

@@ -219,23 +219,8 @@ def rational_coefficients(text: str,
 def parse_tf(text: str, field: str = "transfer_function") -> ct.TransferFunction:
     """Parse transfer-function text into a SISO python-control transfer function.
 
-    Parameters
-    ----------
-    text : str
-        Expression in ``s``, e.g. ``"s/(0.5*s^2+15*s+1)"`` or ``"10*s + 5 + 400/s"``.
-    field : str
-        Name of the configuration field, used in error messages.
-
-    Returns
-    -------
-    control.TransferFunction
-        The parsed transfer function (improper ones are allowed here), built from
-        :func:`rational_coefficients`.
-
-    Raises
-    ------
-    ConfigError
-        If the text is not a valid rational expression in ``s``.
+    ``text`` and ``field`` as for :func:`rational_coefficients`, whose coefficients it
+    wraps (improper transfer functions are allowed here); raises ConfigError as it does.
     """
     import control as ct
 

@@ -14,12 +14,14 @@ import json
 
 from . import topics as T
 
-__all__ = ["hub_run_info", "relay_run_info", "HUB_INFO_OPTIONAL"]
+__all__ = ["hub_run_info", "relay_run_info", "HUB_INFO_OPTIONAL", "HUB_LIMIT_DEFAULTS"]
 
 #: Hub parameters copied into ``run/info`` when they are set (the analysis reads the
-#: hub model and the limits from them; older bags lack them).
-HUB_INFO_OPTIONAL = ("hub_mass", "hub_damping", "hub_stiffness", "alpha_max", "force_limit",
-                     "speed_limit")
+#: hub model from them; older bags lack them).
+HUB_INFO_OPTIONAL = ("hub_mass", "hub_damping", "hub_stiffness", "alpha_max")
+#: The hub node's limits and their defaults (its parameters ``force_limit``, N, and
+#: ``speed_limit``, m/s): always in ``run/info``.
+HUB_LIMIT_DEFAULTS = {"force_limit": 1e9, "speed_limit": 1000.0}
 
 
 def hub_run_info(p: dict, *, steps: int, t0_monotonic: float, t0_epoch: float, host: str,
@@ -49,6 +51,7 @@ def hub_run_info(p: dict, *, steps: int, t0_monotonic: float, t0_epoch: float, h
         "xi": float(p["xi"]),
     }
     info.update({key: p[key] for key in HUB_INFO_OPTIONAL if key in p})
+    info.update({key: float(p.get(key, default)) for key, default in HUB_LIMIT_DEFAULTS.items()})
     info.update({
         "t0_monotonic": t0_monotonic, "t0_epoch": t0_epoch, "host": host,
         "state_fields": T.state_fields(len(names), dof),
