@@ -136,7 +136,15 @@ def test_network_bag_opens_with_rosbags_and_mcap_like_its_offline_twin(runs, tmp
     net_types, off_types = types
     assert {t: net_types[t] for t in off_types} == off_types   # same topics, same types
     out = tmp_path / "cmp"
-    assert analyze([runs[0]], out, figures=False, quiet=True, compare_bag=offline / "bag") == 0
+    assert analyze([runs[0]], out, figures=False, quiet=True, compare_bag=offline / "bag",
+                   export="parquet") == 0
     cmp = json.loads((out / "report.json").read_text())["compare_sim"]
     assert cmp["reference"]["kind"] == "bag" and cmp["signals"]["steps_compared"] == 2000
     assert cmp["summary"]["steps"]["diff"] == 0
+    # both exported with the same columns
+    assert analyze([offline], tmp_path / "off", figures=False, quiet=True, export="parquet") == 0
+    import pyarrow.parquet as pq
+
+    net_table = pq.read_table(out / "trajectories.parquet")
+    off_table = pq.read_table(tmp_path / "off" / "trajectories.parquet")
+    assert net_table.column_names == off_table.column_names and net_table.num_rows == 2000

@@ -148,6 +148,23 @@ def test_killed_recording_scan_salvage_and_recovery(tmp_path):
     shutil.rmtree(killed)
 
 
+def test_recover_command_line(tmp_path, capsys):
+    from tcopc_ros.wire.bag.recover import main
+
+    bag = tmp_path / "bag"
+    flushed = _flushed_bag(bag)
+    data = (bag / "bag.mcap").read_bytes()[:flushed + 10]
+    (bag / "bag.mcap").write_bytes(data)
+    (bag / "metadata.yaml").unlink()
+    assert main([str(bag), "--out", str(tmp_path / "fixed")]) == 0
+    out = capsys.readouterr().out
+    assert "recovered 500 messages from 6 complete chunks" in out and f"{STATE}: 500" in out
+    assert main([str(tmp_path / "fixed")]) == 0 and "is intact" in capsys.readouterr().out
+    assert main([str(tmp_path / "nope")]) == 2
+    assert main([str(bag), "--out", str(tmp_path / "fixed")]) == 1
+    assert "exists" in capsys.readouterr().err
+
+
 def test_a_damaged_chunk_ends_the_salvage_instead_of_failing_it(tmp_path):
     """Zeros where the last chunk should be (a power cut): everything before it is kept."""
     bag = tmp_path / "bag"
