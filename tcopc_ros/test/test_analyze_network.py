@@ -110,6 +110,7 @@ def test_network_bag_opens_with_rosbags_and_mcap_like_its_offline_twin(runs, tmp
     from rosbags.rosbag2 import Reader
 
     from tcopc_ros.cli import sim as sim_cli
+    from tcopc_ros.wire import topics as T
     from tcopc_ros.wire.bag.reader import read_bag
     from tcopc_ros.wire.cdr_bulk import decode_json_string
 
@@ -134,7 +135,11 @@ def test_network_bag_opens_with_rosbags_and_mcap_like_its_offline_twin(runs, tmp
         types.append({td.name: td.msgtype for td in raw.topics.values()})
     assert set(infos[0]) == set(infos[1])
     net_types, off_types = types
-    assert {t: net_types[t] for t in off_types} == off_types   # same topics, same types
+    # the offline bag is the full recording (run_network.py --record-links): the lean network
+    # default leaves the link topics out (relay/log carries every sample's values)
+    links = {t for n in infos[0]["node_names"] for t in T.link_topics(n)}
+    assert set(off_types) == (set(net_types) - {T.DIAGNOSTICS}) | links
+    assert all(net_types[t] == off_types[t] for t in net_types if t in off_types)
     out = tmp_path / "cmp"
     assert analyze([runs[0]], out, figures=False, quiet=True, compare_bag=offline / "bag",
                    export="parquet") == 0

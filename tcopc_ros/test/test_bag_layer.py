@@ -230,7 +230,11 @@ def test_read_recording_gives_the_arrays_of_a_run(synthetic):
     rec = read_recording(synthetic, with_links=True)
     assert rec.steps == 1000 and rec.info["node_names"] == ["node1", "node2", "node3"]
     assert np.array_equal(rec.state["step"][:, 0], np.arange(1000))
-    assert rec.relay.shape[1] == len(T.RELAY_LOG_FIELDS) and rec.relay.shape[0] > 5000
+    assert rec.relay.shape[1] == len(T.relay_log_fields(1)) and rec.relay.shape[0] > 5000
+    # hub/state is batched (~10 ms per message), relay/log rows carry the samples' values
+    assert rec.counts["/tcopc/hub/state"] == 100
+    forward = rec.relay[(rec.relay[:, 0] == 1) & (rec.relay[:, 1] == 0)]     # node2: no drops
+    assert np.array_equal(forward[np.argsort(forward[:, 2]), 7], rec.state["output"][:, 0])
     assert rec.counts["/tcopc/link/node1/cmd_out"] == 1000
     stamp, values = rec.links["link/node1/cmd_out"][5]
     assert values.shape == (1,) and stamp > 0

@@ -62,7 +62,7 @@ class SynthTruth:
     steps : int
     names : list of str
     states : ndarray, shape (N, state_size)
-    relay_rows : ndarray, shape (R, 7)
+    relay_rows : ndarray, shape (R, 7 + dof)
     links : dict
         Relative topic → (t, values).
     sent, delivered, lost, stale : dict
@@ -225,6 +225,7 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
         target = float(profiles[i][d].delay(t))
         s = seq[(i, d)]
         seq[(i, d)] += 1
+        values = tuple(decode_f64(value).tolist())   # the relay logs every sample's values
         fk = fault_streams.get((i, d))
         if fk is not None:
             verdict = fk.apply(t, target)
@@ -232,17 +233,17 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
             if verdict.status in (LOST, SILENCED):
                 fault_counts[(i, d)][0 if verdict.status == LOST else 1] += 1
                 code = T.RELAY_STATUS_FAULT["lost" if verdict.status == LOST else "silenced"]
-                rows.append((i, d, s, t, target, math.nan, code))
+                rows.append((i, d, s, t, target, math.nan, code, *values))
                 return
-        heapq.heappush(heap, (t + target + lateness, counter, i, d, s, t, target, value))
+        heapq.heappush(heap, (t + target + lateness, counter, i, d, s, t, target, value, values))
         counter += 1
 
     def release_until(now: float) -> None:
         while heap and heap[0][0] <= now:
-            t_rel, _c, i, d, s, t_send, target, value = heapq.heappop(heap)
+            t_rel, _c, i, d, s, t_send, target, value, values = heapq.heappop(heap)
             if t_send > last_sent[(i, d)]:
                 last_sent[(i, d)] = t_send
-                rows.append((i, d, s, t_send, target, t_rel, 1.0))
+                rows.append((i, d, s, t_send, target, t_rel, 1.0, *values))
                 if d == 0:
                     record(T.cmd_in(names[i]), t_rel, decode_f64(value))
                     # the remote node's own path: validate, step the model, encode
@@ -260,7 +261,7 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
                     record(T.force_in(names[i]), t_rel, decode_f64(value))
                     inbox[i].append(value)
             else:
-                rows.append((i, d, s, t_send, target, t_rel, 0.0))
+                rows.append((i, d, s, t_send, target, t_rel, 0.0, *values))
 
     # The hub node's tick: take every force that arrived, validate each (read_sample), keep
     # the newest valid one per link (a NaN row: none, the core holds the last), step, publish.
@@ -293,7 +294,7 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
     release_until(math.inf)
     steps = states.shape[0]
 
-    relay_rows = np.asarray(rows, dtype=float).reshape(-1, len(T.RELAY_LOG_FIELDS))
+    relay_rows = np.asarray(rows, dtype=float).reshape(-1, len(T.relay_log_fields(dof)))
     link_data = {topic: (np.asarray(t), np.asarray(v).reshape(-1, dof))
                  for topic, (t, v) in rec.items()}
     truth = SynthTruth(Path(path), steps, list(names), states, relay_rows, link_data,
@@ -313,7 +314,8 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
         nodes_src = (sc.source or {}).get("nodes") if isinstance(sc.source, dict) else None
         delay_cfg = {n.get("name"): n.get("delay") for n in nodes_src or []
                      if isinstance(n, dict) and isinstance(n.get("delay"), dict)}
-        relay_info = relay_run_info(names, delay_cfg, fault_desc, fault_seed, T0_EPOCH - 0.5)
+        relay_info = relay_run_info(names, dof, delay_cfg, fault_desc, fault_seed,
+                                    T0_EPOCH - 0.5)
         truth.relay_info = relay_info
     if write:
         info = hub_run_info(params, steps=sc.steps, t0_monotonic=0.0, t0_epoch=T0_EPOCH,

@@ -33,20 +33,21 @@ from std_msgs.msg import Float64MultiArray, String
 from ..errors import ConfigError
 from ..wire import topics as T
 from ..wire.bag.writer import BagWriter, qos_kind, recorded_topics
-from ._rosutil import (
-    Params,
-    diag_array,
-    diag_status,
-    enter_realtime,
-    qos,
-    run_node,
-    write_summary,
-)
+from .diagnostics import diag_array, diag_status, write_summary
+from .lifecycle import run_node
+from .parameters import Params
+from .qos import qos
+from .scheduling import enter_realtime
 
 __all__ = ["main"]
 
 _ROS_TYPES = {T.FLOAT64_MULTI_ARRAY: Float64MultiArray, T.STRING: String,
               T.DIAGNOSTIC_ARRAY: DiagnosticArray}
+
+
+def _reader_kind(kind: str) -> str:
+    """The QoS kind the recorder subscribes with: control streams as our nodes read them."""
+    return "stream_reader" if kind == "stream" else kind
 
 
 def _body(node, stop) -> int:
@@ -55,7 +56,8 @@ def _body(node, stop) -> int:
     names = P.get("node_names", [], "Link names (their cmd/force topics are recorded)",
                   kind="string_array")
     bag_path = P.get("bag_path", "bag", "Bag folder to create (must not exist)")
-    record_links = P.get("record_links", True, "Record the cmd/force topics of every link")
+    record_links = P.get("record_links", False, "Also record the cmd/force topics of every link "
+                         "(relay/log holds every sample's values without them)")
     storage = P.get("storage", "mcap", "rosbag2 storage", choices=("mcap", "sqlite3"))
     extra = P.get("extra_topics", [], "More topics as 'name:pkg/msg/Type' (Float64MultiArray, "
                   "String or DiagnosticArray)", kind="string_array")
@@ -89,7 +91,7 @@ def _body(node, stop) -> int:
         full = node.resolve_topic_name(topic)
         kind = qos_kind(topic)
         conns.append(writer.add_topic(full, typ, kind))
-        sub_q = qos(kind)
+        sub_q = qos(_reader_kind(kind))
         if kind in ("stream", "analysis", "diagnostics"):
             sub_q.depth = 20000   # 20 s at 1 kHz: a starved recorder catches up
         subs.append(node.create_subscription(_ROS_TYPES[typ], topic, lambda _m: None, sub_q,

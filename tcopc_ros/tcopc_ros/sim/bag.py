@@ -159,11 +159,11 @@ def write_offline_bag(result: SimResult, path: str | Path, *, storage: str = "mc
             relay_rows.append(np.column_stack([
                 np.full(n, i), np.full(n, d), np.arange(n), samples.t_send, samples.target,
                 samples.t_release, np.where(delivered, T.RELAY_STATUS["forwarded"],
-                                            T.RELAY_STATUS["stale"])]))
+                                            T.RELAY_STATUS["stale"]), values]))
     info = hub_run_info(params[HUB], steps=sc.steps, t0_monotonic=0.0, t0_epoch=t0,
                         host=f"{socket.gethostname()} (offline)", namespace=T.DEFAULT_NAMESPACE)
-    relay_info = relay_run_info(sc.node_names, params[RELAY]["delay"], {}, sc.fault_seed, t0,
-                                node="offline_delay_lines")
+    relay_info = relay_run_info(sc.node_names, sc.dof, params[RELAY]["delay"], {}, sc.fault_seed,
+                                t0, node="offline_delay_lines")
     return write_bag(path, info, states, relay_rows=np.vstack(relay_rows) if relay_rows else None,
                      links=links, storage=storage, namespace=T.DEFAULT_NAMESPACE,
                      recorder_latency=0.0, relay_info=[(0.0, relay_info)])

@@ -19,13 +19,14 @@ __all__ = ["hub_run_info", "relay_run_info", "HUB_INFO_OPTIONAL", "HUB_LIMIT_DEF
 #: Hub parameters copied into ``run/info`` when they are set (the analysis reads the
 #: hub model from them; older bags lack them).
 HUB_INFO_OPTIONAL = ("hub_mass", "hub_damping", "hub_stiffness", "alpha_max")
-#: The hub node's limits and their defaults (its parameters ``force_limit``, N, and
-#: ``speed_limit``, m/s): always in ``run/info``.
-HUB_LIMIT_DEFAULTS = {"force_limit": 1e9, "speed_limit": 1000.0}
+#: Hub parameters always in ``run/info``, with the hub node's defaults: ``force_limit`` (N),
+#: ``speed_limit`` (m/s), ``max_lag`` (s), the trusted relay's node name, ``strict_graph``.
+HUB_LIMIT_DEFAULTS = {"force_limit": 1e9, "speed_limit": 1000.0, "max_lag": 0.02,
+                      "relay_name": "delay_relay", "strict_graph": False}
 
 
 def hub_run_info(p: dict, *, steps: int, t0_monotonic: float, t0_epoch: float, host: str,
-                 namespace: str) -> dict:
+                 namespace: str, sources_checked: bool = False) -> dict:
     """The hub's ``run/info`` mapping.
 
     Parameters
@@ -39,6 +40,8 @@ def hub_run_info(p: dict, *, steps: int, t0_monotonic: float, t0_epoch: float, h
         Run start: the hub's monotonic clock and the wall clock (s since the epoch).
     host, namespace : str
         Where the hub runs, and the namespace of the run's topics.
+    sources_checked : bool
+        Whether every sample's publisher was identified (``sample_sources_checked``).
     """
     names = list(p["node_names"])
     dof = int(p["dof"])
@@ -51,16 +54,20 @@ def hub_run_info(p: dict, *, steps: int, t0_monotonic: float, t0_epoch: float, h
         "xi": float(p["xi"]),
     }
     info.update({key: p[key] for key in HUB_INFO_OPTIONAL if key in p})
-    info.update({key: float(p.get(key, default)) for key, default in HUB_LIMIT_DEFAULTS.items()})
+    info.update({key: type(default)(p.get(key, default))
+                 for key, default in HUB_LIMIT_DEFAULTS.items()})
     info.update({
         "t0_monotonic": t0_monotonic, "t0_epoch": t0_epoch, "host": host,
-        "state_fields": T.state_fields(len(names), dof),
-        "relay_log_fields": list(T.RELAY_LOG_FIELDS), "namespace": namespace,
+        "namespace": namespace, "state_fields": T.state_fields(len(names), dof),
+        "state_batch": int(p.get("state_batch") or T.state_batch_rows(rate)),
+        "relay_log_fields": list(T.relay_log_fields(dof)),
+        "follower_names": list(p.get("follower_names") or names),
+        "sample_sources_checked": bool(sources_checked),
     })
     return info
 
 
-def relay_run_info(names: list[str], delay: dict, faults: dict, fault_seed: int,
+def relay_run_info(names: list[str], dof: int, delay: dict, faults: dict, fault_seed: int,
                    started_epoch: float, node: str = "delay_relay") -> dict:
     """The relay's ``relay/info`` mapping.
 
@@ -68,6 +75,8 @@ def relay_run_info(names: list[str], delay: dict, faults: dict, fault_seed: int,
     ----------
     names : list of str
         Link names, in the run's order.
+    dof : int
+        Degrees of freedom (the ``relay/log`` rows carry the sample's ``dof`` values).
     delay : dict
         Link name → the delay configuration the relay runs (scenario form).
     faults : dict
@@ -81,4 +90,5 @@ def relay_run_info(names: list[str], delay: dict, faults: dict, fault_seed: int,
     """
     return {"kind": "tcopc_ros.relay", "node": node, "node_names": list(names),
             "delay": delay, "faults": faults, "fault_seed": fault_seed,
-            "status_codes": T.RELAY_STATUS_ALL, "started_epoch": started_epoch}
+            "status_codes": T.RELAY_STATUS_ALL,
+            "relay_log_fields": list(T.relay_log_fields(dof)), "started_epoch": started_epoch}

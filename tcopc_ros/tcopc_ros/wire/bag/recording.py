@@ -3,8 +3,9 @@
 A small view for the tests, the benchmarks and the runners' checks; the full
 analysis (time base, recomputation, invariants) is ``tcopc_analyze``. It reads
 the bag with the one reader (:func:`~.reader.read_bag`), decodes ``run/info``,
-stacks every ``hub/state`` message into one array (split into fields with
-:func:`tcopc_ros.wire.topics.decode_state`) and every ``relay/log`` row.
+stacks the steps of every ``hub/state`` message (one step, or a batch of them as
+rows) into one array split into fields (:func:`tcopc_ros.wire.topics.decode_state`)
+and every ``relay/log`` row (the columns ``run/info`` lists).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import topics as T
-from ..cdr_bulk import decode_each_f64, decode_json_string, stack_f64
+from ..cdr_bulk import decode_each_f64, decode_json_string, stack_rows
 from .reader import read_bag
 
 __all__ = ["RecordingArrays", "read_recording"]
@@ -31,7 +32,7 @@ class RecordingArrays:
         ``run/info`` (the last one).
     state : dict
         ``hub/state`` field → (N, size) array, sorted by step.
-    relay : ndarray, shape (R, len(RELAY_LOG_FIELDS))
+    relay : ndarray, shape (R, len(run/info relay_log_fields))
         Every ``relay/log`` row, in recording order.
     counts : dict
         Topic as recorded (``/tcopc/link/node1/cmd_out``) → message count.
@@ -58,11 +59,11 @@ def read_recording(bag: str | Path, with_links: bool = False) -> RecordingArrays
     state: dict = {}
     if T.HUB_STATE in topics and info:
         m, dof = len(info["node_names"]), int(info["dof"])
-        stack, _ok = stack_f64(topics[T.HUB_STATE].payloads, T.state_size(m, dof))
+        stack = stack_rows(topics[T.HUB_STATE].payloads, T.state_size(m, dof))[0]
         state = T.decode_state(stack[np.argsort(stack[:, 0], kind="stable")], m, dof)
-    ncols = len(T.RELAY_LOG_FIELDS)
-    rows = decode_each_f64(topics[T.RELAY_LOG].payloads)[0] if T.RELAY_LOG in topics else []
-    relay = np.vstack([r.reshape(-1, ncols) for r in rows]) if rows else np.zeros((0, ncols))
+    ncols = len(info.get("relay_log_fields") or T.RELAY_LOG_FIELDS)
+    relay = stack_rows(topics[T.RELAY_LOG].payloads, ncols)[0] if T.RELAY_LOG in topics \
+        else np.zeros((0, ncols))
     links = {}
     if with_links:
         for rel, td in topics.items():

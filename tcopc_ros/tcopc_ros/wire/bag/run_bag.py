@@ -1,10 +1,11 @@
 """A run's bag from arrays: the topics, types, layouts and QoS of a network recording.
 
-:func:`write_bag` writes ``run/info``, ``hub/state`` (one message per step),
-``relay/log`` (the rows in batches, as the relay publishes them), ``relay/info``
-and the link topics as a real rosbag2 bag through :class:`~.writer.BagWriter`
-(the recorder's writer), each message stamped as the recorder would stamp it:
-at the time it was published (s since the run start) plus a recorder latency.
+:func:`write_bag` writes ``run/info``, ``hub/state`` (the steps in batches of
+``run/info``'s ``state_batch`` rows, as the hub node publishes them), ``relay/log``
+(the rows in batches, as the relay publishes them), ``relay/info`` and the link
+topics as a real rosbag2 bag through :class:`~.writer.BagWriter` (the recorder's
+writer), each message stamped as the recorder would stamp it: at the time it was
+published (s since the run start) plus a recorder latency.
 The offline simulator's ``--bag`` and the synthetic bags of the tests both write
 through it, so every reader sees the same bag a network run leaves.
 """
@@ -40,12 +41,15 @@ def write_bag(path: str | Path, info: dict, states: np.ndarray, *,
     path : path
         Bag folder to create (must not exist).
     info : dict
-        ``run/info`` content (see :func:`run_info`).
+        ``run/info`` content (:func:`tcopc_ros.wire.run_info.hub_run_info`).
     states : ndarray, shape (N, state_size)
-        ``hub/state`` rows; recorded at ``wall_time + recorder_latency``.
-    relay_rows : ndarray, shape (R, 7), optional
+        ``hub/state`` rows, one per step, published ``info["state_batch"]`` rows per
+        message (default 1); a message is recorded at its last row's ``wall_time`` +
+        ``recorder_latency``.
+    relay_rows : ndarray, shape (R, 7 + dof) or (R, 7), optional
         ``relay/log`` rows, published in batches: the rows released in each
-        ``relay_period`` (s), as the relay does.
+        ``relay_period`` (s), as the relay does. Rows without the value columns (an
+        older recording) set ``run/info``'s ``relay_log_fields`` to the seven columns.
     links : dict, optional
         Relative link topic → ``(t, values)`` (s since the start, (K, dof)).
     storage : str
@@ -62,6 +66,10 @@ def write_bag(path: str | Path, info: dict, states: np.ndarray, *,
         ``metadata.yaml`` custom data (e.g. ``{"tcopc_ros.recovered": "1"}``, what
         ``bagrecover`` writes).
     """
+    dof = int(info["dof"])
+    if relay_rows is not None and len(relay_rows) and \
+            relay_rows.shape[1] != len(info.get("relay_log_fields", ())):
+        info = {**info, "relay_log_fields": list(T.relay_log_fields(dof))[:relay_rows.shape[1]]}
     t0_ns = int(round(float(info["t0_epoch"]) * 1e9))
     lat = int(round(recorder_latency * 1e9))
 
@@ -80,8 +88,11 @@ def write_bag(path: str | Path, info: dict, states: np.ndarray, *,
         items.append((stamp(0.0) - lat, c, encode_string(json.dumps(info))))
     if T.HUB_STATE not in skip_topics:
         c = add_topic(T.HUB_STATE, T.FLOAT64_MULTI_ARRAY)
-        wall = T.state_slices(len(info["node_names"]), int(info["dof"]))["wall_time"].start
-        items.extend((stamp(float(row[wall])), c, encode_f64(row)) for row in states)
+        wall = T.state_slices(len(info["node_names"]), dof)["wall_time"].start
+        batch = max(1, int(info.get("state_batch") or 1))
+        for start in range(0, len(states), batch):
+            rows = np.asarray(states[start:start + batch], dtype=float)
+            items.append((stamp(float(rows[-1, wall])), c, encode_rows(rows)))
     if relay_rows is not None and len(relay_rows) and T.RELAY_LOG not in skip_topics:
         c = add_topic(T.RELAY_LOG, T.FLOAT64_MULTI_ARRAY)
         # Rows are logged when released, or (dropped by an injected fault, t_release NaN)
