@@ -4,10 +4,11 @@
     scripts/bench_analyze.py [--duration 60] [--repeat 5] [--bag DIR] [--keep DIR] [--no-figures]
 
 Synthesizes the recording once (:func:`tcopc_ros.analysis.synthetic.synthesize`:
-the paper-sine scenario message by message through the real hub logic, the
-remote-node models and a relay model; every topic a network run records:
-hub/state, relay/log, run/info and the 12 link topics, ~780 000 messages for
-60 s) unless ``--bag`` names an existing one, then runs the complete command
+the paper-sine scenario message by message through the nodes' own per-message
+code, the remote-node models and a relay model; every topic of the full recording
+(``run_network.py --record-links``): hub/state in ~10 ms batches, relay/log,
+run/info and the 12 link topics, ~727 000 messages, 91 MB for 60 s) unless
+``--bag`` names an existing one, then runs the complete command
 ``python -m tcopc_ros.cli.analyze BAG --out DIR`` (start-up, reading, checks,
 report and figures) ``--repeat`` times and prints each wall time and the
 median. No ROS processes are started.

@@ -10,10 +10,12 @@ reader open it like any other:
 - ``hub/state`` — the hub node's own per-step record: a
   :class:`~tcopc_ros.wire.hub_driver.HubDriver` built from those parameters is fed
   the forces the simulated hub received (a NaN row where no new sample arrived, as
-  the node does) and packs every step; the kernel is the simulator's, so the
-  trajectories are the run's to the bit (``wall_time`` = n·ΔT: an ideal clock);
-- the four link topics and ``relay/log`` — the delay lines as a relay would log
-  them: every sample sent at n·ΔT is released at ``t_send + delay(t_send)`` (a
+  the node does) and packs every step, published ``state_batch`` steps per message as
+  the node publishes them; the kernel is the simulator's, so the trajectories are
+  the run's to the bit (``wall_time`` = n·ΔT: an ideal clock);
+- the four link topics (the full recording, as ``--record-links`` gives) and
+  ``relay/log`` (each row with the sample's values) — the delay lines as a relay
+  would log them: every sample sent at n·ΔT is released at ``t_send + delay(t_send)`` (a
   command not before the node's next step), stale samples (released after a newer
   one) are dropped and logged with status 0, and samples still in flight when the
   run ends are released after it, as the network's relay does while the run winds

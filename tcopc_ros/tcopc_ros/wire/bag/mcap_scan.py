@@ -71,8 +71,8 @@ class Channel(NamedTuple):
 
     topic: str
     schema: str
-    encoding: str = "cdr"
-    metadata: dict = {}
+    encoding: str
+    metadata: dict
 
 
 @dataclass
