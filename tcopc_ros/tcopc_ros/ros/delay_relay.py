@@ -60,7 +60,7 @@ from ..core.faults import (
 from ..errors import ConfigError
 from ..wire import topics as T
 from ..wire.cdr import DecodeError, decode_values, encode_rows
-from .diagnostics import Throttle, diag_array, diag_status, percentile, write_summary
+from .diagnostics import Throttle, cpu_s, diag_array, diag_status, percentile, write_summary
 from .graph_guard import SourceGuard
 from .lifecycle import run_node
 from .parameters import Params
@@ -121,7 +121,16 @@ def declare_relay_params(node) -> tuple[dict, dict]:
         "publish_log": P.get("publish_log", True, "Publish relay/log"),
         "spin_margin": P.get("spin_margin", 0.0, "Busy-wait this long before a release, s",
                              lower=0.0, upper=0.01),
-        "poll_period": P.get("poll_period", 0.0005, "Check for new samples at least this often, s",
+        "time_base": P.get("time_base", "source", "Send time of a sample: 'source' (its "
+                           "publication timestamp: needs the hosts' clocks synchronized) or "
+                           "'reception' (when it reached the relay: needs no synchronized "
+                           "clock, adds the transport latency to the injected delay)",
+                           choices=("source", "reception")),
+        "release_window": P.get("release_window", 0.0002, "Releases are grouped on a grid of this "
+                                "period (a sample leaves at most this late, never early), s; "
+                                "0: every release on its own wake-up", lower=0.0, upper=0.01),
+        "poll_period": P.get("poll_period", 0.01, "Before the run starts, check for run/info "
+                             "this often, s (a sample wakes the relay at once)",
                              lower=0.00005, upper=0.1),
         "diagnostics_period": P.get("diagnostics_period", 1.0, "Diagnostics period, s",
                                     lower=0.01),
@@ -174,6 +183,8 @@ class RelayRun:
         names = self.names = p["node_names"]
         m = self.m = len(names)
         self.dof = p["dof"]
+        #: send times from the relay's own reception clock (no synchronized clocks needed)
+        self.reception = p["time_base"] == "reception"
         self.hw = f"{node.get_namespace().rstrip('/')}/{node.get_name()}"
         pub_q, sub_q = qos("stream"), qos("stream_reader")
         self.subs, self.pubs, self.profs, self.in_topics = [], [], [], []
@@ -218,13 +229,14 @@ class RelayRun:
         self.t0: float | None = None
         self.t0_epoch: float | None = None
         self.counter = 0
+        self.cpu_at_ready: float | None = None
         self.throttle = Throttle(1.0)
         self.nan_values = (math.nan,) * self.dof
         # Blind sleeps (not woken by arrivals) only as long as the shortest delay allows:
         # a sample that arrives meanwhile must still leave on time.
         shortest = min(float(np.min(prof.delays(np.linspace(0.0, 60.0, 601))))
                        for prof in self.profs)
-        self.blind_sleep = min(0.002, max(0.0002, 0.5 * shortest))
+        self.take_period = min(0.005, max(p["release_window"], 1e-4, 0.5 * shortest))
 
     # ----------------------------------------------------------------- set-up
     def _subscribe_info(self):
@@ -320,6 +332,8 @@ class RelayRun:
                 if got is None:
                     break
                 payload, source_ns, gid = got
+                if self.reception:
+                    source_ns = reader.last_received_ns
                 if gid is not None and not guard.accept(topics[k], gid):
                     self.foreign[k] += 1
                     n = self.throttle(f"foreign{k}")
@@ -341,6 +355,12 @@ class RelayRun:
             try:
                 info = json.loads(msg[0].data)
                 self.t0_epoch = float(info["t0_epoch"])
+                if self.p["time_base"] == "reception":
+                    # the run start on this host's clock: when run/info arrived plus the
+                    # hub's own lead time (no assumption about the hub's clock)
+                    arrived = (msg[1].get("received_timestamp") or time.time_ns()) * 1e-9
+                    lead = self.t0_epoch - float(info.get("announced_epoch", self.t0_epoch))
+                    self.t0_epoch = arrived + lead
                 self.t0 = self.t0_epoch - epoch_minus_mono
                 self.log.info(f"run start received (t0 in {self.t0 - clock():+.3f} s)")
             except (ValueError, KeyError, TypeError):
@@ -399,7 +419,8 @@ class RelayRun:
         log_next = clock() + p["log_period"]
         diag_next = clock() + p["diagnostics_period"]
         self.info_since = clock()
-        margin, poll = p["spin_margin"], p["poll_period"]
+        margin, poll, window = p["spin_margin"], p["poll_period"], p["release_window"]
+        take_period = self.take_period
         waiter, heap = self.waiter, self.heap
         all_streams = range(self.n_streams)
         enter_realtime(self.node)
@@ -416,6 +437,7 @@ class RelayRun:
                     ready = True
                     self.pub_ready.publish(String(data=json.dumps(
                         {"role": "relay", "node": self.node.get_name()})))
+                    self.cpu_at_ready = cpu_s()
             if now >= log_next:
                 log_next = now + p["log_period"]
                 self.publish_log()
@@ -425,17 +447,21 @@ class RelayRun:
             if self.t0 is not None:
                 self.guard.poll(now)
             # -------------------------------------- sleep to the next event
-            next_release = heap[0][0] if heap else math.inf
-            wait = min(next_release - clock(), poll if self.t0 is None else 0.05)
-            if wait <= 0.0:
-                continue
-            if wait <= self.blind_sleep:
-                sleep_until(clock() + wait, margin)
-            else:
-                # woken by a new sample or, 1 ms (poll's resolution) before the next
-                # release, by the timeout
-                for k in waiter.wait(wait - 0.001):
+            # Releases are grouped on a grid of release_window s (one wake-up releases all
+            # that fell due in the slot); new samples are taken at every wake-up, and at
+            # least every take_period s, before any of them can fall due.
+            if self.t0 is None:
+                for k in waiter.wait(poll):     # samples before run/info wait in a list
                     self.take((k,))
+                continue
+            if not heap:
+                for k in waiter.wait(0.05):     # nothing scheduled: sleep until a sample
+                    self.take((k,))
+                continue
+            wake = heap[0][0]
+            if window > 0.0:
+                wake = math.ceil((wake - self.t0) / window) * window + self.t0
+            sleep_until(min(wake, clock() + take_period), margin)
         if self.t0 is None:
             self.take(all_streams)
 
@@ -468,7 +494,7 @@ class RelayRun:
             "in_flight_at_stop": in_flight, "pending_without_t0": len(self.pending_no_t0),
             "lateness_p50": percentile(lat, 50), "lateness_p99": percentile(lat, 99),
             "lateness_max": float(lat.max()) if lat.size else float("nan"),
-            "released": int(lat.size),
+            "released": int(lat.size), "cpu_at_ready_s": self.cpu_at_ready,
         }
         write_summary(self.p["summary_file"], summary)
         self.log.info(f"stopped: forwarded {sum(self.forwarded)}, stale {sum(self.stale)}, "

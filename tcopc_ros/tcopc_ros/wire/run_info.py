@@ -26,7 +26,8 @@ HUB_LIMIT_DEFAULTS = {"force_limit": 1e9, "speed_limit": 1000.0, "max_lag": 0.02
 
 
 def hub_run_info(p: dict, *, steps: int, t0_monotonic: float, t0_epoch: float, host: str,
-                 namespace: str, sources_checked: bool = False) -> dict:
+                 namespace: str, sources_checked: bool = False,
+                 announced_epoch: float | None = None) -> dict:
     """The hub's ``run/info`` mapping.
 
     Parameters
@@ -42,6 +43,9 @@ def hub_run_info(p: dict, *, steps: int, t0_monotonic: float, t0_epoch: float, h
         Where the hub runs, and the namespace of the run's topics.
     sources_checked : bool
         Whether every sample's publisher was identified (``sample_sources_checked``).
+    announced_epoch : float, optional
+        When ``run/info`` was published, s since the epoch (default: ``t0_epoch``; the hub
+        node announces its run ``start_delay`` before step 0).
     """
     names = list(p["node_names"])
     dof = int(p["dof"])
@@ -57,7 +61,8 @@ def hub_run_info(p: dict, *, steps: int, t0_monotonic: float, t0_epoch: float, h
     info.update({key: type(default)(p.get(key, default))
                  for key, default in HUB_LIMIT_DEFAULTS.items()})
     info.update({
-        "t0_monotonic": t0_monotonic, "t0_epoch": t0_epoch, "host": host,
+        "t0_monotonic": t0_monotonic, "t0_epoch": t0_epoch,
+        "announced_epoch": t0_epoch if announced_epoch is None else announced_epoch, "host": host,
         "namespace": namespace, "state_fields": T.state_fields(len(names), dof),
         "state_batch": int(p.get("state_batch") or T.state_batch_rows(rate)),
         "relay_log_fields": list(T.relay_log_fields(dof)),

@@ -29,7 +29,7 @@ __all__ = [
     "RELAY_FORWARD", "RELAY_BACKWARD", "RELAY_STATUS", "QosSpec", "QOS",
     "FLOAT64_MULTI_ARRAY", "STRING", "DIAGNOSTIC_ARRAY", "STATUS_CODES",
     "RELAY_INFO", "RELAY_STATUS_FAULT", "RELAY_STATUS_ALL", "relay_log_fields",
-    "STATE_BATCH_PERIOD", "state_batch_rows",
+    "STATE_BATCH_PERIOD", "state_batch_rows", "FINAL_HUB_STATUSES",
 ]
 
 DEFAULT_NAMESPACE = "/tcopc"
@@ -139,12 +139,23 @@ def state_slices(m: int, dof: int) -> dict[str, slice]:
     return out
 
 
-def decode_state(data, m: int, dof: int) -> dict:
-    """Split one flat ``hub/state`` row (or an (N, size) stack of rows) into named fields."""
+def decode_state(data, m: int, dof: int, fields: list | None = None) -> dict:
+    """Split one flat ``hub/state`` row (or an (N, size) stack of rows) into named fields.
+
+    ``fields``: the run's own layout (``run/info``'s ``state_fields``, pairs of name and
+    size), for recordings made with another version of the layout; default: this one.
+    """
     import numpy as np
 
     arr = np.asarray(data, dtype=float)
-    return {name: arr[..., sl] for name, sl in state_slices(m, dof).items()}
+    if fields is None:
+        slices = state_slices(m, dof)
+    else:
+        slices, offset = {}, 0
+        for name, size in fields:
+            slices[str(name)] = slice(offset, offset + int(size))
+            offset += int(size)
+    return {name: arr[..., sl] for name, sl in slices.items()}
 
 
 # ----------------------------------------------------------------- relay/log
@@ -182,6 +193,10 @@ RELAY_STATUS = {"stale": 0.0, "forwarded": 1.0}
 #: Gilbert-Elliott), "silenced" by a silence window (the link was down).
 RELAY_STATUS_FAULT = {"lost": 2.0, "silenced": 3.0}
 RELAY_STATUS_ALL = {**RELAY_STATUS, **RELAY_STATUS_FAULT}
+
+#: The hub's final statuses (its diagnostics' ``status`` value, its summary's ``status``):
+#: the run is over.
+FINAL_HUB_STATUSES = ("completed", "diverged", "stopped", "intrusion")
 
 #: Diagnostic levels (diagnostic_msgs/DiagnosticStatus): OK, WARN, ERROR, STALE.
 STATUS_CODES = {"OK": 0, "WARN": 1, "ERROR": 2, "STALE": 3}
