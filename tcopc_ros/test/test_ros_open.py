@@ -141,7 +141,7 @@ def test_intruder_is_reported_and_none_of_its_samples_is_used(open_run):
     assert section["detected"] and section["foreign_samples"]["node1"] == foreign[0]
     assert any("intruder" in r["what"] for r in section["reported"]), section
     # no intruder value was used: the hub's forces never take a value the intruder sent
-    from tcopc_ros.ros.bagread import read_recording
+    from tcopc_ros.wire.bag.recording import read_recording
 
     rec = read_recording(open_run["out"] / "bag")
     used = rec.state["forces_received"][:, :2].ravel()
@@ -175,7 +175,7 @@ def test_strict_graph_holds_the_hub_and_stops_the_run(tmp_path):
     assert "intruder" in hub["intrusion_stop"]
     assert 0 < hub["steps"] < hub["steps_planned"]
     # the hub's last word to every follower is y = 0 (the safe state)
-    from tcopc_ros.ros.bagread import read_recording
+    from tcopc_ros.wire.bag.recording import read_recording
 
     rec = read_recording(out / "bag")
     for i in range(3):
