@@ -394,7 +394,8 @@ def test_cut_mcap_read_by_the_analysis(tmp_path):
     assert b["recovered"] and b["truncated"] and b["recovered_by"] == "tcopc_analyze"
     assert b["file_size"] == int(0.7 * len(data)) and 0 < b["bytes_used"] < b["file_size"]
     assert 0 < b["last_step"] < n - 1 and b["steps_recorded"] == b["last_step"] + 1
-    assert b["chunks"] >= 1 and b["messages"] == b["steps_recorded"] + 1     # + run/info
+    # + run/info; hub/state carries info["state_batch"] steps per message
+    assert b["chunks"] >= 1 and b["messages"] == b["steps_recorded"] // info["state_batch"] + 1
 
 
 # ------------------------------------------------- message-level run with seeded faults

@@ -31,40 +31,13 @@ from pathlib import Path
 import numpy as np
 
 from ..wire import topics as T
-from ..wire.cdr import encode_f64, encode_rows
+from ..wire.bag.run_bag import write_bag
+from ..wire.run_info import hub_run_info, relay_run_info
 
 __all__ = ["write_bag", "synthesize", "SynthTruth", "T0_EPOCH", "run_info", "hub_diagnostic"]
 
 #: Run start used by the synthetic bags, s since the epoch (an exact integer of ns).
 T0_EPOCH = 1_700_000_000.0
-
-
-def _typestore():
-    from rosbags.typesys import Stores, get_typestore
-
-    return get_typestore(Stores.ROS2_JAZZY)
-
-
-def _string_cdr(text: str) -> bytes:
-    store = _typestore()
-    msg = store.types["std_msgs/msg/String"](data=text)
-    return bytes(store.serialize_cdr(msg, "std_msgs/msg/String"))
-
-
-def _diagnostics_cdr(statuses: list[dict]) -> bytes:
-    """A ``diagnostic_msgs/DiagnosticArray`` of ``statuses`` (name, hardware_id, level,
-    message, values: key → text), as the nodes publish it."""
-    store = _typestore()
-    types = store.types
-    arr = types["diagnostic_msgs/msg/DiagnosticArray"](
-        header=types["std_msgs/msg/Header"](
-            stamp=types["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id=""),
-        status=[types["diagnostic_msgs/msg/DiagnosticStatus"](
-            level=int(st.get("level", 0)), name=st["name"], message=st.get("message", ""),
-            hardware_id=st.get("hardware_id", ""),
-            values=[types["diagnostic_msgs/msg/KeyValue"](key=str(k), value=str(v))
-                    for k, v in st.get("values", {}).items()]) for st in statuses])
-    return bytes(store.serialize_cdr(arr, "diagnostic_msgs/msg/DiagnosticArray"))
 
 
 def hub_diagnostic(status: str, step: int, energy: float, min_energy: float,
@@ -96,130 +69,12 @@ def _hub_diagnostics(energy: np.ndarray, dt: float, final: str | None,
 def run_info(names: list[str], dof: int, dt: float, steps: int, controller: str, solver: str,
              q: list[float], xi: float, scenario: dict | None = None,
              scenario_name: str = "synthetic", t0_epoch: float = T0_EPOCH) -> dict:
-    """A ``run/info`` mapping with the hub node's keys."""
-    m = len(names)
-    return {
-        "kind": "tcopc_ros.run", "scenario_name": scenario_name, "scenario": scenario or {},
-        "node_names": list(names), "dof": dof, "rate": 1.0 / dt, "dt": dt, "steps": steps,
-        "controller": controller, "solver": solver, "q": list(q), "xi": xi,
-        "t0_monotonic": 0.0, "t0_epoch": t0_epoch, "host": "synthetic",
-        "state_fields": T.state_fields(m, dof), "relay_log_fields": list(T.RELAY_LOG_FIELDS),
-        "namespace": "/tcopc",
-    }
-
-
-def write_bag(path: str | Path, info: dict, states: np.ndarray, *,
-              relay_rows: np.ndarray | None = None,
-              links: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
-              storage: str = "mcap", namespace: str = "/tcopc",
-              recorder_latency: float = 1e-4, relay_period: float = 0.05,
-              raw_messages: dict[str, list[tuple[float, bytes]]] | None = None,
-              skip_topics: tuple[str, ...] = (),
-              relay_info: list[tuple[float, dict]] | None = None,
-              custom_data: dict[str, str] | None = None,
-              diagnostics: list[tuple[float, list[dict]]] | None = None) -> Path:
-    """Write a network-run bag.
-
-    Parameters
-    ----------
-    path : path
-        Bag folder to create (must not exist).
-    info : dict
-        ``run/info`` content (see :func:`run_info`).
-    states : ndarray, shape (N, state_size)
-        ``hub/state`` rows; recorded at ``wall_time + recorder_latency``.
-    relay_rows : ndarray, shape (R, 7), optional
-        ``relay/log`` rows, published in batches: the rows released in each
-        ``relay_period`` (s), as the relay does.
-    links : dict, optional
-        Relative link topic → ``(t, values)`` (s since the start, (K, dof)).
-    storage : str
-        ``"mcap"`` or ``"sqlite3"``.
-    raw_messages : dict, optional
-        Relative topic → ``[(t, cdr bytes), ...]`` written as Float64MultiArray
-        as they are (malformed payloads for tests).
-    skip_topics : tuple of str
-        Relative topics to leave out (a bag with a missing topic).
-    relay_info : list of (float, dict), optional
-        ``relay/info`` messages (JSON ``std_msgs/String``): recorder time (s since
-        the start) and content, one per relay start.
-    custom_data : dict, optional
-        ``metadata.yaml`` custom data (e.g. ``{"tcopc_ros.recovered": "1"}``, what
-        ``bagrecover`` writes).
-    diagnostics : list of (float, list of dict), optional
-        ``/diagnostics`` messages: recorder time (s since the start) and the statuses
-        (see :func:`hub_diagnostic`).
-    """
-    from rosbags.rosbag2 import StoragePlugin, Writer
-
-    store = _typestore()
-    t0_ns = int(round(float(info["t0_epoch"]) * 1e9))
-    lat = int(round(recorder_latency * 1e9))
-
-    def stamp(t: float) -> int:
-        return t0_ns + int(round(t * 1e9)) + lat
-
-    items: list[tuple[int, int, bytes]] = []   # (stamp, connection index, data)
-    topics: list[tuple[str, str]] = []
-
-    def add_topic(rel: str, msgtype: str) -> int:
-        topics.append((rel, msgtype))
-        return len(topics) - 1
-
-    if T.RUN_INFO not in skip_topics:
-        c = add_topic(T.RUN_INFO, T.STRING)
-        items.append((stamp(0.0) - lat, c, _string_cdr(json.dumps(info))))
-    if T.HUB_STATE not in skip_topics:
-        c = add_topic(T.HUB_STATE, T.FLOAT64_MULTI_ARRAY)
-        wall = T.state_slices(len(info["node_names"]), int(info["dof"]))["wall_time"].start
-        items.extend((stamp(float(row[wall])), c, encode_f64(row)) for row in states)
-    if relay_rows is not None and len(relay_rows) and T.RELAY_LOG not in skip_topics:
-        c = add_topic(T.RELAY_LOG, T.FLOAT64_MULTI_ARRAY)
-        # Rows are logged when released, or (dropped by an injected fault, t_release NaN)
-        # when received.
-        when = np.where(np.isfinite(relay_rows[:, 5]), relay_rows[:, 5], relay_rows[:, 3])
-        order = np.argsort(when, kind="stable")
-        rows, when = relay_rows[order], when[order]
-        window = np.floor(when / relay_period).astype(np.int64)
-        cuts = np.nonzero(np.diff(window))[0] + 1
-        for batch, t_batch in zip(np.split(rows, cuts), np.split(when, cuts)):
-            items.append((stamp(float(t_batch.max())), c, encode_rows(batch)))
-    if relay_info and T.RELAY_INFO not in skip_topics:
-        c = add_topic(T.RELAY_INFO, T.STRING)
-        items.extend((stamp(float(t)), c, _string_cdr(json.dumps(content)))
-                     for t, content in relay_info)
-    for rel, (t, values) in (links or {}).items():
-        if rel in skip_topics:
-            continue
-        c = add_topic(rel, T.FLOAT64_MULTI_ARRAY)
-        items.extend((stamp(float(tk)), c, encode_f64(v)) for tk, v in zip(t, values))
-    if diagnostics:
-        c = add_topic(T.DIAGNOSTICS, T.DIAGNOSTIC_ARRAY)
-        items.extend((stamp(float(t)), c, _diagnostics_cdr(statuses))
-                     for t, statuses in diagnostics)
-    for rel, msgs in (raw_messages or {}).items():
-        c = next((i for i, (name, _) in enumerate(topics) if name == rel), None)
-        if c is None:
-            c = add_topic(rel, T.FLOAT64_MULTI_ARRAY)
-        items.extend((stamp(tk), c, data) for tk, data in msgs)
-    items.sort(key=lambda it: it[0])
-
-    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-    writer = Writer(Path(path), version=9, storage_plugin=plugin)
-    writer.open()
-    try:
-        ns = namespace.rstrip("/")
-        conns = [writer.add_connection(rel if rel.startswith("/") else
-                                       f"{ns}/{rel}" if ns else f"/{rel}", msgtype,
-                                       typestore=store) for rel, msgtype in topics]
-        write = writer.write
-        for st, c, data in items:
-            write(conns[c], st, data)
-        for key, value in (custom_data or {}).items():
-            writer.set_custom_data(key, value)
-    finally:
-        writer.close()
-    return Path(path)
+    """A ``run/info`` mapping for a hand-built bag: the hub's keys, without its model."""
+    p = {"node_names": names, "dof": dof, "rate": 1.0 / dt, "controller": controller,
+         "solver": solver, "q": q, "xi": xi, "scenario_name": scenario_name,
+         "scenario_json": json.dumps(scenario or {})}
+    return hub_run_info(p, steps=steps, t0_monotonic=0.0, t0_epoch=t0_epoch, host="synthetic",
+                        namespace="/tcopc")
 
 
 # ------------------------------------------------------------------------ synthesize
@@ -233,7 +88,7 @@ class SynthTruth:
     steps : int
     names : list of str
     states : ndarray, shape (N, state_size)
-    relay_rows : ndarray, shape (R, 7)
+    relay_rows : ndarray, shape (R, 7 + dof)
     links : dict
         Relative topic → (t, values).
     sent, delivered, lost, stale : dict
@@ -347,8 +202,10 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
         stream_rng,
     )
     from ..core.remote import RemoteNode
-    from ..wire.hub_driver import HubDriver, validate_sample
+    from ..wire.cdr import decode_f64, encode_f64
+    from ..wire.hub_driver import HubDriver
     from ..wire.node_params import scenario_to_params
+    from ..wire.samples import read_sample, remote_command
 
     sc = _scenario(scenario, controller, solver, q, duration, dt)
     names = sc.node_names
@@ -358,6 +215,7 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
     params["fault_after"] = float(fault_after)
     driver = HubDriver(params)
     nodes = [RemoteNode(spec.model, step_dt, dof) for spec in sc.nodes]
+    command_limit = 1e6   # the remote node's default command limit, m/s
     profiles = [(spec.forward, spec.backward) for spec in sc.nodes]
     drop_every = drop_every or {}
     bad_forces = {k: set(v) for k, v in (bad_forces or {}).items()}
@@ -374,7 +232,6 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
     fault_counts = {(i, d): [0, 0] for i in range(m) for d in (0, 1)}
 
     steps = sc.steps
-    planned = steps
     if stop_after is not None:
         steps = min(steps, int(round(stop_after / step_dt)))
     heap: list = []
@@ -385,17 +242,17 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
     rows: list[tuple] = []
     rec: dict[str, tuple[list, list]] = {}
     published = [0] * m
-    inbox: list[list[np.ndarray]] = [[] for _ in range(m)]
+    inbox: list[list[bytes]] = [[] for _ in range(m)]   # CDR forces taken at the next step
     states = np.empty((steps, T.state_size(m, dof)))
 
-    def record(topic: str, t: float, value: np.ndarray) -> None:
+    def record(topic: str, t: float, value) -> None:
         if links:
             entry = rec.setdefault(topic, ([], []))
             entry[0].append(t)
             entry[1].append(value)
 
-    def send(i: int, d: int, t: float, value: np.ndarray) -> None:
-        """A sample leaves its publisher at ``t``; the relay gets it unless it is lost."""
+    def send(i: int, d: int, t: float, value: bytes) -> None:
+        """A sample (CDR bytes) leaves its publisher at ``t``; the relay gets it unless lost."""
         nonlocal counter
         k = sent_count[(i, d)]
         sent_count[(i, d)] += 1
@@ -405,6 +262,7 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
         target = float(profiles[i][d].delay(t))
         s = seq[(i, d)]
         seq[(i, d)] += 1
+        values = tuple(decode_f64(value).tolist())   # the relay logs every sample's values
         fk = fault_streams.get((i, d))
         if fk is not None:
             verdict = fk.apply(t, target)
@@ -412,60 +270,68 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
             if verdict.status in (LOST, SILENCED):
                 fault_counts[(i, d)][0 if verdict.status == LOST else 1] += 1
                 code = T.RELAY_STATUS_FAULT["lost" if verdict.status == LOST else "silenced"]
-                rows.append((i, d, s, t, target, math.nan, code))
+                rows.append((i, d, s, t, target, math.nan, code, *values))
                 return
-        heapq.heappush(heap, (t + target + lateness, counter, i, d, s, t, target, value))
+        heapq.heappush(heap, (t + target + lateness, counter, i, d, s, t, target, value, values))
         counter += 1
 
     def release_until(now: float) -> None:
         while heap and heap[0][0] <= now:
-            t_rel, _c, i, d, s, t_send, target, value = heapq.heappop(heap)
+            t_rel, _c, i, d, s, t_send, target, value, values = heapq.heappop(heap)
             if t_send > last_sent[(i, d)]:
                 last_sent[(i, d)] = t_send
-                rows.append((i, d, s, t_send, target, t_rel, 1.0))
+                rows.append((i, d, s, t_send, target, t_rel, 1.0, *values))
                 if d == 0:
-                    record(T.cmd_in(names[i]), t_rel, value)
-                    force = nodes[i].step(value)
+                    record(T.cmd_in(names[i]), t_rel, decode_f64(value))
+                    # the remote node's own path: validate, step the model, encode
+                    force, _why = remote_command(nodes[i], value, dof, command_limit)
+                    if force is None:
+                        continue
                     j = published[i]
                     published[i] += 1
                     if j in bad_forces.get(names[i], ()):
-                        force = np.full(dof, np.nan)
+                        force = encode_f64(np.full(dof, np.nan))
                     t_pub = t_rel + node_latency
-                    record(T.force_out(names[i]), t_pub, force)
+                    record(T.force_out(names[i]), t_pub, decode_f64(force))
                     send(i, 1, t_pub, force)
                 else:
-                    record(T.force_in(names[i]), t_rel, value)
+                    record(T.force_in(names[i]), t_rel, decode_f64(value))
                     inbox[i].append(value)
             else:
-                rows.append((i, d, s, t_send, target, t_rel, 0.0))
+                rows.append((i, d, s, t_send, target, t_rel, 0.0, *values))
 
-    forces = np.full((m, dof), np.nan)
-    fresh = np.zeros(m)
+    # The hub node's tick: take every force that arrived, validate each (read_sample), keep
+    # the newest valid one per link (a NaN row: none, the core holds the last), step, publish.
+    no_sample = [math.nan] * dof
+    forces = [no_sample] * m
+    fresh = [0.0] * m
     for n in range(steps):
         wall = n * step_dt + hub_offset
         release_until(wall)
         for i in range(m):
             got = None
-            for vals in inbox[i]:
-                if validate_sample(vals, dof, force_limit) is None:
+            for raw in inbox[i]:
+                vals, why = read_sample(raw, dof, force_limit)
+                if why is None:
                     got = vals
                 else:
                     driver.rejected[i] += 1
             inbox[i].clear()
-            forces[i] = np.nan if got is None else got
+            forces[i] = no_sample if got is None else got
             fresh[i] = 0.0 if got is None else 1.0
-        states[n] = driver.step(n, forces, fresh, wall)
-        y = driver.last.output.copy()
+        states[n] = driver.step_rows(n, forces, fresh, wall)
+        y = driver.last.output
+        command = encode_f64(y)
         for i in range(m):
             record(T.cmd_out(names[i]), wall, y)
-            send(i, 0, wall, y)
+            send(i, 0, wall, command)
         if driver.diverged:          # the hub node stops at the step it detects divergence
             states = states[:n + 1]
             break
     release_until(math.inf if stop_after is None else steps * step_dt)
     steps = states.shape[0]
 
-    relay_rows = np.asarray(rows, dtype=float).reshape(-1, len(T.RELAY_LOG_FIELDS))
+    relay_rows = np.asarray(rows, dtype=float).reshape(-1, len(T.relay_log_fields(dof)))
     link_data = {topic: (np.asarray(t), np.asarray(v).reshape(-1, dof))
                  for topic, (t, v) in rec.items()}
     truth = SynthTruth(Path(path), steps, list(names), states, relay_rows, link_data,
@@ -485,9 +351,8 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
         nodes_src = (sc.source or {}).get("nodes") if isinstance(sc.source, dict) else None
         delay_cfg = {n.get("name"): n.get("delay") for n in nodes_src or []
                      if isinstance(n, dict) and isinstance(n.get("delay"), dict)}
-        relay_info = {"kind": "tcopc_ros.relay", "node": "delay_relay", "node_names": names,
-                      "delay": delay_cfg, "faults": fault_desc, "fault_seed": fault_seed,
-                      "status_codes": T.RELAY_STATUS_ALL, "started_epoch": T0_EPOCH - 0.5}
+        relay_info = relay_run_info(names, dof, delay_cfg, fault_desc, fault_seed,
+                                    T0_EPOCH - 0.5)
         truth.relay_info = relay_info
     diags = None
     if diagnostics:
@@ -496,10 +361,8 @@ def synthesize(path: str | Path, scenario: str | Path = "paper-sine", *,
         diags = _hub_diagnostics(states[:, T.state_slices(m, dof)["energy"]][:, 0], step_dt,
                                  final, sc.controller.kind)
     if write:
-        info = run_info(names, dof, step_dt, planned if stop_after is not None else steps,
-                        sc.controller.kind, sc.controller.solver,
-                        [float(x) for x in sc.controller.q.reshape(-1)], sc.xi,
-                        scenario=sc.self_contained_source(), scenario_name=sc.name)
+        info = hub_run_info(params, steps=sc.steps, t0_monotonic=0.0, t0_epoch=T0_EPOCH,
+                            host="synthetic", namespace="/tcopc")
         write_bag(path, info, states, relay_rows=relay_rows if relay_log else None,
                   links=link_data if links else None, storage=storage,
                   recorder_latency=recorder_latency,
