@@ -10,6 +10,7 @@ PACKAGE = "tcopc_ros"
 CONSOLE_SCRIPTS = [
     "tcopc_sim = tcopc_ros.cli.sim:main",
     "tcopc_analyze = tcopc_ros.cli.analyze:main",
+    "tcopc_study = tcopc_ros.cli.study:main",
     "hub_node = tcopc_ros.ros.hub_node:main",
     "remote_node = tcopc_ros.ros.remote_node:main",
     "delay_relay = tcopc_ros.ros.delay_relay:main",

@@ -46,7 +46,8 @@ LAYERS = {
     "sim": {"core", "scenario", "wire", "errors", "console"},
     "analysis": {"core", "scenario", "wire", "sim", "errors", "console"},
     "ros": {"core", "scenario", "wire", "errors", "console"},
-    "cli": {"core", "scenario", "wire", "sim", "analysis", "ros", "errors", "console"},
+    "study": {"core", "scenario", "wire", "sim", "errors", "console"},
+    "cli": {"core", "scenario", "wire", "sim", "analysis", "ros", "study", "errors", "console"},
     "console": {"errors"},
     "errors": set(),
 }

@@ -1,0 +1,133 @@
+"""``tcopc_study``: Monte Carlo studies and sweeps of scenarios, and replaying one of their runs.
+
+    tcopc_study --study FILE --out DIR [--workers N | --scheduler tcp://HOST:PORT]
+    tcopc_study --replay DIR RUN_ID [--variant NAME] --out FILE.yaml
+
+Exit codes: 0 written; 2 bad arguments, study file or sampled scenario (one line,
+nothing written); 1 a run failed or the results could not be written (one line);
+130 interrupted (Ctrl-C: the workers are stopped, nothing is written).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..console import OneLineParser, fail, make_output_dir
+from ..errors import ConfigError
+
+PROG = "tcopc_study"
+
+
+def _count(field: str):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = 0
+        if not 1 <= value <= 4096:
+            import argparse
+
+            raise argparse.ArgumentTypeError(f"{field}: expected an integer from 1 to 4096, "
+                                             f"got {text!r}")
+        return value
+
+    return parse
+
+
+def build_parser() -> OneLineParser:
+    parser = OneLineParser(prog=PROG, description="Run a study (Monte Carlo draws and sweeps of "
+                           "a scenario, several variants on each network) or replay one run.")
+    what = parser.add_mutually_exclusive_group(required=True)
+    what.add_argument("--study", help="study YAML file (docs/study.md)")
+    what.add_argument("--replay", nargs=2, metavar=("DIR", "RUN_ID"),
+                      help="write the concrete scenario of run RUN_ID of the study in DIR")
+    parser.add_argument("--out", required=True,
+                        help="output folder (--study) or scenario YAML file (--replay)")
+    parser.add_argument("--workers", type=_count("--workers"),
+                        help="local worker processes (default: every core)")
+    parser.add_argument("--scheduler", help="address of a running Dask scheduler, "
+                        "e.g. tcp://10.0.0.5:8786 (its workers need tcopc_ros installed)")
+    parser.add_argument("--group-size", type=_count("--group-size"),
+                        help="runs per work unit (default: 64 with the batch engine, else 4)")
+    parser.add_argument("--variant", help="variant to replay (needed when the study has several)")
+    parser.add_argument("--no-figures", action="store_true", help="no report figures")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.replay:
+            return _replay(args)
+        return _study(args)
+    except ConfigError as exc:
+        fail(PROG, exc)
+    except KeyboardInterrupt:
+        sys.stderr.write(f"\n{PROG}: interrupted: the workers were stopped, nothing was "
+                         "written\n")
+        return 130
+
+
+def _replay(args) -> int:
+    from ..study.run import replay
+
+    folder, run_text = args.replay
+    try:
+        run = int(run_text)
+    except ValueError:
+        raise ConfigError("RUN_ID", "a run id (an integer, the 'run' column)", run_text) from None
+    for option in ("workers", "scheduler", "group_size"):
+        if getattr(args, option) is not None:
+            raise ConfigError(f"--{option.replace('_', '-')}", "nothing with --replay",
+                              getattr(args, option))
+    _, text = replay(Path(folder), run, args.variant)
+    out = Path(args.out)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        fail(PROG, ConfigError("--out", "a writable file path", f"{out} ({exc.strerror})"),
+             code=1)
+    print(f"{PROG}: run {run} -> {out}")
+    return 0
+
+
+def _study(args) -> int:
+    if args.scheduler is not None and args.workers is not None:
+        raise ConfigError("--workers", "nothing with --scheduler (the cluster has its workers)",
+                          args.workers)
+    if args.variant is not None:
+        raise ConfigError("--variant", "nothing with --study (it is for --replay)", args.variant)
+    from ..study.execute import RunFailed
+    from ..study.progress import RunProgress
+    from ..study.run import run_study
+    from ..study.spec import load_study
+
+    spec = load_study(args.study)
+    out = make_output_dir(args.out)
+    rows = spec.total_runs * len(spec.variants)
+    progress = RunProgress(f"{PROG} {spec.name}", rows)
+    try:
+        study = run_study(spec, out, workers=args.workers, scheduler=args.scheduler,
+                          group_size=args.group_size, on_runs=progress.advance,
+                          figures=not args.no_figures)
+    except RunFailed as exc:
+        fail(PROG, exc, code=2 if exc.config else 1)
+    except OSError as exc:
+        fail(PROG, ConfigError("--out", "a folder the results can be written to",
+                               f"{out} ({exc.strerror or exc})"), code=1)
+    info = study["run"]
+    print(f"{PROG}: {spec.name}: {rows} runs ({spec.total_runs} networks x "
+          f"{len(spec.variants)} variants) in {info['wall_time_s']:.1f} s "
+          f"({info['runs_per_s']:.2f} runs/s, engine {info['engine']}) -> {out / 'report.md'}")
+    for name, entry in study["variants"].items():
+        stable = entry["stable_fraction"]
+        passive = entry["passive_fraction"]
+        print(f"  {name:<24} stable {100 * stable:5.1f} %   passive {100 * passive:5.1f} %"
+              if stable is not None and passive is not None else f"  {name}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,271 @@
+"""``report.md`` and its figures: the per-variant table, distributions, metric vs parameter."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .distributions import Grid
+from .spec import StudySpec
+
+__all__ = ["write_report", "DEFAULT_METRICS", "available_metrics", "format_number"]
+
+#: Metrics the report shows when the study file names none (those present in the results).
+DEFAULT_METRICS = ("sync_error_worst", "dissipated_total", "braked_fraction",
+                   "force_distortion.max", "transparency_error", "min_energy", "hub_speed_peak",
+                   "peak_force_modification")
+_MAX_PARAMETER_FIGURES = 8
+_DPI = 80
+
+
+def available_metrics(spec: StudySpec, columns: Sequence[str]) -> tuple[list[str], list[str]]:
+    """(metrics to show, requested metrics that are not result columns)."""
+    wanted = list(spec.metrics) or list(DEFAULT_METRICS)
+    present = [m for m in wanted if m in columns]
+    missing = [m for m in spec.metrics if m not in columns]
+    return present, missing
+
+
+def format_number(x: Any) -> str:
+    """A table cell: 4 significant digits, ``–`` for missing."""
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "–"
+    if isinstance(x, bool):
+        return str(x).lower()
+    if isinstance(x, int):
+        return str(x)
+    return f"{x:.4g}"
+
+
+def _variation_text(variation) -> str:
+    spec = variation.spec
+    if isinstance(spec, Grid):
+        values = ", ".join(json.dumps(v) for v in spec.values[:6])
+        return f"grid of {len(spec)}: {values}" + (", …" if len(spec) > 6 else "")
+    extra = " (one draw for every node)" if spec.shared else ""
+    if spec.kind == "normal":
+        mean, std, lo, hi = spec.params
+        return f"normal(mean {mean:g}, std {std:g}) in [{lo:g}, {hi:g}]{extra}"
+    if spec.kind == "choice":
+        return f"choice of {list(spec.params)}" + (
+            f" weights {[round(w, 3) for w in spec.weights]}" if spec.weights else "") + extra
+    return f"{spec.kind}[{spec.params[0]:g}, {spec.params[1]:g}]{extra}"
+
+
+def _percent(fraction: float | None) -> str:
+    return "–" if fraction is None else f"{100 * fraction:.1f} %"
+
+
+def _cell(stats: dict, metric: str) -> str:
+    m = stats["metrics"].get(metric)
+    if m is None:
+        return _percent(stats["fractions"].get(metric))
+    if "median" not in m:
+        return "–"
+    return f"{format_number(m['median'])} [{format_number(m['q05'])}, {format_number(m['q95'])}]"
+
+
+def _parameter_series(spec: StudySpec, rows: Sequence[dict]) -> list[tuple[str, str, list]]:
+    """(label, file slug, one value per row) of each numeric varied parameter."""
+    series = []
+    for variation in spec.variations:
+        path = variation.path
+        if path.expands:
+            columns = [path.concrete(i) for i in range(spec.max_nodes)]
+            label = f"max over nodes of {path.text}"
+            values = []
+            for row in rows:
+                numbers = [row.get(c) for c in columns if isinstance(row.get(c), (int, float))]
+                values.append(max(numbers) if numbers else None)
+        else:
+            label = "node count" if path.is_node_count else path.text
+            values = [row.get(path.text) for row in rows]
+        numeric = [v for v in values if isinstance(v, (int, float)) and not isinstance(v, bool)]
+        if len(set(numeric)) >= 2:
+            slug = re.sub(r"[^A-Za-z0-9]+", "-", path.text.replace("[*]", "")).strip("-")
+            series.append((label, slug, values))
+    return series[:_MAX_PARAMETER_FIGURES]
+
+
+def _ecdf_axes(ax, values_by_variant: dict[str, np.ndarray], metric: str) -> None:
+    positive = np.concatenate([v[v > 0] for v in values_by_variant.values()] or [np.zeros(0)])
+    everything = np.concatenate(list(values_by_variant.values()) or [np.zeros(0)])
+    log = positive.size and positive.size == everything.size and (
+        positive.max() / max(positive.min(), 1e-300) > 100)
+    for variant, values in values_by_variant.items():
+        if values.size:
+            ordered = np.sort(values)
+            ax.step(ordered, np.arange(1, ordered.size + 1) / ordered.size, where="post",
+                    label=variant)
+    if log:
+        ax.set_xscale("log")
+    elif everything.size and np.ptp(everything) > 0 and (
+            np.max(np.abs(everything)) / max(np.min(np.abs(everything[everything != 0]))
+                                             if np.any(everything != 0) else 1, 1e-300) > 1e3):
+        ax.set_xscale("symlog", linthresh=max(1e-12, float(np.quantile(np.abs(everything), 0.1))
+                                              or 1e-12))
+    ax.set_xlabel(metric)
+    ax.set_ylabel("fraction of runs ≤ x")
+    ax.grid(True, alpha=0.3)
+
+
+def _finite(rows: Sequence[dict], column: str) -> np.ndarray:
+    values = [r.get(column) for r in rows]
+    return np.array([v for v in values if isinstance(v, (int, float)) and not isinstance(v, bool)
+                     and math.isfinite(v)], dtype=float)
+
+
+def _figure_distributions(rows, variants, metrics, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = 2
+    nrows = max(1, math.ceil(len(metrics) / cols))
+    fig, axes = plt.subplots(nrows, cols, figsize=(10, 2.8 * nrows), squeeze=False)
+    for ax, metric in zip(axes.flat, metrics):
+        by_variant = {v: _finite([r for r in rows if r["variant"] == v], metric) for v in variants}
+        _ecdf_axes(ax, by_variant, metric)
+    for ax in list(axes.flat)[len(metrics):]:
+        ax.set_visible(False)
+    axes.flat[0].legend(fontsize=7)
+    fig.suptitle("Distribution of each metric over the networks (empirical CDF, finite values)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=_DPI)
+    plt.close(fig)
+
+
+def _bins(values: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """Bin index per value and bin labels: each value when few, else quantile bins."""
+    unique = np.unique(values)
+    if unique.size <= 12:
+        return np.searchsorted(unique, values), [format_number(float(u)) for u in unique]
+    edges = np.unique(np.quantile(values, np.linspace(0, 1, 9)))
+    index = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, edges.size - 2)
+    return index, [format_number(float(0.5 * (a + b))) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def _figure_parameter(rows, variants, label, values, metric, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keep = [i for i, v in enumerate(values) if isinstance(v, (int, float)) and math.isfinite(v)]
+    x = np.array([values[i] for i in keep], dtype=float)
+    index, labels = _bins(x)
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+    positions = np.arange(len(labels))
+    for variant in variants:
+        stable, median = [], []
+        for b in range(len(labels)):
+            members = [rows[keep[i]] for i in np.nonzero(index == b)[0]
+                       if rows[keep[i]]["variant"] == variant]
+            stable.append(np.mean([not r.get("diverged") for r in members]) if members
+                          else np.nan)
+            column = _finite(members, metric) if metric else np.zeros(0)
+            median.append(float(np.median(column)) if column.size else np.nan)
+        top.plot(positions, stable, marker="o", label=variant)
+        if metric:
+            bottom.plot(positions, median, marker="o", label=variant)
+    top.set_ylabel("stable fraction")
+    top.set_ylim(-0.05, 1.05)
+    top.grid(True, alpha=0.3)
+    top.legend(fontsize=7)
+    bottom.set_ylabel(f"median {metric}" if metric else "")
+    bottom.grid(True, alpha=0.3)
+    finite_medians = [ln.get_ydata() for ln in bottom.get_lines()]
+    flat = np.concatenate(finite_medians) if finite_medians else np.zeros(0)
+    flat = flat[np.isfinite(flat)]
+    if flat.size and np.all(flat > 0) and flat.max() / flat.min() > 100:
+        bottom.set_yscale("log")
+    bottom.set_xticks(positions)
+    bottom.set_xticklabels(labels, rotation=30, fontsize=7)
+    bottom.set_xlabel(f"{label} (bin centres)")
+    fig.suptitle(f"Stability and {metric or 'metrics'} vs {label}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=_DPI)
+    plt.close(fig)
+
+
+def write_report(out: Path, spec: StudySpec, rows: Sequence[dict], study: dict[str, Any],
+                 columns: Sequence[str]) -> list[Path]:
+    """Write ``report.md`` and ``figures/*.png``; return the figure paths."""
+    variants = [v.name for v in spec.variants]
+    metrics, missing = available_metrics(spec, columns)
+    figures_dir = out / "figures"
+    figures_dir.mkdir(exist_ok=True)
+    figures = []
+    if metrics:
+        figures.append(figures_dir / "distributions.png")
+        _figure_distributions(rows, variants, metrics, figures[-1])
+    primary = next((m for m in metrics if m in study["variants"][variants[0]]["metrics"]), None)
+    for label, slug, values in _parameter_series(spec, rows):
+        figures.append(figures_dir / f"vs-{slug}.png")
+        _figure_parameter(rows, variants, label, values, primary, figures[-1])
+
+    run_info = study["run"]
+    lines = [f"# Study `{spec.name}`", ""]
+    if spec.source.get("description"):
+        lines += [spec.source["description"].strip(), ""]
+    base = spec.source["base"] if isinstance(spec.source["base"], str) else "inline"
+    lines += [
+        f"- base scenario: `{base}`; {spec.total_runs} networks ({spec.grid_points} grid "
+        f"point(s) x {spec.runs} draws), "
+        f"seed {spec.seed}; {len(variants)} variant(s): {len(rows)} runs",
+        f"- engine `{run_info['engine']}`, {run_info['where']}; wall time "
+        f"{run_info['wall_time_s']:.1f} s, {run_info['runs_per_s']:.2f} runs/s",
+        "",
+        "## Variants", "", "| variant | overrides |", "|---|---|"]
+    for variant in spec.variants:
+        text = ", ".join(f"`{p.text}: {json.dumps(v)}`" for p, v in variant.overrides) or "—"
+        lines.append(f"| {variant.name} | {text} |")
+    lines += ["", "## What varies", "", "| path | values |", "|---|---|"]
+    for variation in spec.variations:
+        lines.append(f"| `{variation.path.text}` | {_variation_text(variation)} |")
+    if spec.min_active_nodes:
+        lines.append(f"\nEach network has at least {spec.min_active_nodes} active (non-passive) "
+                     "node(s): networks that fail this are redrawn.")
+    lines += ["", "## Results per variant", "",
+              "Fractions of runs; metrics as median [5 %, 95 %] over the runs (finite values).",
+              ""]
+    header = ["variant", "runs", "passive", "stable"] + metrics
+    lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for variant in variants:
+        stats = study["variants"][variant]
+        cells = [variant, str(stats["runs"]), _percent(stats["passive_fraction"]),
+                 _percent(stats["stable_fraction"])] + [_cell(stats, m) for m in metrics]
+        lines.append("| " + " | ".join(cells) + " |")
+    paired = study.get("paired") or {}
+    if paired:
+        ref = paired["reference"]
+        lines += ["", f"## Network by network, against `{ref}`", "",
+                  "Stable = not diverged.", "",
+                  f"| variant | both stable | only {ref} | only the variant | neither |",
+                  "|---|---|---|---|---|"]
+        for variant, counts in paired["by_variant"].items():
+            lines.append(f"| {variant} | {counts['both_stable']} | "
+                         f"{counts['only_reference_stable']} | {counts['only_variant_stable']} | "
+                         f"{counts['neither']} |")
+    if missing:
+        lines += ["", "Requested metrics that are not result columns (left out): "
+                  + ", ".join(f"`{m}`" for m in missing)]
+    if figures:
+        lines += ["", "## Figures", ""]
+        lines += [f"![{f.stem}](figures/{f.name})" for f in figures]
+    lines += ["", "## Files", "",
+              "- `results.parquet`, `results.csv`: one row per run x variant (columns: "
+              "docs/study.md)",
+              "- `study.json`: per variant fractions and quantiles of every metric, timing",
+              "- `scenarios.jsonl`: every sampled network (before the variant overrides)",
+              f"- replay a run: `tcopc_study --replay {out} RUN --variant {variants[0]} "
+              "--out run.yaml`, then `tcopc_sim --scenario run.yaml --out DIR`", ""]
+    (out / "report.md").write_text("\n".join(lines), encoding="utf-8")
+    return figures

@@ -1,0 +1,200 @@
+"""A whole study: draw the networks, run every variant on each, write the results.
+
+Output folder:
+
+- ``results.parquet``, ``results.csv`` — one row per run x variant (:mod:`.results`);
+- ``study.json`` — the study, how it ran, per-variant fractions and quantiles;
+- ``scenarios.jsonl`` — every sampled network (replay reads it);
+- ``report.md`` and ``figures/*.png``.
+
+Files are written only after every run finished.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ..errors import ConfigError
+from ..scenario import parse_scenario
+from .execute import (
+    GroupResult,
+    default_workers,
+    engine_name,
+    make_groups,
+    run_groups,
+    stats_by_variant,
+)
+from .results import build_rows, paired_stability, variant_statistics, write_tables
+from .sampling import Network, sample_networks, value_columns, variant_scenario
+from .spec import StudySpec
+
+__all__ = ["run_study", "replay", "default_group_size", "check_variants", "STUDY_FORMAT"]
+
+#: Version of the output folder's layout (study.json ``format``).
+STUDY_FORMAT = 1
+
+
+def default_group_size(engine: str) -> int:
+    """Runs per group: large for the vectorized batch engine, small for one-at-a-time runs."""
+    return 64 if engine == "batch" else 4
+
+
+def check_variants(spec: StudySpec, network: Network) -> None:
+    """Validate the first network under every variant before anything runs (fast failure)."""
+    for variant in spec.variants:
+        try:
+            parse_scenario(variant_scenario(network.scenario, variant))
+        except ConfigError as exc:
+            where = f"variants.{variant.name}" if variant.overrides else "base with vary:"
+            raise ConfigError(f"{where} (run {network.run}): {exc.field}", exc.expected,
+                              exc.actual) from None
+
+
+def _write_json(path: Path, data: Any) -> None:
+    from ..sim.summary import json_safe
+
+    path.write_text(json.dumps(json_safe(data), indent=2, allow_nan=False) + "\n",
+                    encoding="utf-8")
+
+
+def run_study(spec: StudySpec, out: Path, workers: int | None = None,
+              scheduler: str | None = None, group_size: int | None = None,
+              on_runs: Callable[[int], None] | None = None,
+              figures: bool = True) -> dict[str, Any]:
+    """Run a study and write its output folder.
+
+    Parameters
+    ----------
+    spec : StudySpec
+    out : Path
+        Existing, writable folder.
+    workers : int, optional
+        Local worker processes (default: every core). Ignored with ``scheduler``.
+    scheduler : str, optional
+        Address of a Dask scheduler.
+    group_size : int, optional
+        Runs per group (default :func:`default_group_size`).
+    on_runs : callable, optional
+        Called with the number of runs each finished group completed (progress).
+    figures : bool
+        Write ``report.md``'s figures.
+
+    Returns
+    -------
+    dict
+        The content of ``study.json``.
+    """
+    networks = sample_networks(spec)
+    check_variants(spec, networks[0])
+    engine = engine_name()
+    tasks = [(n.run, v.name, variant_scenario(n.scenario, v))
+             for n in networks for v in spec.variants]
+    groups = make_groups(tasks, group_size or default_group_size(engine))
+    workers = workers or default_workers()
+
+    def progress(result: GroupResult) -> None:
+        if on_runs is not None:
+            on_runs(len(result.summaries))
+
+    start = time.perf_counter()
+    results = run_groups(groups, workers=workers, scheduler=scheduler, on_group=progress)
+    wall = time.perf_counter() - start
+    summaries = {(run, variant): summary for r in results for run, variant, summary in r.summaries}
+
+    variants = [v.name for v in spec.variants]
+    columns_in = value_columns(spec)
+    rows = build_rows(networks, variants, summaries, columns_in, spec.max_nodes)
+    columns = write_tables(rows, out)
+    with open(out / "scenarios.jsonl", "w", encoding="utf-8") as handle:
+        for n in networks:
+            handle.write(json.dumps({"run": n.run, "grid_point": n.grid_point,
+                                     "replicate": n.replicate, "attempts": n.attempts,
+                                     "values": n.values, "scenario": n.scenario}) + "\n")
+    per_variant = variant_statistics(rows, variants, exclude=set(columns_in))
+    for name, entry in stats_by_variant(results).items():
+        per_variant[name]["compute_time_s"] = entry["compute_time_s"]
+        per_variant[name]["runs_per_compute_s"] = (
+            entry["runs"] / entry["compute_time_s"] if entry["compute_time_s"] > 0 else None)
+    study = {
+        "format": STUDY_FORMAT,
+        "name": spec.name,
+        "study": spec.source,
+        "base_scenario": spec.base_public,
+        "variants_order": variants,
+        "variant_overrides": {v.name: {p.text: value for p, value in v.overrides}
+                              for v in spec.variants},
+        "networks": spec.total_runs,
+        "rows": len(rows),
+        "value_columns": columns_in,
+        "columns": columns,
+        "run": {"engine": engine, "groups": len(groups),
+                "where": f"Dask scheduler {scheduler}" if scheduler else
+                f"{min(workers, len(groups))} local worker process(es)",
+                "wall_time_s": wall, "runs_per_s": len(rows) / wall if wall > 0 else None},
+        "variants": per_variant,
+        "paired": paired_stability(rows, variants),
+    }
+    if figures:
+        from .report import write_report
+
+        write_report(out, spec, rows, study, columns)
+    tmp = out / ".study.json.tmp"
+    _write_json(tmp, study)
+    os.replace(tmp, out / "study.json")
+    return study
+
+
+def replay(folder: Path, run: int, variant: str | None) -> tuple[dict, str]:
+    """The concrete scenario mapping of one run of a finished study, and its YAML text.
+
+    Raises
+    ------
+    ConfigError
+        No study in ``folder``, an unknown run id or variant.
+    """
+    try:
+        study = json.loads((folder / "study.json").read_text(encoding="utf-8"))
+        overrides = study["variant_overrides"]
+        order = study["variants_order"]
+    except (OSError, ValueError, KeyError):
+        raise ConfigError("--replay", "a folder written by tcopc_study (with study.json)",
+                          str(folder)) from None
+    if variant is None:
+        if len(order) > 1:
+            raise ConfigError("--variant", "one of " + ", ".join(order) + " (the study has "
+                              "several)", None)
+        variant = order[0]
+    if variant not in overrides:
+        raise ConfigError("--variant", "one of " + ", ".join(order), variant)
+    network = None
+    try:
+        with open(folder / "scenarios.jsonl", encoding="utf-8") as handle:
+            for line in handle:
+                entry = json.loads(line)
+                if entry["run"] == run:
+                    network = entry["scenario"]
+                    break
+    except (OSError, ValueError, KeyError):
+        raise ConfigError("--replay", "a folder with a readable scenarios.jsonl",
+                          str(folder)) from None
+    if network is None:
+        raise ConfigError("RUN_ID", f"a run id from 0 to {study.get('networks', 0) - 1}", run)
+    from .paths import parse_path
+    from .spec import Variant
+
+    chosen = Variant(variant, tuple((parse_path(p, f"variants.{variant}.{p}"), v)
+                                    for p, v in overrides[variant].items()))
+    scenario = variant_scenario(network, chosen)
+    parse_scenario(scenario)
+    header = (f"# Run {run}, variant {variant}, of study {study.get('name')} "
+              f"(written by tcopc_study --replay).\n"
+              f"# Run it: tcopc_sim --scenario THIS_FILE --out DIR\n")
+    text = header + yaml.safe_dump(scenario, sort_keys=False, allow_unicode=True)
+    return scenario, text

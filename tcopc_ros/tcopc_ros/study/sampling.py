@@ -1,0 +1,143 @@
+"""Drawing a study's networks: grid points x random draws, reproducible bit for bit.
+
+Run ``r`` of a study is grid point ``g = r // runs`` and replicate ``j = r % runs``.
+The random numbers of a replicate come from generators seeded with
+``(seed, j, k, attempt)`` — ``k`` the index of the ``vary:`` entry — so
+
+- the same seed gives the same study, whatever the number of workers;
+- the first ``n`` networks of a study of ``N > n`` runs are those of the ``n``-run study;
+- every grid point sees the same random networks (common random numbers: a sweep's
+  effect is not mixed up with network-to-network variation).
+
+A network that fails ``require:`` is redrawn (``attempt + 1``) until it passes.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigError
+from .distributions import Grid
+from .paths import FieldPath, apply_overrides, node_is_active, set_value, strip_private
+from .spec import StudySpec, Variant
+
+__all__ = ["Network", "sample_network", "sample_networks", "variant_scenario", "value_columns"]
+
+#: Uniform numbers drawn per ``vary:`` entry and network (one per node, at most 64 nodes).
+_DRAWS = 64
+
+
+@dataclass(frozen=True)
+class Network:
+    """One sampled network (before a variant is applied).
+
+    Attributes
+    ----------
+    run : int
+        Run id, 0-based.
+    grid_point, replicate : int
+        ``run = grid_point * runs + replicate``.
+    values : dict
+        Column name (the path, ``[*]`` made concrete) → the value set.
+    scenario : dict
+        The concrete scenario mapping (the study's bookkeeping removed).
+    attempts : int
+        Draws needed to meet ``require:`` (1 when it passed at once).
+    """
+
+    run: int
+    grid_point: int
+    replicate: int
+    values: dict
+    scenario: dict
+    attempts: int
+
+
+def _grid_indices(spec: StudySpec, grid_point: int) -> list[int]:
+    """Index into each grid for a grid point (the last grid varies fastest)."""
+    indices = []
+    for variation in reversed(spec.grids):
+        grid_point, index = divmod(grid_point, len(variation.spec))
+        indices.append(index)
+    return indices[::-1]
+
+
+def _column_value(value: Any) -> Any:
+    """A value as a result column holds it: numbers and text as they are, the rest as JSON."""
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    return json.dumps(value, sort_keys=True)
+
+
+def _apply(raw: dict, path: FieldPath, values: list, record: dict) -> None:
+    """Set one entry's values (one per node on ``[*]`` paths) and record the columns."""
+    if path.expands:
+        for i in range(len(raw["nodes"])):
+            set_value(raw, path, values[i], node=i)
+            record[path.concrete(i)] = _column_value(values[i])
+    else:
+        set_value(raw, path, values[0])
+        record[path.text] = _column_value(values[0])
+
+
+def sample_network(spec: StudySpec, run: int) -> Network:
+    """Draw network ``run`` of the study.
+
+    Raises
+    ------
+    ConfigError
+        When ``require:`` cannot be met in ``max_tries`` draws, or a value cannot be set.
+    """
+    grid_point, replicate = divmod(run, spec.runs)
+    grid_values = dict(zip((v.path.text for v in spec.grids), _grid_indices(spec, grid_point)))
+    for attempt in range(spec.max_tries):
+        raw = copy.deepcopy(spec.base)
+        record: dict[str, Any] = {}
+        for k, variation in enumerate(spec.variations):
+            path, dist = variation.path, variation.spec
+            if isinstance(dist, Grid):
+                values = [dist.values[grid_values[path.text]]] * _DRAWS
+            else:
+                rng = np.random.default_rng([spec.seed, replicate, k, attempt])
+                u = rng.random(_DRAWS).tolist()
+                values = [dist.draw(u[0])] * _DRAWS if dist.shared else [dist.draw(x)
+                                                                          for x in u]
+            _apply(raw, path, values, record)
+        active = sum(node_is_active(node, f"nodes[{i}].impedance")
+                     for i, node in enumerate(raw["nodes"])) if spec.min_active_nodes else 0
+        if active >= spec.min_active_nodes:
+            raw = strip_private(raw)
+            raw["name"] = f"{spec.name}-run{run}"
+            return Network(run, grid_point, replicate, record, raw, attempt + 1)
+    raise ConfigError("require.min_active_nodes", f"a constraint that sampled networks can meet "
+                      f"(network {run} failed it {spec.max_tries} times; raise "
+                      "require.max_tries or change vary:)", spec.min_active_nodes)
+
+
+def sample_networks(spec: StudySpec) -> list[Network]:
+    """Every network of the study, run 0 first."""
+    return [sample_network(spec, run) for run in range(spec.total_runs)]
+
+
+def variant_scenario(network: dict, variant: Variant) -> dict:
+    """The concrete scenario mapping of a network under a variant (validated later)."""
+    raw = apply_overrides(network, list(variant.overrides))
+    raw["name"] = f"{network['name']}-{variant.name}"
+    return strip_private(raw)
+
+
+def value_columns(spec: StudySpec) -> list[str]:
+    """Names of the sampled-value columns, in ``vary:`` order (``[*]`` over every node)."""
+    columns = []
+    for variation in spec.variations:
+        path = variation.path
+        if path.expands:
+            columns.extend(path.concrete(i) for i in range(spec.max_nodes))
+        else:
+            columns.append(path.text)
+    return columns

@@ -1,0 +1,355 @@
+"""Study files: YAML, validated field by field like scenario files.
+
+A study names a base scenario, how many random networks to draw and from which
+seed, the variants to compare on every network, and ``vary:`` — scenario field
+paths mapped to grids or distributions. See ``docs/study.md`` for the schema.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ..errors import ConfigError
+from ..scenario import (
+    BUILTIN_SCENARIOS,
+    MAX_SCENARIO_BYTES,
+    MAX_SCENARIO_DEPTH,
+    Scenario,
+    check_document,
+    load_scenario,
+    parse_scenario,
+)
+from .distributions import Distribution, Grid, parse_variation
+from .paths import (
+    FieldPath,
+    apply_overrides,
+    impedance_coefficients,
+    parse_path,
+    strip_private,
+)
+
+__all__ = ["StudySpec", "Variant", "Variation", "load_study", "parse_study", "read_study_yaml",
+           "MAX_RUNS", "MAX_ROWS", "VARIANT_NAME_RE"]
+
+_TOP_KEYS = {"name", "description", "base", "set", "runs", "seed", "variants", "vary", "require",
+             "report"}
+_REQUIRE_KEYS = {"min_active_nodes", "max_tries"}
+_REPORT_KEYS = {"metrics"}
+#: Most random draws (per grid point) and most result rows (runs x grid points x variants).
+MAX_RUNS = 1_000_000
+MAX_ROWS = 5_000_000
+MAX_VARIANTS = 32
+MAX_VARY = 64
+VARIANT_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]{0,39}")
+_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]{0,79}")
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One way of running every network: a name and fixed ``(path, value)`` overrides."""
+
+    name: str
+    overrides: tuple[tuple[FieldPath, Any], ...]
+
+
+@dataclass(frozen=True)
+class Variation:
+    """One ``vary:`` entry: the path and its grid or distribution."""
+
+    path: FieldPath
+    spec: Grid | Distribution
+
+    @property
+    def is_grid(self) -> bool:
+        return isinstance(self.spec, Grid)
+
+
+@dataclass(frozen=True)
+class StudySpec:
+    """A validated study.
+
+    Attributes
+    ----------
+    name : str
+    runs : int
+        Random draws per grid point (1 when nothing is random).
+    seed : int
+    base : dict
+        The base scenario mapping with ``set:`` applied (file paths made absolute).
+    variants : tuple of Variant
+    variations : tuple of Variation
+        In file order; the node count (``nodes``) is applied first.
+    min_active_nodes : int
+        Each network must have at least this many non-passive nodes (redrawn until it has).
+    max_tries : int
+        Draws per network before the constraint is declared impossible.
+    metrics : tuple of str
+        Metric columns the report plots (empty: its default list).
+    source : dict
+        The validated study mapping (written to ``study.json``).
+    """
+
+    name: str
+    runs: int
+    seed: int
+    base: dict
+    variants: tuple[Variant, ...]
+    variations: tuple[Variation, ...]
+    min_active_nodes: int
+    max_tries: int
+    metrics: tuple[str, ...]
+    source: dict
+
+    @property
+    def base_public(self) -> dict:
+        """The base scenario mapping without the study's bookkeeping keys."""
+        return strip_private(self.base)
+
+    @property
+    def grids(self) -> tuple[Variation, ...]:
+        return tuple(v for v in self.variations if v.is_grid)
+
+    @property
+    def grid_points(self) -> int:
+        """Number of points of the grid product (1 without grids)."""
+        return math.prod(len(v.spec) for v in self.grids)
+
+    @property
+    def total_runs(self) -> int:
+        """Networks of the study: grid points x runs."""
+        return self.grid_points * self.runs
+
+    @property
+    def max_nodes(self) -> int:
+        """Largest node count a network of the study can have."""
+        for v in self.variations:
+            if v.path.is_node_count:
+                values = v.spec.values if v.is_grid else (
+                    v.spec.params if v.spec.kind == "choice" else (v.spec.params[1],))
+                return max(int(x) for x in values)
+        return len(self.base["nodes"])
+
+
+def load_study(path: str | Path) -> StudySpec:
+    """Read and validate a study YAML file.
+
+    Raises
+    ------
+    ConfigError
+        Unreadable or malformed file, or an invalid field (named).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError("--study", "a readable study YAML file", f"{path} (not found)")
+    try:
+        size = path.stat().st_size
+        if size > MAX_SCENARIO_BYTES:
+            raise ConfigError("--study", f"a YAML file of at most {MAX_SCENARIO_BYTES} bytes",
+                              f"{path} ({size} bytes)")
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise ConfigError("--study", "a readable UTF-8 YAML file", f"{path} ({reason})") from None
+    return parse_study(read_study_yaml(text, str(path)), base_dir=path.parent,
+                       default_name=path.stem)
+
+
+class _StudyLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that also reads ``1e-3`` as a number (YAML 1.2; 1.1 wants ``1.0e-3``)."""
+
+
+_StudyLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"))
+
+
+def read_study_yaml(text: str, origin: str) -> Any:
+    """Load study YAML (plain data only, nothing is constructed or run); one-line errors."""
+    try:
+        return yaml.load(text, Loader=_StudyLoader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ConfigError("study", "well-formed YAML", f"<malformed YAML in {origin}{where}>") \
+            from None
+    except RecursionError:
+        raise ConfigError("study", f"YAML nested at most {MAX_SCENARIO_DEPTH} levels deep",
+                          f"<too deeply nested YAML in {origin}>") from None
+
+
+def _check_keys(mapping: Any, allowed: set[str], field: str) -> dict:
+    if not isinstance(mapping, dict):
+        raise ConfigError(field, "a mapping", mapping)
+    unknown = sorted(set(map(str, mapping)) - allowed)
+    if unknown:
+        raise ConfigError(f"{field}.{unknown[0]}" if field != "study" else unknown[0],
+                          "one of the keys " + ", ".join(sorted(allowed)), "an unknown key")
+    return mapping
+
+
+def _integer(value: Any, field: str, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise ConfigError(field, f"an integer from {lo} to {hi}", value)
+    return value
+
+
+def _overrides(mapping: Any, field: str) -> tuple[tuple[FieldPath, Any], ...]:
+    if mapping is None:
+        return ()
+    if not isinstance(mapping, dict):
+        raise ConfigError(field, "a mapping of scenario field paths to values", mapping)
+    out = []
+    for key, value in mapping.items():
+        path = parse_path(key, f"{field}.{key}")
+        out.append((path, value))
+    return tuple(out)
+
+
+def _absolute_files(raw: Any, base_dir: Path | None) -> Any:
+    """Make every relative ``file:`` value absolute (so a concrete scenario runs anywhere)."""
+    if isinstance(raw, dict):
+        out = {}
+        for key, value in raw.items():
+            if key == "file" and isinstance(value, str) and base_dir is not None \
+                    and not Path(value).is_absolute():
+                out[key] = str((base_dir / value).resolve())
+            else:
+                out[key] = _absolute_files(value, base_dir)
+        return out
+    if isinstance(raw, list):
+        return [_absolute_files(v, base_dir) for v in raw]
+    return raw
+
+
+def _load_base(value: Any, base_dir: Path | None) -> Scenario:
+    if isinstance(value, dict):
+        try:
+            return parse_scenario(value, base_dir=base_dir)
+        except ConfigError as exc:
+            raise ConfigError(f"base.{exc.field}", exc.expected, exc.actual) from None
+    if not isinstance(value, str):
+        raise ConfigError("base", "a built-in scenario (" + ", ".join(BUILTIN_SCENARIOS)
+                          + "), a scenario file or an inline scenario mapping", value)
+    target = value
+    if value not in BUILTIN_SCENARIOS and base_dir is not None and not Path(value).is_absolute():
+        target = str(base_dir / value)
+    try:
+        return load_scenario(target)
+    except ConfigError as exc:
+        if exc.field == "scenario":
+            raise ConfigError("base", exc.expected, exc.actual) from None
+        raise ConfigError(f"base ({value}): {exc.field}", exc.expected, exc.actual) from None
+
+
+def parse_study(raw: Any, base_dir: Path | None = None, default_name: str = "study") -> StudySpec:
+    """Validate a study mapping (as read from YAML).
+
+    Parameters
+    ----------
+    raw : Any
+        The loaded YAML.
+    base_dir : Path, optional
+        Folder of the study file: ``base:`` file paths are relative to it.
+    default_name : str
+        Name when the file has none (the file's stem).
+
+    Raises
+    ------
+    ConfigError
+        Naming the first invalid field.
+    """
+    try:
+        check_document(raw)
+    except ConfigError as exc:
+        raise ConfigError("study" if exc.field == "scenario" else exc.field, exc.expected,
+                          exc.actual) from None
+    raw = _check_keys(raw, _TOP_KEYS, "study")
+    if "base" not in raw:
+        raise ConfigError("base", "a base scenario (required field)", None)
+    name = raw.get("name", default_name)
+    if not isinstance(name, str) or not _NAME_RE.fullmatch(name):
+        raise ConfigError("name", "a name of letters, digits, '_', '.', '+' or '-' (at most 80)",
+                          name)
+    description = raw.get("description", "")
+    if not isinstance(description, str) or len(description) > 10_000:
+        raise ConfigError("description", "text of at most 10000 characters", description)
+    seed = _integer(raw.get("seed", 0), "seed", 0, 2**63 - 1)
+
+    base_scenario = _load_base(raw["base"], base_dir)
+    scenario_dir = Path(base_scenario.base_dir) if base_scenario.base_dir else base_dir
+    base = _absolute_files(copy.deepcopy(base_scenario.source), scenario_dir)
+    fixed = _overrides(raw.get("set"), "set")
+    base = apply_overrides(base, list(fixed))
+
+    variants_raw = raw.get("variants", {"base": {}})
+    if not isinstance(variants_raw, dict) or not 1 <= len(variants_raw) <= MAX_VARIANTS:
+        raise ConfigError("variants", f"a mapping of 1 to {MAX_VARIANTS} variant names to "
+                          "scenario overrides", variants_raw)
+    variants = []
+    for vname, overrides in variants_raw.items():
+        if not isinstance(vname, str) or not VARIANT_NAME_RE.fullmatch(vname):
+            raise ConfigError("variants", "variant names of letters, digits, '_', '.', '+' or "
+                              "'-' (at most 40)", vname)
+        variants.append(Variant(vname, _overrides(overrides or {}, f"variants.{vname}")))
+
+    vary_raw = raw.get("vary", {})
+    if not isinstance(vary_raw, dict) or len(vary_raw) > MAX_VARY:
+        raise ConfigError("vary", f"a mapping of at most {MAX_VARY} scenario field paths to grids "
+                          "or distributions", vary_raw)
+    variations = []
+    coefficient_nodes = set()
+    for key, value in vary_raw.items():
+        path = parse_path(key, f"vary.{key}")
+        spec = parse_variation(value, f"vary.{key}", per_node=path.expands)
+        if path.is_node_count:
+            values = spec.values if isinstance(spec, Grid) else (
+                spec.params if spec.kind == "choice" else
+                spec.params if spec.kind == "integer" else None)
+            if values is None or any(isinstance(v, bool) or not isinstance(v, int) or
+                                     not 1 <= v <= 64 for v in values):
+                raise ConfigError(f"vary.{key}", "node counts: a grid, a choice or an integer "
+                                  "distribution of integers from 1 to 64", value)
+        if path.is_coefficient:
+            coefficient_nodes.add(path.node_index)
+        variations.append(Variation(path, spec))
+    # the node count first, the rest in file order
+    variations.sort(key=lambda v: not v.path.is_node_count)
+
+    require = _check_keys(raw.get("require", {}), _REQUIRE_KEYS, "require")
+    min_active = _integer(require.get("min_active_nodes", 0), "require.min_active_nodes", 0, 64)
+    max_tries = _integer(require.get("max_tries", 1000), "require.max_tries", 1, 1_000_000)
+    if min_active or coefficient_nodes:
+        for i, node in enumerate(base["nodes"]):
+            field = f"base: nodes[{i}].impedance"
+            node["_coefficients"] = impedance_coefficients(node.get("impedance"), field)
+
+    report = _check_keys(raw.get("report", {}), _REPORT_KEYS, "report")
+    metrics = report.get("metrics", [])
+    if not isinstance(metrics, list) or not all(isinstance(m, str) and 0 < len(m) <= 100
+                                                for m in metrics) or len(metrics) > 32:
+        raise ConfigError("report.metrics", "a list of at most 32 result column names", metrics)
+
+    has_random = any(not v.is_grid for v in variations)
+    runs = _integer(raw.get("runs", 1), "runs", 1, MAX_RUNS)
+    if "runs" in raw and runs > 1 and not has_random:
+        raise ConfigError("runs", "1 (nothing in vary: is random, every run would be the same)",
+                          runs)
+    spec = StudySpec(name=name, runs=runs, seed=seed, base=base, variants=tuple(variants),
+                     variations=tuple(variations), min_active_nodes=min_active,
+                     max_tries=max_tries, metrics=tuple(metrics),
+                     source=copy.deepcopy(raw))
+    if spec.grid_points > MAX_ROWS or spec.total_runs * len(variants) > MAX_ROWS:
+        raise ConfigError("runs", f"at most {MAX_ROWS} result rows (runs x grid points x "
+                          "variants)", f"{spec.total_runs} x {len(variants)}")
+    if min_active > spec.max_nodes:
+        raise ConfigError("require.min_active_nodes", f"at most the largest node count "
+                          f"{spec.max_nodes}", min_active)
+    return spec
