@@ -18,7 +18,9 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
+import re
 import signal
+import socket
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -164,6 +166,26 @@ def _local(groups: list[list[Task]], workers: int) -> Iterator[GroupResult]:
         pool.join()
 
 
+_ADDRESS = re.compile(r"(?P<scheme>tcp|tls|ws|wss)://(?P<host>\[[0-9A-Fa-f:.]+\]|[^\s/:]+)"
+                      r":(?P<port>[0-9]{1,5})")
+
+
+def _check_reachable(address: str) -> None:
+    """ConfigError unless ``address`` is ``tcp://host:port`` (or tls/ws/wss) and accepts a
+    connection: ``distributed.Client`` would otherwise retry until its timeout."""
+    match = _ADDRESS.fullmatch(address)
+    if match is None:
+        raise ConfigError("--scheduler", "a Dask scheduler address such as tcp://127.0.0.1:8786",
+                          address)
+    try:
+        with socket.create_connection((match["host"].strip("[]"), int(match["port"])),
+                                      timeout=5):
+            pass
+    except OSError as exc:
+        raise ConfigError("--scheduler", "a reachable Dask scheduler such as "
+                          "tcp://127.0.0.1:8786", f"{address} ({exc.strerror or exc})") from None
+
+
 def _dask(groups: list[list[Task]], address: str) -> Iterator[GroupResult]:
     try:
         from distributed import Client, as_completed
@@ -171,6 +193,7 @@ def _dask(groups: list[list[Task]], address: str) -> Iterator[GroupResult]:
         raise ConfigError("--scheduler", "dask.distributed installed", "not importable") from None
     for name in ("distributed", "tornado", "asyncio"):
         logging.getLogger(name).setLevel(logging.CRITICAL)
+    _check_reachable(address)
     try:
         client = Client(address, timeout="10s", set_as_default=False)
     except Exception as exc:  # OSError, TimeoutError, ValueError for a malformed address
@@ -181,7 +204,7 @@ def _dask(groups: list[list[Task]], address: str) -> Iterator[GroupResult]:
     try:
         futures = [client.submit(_evaluate_indexed, item, pure=False)
                    for item in enumerate(groups)]
-        for future in as_completed(futures):
+        for future in as_completed(futures, loop=client.loop):
             yield future.result()
     finally:
         client.cancel(futures)
