@@ -167,6 +167,18 @@ def test_grid_product_order_and_common_random_numbers():
     assert len(delays) == 2
 
 
+def test_an_entry_draws_the_same_values_whatever_the_other_entries():
+    plain = sample_networks(parse_study(_with(runs=2)))
+    extra = _with(runs=2)
+    extra["vary"] = {"controller.alpha_max": [50, 500], **extra["vary"]}
+    swept = sample_networks(parse_study(extra))
+    assert len(swept) == 2 * len(plain)
+    for n in swept:  # grid point = alpha index * 2 + dt index
+        same = next(p for p in plain
+                    if p.replicate == n.replicate and p.grid_point == n.grid_point % 2)
+        assert {k: v for k, v in n.values.items() if k != "controller.alpha_max"} == same.values
+
+
 def test_normal_with_bounds_and_shared_draws():
     study = _with(runs=20, vary={
         "nodes[*].delay.a": {"normal": [0.1, 0.2], "bounds": [0.05, 0.12]},

@@ -19,16 +19,16 @@ from ..errors import ConfigError
 PROG = "tcopc_study"
 
 
-def _count(field: str):
+def _count(field: str, upper: int = 4096):
     def parse(text: str) -> int:
         try:
             value = int(text)
         except ValueError:
             value = 0
-        if not 1 <= value <= 4096:
+        if not 1 <= value <= upper:
             import argparse
 
-            raise argparse.ArgumentTypeError(f"{field}: expected an integer from 1 to 4096, "
+            raise argparse.ArgumentTypeError(f"{field}: expected an integer from 1 to {upper}, "
                                              f"got {text!r}")
         return value
 
@@ -50,6 +50,9 @@ def build_parser() -> OneLineParser:
                         "e.g. tcp://10.0.0.5:8786 (its workers need tcopc_ros installed)")
     parser.add_argument("--group-size", type=_count("--group-size"),
                         help="runs per work unit (default: 64 with the batch engine, else 4)")
+    parser.add_argument("--runs", type=_count("--runs", 1_000_000),
+                        help="random draws per grid point, instead of the study file's 'runs' "
+                             "(the first N networks of the full study: same seed, same draws)")
     parser.add_argument("--variant", help="variant to replay (needed when the study has several)")
     parser.add_argument("--no-figures", action="store_true", help="no report figures")
     return parser
@@ -77,7 +80,7 @@ def _replay(args) -> int:
         run = int(run_text)
     except ValueError:
         raise ConfigError("RUN_ID", "a run id (an integer, the 'run' column)", run_text) from None
-    for option in ("workers", "scheduler", "group_size"):
+    for option in ("workers", "scheduler", "group_size", "runs"):
         if getattr(args, option) is not None:
             raise ConfigError(f"--{option.replace('_', '-')}", "nothing with --replay",
                               getattr(args, option))
@@ -102,9 +105,11 @@ def _study(args) -> int:
     from ..study.execute import RunFailed
     from ..study.progress import RunProgress
     from ..study.run import run_study
-    from ..study.spec import load_study
+    from ..study.spec import load_study, with_runs
 
     spec = load_study(args.study)
+    if args.runs is not None:
+        spec = with_runs(spec, args.runs)
     out = make_output_dir(args.out)
     rows = spec.total_runs * len(spec.variants)
     progress = RunProgress(f"{PROG} {spec.name}", rows)

@@ -196,20 +196,28 @@ def _figure_parameter(rows, variants, label, values, metric, path: Path) -> None
 
 
 def write_report(out: Path, spec: StudySpec, rows: Sequence[dict], study: dict[str, Any],
-                 columns: Sequence[str]) -> list[Path]:
-    """Write ``report.md`` and ``figures/*.png``; return the figure paths."""
+                 columns: Sequence[str], figures: bool = True) -> list[Path]:
+    """Write ``report.md`` and (unless ``figures`` is false) ``figures/*.png``.
+
+    Returns
+    -------
+    list of Path
+        The figures written.
+    """
     variants = [v.name for v in spec.variants]
     metrics, missing = available_metrics(spec, columns)
-    figures_dir = out / "figures"
-    figures_dir.mkdir(exist_ok=True)
-    figures = []
-    if metrics:
-        figures.append(figures_dir / "distributions.png")
-        _figure_distributions(rows, variants, metrics, figures[-1])
-    primary = next((m for m in metrics if m in study["variants"][variants[0]]["metrics"]), None)
-    for label, slug, values in _parameter_series(spec, rows):
-        figures.append(figures_dir / f"vs-{slug}.png")
-        _figure_parameter(rows, variants, label, values, primary, figures[-1])
+    written: list[Path] = []
+    if figures:
+        figures_dir = out / "figures"
+        figures_dir.mkdir(exist_ok=True)
+        if metrics:
+            written.append(figures_dir / "distributions.png")
+            _figure_distributions(rows, variants, metrics, written[-1])
+        primary = next((m for m in metrics if m in study["variants"][variants[0]]["metrics"]),
+                       None)
+        for label, slug, values in _parameter_series(spec, rows):
+            written.append(figures_dir / f"vs-{slug}.png")
+            _figure_parameter(rows, variants, label, values, primary, written[-1])
 
     run_info = study["run"]
     lines = [f"# Study `{spec.name}`", ""]
@@ -257,9 +265,9 @@ def write_report(out: Path, spec: StudySpec, rows: Sequence[dict], study: dict[s
     if missing:
         lines += ["", "Requested metrics that are not result columns (left out): "
                   + ", ".join(f"`{m}`" for m in missing)]
-    if figures:
+    if written:
         lines += ["", "## Figures", ""]
-        lines += [f"![{f.stem}](figures/{f.name})" for f in figures]
+        lines += [f"![{f.stem}](figures/{f.name})" for f in written]
     lines += ["", "## Files", "",
               "- `results.parquet`, `results.csv`: one row per run x variant (columns: "
               "docs/study.md)",
@@ -268,4 +276,4 @@ def write_report(out: Path, spec: StudySpec, rows: Sequence[dict], study: dict[s
               f"- replay a run: `tcopc_study --replay {out} RUN --variant {variants[0]} "
               "--out run.yaml`, then `tcopc_sim --scenario run.yaml --out DIR`", ""]
     (out / "report.md").write_text("\n".join(lines), encoding="utf-8")
-    return figures
+    return written

@@ -84,7 +84,7 @@ def run_study(spec: StudySpec, out: Path, workers: int | None = None,
     on_runs : callable, optional
         Called with the number of runs each finished group completed (progress).
     figures : bool
-        Write ``report.md``'s figures.
+        Draw ``report.md``'s figures (the report itself is always written).
 
     Returns
     -------
@@ -141,10 +141,9 @@ def run_study(spec: StudySpec, out: Path, workers: int | None = None,
         "variants": per_variant,
         "paired": paired_stability(rows, variants),
     }
-    if figures:
-        from .report import write_report
+    from .report import write_report
 
-        write_report(out, spec, rows, study, columns)
+    write_report(out, spec, rows, study, columns, figures=figures)
     tmp = out / ".study.json.tmp"
     _write_json(tmp, study)
     os.replace(tmp, out / "study.json")

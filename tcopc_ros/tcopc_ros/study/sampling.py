@@ -2,12 +2,14 @@
 
 Run ``r`` of a study is grid point ``g = r // runs`` and replicate ``j = r % runs``.
 The random numbers of a replicate come from generators seeded with
-``(seed, j, k, attempt)`` — ``k`` the index of the ``vary:`` entry — so
+``(seed, j, key(path), attempt)`` — ``key`` a hash of the ``vary:`` entry's path text — so
 
 - the same seed gives the same study, whatever the number of workers;
 - the first ``n`` networks of a study of ``N > n`` runs are those of the ``n``-run study;
 - every grid point sees the same random networks (common random numbers: a sweep's
-  effect is not mixed up with network-to-network variation).
+  effect is not mixed up with network-to-network variation);
+- an entry draws the same values whatever the other entries are: a study that adds a
+  sweep to another study's ``vary:`` (same seed) sees that study's networks.
 
 A network that fails ``require:`` is redrawn (``attempt + 1``) until it passes.
 """
@@ -15,6 +17,7 @@ A network that fails ``require:`` is redrawn (``attempt + 1``) until it passes.
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 from dataclasses import dataclass
 from typing import Any
@@ -58,6 +61,11 @@ class Network:
     attempts: int
 
 
+def _path_key(text: str) -> int:
+    """A stable 64-bit key of a path's text (seeds its random numbers)."""
+    return int.from_bytes(hashlib.sha256(text.encode("utf-8")).digest()[:8], "little")
+
+
 def _grid_indices(spec: StudySpec, grid_point: int) -> list[int]:
     """Index into each grid for a grid point (the last grid varies fastest)."""
     indices = []
@@ -98,12 +106,13 @@ def sample_network(spec: StudySpec, run: int) -> Network:
     for attempt in range(spec.max_tries):
         raw = copy.deepcopy(spec.base)
         record: dict[str, Any] = {}
-        for k, variation in enumerate(spec.variations):
+        for variation in spec.variations:
             path, dist = variation.path, variation.spec
             if isinstance(dist, Grid):
                 values = [dist.values[grid_values[path.text]]] * _DRAWS
             else:
-                rng = np.random.default_rng([spec.seed, replicate, k, attempt])
+                rng = np.random.default_rng([spec.seed, replicate, _path_key(path.text),
+                                             attempt])
                 u = rng.random(_DRAWS).tolist()
                 values = [dist.draw(u[0])] * _DRAWS if dist.shared else [dist.draw(x)
                                                                           for x in u]

@@ -10,7 +10,7 @@ from __future__ import annotations
 import copy
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +36,7 @@ from .paths import (
 )
 
 __all__ = ["StudySpec", "Variant", "Variation", "load_study", "parse_study", "read_study_yaml",
+           "with_runs",
            "MAX_RUNS", "MAX_ROWS", "VARIANT_NAME_RE"]
 
 _TOP_KEYS = {"name", "description", "base", "set", "runs", "seed", "variants", "vary", "require",
@@ -353,3 +354,21 @@ def parse_study(raw: Any, base_dir: Path | None = None, default_name: str = "stu
         raise ConfigError("require.min_active_nodes", f"at most the largest node count "
                           f"{spec.max_nodes}", min_active)
     return spec
+
+
+def with_runs(spec: StudySpec, runs: int, field: str = "--runs") -> StudySpec:
+    """The study with another number of random draws per grid point (same seed, same draws).
+
+    Raises
+    ------
+    ConfigError
+        When nothing is random (``runs`` must then be 1) or the rows would exceed the limit.
+    """
+    if runs > 1 and all(v.is_grid for v in spec.variations):
+        raise ConfigError(field, "1 (nothing in vary: is random)", runs)
+    source = dict(spec.source, runs=runs)
+    changed = replace(spec, runs=runs, source=source)
+    if changed.total_runs * len(spec.variants) > MAX_ROWS:
+        raise ConfigError(field, f"at most {MAX_ROWS} result rows (runs x grid points x "
+                          "variants)", runs)
+    return changed
