@@ -43,4 +43,4 @@ require:
   min_active_nodes: 1
 report:
   metrics: [dissipated_total, braked_fraction, sync_error_worst, force_distortion.max,
-            transparency_error, hub_speed_peak, min_energy]
+            transparency_error_rms, hub_speed_peak, min_energy]

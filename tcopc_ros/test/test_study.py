@@ -21,7 +21,7 @@ from tcopc_ros.errors import ConfigError
 from tcopc_ros.scenario import parse_scenario
 from tcopc_ros.study.paths import impedance_coefficients, impedance_text, node_is_active
 from tcopc_ros.study.run import run_study
-from tcopc_ros.study.sampling import sample_networks
+from tcopc_ros.study.sampling import sample_network, sample_networks
 from tcopc_ros.study.spec import load_study, parse_study
 
 #: A small study: 3 random networks x 2 dt grid points, two variants, short runs.
@@ -316,3 +316,29 @@ def test_ctrl_c_stops_the_workers_and_writes_nothing(tmp_path):
     assert proc.returncode == 130
     assert "interrupted" in err and "Traceback" not in err
     assert not (out / "results.parquet").exists()
+
+
+# ------------------------------------------------------------------ docs and shipped studies
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.parametrize("name", ["robustness.yaml", "bounds.yaml"])
+def test_shipped_studies_are_valid(name):
+    from tcopc_ros.study.run import check_variants
+
+    spec = load_study(REPO / "studies" / name)
+    assert spec.total_runs >= 100
+    check_variants(spec, sample_network(spec, 0))
+
+
+def test_study_example_in_docs_parses(tmp_path):
+    import re
+
+    from tcopc_ros.study.spec import read_study_yaml
+
+    text = (REPO / "docs" / "study.md").read_text(encoding="utf-8")
+    block = re.search(r"```yaml\n(.*?)```", text, re.S).group(1)
+    spec = parse_study(read_study_yaml(block, "docs/study.md"))
+    assert spec.grid_points == 2 and spec.runs == 200
+    assert [v.name for v in spec.variants] == ["tcopc", "tdpa", "bounded"]
+    assert sample_network(spec, 250).scenario["dt"] == 0.002

@@ -18,7 +18,7 @@ __all__ = ["write_report", "DEFAULT_METRICS", "available_metrics", "format_numbe
 
 #: Metrics the report shows when the study file names none (those present in the results).
 DEFAULT_METRICS = ("sync_error_worst", "dissipated_total", "braked_fraction",
-                   "force_distortion.max", "transparency_error", "min_energy", "hub_speed_peak",
+                   "force_distortion.max", "transparency_error_rms", "min_energy", "hub_speed_peak",
                    "peak_force_modification")
 _MAX_PARAMETER_FIGURES = 8
 _DPI = 80
