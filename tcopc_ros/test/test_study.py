@@ -231,6 +231,9 @@ def test_output_files_and_columns(tiny_study):
     assert set(tcopc["metrics"]["min_energy"]) >= {"median", "q05", "q95", "count"}
     assert "dissipated_energy[0]" not in tcopc["metrics"]
     assert info["paired"]["by_variant"]["tdpa"]["both_stable"] <= 6
+    compared = info["paired"]["metrics"]["tdpa"]["hub_speed_peak"]
+    assert compared["networks"] == 6
+    assert 0 <= compared["variant_lower"] + compared["variant_higher"] <= 1
     assert "| tdpa |" in (out / "report.md").read_text()
 
 
@@ -290,7 +293,14 @@ def test_tiny_study_end_to_end_through_the_cli(tmp_path, capsys):
     printed = capsys.readouterr()
     assert "8 runs (4 networks x 2 variants)" in printed.out
     assert "runs" in printed.err                    # the progress bar
-    assert pq.read_table(tmp_path / "o" / "results.parquet").num_rows == 8
+    full = pq.read_table(tmp_path / "o" / "results.parquet").to_pylist()
+    assert len(full) == 8
+    # --runs 1: the first draw of each grid point, the same networks as in the 2-run study
+    assert study_cli.main(["--study", str(path), "--out", str(tmp_path / "o1"), "--runs", "1",
+                           "--workers", "1", "--no-figures"]) == 0
+    first = pq.read_table(tmp_path / "o1" / "results.parquet").to_pylist()
+    assert [r["min_energy"] for r in first] == [r["min_energy"] for r in full
+                                                if r["replicate"] == 0]
 
 
 def test_ctrl_c_stops_the_workers_and_writes_nothing(tmp_path):

@@ -5,11 +5,12 @@
 
 Exit codes: 0 written; 2 bad arguments, study file or sampled scenario (one line,
 nothing written); 1 a run failed or the results could not be written (one line);
-130 interrupted (Ctrl-C: the workers are stopped, nothing is written).
+130 interrupted (Ctrl-C or SIGTERM: the workers are stopped, nothing is written).
 """
 
 from __future__ import annotations
 
+import signal
 import sys
 from pathlib import Path
 
@@ -96,6 +97,10 @@ def _replay(args) -> int:
     return 0
 
 
+def _stop(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
 def _study(args) -> int:
     if args.scheduler is not None and args.workers is not None:
         raise ConfigError("--workers", "nothing with --scheduler (the cluster has its workers)",
@@ -107,6 +112,7 @@ def _study(args) -> int:
     from ..study.run import run_study
     from ..study.spec import load_study, with_runs
 
+    signal.signal(signal.SIGTERM, _stop)  # a kill stops the workers like Ctrl-C does
     spec = load_study(args.study)
     if args.runs is not None:
         spec = with_runs(spec, args.runs)

@@ -262,6 +262,19 @@ def write_report(out: Path, spec: StudySpec, rows: Sequence[dict], study: dict[s
             lines.append(f"| {variant} | {counts['both_stable']} | "
                          f"{counts['only_reference_stable']} | {counts['only_variant_stable']} | "
                          f"{counts['neither']} |")
+    compared = paired.get("metrics") or {}
+    if compared:
+        ref = paired["reference"]
+        lines += ["", f"Metrics network by network: the share of networks where the variant's "
+                  f"value is below `{ref}`'s, and the median ratio variant / `{ref}`.", "",
+                  "| variant | " + " | ".join(metrics) + " |", "|---|" + "---|" * len(metrics)]
+        for variant, entry in compared.items():
+            cells = []
+            for metric in metrics:
+                m = entry.get(metric)
+                cells.append("–" if m is None else f"{_percent(m['variant_lower'])} lower, "
+                             f"x{format_number(m['median_ratio'])}")
+            lines.append(f"| {variant} | " + " | ".join(cells) + " |")
     if missing:
         lines += ["", "Requested metrics that are not result columns (left out): "
                   + ", ".join(f"`{m}`" for m in missing)]

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["flatten_summary", "build_rows", "write_tables", "variant_statistics",
-           "paired_stability", "QUANTILES", "ID_COLUMNS"]
+           "paired_stability", "paired_metrics", "QUANTILES", "ID_COLUMNS"]
 
 ID_COLUMNS = ("run", "grid_point", "replicate", "variant", "attempts")
 #: Lists of one entry per degree of freedom (not per node), even when DOF = node count.
@@ -199,6 +199,43 @@ def paired_stability(rows: Sequence[dict], variants: Sequence[str]) -> dict[str,
                    else "only_variant_stable" if var_ok else "neither")
             counts[key] += 1
         out["by_variant"][variant] = counts
+    return out
+
+
+def paired_metrics(rows: Sequence[dict], variants: Sequence[str],
+                   metrics: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """Network by network, each variant's metrics against the first variant's.
+
+    For every metric and every variant after the first: ``networks`` (runs where both
+    values are finite), ``variant_lower`` / ``variant_higher`` (share of those where the
+    variant's value is below / above the reference's) and ``median_ratio`` (median of
+    variant / reference over the networks where the reference is > 0).
+    """
+    if len(variants) < 2:
+        return {}
+    reference = variants[0]
+    by_key = {(r["run"], r["variant"]): r for r in rows}
+    runs = sorted({r["run"] for r in rows})
+    out: dict[str, dict[str, Any]] = {}
+    for variant in variants[1:]:
+        entry = {}
+        for metric in metrics:
+            pairs = [(by_key[(run, reference)].get(metric), by_key[(run, variant)].get(metric))
+                     for run in runs]
+            pairs = [(a, b) for a, b in pairs if _is_number(a) and _is_number(b)
+                     and math.isfinite(a) and math.isfinite(b)]
+            if not pairs:
+                continue
+            ref, var = (np.array(x, dtype=float) for x in zip(*pairs))
+            positive = ref > 0
+            entry[metric] = {
+                "networks": len(pairs),
+                "variant_lower": float(np.mean(var < ref)),
+                "variant_higher": float(np.mean(var > ref)),
+                "median_ratio": float(np.median(var[positive] / ref[positive]))
+                if np.any(positive) else None,
+            }
+        out[variant] = entry
     return out
 
 

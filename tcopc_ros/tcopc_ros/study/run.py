@@ -31,7 +31,13 @@ from .execute import (
     run_groups,
     stats_by_variant,
 )
-from .results import build_rows, paired_stability, variant_statistics, write_tables
+from .results import (
+    build_rows,
+    paired_metrics,
+    paired_stability,
+    variant_statistics,
+    write_tables,
+)
 from .sampling import Network, sample_networks, value_columns, variant_scenario
 from .spec import StudySpec
 
@@ -141,8 +147,11 @@ def run_study(spec: StudySpec, out: Path, workers: int | None = None,
         "variants": per_variant,
         "paired": paired_stability(rows, variants),
     }
-    from .report import write_report
+    from .report import available_metrics, write_report
 
+    if study["paired"]:
+        study["paired"]["metrics"] = paired_metrics(rows, variants,
+                                                    available_metrics(spec, columns)[0])
     write_report(out, spec, rows, study, columns, figures=figures)
     tmp = out / ".study.json.tmp"
     _write_json(tmp, study)
