@@ -237,11 +237,16 @@ def test_output_files_and_columns(tiny_study):
     assert "| tdpa |" in (out / "report.md").read_text()
 
 
+def _assert_same_files(one: Path, other: Path) -> None:
+    """The two studies' result tables are the same, byte for byte (NaN included)."""
+    for name in ("results.parquet", "results.csv", "scenarios.jsonl"):
+        assert (one / name).read_bytes() == (other / name).read_bytes(), name
+
+
 def test_same_seed_same_results_bit_for_bit(tiny_study, tmp_path):
     spec, out, _ = tiny_study
     run_study(parse_study(TINY), tmp_path, workers=2, figures=False)
-    assert pq.read_table(tmp_path / "results.parquet").equals(pq.read_table(out /
-                                                                            "results.parquet"))
+    _assert_same_files(tmp_path, out)
 
 
 def test_replay_round_trip_through_tcopc_sim(tiny_study, tmp_path, capsys):
@@ -272,8 +277,7 @@ def test_dask_local_cluster_gives_identical_results(tiny_study, tmp_path):
                                   dashboard_address=None) as cluster:
         run_study(parse_study(TINY), tmp_path, scheduler=cluster.scheduler_address,
                   figures=False)
-    assert pq.read_table(tmp_path / "results.parquet").equals(pq.read_table(out /
-                                                                            "results.parquet"))
+    _assert_same_files(tmp_path, out)
 
 
 def test_unreachable_scheduler_is_one_line(tmp_path, capsys):

@@ -146,9 +146,11 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _ignore_sigint() -> None:
-    """Pool workers leave Ctrl-C to the parent, which stops them (no traceback per worker)."""
+def _worker_signals() -> None:
+    """Pool workers leave Ctrl-C to the parent, which stops them with SIGTERM (the default
+    action: no traceback per worker, whatever handler the parent had)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _local(groups: list[list[Task]], workers: int) -> Iterator[GroupResult]:
@@ -157,7 +159,7 @@ def _local(groups: list[list[Task]], workers: int) -> Iterator[GroupResult]:
         yield from map(_evaluate_indexed, items)
         return
     pool = multiprocessing.get_context("fork").Pool(min(workers, len(groups)),
-                                                    initializer=_ignore_sigint)
+                                                    initializer=_worker_signals)
     try:
         yield from pool.imap_unordered(_evaluate_indexed, items)
         pool.close()

@@ -8,7 +8,8 @@ Row columns, in order (see ``docs/study.md``):
 - every ``summary.json`` key, flattened: numbers, flags and text as they are;
   ``nodes`` (the names) as ``node_names``, comma-separated, plus ``n_nodes``; a
   per-node list ``x`` as ``x[0]`` … ``x[K-1]`` (K: the study's largest node count,
-  empty where a network has fewer nodes) and ``x.max`` (its worst node); other
+  empty where a network has fewer nodes) and ``x.max`` (its worst node, NaN entries
+  left out); other
   lists of numbers as ``x[i]``; nested lists (a full Q) as JSON text; mappings as
   ``x.key``. A summary key equal to a sampled column is written ``summary.<key>``.
 """
@@ -56,8 +57,8 @@ def flatten_summary(summary: dict, max_nodes: int, prefix: str = "") -> dict[str
                 for i in range(width):
                     out[f"{name}[{i}]"] = value[i] if i < len(value) else None
                 if per_node:
-                    finite = [x for x in value if x is not None]
-                    out[f"{name}.max"] = max(finite) if finite else None
+                    known = [x for x in value if x is not None and x == x]  # not null, not NaN
+                    out[f"{name}.max"] = max(known) if known else None
             elif all(isinstance(x, str) for x in value):
                 out[name] = ",".join(value)
             else:
