@@ -356,3 +356,21 @@ def test_study_example_in_docs_parses(tmp_path):
     assert spec.grid_points == 2 and spec.runs == 200
     assert [v.name for v in spec.variants] == ["tcopc", "tdpa", "bounded"]
     assert sample_network(spec, 250).scenario["dt"] == 0.002
+
+
+def test_single_run_fallback_gives_the_batch_results(tiny_study, tmp_path, monkeypatch):
+    """Without the batch engine the runs go one by one through tcopc_sim's engine."""
+    from tcopc_ros.study import execute
+
+    _, out, study = tiny_study
+    monkeypatch.setattr(execute, "_batch_engine", lambda: None)
+    single = run_study(parse_study(TINY), tmp_path, workers=1, figures=False)
+    assert single["run"]["engine"] == "single"
+    rows = pq.read_table(tmp_path / "results.parquet").to_pylist()
+    reference = pq.read_table(out / "results.parquet").to_pylist()
+    assert len(rows) == len(reference)
+    for row, ref in zip(rows, reference):
+        for key in ("diverged", "passive", "braked_steps", "steps"):
+            assert row[key] == ref[key]
+        for key in ("min_energy", "dissipated_total", "hub_speed_peak"):
+            assert row[key] == pytest.approx(ref[key], rel=1e-9, abs=1e-12)
