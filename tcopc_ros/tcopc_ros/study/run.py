@@ -49,7 +49,7 @@ STUDY_FORMAT = 1
 
 def default_group_size(engine: str) -> int:
     """Runs per group: large for the vectorized batch engine, small for one-at-a-time runs."""
-    return 64 if engine == "batch" else 4
+    return 256 if engine == "batch" else 4
 
 
 def check_variants(spec: StudySpec, network: Network) -> None:
