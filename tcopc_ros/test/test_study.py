@@ -219,6 +219,7 @@ def test_output_files_and_columns(tiny_study):
     assert [(r["run"], r["variant"]) for r in rows[:4]] == [
         (0, "tcopc"), (0, "tdpa"), (1, "tcopc"), (1, "tdpa")]
     for r in rows:
+        assert 1 <= r["active_nodes"] <= r["n_nodes"]
         present = r["n_nodes"]
         assert r["nodes"] == present
         assert (r["nodes[3].delay.a"] is None) == (present < 4)

@@ -20,7 +20,7 @@ __all__ = ["write_report", "DEFAULT_METRICS", "available_metrics", "format_numbe
 DEFAULT_METRICS = ("sync_error_worst", "dissipated_total", "braked_fraction",
                    "force_distortion.max", "transparency_error_rms", "min_energy", "hub_speed_peak",
                    "peak_force_modification")
-_MAX_PARAMETER_FIGURES = 8
+_MAX_PARAMETER_FIGURES = 10
 _DPI = 80
 
 
@@ -90,6 +90,9 @@ def _parameter_series(spec: StudySpec, rows: Sequence[dict]) -> list[tuple[str, 
         if len(set(numeric)) >= 2:
             slug = re.sub(r"[^A-Za-z0-9]+", "-", path.text.replace("[*]", "")).strip("-")
             series.append((label, slug, values))
+    active = [row.get("active_nodes") for row in rows]
+    if len({a for a in active if a is not None}) >= 2:
+        series.insert(0, ("active (non-passive) nodes", "active-nodes", active))
     return series[:_MAX_PARAMETER_FIGURES]
 
 

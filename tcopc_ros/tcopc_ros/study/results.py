@@ -3,6 +3,8 @@
 Row columns, in order (see ``docs/study.md``):
 
 - ``run``, ``grid_point``, ``replicate``, ``variant``, ``attempts`` — which run;
+  ``active_nodes`` — its non-passive nodes (when impedance coefficients are varied or
+  ``require:`` counts them);
 - the sampled values, named by their path (``nodes[2].delay.a``; ``nodes`` is the
   node count); lists and mappings set by a grid are JSON text;
 - every ``summary.json`` key, flattened: numbers, flags and text as they are;
@@ -27,7 +29,7 @@ import numpy as np
 __all__ = ["flatten_summary", "build_rows", "write_tables", "variant_statistics",
            "paired_stability", "paired_metrics", "QUANTILES", "ID_COLUMNS"]
 
-ID_COLUMNS = ("run", "grid_point", "replicate", "variant", "attempts")
+ID_COLUMNS = ("run", "grid_point", "replicate", "variant", "attempts", "active_nodes")
 #: Lists of one entry per degree of freedom (not per node), even when DOF = node count.
 _DOF_KEYS = {"final_position"}
 #: Quantiles of every numeric metric in study.json.
@@ -78,6 +80,8 @@ def build_rows(networks: Sequence, variants: Sequence[str], summaries: dict[tupl
             row: dict[str, Any] = {"run": network.run, "grid_point": network.grid_point,
                                    "replicate": network.replicate, "variant": variant,
                                    "attempts": network.attempts}
+            if network.active_nodes is not None:
+                row["active_nodes"] = network.active_nodes
             for column in value_columns:
                 row[column] = network.values.get(column)
             for key, value in flatten_summary(summaries[(network.run, variant)],

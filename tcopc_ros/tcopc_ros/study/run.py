@@ -122,7 +122,8 @@ def run_study(spec: StudySpec, out: Path, workers: int | None = None,
         for n in networks:
             handle.write(json.dumps({"run": n.run, "grid_point": n.grid_point,
                                      "replicate": n.replicate, "attempts": n.attempts,
-                                     "values": n.values, "scenario": n.scenario}) + "\n")
+                                     "active_nodes": n.active_nodes, "values": n.values,
+                                     "scenario": n.scenario}) + "\n")
     per_variant = variant_statistics(rows, variants, exclude=set(columns_in))
     for name, entry in stats_by_variant(results).items():
         per_variant[name]["compute_time_s"] = entry["compute_time_s"]

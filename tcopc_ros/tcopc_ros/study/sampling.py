@@ -51,6 +51,9 @@ class Network:
         The concrete scenario mapping (the study's bookkeeping removed).
     attempts : int
         Draws needed to meet ``require:`` (1 when it passed at once).
+    active_nodes : int or None
+        Nodes whose impedance ``sign·(m s + b + k/s)`` has a negative coefficient; None
+        when the study neither varies impedance coefficients nor requires active nodes.
     """
 
     run: int
@@ -59,6 +62,7 @@ class Network:
     values: dict
     scenario: dict
     attempts: int
+    active_nodes: int | None = None
 
 
 def _path_key(text: str) -> int:
@@ -117,12 +121,15 @@ def sample_network(spec: StudySpec, run: int) -> Network:
                 values = [dist.draw(u[0])] * _DRAWS if dist.shared else [dist.draw(x)
                                                                           for x in u]
             _apply(raw, path, values, record)
+        counted = spec.min_active_nodes > 0 or any(v.path.is_coefficient
+                                                    for v in spec.variations)
         active = sum(node_is_active(node, f"nodes[{i}].impedance")
-                     for i, node in enumerate(raw["nodes"])) if spec.min_active_nodes else 0
+                     for i, node in enumerate(raw["nodes"])) if counted else 0
         if active >= spec.min_active_nodes:
             raw = strip_private(raw)
             raw["name"] = f"{spec.name}-run{run}"
-            return Network(run, grid_point, replicate, record, raw, attempt + 1)
+            return Network(run, grid_point, replicate, record, raw, attempt + 1,
+                           active if counted else None)
     raise ConfigError("require.min_active_nodes", f"a constraint that sampled networks can meet "
                       f"(network {run} failed it {spec.max_tries} times; raise "
                       "require.max_tries or change vary:)", spec.min_active_nodes)
