@@ -19,9 +19,9 @@ runs: 1000
 seed: 20261215
 # alpha_max = 1000 N*s/m per link: about twice the largest delay-induced negative damping a node
 # of these ranges can present (a spring k delayed by T acts like a damper -k*T at low frequency:
-# 1600 N/m x 0.3 s = 480 N*s/m), and the bound at which the two policies differ most: in a
-# 12-network scan (studies/bounds.yaml, docs/robustness.md) bounds of 100-300 N*s/m stabilized
-# almost nothing under either policy and 1e4 N*s/m almost everything.
+# 1600 N/m x 0.3 s = 480 N*s/m), and the bound at which the two policies differ most: in the
+# sweep of studies/bounds.yaml (docs/robustness.md) bounds of 100-316 N*s/m stabilized no
+# network under either policy and 1e4 N*s/m every one.
 variants:
   tcopc: {controller.kind: tcopc, controller.solver: exact}
   tcopc-carry: {controller.kind: tcopc, controller.alpha_max: 1000,

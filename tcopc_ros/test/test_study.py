@@ -359,17 +359,23 @@ def test_study_example_in_docs_parses(tmp_path):
     assert sample_network(spec, 250).scenario["dt"] == 0.002
 
 
-def test_single_run_fallback_gives_the_batch_results(tiny_study, tmp_path, monkeypatch):
-    """Without the batch engine the runs go one by one through tcopc_sim's engine."""
+def test_single_run_fallback_gives_the_batch_results(tmp_path, monkeypatch):
+    """Groups run vectorized (batch engine) or one by one through tcopc_sim's engine: the
+    same summaries."""
     from tcopc_ros.study import execute
 
-    _, out, study = tiny_study
+    if execute._batch_engine() is None:
+        pytest.skip("the batch engine is not installed")
+    monkeypatch.setattr(execute, "BATCH_MIN_RUNS", 1)      # every group through run_batch
+    for name in ("batch", "single"):
+        (tmp_path / name).mkdir()
+    batch = run_study(parse_study(TINY), tmp_path / "batch", workers=1, figures=False)
     monkeypatch.setattr(execute, "_batch_engine", lambda: None)
-    single = run_study(parse_study(TINY), tmp_path, workers=1, figures=False)
-    assert single["run"]["engine"] == "single"
-    rows = pq.read_table(tmp_path / "results.parquet").to_pylist()
-    reference = pq.read_table(out / "results.parquet").to_pylist()
-    assert len(rows) == len(reference)
+    single = run_study(parse_study(TINY), tmp_path / "single", workers=1, figures=False)
+    assert (batch["run"]["engine"], single["run"]["engine"]) == ("batch", "single")
+    rows = pq.read_table(tmp_path / "single" / "results.parquet").to_pylist()
+    reference = pq.read_table(tmp_path / "batch" / "results.parquet").to_pylist()
+    assert len(rows) == len(reference) == 12
     for row, ref in zip(rows, reference):
         for key in ("diverged", "passive", "braked_steps", "steps"):
             assert row[key] == ref[key]

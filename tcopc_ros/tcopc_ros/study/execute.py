@@ -33,6 +33,10 @@ __all__ = ["Task", "GroupResult", "evaluate_group", "engine_name", "run_groups",
 
 #: ``(run id, variant name, concrete scenario mapping)``: plain data, cheap to pickle.
 Task = tuple[int, str, dict]
+#: Smallest group the batch engine steps; smaller groups run one by one, which is faster
+#: below about 16 runs of Table I size (measured: 8 runs 560 vs 377 ms of CPU per run,
+#: 16 runs 339 vs 353 ms, 40 runs 130 vs 294 ms).
+BATCH_MIN_RUNS = 16
 
 
 class RunFailed(TcopcError):
@@ -63,9 +67,12 @@ def _batch_engine() -> Callable | None:
     return run_batch
 
 
-def engine_name() -> str:
-    """``"batch"`` (vectorized over the runs of a group) or ``"single"`` (one run at a time)."""
-    return "batch" if _batch_engine() is not None else "single"
+def engine_name(runs: int | None = None) -> str:
+    """``"batch"`` (vectorized over the runs of a group) or ``"single"`` (one run at a time)
+    for a group of ``runs`` runs (None: the engine for large groups)."""
+    if _batch_engine() is None or (runs is not None and runs < BATCH_MIN_RUNS):
+        return "single"
+    return "batch"
 
 
 def evaluate_group(tasks: Sequence[Task]) -> list[dict]:
@@ -95,7 +102,7 @@ def evaluate_group(tasks: Sequence[Task]) -> list[dict]:
         except ConfigError as exc:
             raise RunFailed(run, variant, str(exc), config=True) from None
     run_batch = _batch_engine()
-    if run_batch is not None:
+    if run_batch is not None and len(scenarios) >= BATCH_MIN_RUNS:
         return list(run_batch(scenarios))
     from ..sim.engine import run as run_one
     from ..sim.summary import summarize
@@ -106,18 +113,19 @@ def evaluate_group(tasks: Sequence[Task]) -> list[dict]:
 def _evaluate_indexed(item: tuple[int, Sequence[Task]]) -> GroupResult:
     """Worker entry: evaluate one group, timing it; failures come back as data."""
     index, tasks = item
+    engine = engine_name(len(tasks))
     start = time.perf_counter()
     try:
         summaries = evaluate_group(tasks)
     except RunFailed as exc:
-        return GroupResult(index, [], time.perf_counter() - start, engine_name(),
+        return GroupResult(index, [], time.perf_counter() - start, engine,
                            (exc.run, exc.variant, str(exc).split(": ", 1)[1], exc.config))
     except Exception as exc:  # a bug or a numerical failure: reported, not a traceback
         run, variant, _ = tasks[0]
-        return GroupResult(index, [], time.perf_counter() - start, engine_name(),
+        return GroupResult(index, [], time.perf_counter() - start, engine,
                            (run, variant, f"{type(exc).__name__}: {exc}", False))
     rows = [(run, variant, summary) for (run, variant, _), summary in zip(tasks, summaries)]
-    return GroupResult(index, rows, time.perf_counter() - start, engine_name())
+    return GroupResult(index, rows, time.perf_counter() - start, engine)
 
 
 def make_groups(tasks: Sequence[Task], group_size: int) -> list[list[Task]]:

@@ -97,24 +97,34 @@ def _parameter_series(spec: StudySpec, rows: Sequence[dict]) -> list[tuple[str, 
 
 
 def _ecdf_axes(ax, values_by_variant: dict[str, np.ndarray], metric: str) -> None:
-    positive = np.concatenate([v[v > 0] for v in values_by_variant.values()] or [np.zeros(0)])
+    """One metric's empirical CDFs. Positive data spanning > 2 decades: log axis (values
+    <= 0 drawn at its left edge); signed data spanning > 3 decades: symlog with few ticks."""
+    from matplotlib.ticker import SymmetricalLogLocator
+
     everything = np.concatenate(list(values_by_variant.values()) or [np.zeros(0)])
-    log = positive.size and positive.size == everything.size and (
-        positive.max() / max(positive.min(), 1e-300) > 100)
+    positive, nonzero = everything[everything > 0], np.abs(everything[everything != 0])
+    label = metric
+    floor = None
+    if positive.size and not np.any(everything < 0) and positive.max() > 100 * positive.min():
+        floor = float(positive.min())
+        if np.any(everything <= 0):
+            label += " (values <= 0 at the left edge)"
     for variant, values in values_by_variant.items():
         if values.size:
-            ordered = np.sort(values)
+            ordered = np.sort(values if floor is None else np.maximum(values, floor))
             ax.step(ordered, np.arange(1, ordered.size + 1) / ordered.size, where="post",
                     label=variant)
-    if log:
+    if floor is not None:
         ax.set_xscale("log")
-    elif everything.size and np.ptp(everything) > 0 and (
-            np.max(np.abs(everything)) / max(np.min(np.abs(everything[everything != 0]))
-                                             if np.any(everything != 0) else 1, 1e-300) > 1e3):
-        ax.set_xscale("symlog", linthresh=max(1e-12, float(np.quantile(np.abs(everything), 0.1))
-                                              or 1e-12))
-    ax.set_xlabel(metric)
-    ax.set_ylabel("fraction of runs ≤ x")
+    elif nonzero.size and np.any(everything < 0) and nonzero.max() > 1e3 * nonzero.min():
+        linthresh = float(np.quantile(nonzero, 0.05))
+        ax.set_xscale("symlog", linthresh=linthresh)
+        ax.xaxis.set_major_locator(SymmetricalLogLocator(base=10, linthresh=linthresh,
+                                                         subs=[1.0]))
+        ax.xaxis.get_major_locator().set_params(numticks=7)
+        ax.tick_params(axis="x", labelsize=7)
+    ax.set_xlabel(label)
+    ax.set_ylabel("fraction of runs <= x")
     ax.grid(True, alpha=0.3)
 
 
@@ -186,9 +196,9 @@ def _figure_parameter(rows, variants, label, values, metric, path: Path) -> None
     bottom.grid(True, alpha=0.3)
     finite_medians = [ln.get_ydata() for ln in bottom.get_lines()]
     flat = np.concatenate(finite_medians) if finite_medians else np.zeros(0)
-    flat = flat[np.isfinite(flat)]
-    if flat.size and np.all(flat > 0) and flat.max() / flat.min() > 100:
-        bottom.set_yscale("log")
+    flat = flat[np.isfinite(flat) & (flat > 0)]
+    if flat.size and flat.max() / flat.min() > 100:
+        bottom.set_yscale("log")   # medians <= 0 (a variant that never dissipates) drop out
     bottom.set_xticks(positions)
     bottom.set_xticklabels(labels, rotation=30, fontsize=7)
     bottom.set_xlabel(f"{label} (bin centres)")

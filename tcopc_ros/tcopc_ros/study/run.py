@@ -99,10 +99,9 @@ def run_study(spec: StudySpec, out: Path, workers: int | None = None,
     """
     networks = sample_networks(spec)
     check_variants(spec, networks[0])
-    engine = engine_name()
     tasks = [(n.run, v.name, variant_scenario(n.scenario, v))
              for n in networks for v in spec.variants]
-    groups = make_groups(tasks, group_size or default_group_size(engine))
+    groups = make_groups(tasks, group_size or default_group_size(engine_name()))
     workers = workers or default_workers()
 
     def progress(result: GroupResult) -> None:
@@ -112,6 +111,7 @@ def run_study(spec: StudySpec, out: Path, workers: int | None = None,
     start = time.perf_counter()
     results = run_groups(groups, workers=workers, scheduler=scheduler, on_group=progress)
     wall = time.perf_counter() - start
+    engine = "+".join(sorted({r.engine for r in results})) or engine_name()
     summaries = {(run, variant): summary for r in results for run, variant, summary in r.summaries}
 
     variants = [v.name for v in spec.variants]
