@@ -42,8 +42,11 @@ FORBIDDEN = {
     "allow_pickle=True": re.compile(r"allow_pickle\s*=\s*True"),
     "__import__(": re.compile(r"__import__\s*\("),
 }
-#: Deliberate exceptions: {(relative path, pattern name): why}. None are needed today.
-ALLOWED: dict[tuple[str, str], str] = {}
+#: Deliberate exceptions: {(relative path, pattern name): why}.
+ALLOWED: dict[tuple[str, str], str] = {
+    ("tcopc_ros/tcopc_ros/study/spec.py", "yaml.load( without SafeLoader"):
+        "a yaml.SafeLoader subclass (it only adds the YAML 1.2 float form 1e-3)",
+}
 #: In shell scripts: no eval, and no unquoted expansion handed to a shell.
 SHELL_FORBIDDEN = {
     "eval": re.compile(r"(^|[;&|]\s*|\s)eval\s"),

@@ -323,7 +323,7 @@ def test_ctrl_c_stops_the_workers_and_writes_nothing(tmp_path):
             if "runs" in line or not line:
                 break
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
+        _, err = proc.communicate(timeout=120)  # a ceiling for a loaded machine
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -31,7 +31,7 @@ from ..errors import ConfigError, TcopcError
 __all__ = ["Task", "GroupResult", "evaluate_group", "engine_name", "run_groups", "make_groups",
            "default_workers", "RunFailed"]
 
-#: ``(run id, variant name, concrete scenario mapping)``: plain data, cheap to pickle.
+#: ``(run id, variant name, concrete scenario mapping)``: plain data, cheap to send to a worker.
 Task = tuple[int, str, dict]
 #: Smallest group the batch engine steps; smaller groups run one by one, which is faster
 #: below about 16 runs of Table I size (measured: 8 runs 560 vs 377 ms of CPU per run,
