@@ -313,7 +313,12 @@ def test_ctrl_c_stops_the_workers_and_writes_nothing(tmp_path):
     path = _write(tmp_path, study)
     out = tmp_path / "o"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([sys.executable, "-m", "tcopc_ros.cli.study", "--study", str(path),
+    # Ctrl-C raises KeyboardInterrupt in the child even when this test runs with SIGINT
+    # ignored (a suite started in the background): Python would then keep it ignored.
+    launcher = ("import runpy, signal, sys; signal.signal(signal.SIGINT, "
+                "signal.default_int_handler); sys.argv[0] = 'tcopc_study'; "
+                "runpy.run_module('tcopc_ros.cli.study', run_name='__main__')")
+    proc = subprocess.Popen([sys.executable, "-c", launcher, "--study", str(path),
                              "--out", str(out), "--workers", "2", "--group-size", "1"],
                             stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
     try:
