@@ -99,3 +99,24 @@ def test_nothing_below_the_nodes_imports_rclpy():
                       "tcopc_ros.console", "tcopc_ros.wire.bag.reader", "tcopc_ros.wire.bag.writer",
                       "tcopc_ros.wire.bag.recover", "tcopc_ros.wire.bag.run_bag"])
     assert "rclpy" not in loaded
+
+
+def test_a_remote_node_built_from_its_parameters_does_not_load_python_control(tmp_path):
+    """The runners give every remote node its discrete model: start-up without python-control
+    (its import and c2d cost ~2 s of CPU per process)."""
+    import json
+
+    from tcopc_ros.scenario import load_scenario
+    from tcopc_ros.wire.node_params import scenario_to_params
+
+    params = scenario_to_params(load_scenario("paper-impulse"))["node3"]
+    (tmp_path / "p.json").write_text(json.dumps(params))
+    code = ("import json, sys\n"
+            "from tcopc_ros.ros.remote_node import model_from_params\n"
+            f"p = json.load(open({str(tmp_path / 'p.json')!r}))\n"
+            "core, source = model_from_params('node3', p['impedance'], p['follower_bandwidth'], "
+            "p['rate'], 1, p['model_json'])\n"
+            "print(source, 'control' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=120)
+    assert out.stdout.split() == ["parameters", "False"], out.stdout + out.stderr

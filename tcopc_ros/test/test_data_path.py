@@ -96,7 +96,7 @@ def test_offline_bag_has_the_network_topics_types_and_layouts(sine):
     raw = read_bag(out / "bag")
     assert raw.namespace == "/tcopc" and not raw.warnings
     expected = {T.RUN_INFO, T.HUB_STATE, T.RELAY_LOG, T.RELAY_INFO}
-    expected |= {t for n in NODES for t in T.link_topics(n)}
+    expected |= {t for n in NODES for t in [*T.link_topics(n), T.follower_state(n)]}
     assert set(raw.topics) == expected
     for td in raw.topics.values():
         assert td.msgtype == (T.STRING if td.name in (T.RUN_INFO, T.RELAY_INFO)
@@ -155,13 +155,12 @@ def test_export_of_a_bag_has_the_same_columns_and_values(sine):
     assert report["trajectories"] == "trajectories.parquet"
     exported = pq.read_table(analysis / "trajectories.parquet")
     offline = pq.read_table(out / "trajectories.parquet")
-    # the bag holds no follower states: those columns are absent; a recording adds two
-    assert exported.column_names == [c for c in COLUMNS if c not in FOLLOWERS] + [
-        "wall_time", "energy_reported"]
+    # the bag holds the followers' states (follower_state): the same columns; a recording
+    # adds two
+    assert exported.column_names == COLUMNS + ["wall_time", "energy_reported"]
     for name in offline.column_names:
-        if name not in FOLLOWERS:
-            assert np.array_equal(exported.column(name).to_numpy(),
-                                  offline.column(name).to_numpy()), name
+        assert np.array_equal(exported.column(name).to_numpy(),
+                              offline.column(name).to_numpy()), name
     assert np.array_equal(exported.column("energy_reported").to_numpy(),
                           offline.column("energy").to_numpy())
 

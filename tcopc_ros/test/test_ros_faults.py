@@ -640,7 +640,9 @@ def test_remote_node_sigkill_and_restart(tmp_path):
     rows = _stream_any(rec.relay, 1, 1)
     before = rows[(rows[:, 3] < t_kill - t0) & (rows[:, 6] == 1.0)]
     gone = (wall > max(t_kill - t0, before[:, 5].max()) + SLACK) & (wall < t_back - t0)
-    assert _span(wall, gone) > 0.3, _span(wall, gone)
+    # a restarted node is back within ~0.5 s (it builds its model from its parameters): the
+    # outage is short, but it is there
+    assert _span(wall, gone) > 0.05, _span(wall, gone)
     assert np.all(fresh[gone, 1] == 0)
     assert np.ptp(f2[gone]) == 0.0
     assert np.abs(st["output"][gone, 0]).max() > 0.1        # the hub moved meanwhile

@@ -226,7 +226,9 @@ def test_monitor_final_snapshot_matches_the_runs_summaries(watched):
     h = snap["hub"]
     assert h["step"] == hub["steps"] == 1500
     assert h["min_energy"] == pytest.approx(hub["energy_min"], rel=1e-5, abs=1e-12)
-    assert snap["messages"]["hub_state_rows"] >= 0.95 * hub["steps"]   # best effort
+    # best effort, from the step it attached at on (the run may start before it subscribes)
+    first = snap["messages"]["first_step_seen"]
+    assert first is not None and snap["messages"]["hub_state_rows"] >= 0.95 * (hub["steps"] - first)
     assert h["min_energy_observed"] >= hub["energy_min"] - 1e-12
     if snap["messages"]["hub_state_rows"] == hub["steps"]:
         assert h["energy"] == pytest.approx(hub["energy_final"], rel=1e-12, abs=1e-15)
@@ -241,8 +243,11 @@ def test_monitor_final_snapshot_matches_the_runs_summaries(watched):
         for d, direction in enumerate(("forward", "backward")):
             k = 2 * i + d
             got = link[direction]
-            assert got["forwarded"] == relay["forwarded"][k], (name, direction)
-            assert got["stale"] == relay["stale_dropped"][k], (name, direction)
+            # the monitor counts relay/log rows from when it attached: it may miss the
+            # samples before (one per step and stream) and one relay/log batch
+            missed = relay["forwarded"][k] - got["forwarded"]
+            assert 0 <= missed <= first + 0.1 * hub["rate"], (name, direction, missed, first)
+            assert got["stale"] <= relay["stale_dropped"][k], (name, direction)
             assert got["lost"] == relay["fault_lost"][k] == 0
             assert got["delay_ms"] is not None and got["delay_ms"] > 0
     assert {"/tcopc/hub", "/tcopc/delay_relay", "/tcopc/recorder"} <= set(snap["nodes"])

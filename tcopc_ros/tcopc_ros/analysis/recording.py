@@ -137,6 +137,10 @@ class Recording:
         hub's final status, intrusions, divergence.
     hub_final : dict or None
         How the hub said it stopped (:func:`tcopc_ros.analysis.completion.hub_final_status`).
+    followers : dict
+        link name → ``(t, velocity, position)`` from the node's ``follower_state`` (when
+        its command was sent, s since the run start; (K, dof) m/s and m after the node
+        handled it); links whose follower does not publish it are absent.
     """
 
     label: str
@@ -172,6 +176,7 @@ class Recording:
     run_dir: Path | None = None
     diagnostics: list[dict] = field(default_factory=list)
     hub_final: dict | None = None
+    followers: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
 
     @property
     def n(self) -> int:
@@ -196,9 +201,36 @@ class Recording:
     def stream(self, link: str, kind: str) -> LinkStream | None:
         return self.links.get(link, {}).get(kind)
 
+    def follower_on_hub_steps(self) -> tuple[np.ndarray, np.ndarray]:
+        """(velocity, position) of every follower on the hub steps, (N, M, dof).
+
+        Zero-order hold by time (the follower is at rest, 0, before its first command);
+        NaN for a link without ``follower_state``.
+        """
+        vel = np.full((self.n, self.m, self.dof), np.nan)
+        pos = np.full((self.n, self.m, self.dof), np.nan)
+        for i, name in enumerate(self.names):
+            if name not in self.followers:
+                continue
+            t, v, x = self.followers[name]
+            idx = np.searchsorted(t, self.wall + self.same_time, side="right") - 1
+            have = idx >= 0
+            vel[:, i] = pos[:, i] = 0.0
+            vel[have, i], pos[have, i] = v[idx[have]], x[idx[have]]
+        return vel, pos
+
+    @property
+    def same_time(self) -> float:
+        """Times closer than this (1 % of a step) count as simultaneous when a stream is held
+        onto the hub's steps (recorder stamps are whole ns, epoch times float64), s."""
+        return 0.01 * self.dt
+
     def on_hub_steps(self, stream: LinkStream) -> np.ndarray:
-        """Zero-order hold of a link stream onto the hub steps, (N, dof) (NaN before the first)."""
-        idx = np.searchsorted(stream.t, self.wall, side="right") - 1
+        """Zero-order hold of a link stream onto the hub steps, (N, dof) (NaN before the first).
+
+        A message stamped at a step's own time (within :attr:`same_time`) is that step's.
+        """
+        idx = np.searchsorted(stream.t, self.wall + self.same_time, side="right") - 1
         out = np.full((self.n, self.dof), np.nan)
         have = idx >= 0
         out[have] = stream.values[idx[have]]
@@ -338,6 +370,12 @@ def reconstruct(raw: RawBag, source: str | Path, label: str | None = None) -> Re
             rec.links.setdefault(name, {})[kind] = LinkStream(
                 name, kind, t, values, hub_step, int(ok.size - ok.sum()))
     _links_from_relay_log(rec)
+    for name in names:
+        td = topics.get(T.follower_state(name))
+        if td is not None and td.count:
+            rows, _msg, _bad = stack_rows(td.payloads, 1 + 2 * dof)
+            rows = rows[np.argsort(rows[:, 0], kind="stable")]
+            rec.followers[name] = (rows[:, 0] - t0_epoch, rows[:, 1:1 + dof], rows[:, 1 + dof:])
     rec.diagnostics = _tcopc_statuses(topics.get(T.DIAGNOSTICS), t0_ns, raw.namespace)
     return rec
 

@@ -4,8 +4,10 @@ A :class:`~tcopc_ros.sim.simulator.SimResult` is assembled from the recording
 (the energy, dissipation, operator work and hub energy recomputed by
 :mod:`.accounting`, where available; the hub's reports otherwise) and passed to
 :func:`tcopc_ros.sim.summary.summarize`, so every key has exactly the offline
-definition. The recording does not hold the followers' internal states: the
-``follower_*`` arrays are NaN and the synchronization keys are null (listed in
+definition. The followers' velocity and position come from the nodes'
+``follower_state`` topics (held onto the hub's steps by time); a follower that does
+not publish it (one we did not write, or a recording made before it existed) has NaN
+there, and when no link has it the synchronization keys are null (listed in
 ``metrics_unavailable``). The nodes' forces as sent are their ``force_out``
 topics held onto the hub's steps by the recorder's clock (zero before a node's
 first message); without them (``--no-links``) the transparency keys are null.
@@ -26,9 +28,9 @@ from .recording import Recording
 
 __all__ = ["as_sim_result", "recorded_summary", "SYNC_UNAVAILABLE", "SENT_UNAVAILABLE"]
 
-#: Why a recording has no synchronization metrics (the lead plans a reconstruction).
-SYNC_UNAVAILABLE = ("a network recording has no follower positions (remote nodes publish "
-                    "only their force)")
+#: Why a recording has no synchronization metrics.
+SYNC_UNAVAILABLE = ("no link's follower_state was recorded (a follower we did not write, or a "
+                    "recording made before the nodes published it)")
 #: Why a recording may have no transparency metrics.
 SENT_UNAVAILABLE = "the nodes' force_out topics were not recorded (--no-links)"
 
@@ -47,7 +49,6 @@ def as_sim_result(rec: Recording, rc: Recomputed) -> SimResult:
     """A SimResult view of a recording (see the module docstring)."""
     st = rec.state
     n, m, dof = rec.n, rec.m, rec.dof
-    nan3 = np.full((n, m, dof), np.nan)
     stale = []
     for i in range(m):
         for direction in (0, 1):
@@ -55,7 +56,8 @@ def as_sim_result(rec: Recording, rc: Recomputed) -> SimResult:
             sel = (r[:, 0] == i) & (r[:, 1] == direction) & (r[:, 6] == T.RELAY_STATUS["stale"]) \
                 if r.size else []
             stale.append(int(np.sum(sel)))
-    unavailable = {key: SYNC_UNAVAILABLE for key in SYNC_KEYS}
+    follower_velocity, follower_position = rec.follower_on_hub_steps()
+    unavailable = {} if rec.followers else {key: SYNC_UNAVAILABLE for key in SYNC_KEYS}
     forces_sent = _forces_sent(rec)
     if forces_sent is None:
         unavailable.update({key: SENT_UNAVAILABLE for key in TRANSPARENCY_KEYS})
@@ -74,8 +76,8 @@ def as_sim_result(rec: Recording, rc: Recomputed) -> SimResult:
         operator_work=(rc.operator_work if rc.operator_work is not None
                        else st["operator_work"][:, 0]),
         dissipated=rc.dissipated,
-        follower_velocity=nan3,
-        follower_position=nan3,
+        follower_velocity=follower_velocity,
+        follower_position=follower_position,
         braked=st["braked"][:, 0] != 0.0,
         diverged=bool(np.any(st["diverged"][:, 0] != 0.0)),
         stale_dropped=stale,

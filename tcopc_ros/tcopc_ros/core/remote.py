@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import ConfigError
-from .tf_parse import parse_tf, relative_degree
+from .tf_parse import parse_tf, rational_coefficients
 
 if TYPE_CHECKING:  # python-control is imported where it is used (start-up time)
     import control as ct
@@ -54,8 +54,9 @@ class RemoteNodeModel:
                 and 0 < wf <= MAX_FOLLOWER_BANDWIDTH):
             raise ConfigError(f"nodes[{self.name}].follower_bandwidth",
                               f"a bandwidth > 0 and <= {MAX_FOLLOWER_BANDWIDTH:g} rad/s", wf)
-        z = parse_tf(self.impedance, f"nodes[{self.name}].impedance")
-        if relative_degree(z) < -1:
+        # coefficients only: validating the text does not import python-control
+        num, den = rational_coefficients(self.impedance, f"nodes[{self.name}].impedance")
+        if (den.size - 1) - (num.size - 1) < -1:
             raise ConfigError(f"nodes[{self.name}].impedance",
                               "an impedance of relative degree >= -1 (at most one 's' too many)",
                               self.impedance)

@@ -60,6 +60,7 @@ from ..core.faults import (
 from ..errors import ConfigError
 from ..wire import topics as T
 from ..wire.cdr import DecodeError, decode_values, encode_rows
+from ..wire.run_info import relay_run_info
 from .diagnostics import Throttle, cpu_s, diag_array, diag_status, percentile, write_summary
 from .graph_guard import SourceGuard
 from .lifecycle import run_node
@@ -257,12 +258,9 @@ class RelayRun:
     def announce(self) -> None:
         """Latch ``relay/info``: the delay profiles and injected faults (again after a restart)."""
         p = self.p
-        self.pub_relay_info.publish(String(data=json.dumps({
-            "kind": "tcopc_ros.relay", "node": self.node.get_name(), "node_names": self.names,
-            "delay": {n: self.profiles[n][2] for n in self.names}, "faults": self.fault_desc,
-            "fault_seed": p["fault_seed"], "status_codes": T.RELAY_STATUS_ALL,
-            "relay_log_fields": list(T.relay_log_fields(self.dof)),
-            "started_epoch": time.time()})))
+        self.pub_relay_info.publish(String(data=json.dumps(relay_run_info(
+            self.names, self.dof, {n: self.profiles[n][2] for n in self.names},
+            self.fault_desc, p["fault_seed"], time.time(), node=self.node.get_name()))))
         self.log.info(f"relaying {self.m} link(s): " + ", ".join(
             f"{n}: {json.dumps(self.profiles[n][2], sort_keys=True)}" for n in self.names))
         if self.fault_desc:

@@ -31,6 +31,7 @@ from ..core.controller import BOUND_POLICIES, CONTROLLERS, SOLVERS
 from ..wire import topics as T
 from ..wire.cdr import encode_f64, encode_rows
 from ..wire.hub_driver import HubDriver
+from ..wire.run_info import hub_run_info
 from ..wire.samples import read_sample
 from .diagnostics import Throttle, cpu_s, diag_array, diag_status, percentile, write_summary
 from .graph_guard import Intrusion, SourceGuard
@@ -274,25 +275,12 @@ class HubRun:
         self.t0 = time.monotonic() + p["start_delay"]
         t0_epoch = time.time() + p["start_delay"]
         self.batch = p["state_batch"] or T.state_batch_rows(p["rate"])
-        info = {
-            "kind": "tcopc_ros.run", "scenario_name": p["scenario_name"],
-            "scenario": json.loads(p["scenario_json"]), "node_names": self.names,
-            "dof": self.dof, "rate": p["rate"], "dt": self.period,
-            "steps": self.steps if self.steps != sys.maxsize else 0,
-            "controller": p["controller"], "solver": p["solver"], "q": p["q"], "xi": p["xi"],
-            "hub_mass": p["hub_mass"], "hub_damping": p["hub_damping"],
-            "hub_stiffness": p["hub_stiffness"], "alpha_max": p["alpha_max"],
-            "bound_policy": p["bound_policy"],
-            "force_limit": p["force_limit"], "speed_limit": p["speed_limit"],
-            "max_lag": p["max_lag"], "t0_monotonic": self.t0, "t0_epoch": t0_epoch,
-            "announced_epoch": time.time(),
-            "host": socket.gethostname(), "namespace": self.node.get_namespace(),
-            "state_fields": T.state_fields(self.m, self.dof), "state_batch": self.batch,
-            "relay_log_fields": list(T.relay_log_fields(self.dof)),
-            "relay_name": p["relay_name"], "follower_names": self.followers,
-            "strict_graph": p["strict_graph"],
-            "sample_sources_checked": all(r.identifies_publishers for r in self.readers),
-        }
+        info = hub_run_info(
+            {**p, "follower_names": self.followers, "state_batch": self.batch},
+            steps=self.steps if self.steps != sys.maxsize else 0, t0_monotonic=self.t0,
+            t0_epoch=t0_epoch, host=socket.gethostname(), namespace=self.node.get_namespace(),
+            sources_checked=all(r.identifies_publishers for r in self.readers),
+            announced_epoch=time.time())
         self.guard.pin()
         self.pub_info.publish(String(data=json.dumps(info)))
         self.cpu_at_ready = cpu_s()

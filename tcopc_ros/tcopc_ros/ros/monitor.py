@@ -115,6 +115,8 @@ class RunView:
         self.last_row: dict[str, np.ndarray] | None = None
         self.min_energy_seen = math.inf
         self.rows_seen = 0
+        #: the first step the monitor saw (it may attach to a run that is under way)
+        self.first_step_seen: int | None = None
         self._ticks: deque = deque()        # (step, wall_time, fresh (M,))
         self._relay: deque = deque()        # (t_release or t_send, link, dir, delay, target)
         self.relay_totals: dict[tuple[int, int], dict[str, int]] = {}
@@ -168,6 +170,9 @@ class RunView:
         rows = values.reshape(-1, self._row_size)
         sl = self._state
         self.rows_seen += rows.shape[0]
+        first = int(rows[:, sl["step"]][:, 0].min())
+        if self.first_step_seen is None or first < self.first_step_seen:
+            self.first_step_seen = first
         energy = rows[:, sl["energy"]][:, 0]
         finite = energy[np.isfinite(energy)]
         if finite.size:
@@ -339,7 +344,8 @@ class RunView:
             "nodes": {key: {"name": n["name"], "level": n["level"], "message": n["message"],
                             "age_s": round(now - n["t"], 3), "values": n["values"]}
                       for key, n in sorted(self.nodes.items())},
-            "messages": dict(self.counts, hub_state_rows=self.rows_seen),
+            "messages": dict(self.counts, hub_state_rows=self.rows_seen,
+                             first_step_seen=self.first_step_seen),
         }
 
 

@@ -2,7 +2,9 @@
 
 Event driven: every valid velocity command on ``link/<name>/cmd_in`` is one hub period of
 zero-order-held input; the node steps its model (:class:`~tcopc_ros.core.remote.RemoteNode`)
-once and publishes the force on ``link/<name>/force_out``. Invalid commands (wrong length,
+once and publishes the force on ``link/<name>/force_out`` (and, every 50 ms, the follower's
+velocity and position after each command on ``link/<name>/follower_state``, for the
+analysis's synchronization error). Invalid commands (wrong length,
 NaN/Inf, undecodable) and commands from a publisher other than the relay are counted,
 logged (throttled) and treated as lost: no step, no force. The link name defaults to the
 node name (``-r __node:=node2``).
@@ -25,6 +27,7 @@ from std_msgs.msg import Float64MultiArray, String
 from ..core.remote import DEFAULT_FOLLOWER_BANDWIDTH, RemoteNode, RemoteNodeModel
 from ..errors import ConfigError
 from ..wire import topics as T
+from ..wire.cdr import encode_rows
 from ..wire.samples import remote_command
 from .diagnostics import Throttle, cpu_s, diag_array, diag_status, write_summary
 from .graph_guard import SourceGuard
@@ -100,6 +103,7 @@ def _body(node, stop) -> int:
     sub = node.create_subscription(Float64MultiArray, T.cmd_in(link), lambda _m: None,
                                    qos("stream_reader"), raw=True)
     pub = node.create_publisher(Float64MultiArray, T.force_out(link), qos("stream"))
+    pub_state = node.create_publisher(Float64MultiArray, T.follower_state(link), qos("analysis"))
     pub_diag = node.create_publisher(DiagnosticArray, T.DIAGNOSTICS, qos("diagnostics"))
     pub_ready = node.create_publisher(String, T.READY, qos("ready"))
     reader = RawReader(sub)
@@ -122,6 +126,8 @@ def _body(node, stop) -> int:
              f"(model {source})")
     cmd_topic = T.cmd_in(link)
     publish = pub.publish
+    state_rows: list[list[float]] = []   # follower_state: [t_command, v..., x...] per command
+    state_next = time.monotonic() + T.FOLLOWER_STATE_PERIOD
     enter_realtime(node)
     while not stop:
         waiter.wait(0.05)
@@ -135,7 +141,7 @@ def _body(node, stop) -> int:
             got = reader.take()
             if got is None:
                 break
-            raw, _source_ns, gid = got
+            raw, source_ns, gid = got
             if not guard.accept(cmd_topic, gid):
                 foreign += 1
                 k = throttle("foreign")
@@ -153,7 +159,14 @@ def _body(node, stop) -> int:
                 continue
             publish(payload)
             published += 1
+            state_rows.append([source_ns * 1e-9, *core.follower_velocity.tolist(),
+                               *core.follower_position.tolist()])
         now = time.monotonic()
+        if now >= state_next:
+            state_next = now + T.FOLLOWER_STATE_PERIOD
+            if state_rows:
+                pub_state.publish(encode_rows(state_rows))
+                state_rows = []
         guard.poll(now)
         if now >= diag_next:
             diag_next = now + diag_period
@@ -165,9 +178,12 @@ def _body(node, stop) -> int:
                  "follower_velocity": core.follower_velocity.tolist()})]))
     from rclpy.duration import Duration
 
+    if state_rows:
+        pub_state.publish(encode_rows(state_rows))
     waiter.close()
     reader.close()
-    pub.wait_for_all_acked(Duration(seconds=1.0))
+    for publisher in (pub, pub_state):
+        publisher.wait_for_all_acked(Duration(seconds=1.0))
     write_summary(summary_file, {"node": link, "status": "stopped", "received": received,
                                  "rejected": rejected, "foreign": foreign,
                                  "published": published, "model": source,

@@ -162,6 +162,11 @@ def write_offline_bag(result: SimResult, path: str | Path, *, storage: str = "mc
                 np.full(n, i), np.full(n, d), np.arange(n), samples.t_send, samples.target,
                 samples.t_release, np.where(delivered, T.RELAY_STATUS["forwarded"],
                                             T.RELAY_STATUS["stale"]), values]))
+    step_time = np.arange(n) * dt
+    for i, name in enumerate(sc.node_names):
+        # the node steps once a step with the newest command; its row is sent at that step
+        links[T.follower_state(name)] = (step_time, np.column_stack([
+            step_time + t0, result.follower_velocity[:, i, :], result.follower_position[:, i, :]]))
     info = hub_run_info(params[HUB], steps=sc.steps, t0_monotonic=0.0, t0_epoch=t0,
                         host=f"{socket.gethostname()} (offline)", namespace=T.DEFAULT_NAMESPACE)
     relay_info = relay_run_info(sc.node_names, sc.dof, params[RELAY]["delay"], {}, sc.fault_seed,

@@ -12,8 +12,9 @@ from 0, ``<node>`` = the node's name; units in docs/cli.md):
 ``follower_position.<node>[k]``, ``energy``, ``energy_uncontrolled``,
 ``hub_energy``, ``operator_work``, ``braked``.
 
-A signal that is NaN at every step (the followers' states of a recording: the
-bag does not hold them) is left out rather than written as a column of NaN.
+A signal that is NaN at every step (the followers' states of a recording whose
+followers do not publish ``follower_state``) is left out rather than written as a
+column of NaN.
 """
 
 from __future__ import annotations

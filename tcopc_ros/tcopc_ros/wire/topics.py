@@ -29,7 +29,8 @@ __all__ = [
     "RELAY_FORWARD", "RELAY_BACKWARD", "RELAY_STATUS", "QosSpec", "QOS",
     "FLOAT64_MULTI_ARRAY", "STRING", "DIAGNOSTIC_ARRAY", "STATUS_CODES",
     "RELAY_INFO", "RELAY_STATUS_FAULT", "RELAY_STATUS_ALL", "relay_log_fields",
-    "STATE_BATCH_PERIOD", "state_batch_rows", "FINAL_HUB_STATUSES",
+    "STATE_BATCH_PERIOD", "state_batch_rows", "FINAL_HUB_STATUSES", "follower_state",
+    "follower_state_fields", "FOLLOWER_STATE_PERIOD",
 ]
 
 DEFAULT_NAMESPACE = "/tcopc"
@@ -71,14 +72,33 @@ def force_in(name: str) -> str:
     return f"link/{name}/force_in"
 
 
+def follower_state(name: str) -> str:
+    """Node → recorder: the follower's velocity and position after every command (batched)."""
+    return f"link/{name}/follower_state"
+
+
 def link_topics(name: str) -> list[str]:
     return [cmd_out(name), cmd_in(name), force_out(name), force_in(name)]
+
+
+#: A remote node publishes its ``follower_state`` rows this often, s.
+FOLLOWER_STATE_PERIOD = 0.05
+
+
+def follower_state_fields(dof: int) -> tuple[str, ...]:
+    """Columns of a ``link/<n>/follower_state`` row: when the command was sent (its source
+    timestamp, s since the epoch), then the follower's velocity (m/s) and position (m) per
+    DOF after the node handled it. Optional: a follower we did not write need not publish
+    it (the analysis then reports no synchronization error for that link)."""
+    return ("t_command", *(f"velocity_{k}" for k in range(dof)),
+            *(f"position_{k}" for k in range(dof)))
 
 
 def network_topics(names: list[str], links: bool = True) -> list[tuple[str, str]]:
     """(topic, type) of everything a run publishes, in recording order."""
     topics = [(RUN_INFO, STRING), (HUB_STATE, FLOAT64_MULTI_ARRAY),
               (RELAY_LOG, FLOAT64_MULTI_ARRAY), (DIAGNOSTICS, DIAGNOSTIC_ARRAY)]
+    topics += [(follower_state(name), FLOAT64_MULTI_ARRAY) for name in names]
     if links:
         for name in names:
             topics += [(t, FLOAT64_MULTI_ARRAY) for t in link_topics(name)]
