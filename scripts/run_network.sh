@@ -216,6 +216,7 @@ for i in "${START_IDX[@]}"; do
 done
 
 REASON=""
+HUB_FINISHED=""
 NODES_CSV="$(IFS=,; echo "${ALL[*]}")"
 UNTIL=()
 [[ -z "$HUB_HERE" ]] && UNTIL=(--until-done $(( ${STEPS_DURATION%.*} + 30 + ${CONNECT_TIMEOUT%.*} )))
@@ -224,6 +225,13 @@ UNTIL=()
 GPID=$!
 while kill -0 "$GPID" 2>/dev/null && ! grep -q "graph: connected" "$OUT/logs/graph.log"; do
   [[ -n "$INTERRUPTED" ]] && { kill -INT "$GPID" 2>/dev/null; REASON=interrupted; break; }
+  # the hub runs only after its own endpoint check: a hub that already ended with status 0 had
+  # a connected network (a short run on a loaded machine can end before the graph check's node
+  # has discovered everyone)
+  if [[ -n "$HUB_HERE" ]] && ! kill -0 "${PID[hub]}" 2>/dev/null; then
+    wait "${PID[hub]}"; CODE[hub]=$?; HOW[hub]=exited
+    [[ "${CODE[hub]}" == 0 ]] && { HUB_FINISHED=1; kill -INT "$GPID" 2>/dev/null; break; }
+  fi
   for node in "${ORDER[@]}"; do
     if ! kill -0 "${PID[$node]}" 2>/dev/null; then REASON="$node exited during start-up"; fi
   done
@@ -231,7 +239,7 @@ while kill -0 "$GPID" 2>/dev/null && ! grep -q "graph: connected" "$OUT/logs/gra
   sleep 0.1
 done
 GRC=0
-grep -q "graph: connected" "$OUT/logs/graph.log" || { wait "$GPID"; GRC=$?; }
+[[ -n "$HUB_FINISHED" ]] || grep -q "graph: connected" "$OUT/logs/graph.log" || { wait "$GPID"; GRC=$?; }
 if [[ -z "$REASON" && $GRC -ne 0 ]]; then REASON="network did not connect: $(tail -n 1 "$OUT/logs/graph.log")"; fi
 
 if [[ -z "$REASON" ]]; then

@@ -65,8 +65,10 @@ SILENCE = (1.5, 2.5)               # node3 backward: link down in [1.5, 2.5) s
 #: stopped (~0.2 s): a fault later than that meets a hub at rest. The timing and kill runs
 #: therefore move the operator's impulse into the fault (hub.input_time), so the hub is
 #: moving while it holds the missing forces (spike and silence both cover 1.9-2.1 s; the
-#: kills happen at ~1.0 s and the node/relay is back after > 1 s).
+#: kills happen at KILL_AT and the node/relay is started again at RESTART_AT, run time, so
+#: that the outage covers the impulse however fast the restart is).
 IMPULSE_AT = 1.9
+KILL_AT, RESTART_AT = IMPULSE_AT - 0.5, IMPULSE_AT + 0.4
 
 
 # ------------------------------------------------------------------ helpers
@@ -149,7 +151,7 @@ def _analysis(bag: Path, key: str | None = None, complete: bool = True) -> dict:
     """
     from tcopc_ros.analysis import analyze
 
-    key = key or str(bag)
+    key = f"{bag}#{key}"   # per bag: a repeated test (pytest-repeat, reruns) analyses anew
     if key not in _ANALYSES:
         dest = bag.parent / f"{bag.name}.analysis{len(_ANALYSES)}"
         code = analyze([bag], dest, quiet=True, figures=False)
@@ -183,6 +185,15 @@ def _stream(relay: np.ndarray, link: int, direction: int) -> np.ndarray:
 def _span(wall: np.ndarray, mask: np.ndarray) -> float:
     """Wall-clock span (s) of the hub steps selected by ``mask`` (0 if none)."""
     return float(np.ptp(wall[mask])) if mask.any() else 0.0
+
+
+def _drained_after(wall: np.ndarray, t: float) -> np.ndarray:
+    """Hub steps after the first one later than ``t`` (which took what was still queued).
+
+    A hub descheduled across ``t`` takes the samples that arrived meanwhile at its next
+    step, however late that is; from the step after it, only new samples can be fresh.
+    """
+    return np.concatenate([[False], wall[:-1] > t])
 
 
 def _stream_any(relay: np.ndarray, link: int, direction: int) -> np.ndarray:
@@ -251,8 +262,15 @@ class Network:
         self.logs: list = []
 
     def add_recorder(self, name: str, bag: str) -> None:
-        """A second recorder process ``name`` writing ``bag`` (its own params file)."""
-        from tcopc_ros.ros.params import RECORDER
+        """A second recorder process ``name`` writing ``bag`` (its own params file).
+
+        The hub then waits for two recorders (``recorders``), both receiving from step 0.
+        """
+        from tcopc_ros.ros.params import HUB, RECORDER
+
+        hub = yaml.safe_load(self.paths[HUB].read_text())
+        next(iter(hub.values()))["ros__parameters"]["recorders"] = 2
+        self.paths[HUB].write_text(yaml.safe_dump(hub))
 
         data = yaml.safe_load(self.paths[RECORDER].read_text())
         params = dict(next(iter(data.values()))["ros__parameters"])
@@ -295,7 +313,13 @@ class Network:
         return self.procs[node][-1]
 
     def kill(self, node: str) -> float:
-        """SIGKILL the current instance of ``node``; time.monotonic() of the kill."""
+        """SIGKILL the current instance of ``node``; time.monotonic() of the kill.
+
+        Its Fast DDS shared-memory port is left in place, as a crash leaves it: the
+        restarted process takes the same participant id and takes the port over, and the
+        writers that had it open keep sending into it (removing the file would leave them
+        writing into the unlinked segment, and the restarted process deaf).
+        """
         proc = self.current(node)
         t = time.monotonic()
         os.kill(proc.pid, signal.SIGKILL)
@@ -610,8 +634,9 @@ def test_remote_node_sigkill_and_restart(tmp_path):
         for node in ["recorder", "delay_relay", *net.names, "hub"]:
             net.start(node)
         t_run = net.wait_running()
-        time.sleep(max(0.0, t_run + 1.0 - time.monotonic()))
+        time.sleep(max(0.0, t_run + KILL_AT - time.monotonic()))
         t_kill = net.kill("node2")
+        time.sleep(max(0.0, t_run + RESTART_AT - time.monotonic()))
         net.start("node2")
         t_back = _wait_for(net.log("node2"), "remote node 'node2'", 120.0)
         # run on until the hub has had forces from the new node2 for a while
@@ -639,7 +664,8 @@ def test_remote_node_sigkill_and_restart(tmp_path):
     # up: nothing from node2, its last force held; the other links unaffected
     rows = _stream_any(rec.relay, 1, 1)
     before = rows[(rows[:, 3] < t_kill - t0) & (rows[:, 6] == 1.0)]
-    gone = (wall > max(t_kill - t0, before[:, 5].max()) + SLACK) & (wall < t_back - t0)
+    gone = _drained_after(wall, max(t_kill - t0, before[:, 5].max()) + SLACK) & \
+        (wall < t_back - t0)
     # a restarted node is back within ~0.5 s (it builds its model from its parameters): the
     # outage is short, but it is there
     assert _span(wall, gone) > 0.05, _span(wall, gone)
@@ -658,6 +684,13 @@ def test_remote_node_sigkill_and_restart(tmp_path):
     assert g["cause"] == "node_silent", g
     for other in ("node1", "node3"):
         assert f["outages"]["per_link"][other]["longest"]["duration"] < 0.5 * g["duration"]
+    # ... and the relay kept its schedule on them: a killed reader's stale shared-memory port
+    # does not block the writers that served it (config/fastdds_tcopc.xml, port health check;
+    # with Fast DDS's 1 s default the relay stalled ~2 s, every link late)
+    r = rec.relay
+    others = (r[:, 0] != 1) & (r[:, 6] == 1.0)
+    late = r[others, 5] - (r[others, 3] + r[others, 4])
+    assert np.nanmax(late) < 1.0, np.nanmax(late)
     assert f["relay"]["restarts"] == 0 and f["injected"]["none_injected"]
     assert "node2 outage" in f["summary"] and "node silent" in f["summary"]
     (out / "nodekill_faults.json").write_text(json.dumps(f["outages"]["per_link"]["node2"]))
@@ -679,8 +712,9 @@ def test_relay_and_recorder_sigkill(tmp_path):
         for node in ["delay_relay", *net.names, "hub"]:
             net.start(node)
         t_run = net.wait_running()
-        time.sleep(max(0.0, t_run + 1.0 - time.monotonic()))
+        time.sleep(max(0.0, t_run + KILL_AT - time.monotonic()))
         t_kill = net.kill("delay_relay")
+        time.sleep(max(0.0, t_run + RESTART_AT - time.monotonic()))
         net.start("delay_relay")
         t_back = _wait_for(net.log("delay_relay"), "run start received", 120.0)
         live = LiveHub(out / "bag" / "bag.mcap")
@@ -707,7 +741,7 @@ def test_relay_and_recorder_sigkill(tmp_path):
     t0 = _t0(rec)
     wall, fresh = st["wall_time"][:, 0], st["fresh"]
     # ---- relay gone: no fresh force from any link, all held; the hub kept stepping
-    gone = (wall > t_kill - t0 + SLACK) & (wall < t_back - t0)
+    gone = _drained_after(wall, t_kill - t0 + SLACK) & (wall < t_back - t0)
     assert _span(wall, gone) > 0.3, _span(wall, gone)
     assert np.all(fresh[gone] == 0)
     assert np.all(np.ptp(st["forces_received"][gone], axis=0) == 0.0)

@@ -99,15 +99,13 @@ def _run_watched(cmd: list[str], out: Path, env: dict, cwd: Path) -> tuple:
                                               f"tcopc_monitor_{procs['end'].pid}"],
                                              stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                              text=True, env=env)
-        procs["runner"] = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                           text=True, env=env, cwd=cwd)
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and not (out / "bag").exists():
-            time.sleep(0.2)
-        # a snapshot half a second into the run
+        # a snapshot half a second after its first step: started before the run, so that its
+        # own start-up (seconds on a loaded machine) is not taken out of a 3 s run
         procs["now"] = subprocess.Popen([*mon, "--once", "--json", "--wait", "0.5"],
                                         stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                         text=True, env=env)
+        procs["runner"] = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                           text=True, env=env, cwd=cwd)
         screen = _read_pty(master, procs["live"], 240)
         results = {name: p.communicate(timeout=240) for name, p in procs.items()
                    if name != "live"}

@@ -397,14 +397,16 @@ def check_forces(rec: Recording) -> Check:
             step = int(rec.steps[bad_rows[0]])
             first = step if first is None else min(first, step)
             if unmatched_rows.size and not held_bad.size and (
-                    _recorder_missed(rec, i) or _publisher_restarted(rec)):
+                    _recorder_missed(rec, i) or _publisher_restarted(rec)
+                    or _relay_log_ended_before(rec, unmatched_rows)):
                 inconclusive = True
     if bad_total == 0:
         text = "every fresh sample the hub used was received on force_in, in order"
         return Check("forces_used_were_received", desc, "pass",
                      text + (f" ({'; '.join(notes)})" if notes else ""))
     status = "inconclusive" if inconclusive else "fail"
-    extra = " (the recorder missed force_in messages: not conclusive)" if inconclusive else ""
+    extra = (" (the recorder missed force_in messages or the relay's log: not conclusive)"
+             if inconclusive else "")
     return Check("forces_used_were_received", desc, status,
                  f"{bad_total} step(s) used a force that was not received or changed without a "
                  f"fresh sample, first at step {first}{extra}", 0.0, None, bad_total, first,
@@ -419,6 +421,20 @@ def _publisher_restarted(rec: Recording) -> bool:
     the recorder matched them: such samples are missing from the bag, not invented.
     """
     return len(getattr(rec, "relay_infos", None) or []) > 1
+
+
+def _relay_log_ended_before(rec: Recording, rows: np.ndarray, margin: float = 0.25) -> bool:
+    """True when the hub steps ``rows`` all come after the bag's last ``relay/log`` row.
+
+    A recorder that has not (yet) matched a restarted relay's writers records neither its
+    log nor its ``force_in`` samples, while the hub uses them: the bag cannot tell what the
+    relay sent then. ``margin`` (s) covers the relay's log batches (``log_period``).
+    """
+    r = rec.relay
+    if r.size == 0 or rows.size == 0:
+        return False
+    wall = rec.state["wall_time"][:, 0]
+    return bool(wall[rows].min() > float(np.max(r[:, 5])) + margin)
 
 
 def _recorder_missed(rec: Recording, link: int) -> bool:

@@ -94,6 +94,10 @@ def declare_hub_params(node) -> dict:
                                 "Start only when relay, nodes (and recorder) are connected")
     p["wait_for_recorder"] = P.get("wait_for_recorder", False,
                                    "Also wait for a subscriber of hub/state and relay/log")
+    p["recorders"] = P.get("recorders", 1, "With wait_for_recorder: the number of tcopc_ros "
+                           "recorders to wait for, each announcing run/ready once it receives "
+                           "(0: any subscriber of hub/state, e.g. ros2 bag record)",
+                           lower=0, upper=64)
     p["wait_for_link_recorder"] = P.get("wait_for_link_recorder", False,
                                         "Also require a second subscriber (the recorder) on "
                                         "every cmd/force topic")
@@ -210,6 +214,10 @@ class HubRun:
                     waiting.remove("relay")
                 if waiting and now - present_since < p["ready_grace"]:
                     missing = [f"{T.READY} from {w}" for w in waiting]
+                if p["wait_for_recorder"]:
+                    # no grace for our recorders: a bag must hold the run from step 0
+                    heard = sum(1 for w in ready if w.startswith("recorder:"))
+                    missing += [f"{T.READY} from a recorder"] * max(0, p["recorders"] - heard)
             if not missing:
                 break
             if now > deadline:
@@ -230,7 +238,10 @@ class HubRun:
                 return
             try:
                 who = json.loads(res[0].data)
-                ready.add("relay" if who.get("role") == "relay" else str(who.get("link")))
+                role = who.get("role")
+                ready.add("relay" if role == "relay" else
+                          f"recorder:{who.get('node')}" if role == "recorder" else
+                          str(who.get("link")))
             except (ValueError, AttributeError):
                 pass
 
@@ -248,8 +259,9 @@ class HubRun:
                 miss.append(f"{T.cmd_out(n)} (relay)")
             if self.sub_force[i].handle.get_publisher_count() < 1:
                 miss.append(f"{T.force_in(n)} (relay)")
-        if p["wait_for_recorder"] and self.pub_state.get_subscription_count() < 1:
-            miss.append(f"{T.HUB_STATE} (recorder)")
+        if p["wait_for_recorder"] and \
+                self.pub_state.get_subscription_count() < max(1, p["recorders"]):
+            miss.append(f"{T.HUB_STATE} ({max(1, p['recorders'])} recorder(s))")
         if miss:
             return miss
         for n in self.names:

@@ -23,6 +23,7 @@ record) without footer and no ``metadata.yaml``: at most the last
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from pathlib import Path
@@ -68,6 +69,8 @@ def _body(node, stop) -> int:
     flush_period = P.get("flush_period", 0.25, "Write the pending MCAP chunk to the file at least "
                          "this often, s: after a SIGKILL at most this much data is lost "
                          "(0: only when rosbags' 1 MiB chunk is full)", lower=0.0, upper=3600.0)
+    with_relay = P.get("with_relay", True, "Announce run/ready only once relay/log is matched "
+                       "too (false: a network without a relay)")
     topics = recorded_topics(names, links=record_links)
     for item in extra:
         topic, _, typ = item.partition(":")
@@ -106,6 +109,13 @@ def _body(node, stop) -> int:
                         "flush (a SIGKILL loses the unwritten chunk, up to 1 MiB)")
     counts = [0] * len(subs)
     log.info(f"recording {len(subs)} topics into {path} ({storage})")
+    # run/ready once this side of the hub's streams is matched: a hub waiting for its
+    # recorder(s) then starts only when they receive (the hub seeing our reader does not
+    # mean we have seen its writer yet; a best-effort reader drops an unknown writer's data)
+    pub_ready = node.create_publisher(String, T.READY, qos("ready"))
+    announce_on = [subs[i] for i, (t, _) in enumerate(topics)
+                   if t in (T.HUB_STATE, T.RUN_INFO) or (t == T.RELAY_LOG and with_relay)]
+    ready = False
     diag_next = time.monotonic() + diag_period
     pub_diag = node.create_publisher(DiagnosticArray, T.DIAGNOSTICS, qos("diagnostics"))
     hw = f"{node.get_namespace().rstrip('/')}/{node.get_name()}"
@@ -133,6 +143,11 @@ def _body(node, stop) -> int:
             time.sleep(poll)
             drain()
             now = time.monotonic()
+            if not ready and all(s.get_publisher_count() >= 1 for s in announce_on):
+                ready = True
+                pub_ready.publish(String(data=json.dumps({"role": "recorder", "node": hw})))
+                log.info("run/ready: the writers of hub/state, run/info"
+                         + (" and relay/log" if with_relay else "") + " matched")
             if flush_period > 0 and now >= flush_next:
                 flush_next = now + flush_period
                 flusher.flush()

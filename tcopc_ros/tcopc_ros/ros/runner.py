@@ -38,6 +38,7 @@ __all__ = ["main", "build_parser", "run", "stop_process", "network_figures", "fr
            "domain_id_range"]
 
 EXECUTABLES = {HUB: "hub_node", RELAY: "delay_relay", RECORDER: "recorder"}
+HUB_FINISHED = "the hub finished"   # wait_connected: a hub that ended with status 0
 MODULES = {"hub_node": "tcopc_ros.ros.hub_node", "remote_node": "tcopc_ros.ros.remote_node",
            "delay_relay": "tcopc_ros.ros.delay_relay", "recorder": "tcopc_ros.ros.recorder"}
 
@@ -428,6 +429,11 @@ def _run(args, argv0, out, sc, paths, here, external, hosts) -> int:
         def alive() -> str | None:
             if interrupted["sig"]:
                 return "interrupted"
+            if HUB in procs and procs[HUB].poll() == 0:
+                # the hub runs only after its own endpoint check: a hub that already ended
+                # well had a connected network (a short run on a loaded machine can finish
+                # before this monitor has discovered everyone)
+                return HUB_FINISHED
             for node, proc in procs.items():
                 if proc.poll() is not None:
                     log = out / "logs" / (node + ".log")
@@ -442,6 +448,8 @@ def _run(args, argv0, out, sc, paths, here, external, hosts) -> int:
         why = monitor.wait_connected([RECORDER, RELAY, *names, HUB], args.connect_timeout,
                                      alive)
         connect_s = time.monotonic() - t_start
+        if why == HUB_FINISHED:
+            why = None
         shm.track(p.pid for p in procs.values())
         (out / "logs" / "graph.log").write_text(f"graph: {why}\n" if why else "graph: connected\n",
                                                 encoding="utf-8")

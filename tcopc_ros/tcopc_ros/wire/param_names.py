@@ -28,13 +28,14 @@ OPTIONAL_PARAMETERS: dict[str, tuple[str, ...]] = {
                  "force_limit", "wait_for_ready", "start_delay", "spin_margin",
                  "diagnostics_period", "max_lag", "fault_energy_offset", "fault_after",
                  "relay_name", "follower_names", "strict_graph", "ready_grace",
-                 "state_batch"),
+                 "state_batch", "recorders"),
     "delay_relay": ("log_period", "publish_log", "spin_margin", "poll_period",
                     "diagnostics_period", "fault.seed", "hub_name", "follower_names",
                     "time_base", "release_window"),
     "remote_node": ("link_name", "command_limit", "diagnostics_period", "relay_name",
                     "hub_name"),
-    "recorder": ("extra_topics", "diagnostics_period", "poll_period", "flush_period"),
+    "recorder": ("extra_topics", "diagnostics_period", "poll_period", "flush_period",
+                 "with_relay"),
 }
 #: Keys of the relay's ``delay.<link>.<key>`` parameters (every link has all of them).
 DELAY_KEYS = ("type", "round_trip", "a", "amplitude", "omega", "split", "file")

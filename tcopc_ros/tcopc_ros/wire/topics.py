@@ -248,10 +248,13 @@ QOS = {
     "stream_reader": QosSpec("best_effort", "volatile", 5000,
                              "control streams as our nodes read them: no acknowledgements; "
                              "5000 samples (5 s at 1 kHz) queue for a descheduled reader"),
-    # Analysis data: the recorder must get every step.
-    "analysis": QosSpec("reliable", "volatile", 5000,
-                        "hub/state and relay/log (batched: ~100 and ~20 messages per second): "
-                        "every step must reach the recorder (5000 messages of history)"),
+    # Analysis data: the recorder must get every step. Transient local: a recorder whose
+    # discovery of a (re)started writer comes late still gets what it missed (a restarted
+    # relay's first seconds of relay/log, measured lost otherwise); volatile readers match too.
+    "analysis": QosSpec("reliable", "transient_local", 5000,
+                        "hub/state, relay/log, follower_state (batched: ~100, ~20 and ~20 "
+                        "messages per second): every step must reach the recorder (5000 "
+                        "messages of history, delivered to a late-matched recorder too)"),
     # Run description: latched so a recorder or late tool gets it.
     "latched": QosSpec("reliable", "transient_local", 1,
                        "run/info: published once, delivered to late joiners"),
