@@ -146,7 +146,13 @@ def test_intruder_is_reported_and_none_of_its_samples_is_used(open_run):
     rec = read_recording(open_run["out"] / "bag")
     used = rec.state["forces_received"][:, :2].ravel()
     assert not np.isin(np.asarray(open_run["intruder"]["plausible"]), used).any()
-    assert np.all(np.abs(used) < 1e4), np.abs(used).max()       # ±5e5 N never got in
+    # ... and every force it used is one the relay forwarded on that link (the ±5e5 N
+    # never got in; a legitimate force can be large: a non-passive node under a stall)
+    fw = rec.relay[(rec.relay[:, 1] == 1) & (rec.relay[:, 6] == 1.0)]
+    for i in (0, 1):
+        held = rec.state["forces_received"][:, i]
+        sent = fw[fw[:, 0] == i, 7]
+        assert np.isin(held[held != 0.0], sent).all(), i
     # passivity at every step, recomputed by the analysis
     checks = {c["name"]: c["status"] for c in report["invariants"]["checks"]}
     assert checks["energy_nonnegative"] == "pass"

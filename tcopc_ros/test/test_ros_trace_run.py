@@ -241,8 +241,9 @@ def test_monitor_final_snapshot_matches_the_runs_summaries(watched):
         for d, direction in enumerate(("forward", "backward")):
             k = 2 * i + d
             got = link[direction]
-            # the monitor counts relay/log rows from when it attached: it may miss the
-            # samples before (one per step and stream) and one relay/log batch
+            # relay/log is transient local: the monitor gets the rows published before it
+            # matched the relay too; it may miss the last batch (and, were the history too
+            # short, the samples before it attached: one per step and stream)
             missed = relay["forwarded"][k] - got["forwarded"]
             assert 0 <= missed <= first + 0.1 * hub["rate"], (name, direction, missed, first)
             assert got["stale"] <= relay["stale_dropped"][k], (name, direction)

@@ -441,9 +441,6 @@ class Tap:
         best_effort = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
                                  reliability=ReliabilityPolicy.BEST_EFFORT,
                                  durability=DurabilityPolicy.VOLATILE)
-        reliable_volatile = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
-                                       reliability=ReliabilityPolicy.RELIABLE,
-                                       durability=DurabilityPolicy.VOLATILE)
 
         def sub(msg_type, topic, profile):
             return self.node.create_subscription(msg_type, topic, lambda _m: None, profile)
@@ -452,8 +449,9 @@ class Tap:
             T.RUN_INFO: (sub(String, T.RUN_INFO, qos("latched")), False),
             T.DIAGNOSTICS: (sub(DiagnosticArray, T.DIAGNOSTICS, qos("diagnostics")), False),
             T.HUB_STATE: (sub(Float64MultiArray, T.HUB_STATE, best_effort), True),
-            # volatile: counts from when it attached, not the writer's history
-            T.RELAY_LOG: (sub(Float64MultiArray, T.RELAY_LOG, reliable_volatile), True),
+            # transient local, as the recorder: the relay's rows published before this
+            # monitor matched the relay (history of 5000 batches) are counted too
+            T.RELAY_LOG: (sub(Float64MultiArray, T.RELAY_LOG, qos("analysis")), True),
         }
 
     def _take(self, topic: str):
