@@ -3,9 +3,7 @@
      Used by the runners through FASTDDS_DEFAULT_PROFILES_FILE unless the user sets their own.
      - shared memory: larger segment and port queue, so a briefly descheduled reader does
        not overflow its port (an overflow costs a reliable-protocol repair, i.e. a latency spike);
-       a 100 ms port health check (default 1 s): when a process is SIGKILLed, the writers that
-       were sending to its port block in that check, and with the default the relay stalled for
-       ~2 s (every link late, measured in the fault tests) instead of < 0.1 s;
+       the port health check stays at Fast DDS's 1 s: see fastdds_tcopc_fast_fail.xml for 100 ms;
      - UDP restricted to loopback (the project's traffic never leaves the host);
      - writer heartbeats every 10 ms and fast NACK responses: a lost sample is repaired in
        milliseconds, not after the default period. -->
@@ -16,7 +14,6 @@
       <type>SHM</type>
       <segment_size>8388608</segment_size>
       <port_queue_capacity>16384</port_queue_capacity>
-      <healthy_check_timeout_ms>100</healthy_check_timeout_ms>
     </transport_descriptor>
     <transport_descriptor>
       <transport_id>tcopc_udp</transport_id>

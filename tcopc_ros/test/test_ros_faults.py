@@ -247,7 +247,8 @@ def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
 class Network:
     """The processes of one run, started here so they can be killed and restarted by PID."""
 
-    def __init__(self, out: Path, duration: float, sets: list[str] = ()) -> None:
+    def __init__(self, out: Path, duration: float, sets: list[str] = (),
+                 fast_fail: bool = False) -> None:
         from tcopc_ros.ros.params import parse_param_overrides, prepare_run, prepare_scenario
         from tcopc_ros.ros.runner import ros_env
 
@@ -258,6 +259,12 @@ class Network:
                                  record_links=True)
         self.env = ros_env(next_domain_id())
         self.env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"
+        if fast_fail:       # processes get killed: the 100 ms port health check profile
+            from tcopc_ros.ros.runner import fastdds_profile
+
+            profile = str(fastdds_profile("fastdds_tcopc_fast_fail.xml"))
+            self.env["FASTRTPS_DEFAULT_PROFILES_FILE"] = profile
+            self.env["FASTDDS_DEFAULT_PROFILES_FILE"] = profile
         self.procs: dict[str, list[subprocess.Popen]] = {}
         self.logs: list = []
 
@@ -629,7 +636,7 @@ def test_remote_node_sigkill_and_restart(tmp_path):
     from tcopc_ros.wire.bag.recording import read_recording
 
     out = tmp_path / "nodekill"
-    net = Network(out, 60.0, [f"hub.input_time={IMPULSE_AT}"])
+    net = Network(out, 60.0, [f"hub.input_time={IMPULSE_AT}"], fast_fail=True)
     try:
         for node in ["recorder", "delay_relay", *net.names, "hub"]:
             net.start(node)
@@ -685,8 +692,8 @@ def test_remote_node_sigkill_and_restart(tmp_path):
     for other in ("node1", "node3"):
         assert f["outages"]["per_link"][other]["longest"]["duration"] < 0.5 * g["duration"]
     # ... and the relay kept its schedule on them: a killed reader's stale shared-memory port
-    # does not block the writers that served it (config/fastdds_tcopc.xml, port health check;
-    # with Fast DDS's 1 s default the relay stalled ~2 s, every link late)
+    # does not block the writers that served it (config/fastdds_tcopc_fast_fail.xml, 100 ms
+    # port health check; with Fast DDS's 1 s default the relay stalled ~2 s, every link late)
     r = rec.relay
     others = (r[:, 0] != 1) & (r[:, 6] == 1.0)
     late = r[others, 5] - (r[others, 3] + r[others, 4])
@@ -702,7 +709,7 @@ def test_relay_and_recorder_sigkill(tmp_path):
     from tcopc_ros.wire.bag.recover import bag_is_readable, recover_bag
 
     out = tmp_path / "relaykill"
-    net = Network(out, 60.0, [f"hub.input_time={IMPULSE_AT}"])
+    net = Network(out, 60.0, [f"hub.input_time={IMPULSE_AT}"], fast_fail=True)
     net.add_recorder("recorder_b", "bag_b")
     try:
         for node in ["recorder", "recorder_b"]:
