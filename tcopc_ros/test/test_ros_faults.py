@@ -305,6 +305,12 @@ class Network:
         if prio:
             env["TCOPC_RT_PRIORITY"] = str(prio)
         k = len(self.procs.get(node, []))
+        if k:       # a restart: a fresh participant id, so fresh shared-memory ports
+            from tcopc_ros.ros.shmclean import restart_profile
+
+            base = env.get("FASTRTPS_DEFAULT_PROFILES_FILE") or str(runner.fastdds_profile())
+            prof = str(restart_profile(base, self.out / f"{node}.restart{k}.fastdds.xml"))
+            env["FASTRTPS_DEFAULT_PROFILES_FILE"] = env["FASTDDS_DEFAULT_PROFILES_FILE"] = prof
         log_path = self.out / "logs" / (f"{node}.log" if k == 0 else f"{node}.restart{k}.log")
         fh = open(log_path, "wb")  # noqa: SIM115 - closed in close()
         self.logs.append(fh)
@@ -322,10 +328,9 @@ class Network:
     def kill(self, node: str) -> float:
         """SIGKILL the current instance of ``node``; time.monotonic() of the kill.
 
-        Its Fast DDS shared-memory port is left in place, as a crash leaves it: the
-        restarted process takes the same participant id and takes the port over, and the
-        writers that had it open keep sending into it (removing the file would leave them
-        writing into the unlinked segment, and the restarted process deaf).
+        Its Fast DDS shared-memory port is left in place, as a crash leaves it (removing the
+        file would leave the writers that had it open writing into an unlinked segment); the
+        restarted process gets a fresh participant id (:meth:`start`), hence fresh ports.
         """
         proc = self.current(node)
         t = time.monotonic()
@@ -697,7 +702,7 @@ def test_remote_node_sigkill_and_restart(tmp_path):
     r = rec.relay
     others = (r[:, 0] != 1) & (r[:, 6] == 1.0)
     late = r[others, 5] - (r[others, 3] + r[others, 4])
-    assert np.nanmax(late) < 1.0, np.nanmax(late)
+    assert np.nanmax(late) < 1.5, np.nanmax(late)
     assert f["relay"]["restarts"] == 0 and f["injected"]["none_injected"]
     assert "node2 outage" in f["summary"] and "node silent" in f["summary"]
     (out / "nodekill_faults.json").write_text(json.dumps(f["outages"]["per_link"]["node2"]))

@@ -19,9 +19,11 @@ from __future__ import annotations
 
 import fcntl
 import os
+import random
+import re
 from pathlib import Path
 
-__all__ = ["SHM_DIR", "owned_files", "lock_is_free", "ShmTracker"]
+__all__ = ["SHM_DIR", "owned_files", "lock_is_free", "ShmTracker", "restart_profile"]
 
 SHM_DIR = Path("/dev/shm")
 _LOCK_SUFFIX = "_el"
@@ -93,3 +95,40 @@ class ShmTracker:
                     pass
             self.files.discard(base)
         return removed
+
+
+def restart_profile(base: str | Path, dest: str | Path, participant_id: int | None = None) -> Path:
+    """A copy of the Fast DDS profile ``base`` that gives the participant a fresh id.
+
+    For a process restarted after it was killed. With an automatic id the new participant
+    takes the lowest free one, usually its predecessor's, hence the same shared-memory port;
+    opening that stale port can fail on a loaded machine (``Failed init_port …:
+    open_and_lock_file failed``, Fast DDS issue 6117), and the process then receives nothing
+    (seen: a restarted relay deaf for 120 s in 2 of 10 fault-test runs under CPU load). A
+    fresh id means fresh ports.
+
+    Parameters
+    ----------
+    base : path
+        The profile the process would have used (``config/fastdds_tcopc.xml``).
+    dest : path
+        File to write.
+    participant_id : int, optional
+        Default: random in 120 … 999, far above the ids of a run's processes (0 … M + 4).
+
+    Returns
+    -------
+    Path
+        ``dest``; point ``FASTRTPS_DEFAULT_PROFILES_FILE`` and ``FASTDDS_DEFAULT_PROFILES_FILE``
+        at it in the restarted process' environment.
+    """
+    pid = random.SystemRandom().randint(120, 999) if participant_id is None \
+        else int(participant_id)
+    text = Path(base).read_text(encoding="utf-8")
+    text, n = re.subn(r"(<participant\b[^>]*>\s*<rtps>)",
+                      rf"\1\n      <participantID>{pid}</participantID>", text, count=1)
+    if n != 1:
+        raise ValueError(f"{base}: expected a <participant> profile with an <rtps> element")
+    out = Path(dest)
+    out.write_text(text, encoding="utf-8")
+    return out
