@@ -1,5 +1,5 @@
 <?xml version="1.0" encoding="UTF-8" ?>
-<!-- Fast DDS profile of multi-host runs (run_network --hosts netns, and deployments over
+<!-- Fast DDS profile of multi-host runs (run_network with "hosts netns", and deployments over
      several machines, see docs/deploy.md): UDPv4 only, no shared-memory transport, so every
      sample crosses the network; with ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET rmw_fastrtps adds no
      transport of its own. Writer heartbeats every 10 ms and immediate NACK responses, as in
