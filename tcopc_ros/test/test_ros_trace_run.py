@@ -208,7 +208,9 @@ def test_monitor_snapshot_while_running(watched):
     assert codes["now"] == 0, results["now"]
     snap = _snapshot(results, "now")
     assert snap["status"] == "running", snap["status"]
-    assert 0 < snap["hub"]["step"] < 1500
+    # "running" is the evidence of a snapshot taken mid-run; on a loaded machine the monitor
+    # can discover the hub late, up to its last step before the final status
+    assert 0 < snap["hub"]["step"] <= 1500
     assert snap["run"]["node_names"] == ["node1", "node2"] and snap["run"]["dof"] == 2
     assert snap["hub"]["rate_hz"] == pytest.approx(500.0, rel=0.25)
 
