@@ -267,6 +267,11 @@ class Network:
             self.env["FASTDDS_DEFAULT_PROFILES_FILE"] = profile
         self.procs: dict[str, list[subprocess.Popen]] = {}
         self.logs: list = []
+        from tcopc_ros.ros.shmclean import ShmTracker
+
+        #: the shared-memory files of processes this network killed, removed by close()
+        self.shm = ShmTracker()
+        self.shm_left: list[str] = []
 
     def add_recorder(self, name: str, bag: str) -> None:
         """A second recorder process ``name`` writing ``bag`` (its own params file).
@@ -333,6 +338,7 @@ class Network:
         restarted process gets a fresh participant id (:meth:`start`), hence fresh ports.
         """
         proc = self.current(node)
+        self.shm.track([proc.pid])
         t = time.monotonic()
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
@@ -353,6 +359,7 @@ class Network:
         order = ["hub", *self.names, "delay_relay"] + \
             sorted(n for n in self.procs if n.startswith("recorder"))
         codes: dict[str, list[int]] = {}
+        self.shm.track(p.pid for ps in self.procs.values() for p in ps if p.poll() is None)
         for node in order:
             for proc in self.procs.get(node, []):
                 if node in sigterm and proc.poll() is None:
@@ -365,6 +372,15 @@ class Network:
                 codes.setdefault(node, []).append(code)
         for fh in self.logs:
             fh.close()
+        # every process is gone: what the killed ones left in /dev/shm can go (only files
+        # they owned whose lock nobody holds), as the runner does
+        from tcopc_ros.ros.shmclean import SHM_DIR, lock_is_free
+
+        self.shm.cleanup()
+        # left behind: files they had open that exist and that no live process holds (ports
+        # they wrote to belong to their listeners, which may be other live processes)
+        self.shm_left = sorted(n for n in self.shm.seen
+                               if (SHM_DIR / n).exists() and lock_is_free(n))
         return codes
 
 
@@ -740,6 +756,7 @@ def test_relay_and_recorder_sigkill(tmp_path):
     assert hub_code == 0
     assert codes["delay_relay"][0] == -signal.SIGKILL and codes["delay_relay"][1] == 0, codes
     assert codes["recorder_b"] == [-signal.SIGKILL], codes
+    assert net.shm.seen and not net.shm_left, net.shm_left    # nothing left in /dev/shm
     assert all(c == [0] for n, c in codes.items() if n not in ("delay_relay", "recorder_b"))
     _no_traceback(out)
     hub = _summary(out, "hub")
