@@ -771,7 +771,10 @@ def test_relay_and_recorder_sigkill(tmp_path):
     wall, fresh = st["wall_time"][:, 0], st["fresh"]
     # ---- relay gone: no fresh force from any link, all held; the hub kept stepping
     gone = _drained_after(wall, t_kill - t0 + SLACK) & (wall < t_back - t0)
-    assert _span(wall, gone) > 0.3, _span(wall, gone)
+    # (the hub itself can be blocked for up to ~2 s in its publish to the killed relay's
+    # shared-memory port, see docs/ros.md "Killed processes and the port health check": of an
+    # outage of ~1.5 s it may step through only a part)
+    assert _span(wall, gone) > 0.05, _span(wall, gone)
     assert np.all(fresh[gone] == 0)
     assert np.all(np.ptp(st["forces_received"][gone], axis=0) == 0.0)
     assert np.abs(st["output"][gone, 0]).max() > 0.1        # the hub moved meanwhile
