@@ -332,12 +332,14 @@ class RelayRun:
                 payload, source_ns, gid = got
                 if self.reception:
                     source_ns = reader.last_received_ns
+                unverified = guard.unverified
                 if gid is not None and not guard.accept(topics[k], gid):
                     self.foreign[k] += 1
-                    n = self.throttle(f"foreign{k}")
+                    who = guard.dropped_publisher(unverified)
+                    n = self.throttle(f"foreign{k}{who[:4]}")
                     if n is not None:
-                        self.log.warning(f"{topics[k]}: sample from an unexpected publisher "
-                                         "not relayed" + (f" (+{n} more)" if n else ""))
+                        self.log.warning(f"{topics[k]}: sample from {who} not relayed"
+                                         + (f" (+{n} more)" if n else ""))
                     continue
                 source_ns = source_ns or time.time_ns()
                 if self.t0 is None:

@@ -207,6 +207,17 @@ class SourceGuard:
         t.last_sample = now
         return True
 
+    def dropped_publisher(self, unverified_before: int) -> str:
+        """What dropped the last sample, for a log line: pass :attr:`unverified` as it was
+        before that :meth:`accept` call.
+
+        A sample whose publisher the graph does not know yet (discovery in progress, e.g.
+        right after a restart) is no intrusion; it is dropped all the same.
+        """
+        if self.unverified > unverified_before:
+            return "a publisher not yet in the graph (discovery in progress)"
+        return "an unexpected publisher"
+
     # ---------------------------------------------------------------- reports
     def intruders_per_link(self, links: int) -> list[int]:
         """Unexpected publishers seen so far on each link's topics."""

@@ -362,12 +362,14 @@ class HubRun:
                     if taken is None:
                         break
                     raw, _src, gid = taken
+                    unverified = guard.unverified
                     if gid is not None and not guard.accept(force_topics[i], gid):
                         driver.foreign[i] += 1
-                        k = throttle(f"foreign{i}")
+                        who = guard.dropped_publisher(unverified)
+                        k = throttle(f"foreign{i}{who[:4]}")
                         if k is not None:
-                            log.warning(f"link {names[i]}: force from an unexpected publisher "
-                                        "ignored" + (f" (+{k} more)" if k else ""))
+                            log.warning(f"link {names[i]}: force from {who} ignored"
+                                        + (f" (+{k} more)" if k else ""))
                         continue
                     received[i] += 1
                     vals, why = read_sample(raw, dof, force_limit)

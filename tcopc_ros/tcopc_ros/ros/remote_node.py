@@ -142,12 +142,13 @@ def _body(node, stop) -> int:
             if got is None:
                 break
             raw, source_ns, gid = got
+            unverified = guard.unverified
             if not guard.accept(cmd_topic, gid):
                 foreign += 1
-                k = throttle("foreign")
+                who = guard.dropped_publisher(unverified)
+                k = throttle(f"foreign{who[:4]}")
                 if k is not None:
-                    log.warning("command from an unexpected publisher ignored"
-                                + (f" (+{k} more)" if k else ""))
+                    log.warning(f"command from {who} ignored" + (f" (+{k} more)" if k else ""))
                 continue
             received += 1
             payload, why = remote_command(core, raw, dof, limit)
