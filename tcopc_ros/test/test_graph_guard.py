@@ -39,15 +39,12 @@ def _guard():
 def test_a_publisher_not_yet_in_the_graph_is_dropped_but_no_intrusion():
     graph, guard = _guard()
     graph.publishers[RELAY] = _UNKNOWN_NODE          # endpoint known, its node not yet
-    before = guard.unverified
-    assert not guard.accept(TOPIC, RELAY)
-    assert "not yet in the graph" in guard.dropped_publisher(before)
-    assert guard.intrusions == []
+    assert "not yet in the graph" in guard.refusal(TOPIC, RELAY)
+    assert guard.intrusions == [] and guard.unverified == 1
     graph.publishers[RELAY] = "delay_relay"          # discovery done
     guard.refresh_all()
-    before = guard.unverified
-    assert guard.accept(TOPIC, RELAY)
-    assert guard.unverified == before
+    assert guard.refusal(TOPIC, RELAY) is None
+    assert guard.unverified == 1
 
 
 def test_an_unexpected_publisher_is_dropped_and_reported():
@@ -55,9 +52,50 @@ def test_an_unexpected_publisher_is_dropped_and_reported():
     graph.publishers[RELAY] = "delay_relay"
     graph.publishers[INTRUDER] = "intruder"
     guard.pin()
-    before = guard.unverified
-    assert guard.accept(TOPIC, RELAY)
-    assert not guard.accept(TOPIC, INTRUDER)
-    assert guard.dropped_publisher(before) == "an unexpected publisher"
+    assert guard.refusal(TOPIC, RELAY) is None
+    assert guard.refusal(TOPIC, INTRUDER) == "an unexpected publisher"
+    assert guard.refusal(TOPIC, None) is None        # publisher unknown: rclpy fallback
     assert [i.node for i in guard.intrusions] == ["intruder"]
     assert guard.intruders_per_link(1) == [1]
+
+
+RESTARTED = b"\x03" * 16
+
+
+def _trusted_relay_then_restart():
+    graph, guard = _guard()
+    graph.publishers[RELAY] = "delay_relay"
+    guard.pin()
+    return graph, guard
+
+
+def test_a_backlog_of_the_killed_publisher_does_not_block_its_restarted_successor():
+    import time
+
+    graph, guard = _trusted_relay_then_restart()
+    # a descheduled reader takes, now, samples DDS received 1 s ago from the old relay
+    old = time.time_ns() - 1_000_000_000
+    assert guard.refusal(TOPIC, RELAY, old) is None
+    # restarted under its name; the graph still lists the dead one (until its lease ends)
+    graph.publishers[RESTARTED] = "delay_relay"
+    assert guard.refusal(TOPIC, RESTARTED, time.time_ns()) is None    # takes over
+    assert guard.intrusions == []
+
+
+def test_without_reception_times_the_same_backlog_makes_the_successor_an_intruder():
+    """What the nodes did before they passed DDS's reception time (the kill-test failure)."""
+    graph, guard = _trusted_relay_then_restart()
+    assert guard.refusal(TOPIC, RELAY) is None         # taken now, reception time unknown
+    graph.publishers[RESTARTED] = "delay_relay"
+    assert guard.refusal(TOPIC, RESTARTED) == "an unexpected publisher"
+    assert len(guard.intrusions) == 1
+
+
+def test_a_second_publisher_under_the_expected_name_while_the_first_sends_is_an_intrusion():
+    import time
+
+    graph, guard = _trusted_relay_then_restart()
+    assert guard.refusal(TOPIC, RELAY, time.time_ns()) is None       # received just now
+    graph.publishers[RESTARTED] = "delay_relay"
+    assert guard.refusal(TOPIC, RESTARTED, time.time_ns()) == "an unexpected publisher"
+    assert [i.gid for i in guard.intrusions] and guard.intruders_per_link(1) == [1]

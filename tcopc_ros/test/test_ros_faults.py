@@ -373,14 +373,10 @@ class Network:
         for fh in self.logs:
             fh.close()
         # every process is gone: what the killed ones left in /dev/shm can go (only files
-        # they owned whose lock nobody holds), as the runner does
-        from tcopc_ros.ros.shmclean import SHM_DIR, lock_is_free
-
+        # they owned whose lock nobody holds, and port segments nobody maps), as the runner
+        # does
         self.shm.cleanup()
-        # left behind: files they had open that exist and that no live process holds (ports
-        # they wrote to belong to their listeners, which may be other live processes)
-        self.shm_left = sorted(n for n in self.shm.seen
-                               if (SHM_DIR / n).exists() and lock_is_free(n))
+        self.shm_left = self.shm.leftovers()
         return codes
 
 
@@ -756,7 +752,8 @@ def test_relay_and_recorder_sigkill(tmp_path):
     assert hub_code == 0
     assert codes["delay_relay"][0] == -signal.SIGKILL and codes["delay_relay"][1] == 0, codes
     assert codes["recorder_b"] == [-signal.SIGKILL], codes
-    assert net.shm.seen and not net.shm_left, net.shm_left    # nothing left in /dev/shm
+    # nothing left in /dev/shm (files they owned, ports they mapped: both kinds tracked)
+    assert net.shm.seen and net.shm.ports and not net.shm_left, net.shm_left
     assert all(c == [0] for n, c in codes.items() if n not in ("delay_relay", "recorder_b"))
     _no_traceback(out)
     hub = _summary(out, "hub")

@@ -430,11 +430,12 @@ def _relay_log_ended_before(rec: Recording, rows: np.ndarray, margin: float = 0.
     log nor its ``force_in`` samples, while the hub uses them: the bag cannot tell what the
     relay sent then. ``margin`` (s) covers the relay's log batches (``log_period``).
     """
-    r = rec.relay
-    if r.size == 0 or rows.size == 0:
+    released = rec.relay[:, 5] if rec.relay.size else rec.relay
+    released = released[np.isfinite(released)]     # lost/silenced rows: never released
+    if released.size == 0 or rows.size == 0:
         return False
     wall = rec.state["wall_time"][:, 0]
-    return bool(wall[rows].min() > float(np.max(r[:, 5])) + margin)
+    return bool(wall[rows].min() > float(released.max()) + margin)
 
 
 def _recorder_missed(rec: Recording, link: int) -> bool:

@@ -332,10 +332,9 @@ class RelayRun:
                 payload, source_ns, gid = got
                 if self.reception:
                     source_ns = reader.last_received_ns
-                unverified = guard.unverified
-                if gid is not None and not guard.accept(topics[k], gid):
+                who = guard.refusal(topics[k], gid, reader.last_received_ns)
+                if who is not None:
                     self.foreign[k] += 1
-                    who = guard.dropped_publisher(unverified)
                     n = self.throttle(f"foreign{k}{who[:4]}")
                     if n is not None:
                         self.log.warning(f"{topics[k]}: sample from {who} not relayed"

@@ -169,17 +169,23 @@ class SourceGuard:
                 self.refresh(t, now)
 
     # ---------------------------------------------------------------- samples
-    def accept(self, topic: str, gid: bytes | None) -> bool:
+    def accept(self, topic: str, gid: bytes | None, received_ns: int = 0) -> bool:
         """Whether a sample published by ``gid`` on ``topic`` may be used.
 
-        ``gid`` None (publisher unknown: the rclpy fallback) is accepted.
+        ``gid`` None (publisher unknown: the rclpy fallback) is accepted. ``received_ns``
+        (system clock, ns) is when DDS received the sample, if known: a trusted publisher
+        counts as active from then, not from when a descheduled reader took the sample —
+        a backlog of a killed publisher's samples must not make it look alive when its
+        restarted successor appears.
         """
         if gid is None:
             return True
         t = self.by_name[topic]
         now = time.monotonic()
+        seen = now if received_ns <= 0 else \
+            min(now, now - (time.time_ns() - received_ns) * 1e-9)
         if gid in t.trusted:
-            t.last_sample = now
+            t.last_sample = max(t.last_sample, seen)
             return True
         if gid in t.intruders:
             return False
@@ -191,11 +197,13 @@ class SourceGuard:
             # graph query; known intruders and candidates cost none)
             self.refresh(t, now)
             if gid in t.trusted:
-                t.last_sample = now
+                t.last_sample = max(t.last_sample, seen)
                 return True
         info = t.candidates.get(gid)
         if info is None:
-            if gid in t.unresolved:
+            if gid not in t.intruders:
+                # its node not known yet, or the endpoint not in the graph yet (the sample
+                # came before its discovery data): judged at a later sample
                 self.unverified += 1
             return False
         if t.trusted and now - t.last_sample < self.takeover:
@@ -204,17 +212,20 @@ class SourceGuard:
         # the trusted publisher went silent (killed and restarted): the newcomer takes over
         del t.candidates[gid]
         t.trusted = {gid}
-        t.last_sample = now
+        t.last_sample = seen
         return True
 
-    def dropped_publisher(self, unverified_before: int) -> str:
-        """What dropped the last sample, for a log line: pass :attr:`unverified` as it was
-        before that :meth:`accept` call.
+    def refusal(self, topic: str, gid: bytes | None, received_ns: int = 0) -> str | None:
+        """:meth:`accept`, for the node loops: None when the sample may be used, otherwise
+        who sent it, for the log line.
 
         A sample whose publisher the graph does not know yet (discovery in progress, e.g.
         right after a restart) is no intrusion; it is dropped all the same.
         """
-        if self.unverified > unverified_before:
+        before = self.unverified
+        if self.accept(topic, gid, received_ns):
+            return None
+        if self.unverified > before:
             return "a publisher not yet in the graph (discovery in progress)"
         return "an unexpected publisher"
 

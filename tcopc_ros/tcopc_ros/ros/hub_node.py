@@ -259,9 +259,9 @@ class HubRun:
                 miss.append(f"{T.cmd_out(n)} (relay)")
             if self.sub_force[i].handle.get_publisher_count() < 1:
                 miss.append(f"{T.force_in(n)} (relay)")
-        if p["wait_for_recorder"] and \
-                self.pub_state.get_subscription_count() < max(1, p["recorders"]):
-            miss.append(f"{T.HUB_STATE} ({max(1, p['recorders'])} recorder(s))")
+        want = max(1, p["recorders"])
+        if p["wait_for_recorder"] and self.pub_state.get_subscription_count() < want:
+            miss.append(f"{T.HUB_STATE} ({want} recorder(s))")
         if miss:
             return miss
         for n in self.names:
@@ -362,10 +362,9 @@ class HubRun:
                     if taken is None:
                         break
                     raw, _src, gid = taken
-                    unverified = guard.unverified
-                    if gid is not None and not guard.accept(force_topics[i], gid):
+                    who = guard.refusal(force_topics[i], gid, reader.last_received_ns)
+                    if who is not None:
                         driver.foreign[i] += 1
-                        who = guard.dropped_publisher(unverified)
                         k = throttle(f"foreign{i}{who[:4]}")
                         if k is not None:
                             log.warning(f"link {names[i]}: force from {who} ignored"

@@ -142,10 +142,9 @@ def _body(node, stop) -> int:
             if got is None:
                 break
             raw, source_ns, gid = got
-            unverified = guard.unverified
-            if not guard.accept(cmd_topic, gid):
+            who = guard.refusal(cmd_topic, gid, reader.last_received_ns)
+            if who is not None:
                 foreign += 1
-                who = guard.dropped_publisher(unverified)
                 k = throttle(f"foreign{who[:4]}")
                 if k is not None:
                     log.warning(f"command from {who} ignored" + (f" (+{k} more)" if k else ""))

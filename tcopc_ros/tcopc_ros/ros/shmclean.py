@@ -23,7 +23,8 @@ import random
 import re
 from pathlib import Path
 
-__all__ = ["SHM_DIR", "owned_files", "lock_is_free", "ShmTracker", "restart_profile"]
+__all__ = ["SHM_DIR", "owned_files", "mapped_ports", "lock_is_free", "ShmTracker",
+           "restart_profile"]
 
 SHM_DIR = Path("/dev/shm")
 _LOCK_SUFFIX = "_el"
@@ -47,6 +48,34 @@ def owned_files(pid: int) -> set[str]:
     return out
 
 
+def mapped_ports(pid: int) -> set[str]:
+    """Names of the Fast DDS port segments a live process has mapped (``/proc/<pid>/maps``).
+
+    A writer maps the ports of the listeners it sends to; when a listener is gone, Fast DDS
+    can create the port again from the writer's side: a port segment without lock file.
+    """
+    out: set[str] = set()
+    prefix = str(SHM_DIR) + "/fastrtps_port"
+    try:
+        with open(f"/proc/{pid}/maps", encoding="utf-8", errors="replace") as fh:
+            for line in fh:
+                at = line.find(prefix)
+                if at >= 0 and not line.rstrip().endswith("(deleted)"):
+                    out.add(Path(line[at:].strip()).name)
+    except OSError:
+        pass
+    return out
+
+
+def _mapped_by_anyone() -> set[str]:
+    """Port segments mapped by any live process now."""
+    out: set[str] = set()
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            out |= mapped_ports(int(entry))
+    return out
+
+
 def lock_is_free(base: str) -> bool:
     """True when no process holds the lock file of ``base`` (its owner is gone)."""
     try:
@@ -65,25 +94,46 @@ def lock_is_free(base: str) -> bool:
 
 
 class ShmTracker:
-    """Remember the shared-memory files a set of processes owns; remove them once orphaned."""
+    """Remember the shared-memory files a set of processes owns; remove them once orphaned.
+
+    Made before the processes start, it notes what ``/dev/shm`` already holds: a port
+    segment without lock file is removed only if it appeared after that.
+    """
 
     def __init__(self) -> None:
         self.files: set[str] = set()
         #: every file ever seen owned by the tracked processes
         self.seen: set[str] = set()
+        #: port segments without lock file that the tracked processes mapped
+        self.ports: set[str] = set()
+        try:
+            self.baseline = set(os.listdir(SHM_DIR))
+        except OSError:
+            self.baseline = set()
 
     def track(self, pids) -> None:
-        """Add the files the given (live) processes own now."""
+        """Add the files the given (live) processes own, and the ports they map, now."""
         for pid in pids:
             owned = owned_files(pid)
             self.files |= owned
             self.seen |= owned
+            self.ports |= mapped_ports(pid) - self.baseline
+
+    def _orphan_ports(self) -> list[str]:
+        """Tracked lock-less port segments that exist and that no live process maps."""
+        candidates = [b for b in self.ports if (SHM_DIR / b).exists()
+                      and not (SHM_DIR / (b + _LOCK_SUFFIX)).exists()]
+        if not candidates:
+            return []
+        mapped = _mapped_by_anyone()
+        return sorted(b for b in candidates if b not in mapped)
 
     def cleanup(self) -> list[str]:
         """Remove the tracked files whose owner is gone; the names removed."""
         removed = []
-        for base in sorted(self.files):
-            if not lock_is_free(base):
+        orphans = set(self._orphan_ports())
+        for base in sorted(self.files) + sorted(orphans):
+            if base not in orphans and not lock_is_free(base):
                 continue            # alive (or taken over by a live process)
             for name in (base, f"sem.{base}_mutex", base + _LOCK_SUFFIX):
                 try:
@@ -94,7 +144,14 @@ class ShmTracker:
                 except OSError:
                     pass
             self.files.discard(base)
+            self.ports.discard(base)
         return removed
+
+    def leftovers(self) -> list[str]:
+        """What the tracked processes left that nobody holds (empty after :meth:`cleanup`
+        once they are all gone): owned files with a free lock, and orphan port segments."""
+        stale = [b for b in self.seen if (SHM_DIR / b).exists() and lock_is_free(b)]
+        return sorted(stale + self._orphan_ports())
 
 
 def restart_profile(base: str | Path, dest: str | Path, participant_id: int | None = None) -> Path:
