@@ -50,18 +50,15 @@ def one(m: int, rate: float, duration: float, folder: Path, rt: int) -> dict:
     except (OSError, ValueError):
         return {"m": m, "rate": rate, "ok": False, "exit_code": code}
     net = info["network"]
-    cpu = {}
+    cpu, ready_cpu, summaries = {}, {}, {}
     for f in sorted((out / "logs").glob("*.summary.json")):
-        d = json.loads(f.read_text())
-        cpu[f.name.split(".")[0]] = round(d.get("cpu_user_s", 0) + d.get("cpu_system_s", 0), 2)
-    hub = json.loads((out / "logs" / "hub.summary.json").read_text()) \
-        if (out / "logs" / "hub.summary.json").exists() else {}
+        name, d = f.name.split(".")[0], json.loads(f.read_text())
+        summaries[name] = d
+        cpu[name] = round(d.get("cpu_user_s", 0) + d.get("cpu_system_s", 0), 2)
+        if d.get("cpu_at_ready_s") is not None:
+            ready_cpu[name] = round(d["cpu_at_ready_s"], 3)
+    hub = summaries.get("hub", {})
     window = info.get("cpu_window") or {}
-    ready_cpu = {}
-    for f in sorted((out / "logs").glob("*.summary.json")):
-        value = json.loads(f.read_text()).get("cpu_at_ready_s")
-        if value is not None:
-            ready_cpu[f.name.split(".")[0]] = round(value, 3)
     res = {"m": m, "rate": rate, "exit_code": code, "status": info["status"],
            "connect_s": info.get("connect_s"), "cpu_at_ready_s": ready_cpu,
            "cpu_us_per_link_step": window.get("cpu_us_per_link_step"),

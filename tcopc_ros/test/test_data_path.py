@@ -167,6 +167,7 @@ def test_export_of_a_bag_has_the_same_columns_and_values(sine):
 
 def test_compare_bag_compares_a_run_with_a_bag(sine, tmp_path):
     out = sine[0]
+    # the run against its own bag: nothing differs
     cmp_out = tmp_path / "cmp"
     assert analyze([out], cmp_out, quiet=True, compare_bag=out / "bag") == 0
     cmp = json.loads((cmp_out / "report.json").read_text())["compare_sim"]
@@ -175,6 +176,18 @@ def test_compare_bag_compares_a_run_with_a_bag(sine, tmp_path):
     assert cmp["summary"]["min_energy"]["diff"] == 0.0
     assert (cmp_out / "compare_sim" / "energy.png").is_file()
     assert "Recorded vs the bag run (--compare-bag)" in (cmp_out / "report.md").read_text()
+    # ... against a bag of the same scenario with another Q: the dissipation split differs
+    # (Q = diag(1, 1e-4, 1) puts ~all of it on node 2, Q = I a third on each)
+    other = _sim(tmp_path / "q_identity", "--scenario", "paper-sine", "--q", "1,1,1",
+                 "--duration", "3", "--bag")
+    diff_out = tmp_path / "cmp_other"
+    assert analyze([out], diff_out, quiet=True, compare_bag=other / "bag") == 0
+    cmp = json.loads((diff_out / "report.json").read_text())["compare_sim"]
+    assert cmp["reference"]["path"] == str(other / "bag")
+    assert cmp["signals"]["steps_compared"] == 3000
+    assert cmp["signals"]["dissipated"]["max_abs_diff"] > 1.0, cmp["signals"]["dissipated"]
+    shares = json.loads((diff_out / "report.json").read_text())["dissipation_share"]
+    assert shares[1] == pytest.approx(0.9998, abs=1e-3)     # the analysed run's own split
 
 
 def test_compare_bag_refuses_what_it_cannot_compare(sine, tmp_path, capsys):

@@ -22,7 +22,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..wire.bag.reader import BagError, read_bag
 from .accounting import Recomputed, recompute
-from .completion import completion, hub_final_status
+from .completion import completion
 from .faults import fault_report
 from .invariants import Check, check_all
 from .network import network_metrics
@@ -73,9 +73,7 @@ def load_recordings(bags: list[str | Path], recover: bool = True) -> list[Record
     out = []
     for p, label in zip(paths, labels):
         raw = read_bag(p, recover=recover)
-        rec = reconstruct(raw, p, label)
-        rec.hub_final = hub_final_status(rec, rec.run_dir)
-        out.append(rec)
+        out.append(reconstruct(raw, p, label))
     return out
 
 
@@ -136,7 +134,7 @@ def _analyze_one(rec: Recording, out_dir: Path, compare_sim: bool, figures: bool
     if compare_sim or reference is not None:
         compare = _compare(rec, result, summary, series, out_dir, figures, reference)
     report = run_report(rec, rc, summary, network, checks, fig_paths, compare, faults,
-                        completion(rec, rec.hub_final))
+                        completion(rec))
     if export:
         report["trajectories"] = export_trajectories(rec, result, out_dir, export).name
     return RunAnalysis(rec, rc, checks, report, out_dir, series)

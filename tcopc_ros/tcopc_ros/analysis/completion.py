@@ -59,8 +59,10 @@ def hub_final_status(rec: Recording, run_dir: Path | None) -> dict:
             "expected": bool(statuses) or (logs is not None and logs.is_dir())}
 
 
-def completion(rec: Recording, final: dict | None) -> dict:
+def completion(rec: Recording, final: dict | None = None) -> dict:
     """The completeness verdict of a recorded run (``report.json``'s ``completion``).
+
+    ``final`` is :func:`hub_final_status` of the recording (looked up when not given).
 
     Keys: ``complete``; ``steps`` (recorded), ``steps_planned``, ``last_step``;
     ``ended_by_divergence``; ``hub_final_status`` and ``hub_final_source`` (see
@@ -69,7 +71,7 @@ def completion(rec: Recording, final: dict | None) -> dict:
     first; None: the recording cannot tell); ``reasons``: why it is incomplete, one
     short phrase each, and ``summary``: them joined (empty when complete).
     """
-    final = final or {"status": None, "source": None, "expected": False}
+    final = final or hub_final_status(rec, rec.run_dir)
     steps, planned = rec.n, rec.steps_planned
     last = int(rec.steps[-1]) if rec.n else -1
     diverged = bool(rec.n and rec.state["diverged"][-1, 0] != 0.0) \

@@ -135,8 +135,6 @@ class Recording:
         Every status the tcopc nodes of this run put on ``/diagnostics`` (``time`` s since
         the run start, ``name``, ``hardware_id``, ``level``, ``message``, ``values``): the
         hub's final status, intrusions, divergence.
-    hub_final : dict or None
-        How the hub said it stopped (:func:`tcopc_ros.analysis.completion.hub_final_status`).
     followers : dict
         link name → ``(t, velocity, position)`` from the node's ``follower_state`` (when
         its command was sent, s since the run start; (K, dof) m/s and m after the node
@@ -175,7 +173,6 @@ class Recording:
     relay_batch: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     run_dir: Path | None = None
     diagnostics: list[dict] = field(default_factory=list)
-    hub_final: dict | None = None
     followers: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
 
     @property
@@ -384,9 +381,9 @@ def _tcopc_statuses(td: TopicData | None, t0_ns, namespace: str) -> list[dict]:
     """Every tcopc node's status on /diagnostics of this run's namespace, in order."""
     if td is None or td.count == 0:
         return []
-    from rosbags.typesys import Stores, get_typestore
+    from ..wire.bag.writer import typestore
 
-    store = get_typestore(Stores.ROS2_JAZZY)
+    store = typestore()
     prefix = namespace.rstrip("/") + "/"
     out = []
     for k in range(td.count):

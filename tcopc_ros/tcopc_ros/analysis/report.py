@@ -48,7 +48,7 @@ def run_report(rec: Recording, rc: Recomputed, summary: dict, network: dict,
     if completion is None:
         from .completion import completion as completion_of
 
-        completion = completion_of(rec, rec.hub_final)
+        completion = completion_of(rec)
     st = rec.state
     diff = np.abs(rc.energy - st["energy"][:, 0])
     diff[rc.anchors] = 0.0

@@ -81,30 +81,11 @@ def _fresh(held: np.ndarray) -> np.ndarray:
     return (held >= 0) & (held != prev)
 
 
-def _forces_sent(result: SimResult, held: list[np.ndarray], fresh: np.ndarray) -> np.ndarray:
-    """(N, M, dof) each node's force as it sent it at each step.
-
-    The simulation's own record when it keeps one; otherwise the nodes are replayed on
-    the commands they received, and every sample the hub took gets exactly the value
-    the hub used.
-    """
-    sent = getattr(result, "forces_sent", None)
-    if sent is not None:
-        return np.asarray(sent, dtype=float)
-    from ..core.remote import RemoteNode
-
-    sc = result.scenario
-    n, dof = result.steps, sc.dof
-    out = np.zeros((n, len(sc.nodes), dof))
-    for i, spec in enumerate(sc.nodes):
-        node = RemoteNode(spec.model, sc.dt, dof)
-        command, _stale = release_schedule(spec.forward, n, sc.dt, receiver_first=True)
-        for k in range(n):
-            u = result.output[command[k]] if command[k] >= 0 else np.zeros(dof)
-            out[k, i] = node.step(u)
-        taken = fresh[:, i]
-        out[held[i][taken], i] = result.forces_received[taken, i]
-    return out
+def _forces_sent(result: SimResult) -> np.ndarray:
+    """(N, M, dof) each node's force as it sent it at each step (both engines record it)."""
+    if result.forces_sent is None:
+        raise ValueError("an offline bag needs the forces the nodes sent (SimResult.forces_sent)")
+    return np.asarray(result.forces_sent, dtype=float)
 
 
 def _hub_states(result: SimResult, params: dict, fresh: np.ndarray) -> np.ndarray:
@@ -148,7 +129,7 @@ def write_offline_bag(result: SimResult, path: str | Path, *, storage: str = "mc
             for spec in sc.nodes]
     fresh = np.stack([_fresh(h) for h in held], axis=1) if n else np.zeros((0, m), bool)
     states = _hub_states(result, params[HUB], fresh)
-    sent = _forces_sent(result, held, fresh)
+    sent = _forces_sent(result)
     links: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     relay_rows = []
     for i, name in enumerate(sc.node_names):

@@ -20,7 +20,7 @@ import numpy as np
 from .. import topics as T
 from ..cdr import encode_f64, encode_rows
 from ..cdr_bulk import encode_string
-from .writer import full_topic, qos_kind, write_messages
+from .writer import full_topic, qos_kind, typestore, write_messages
 
 __all__ = ["write_bag"]
 
@@ -135,9 +135,7 @@ def write_bag(path: str | Path, info: dict, states: np.ndarray, *,
 
 def _diagnostics_cdr(statuses: list[dict]) -> bytes:
     """A ``diagnostic_msgs/DiagnosticArray`` of ``statuses``, serialized as the nodes do."""
-    from rosbags.typesys import Stores, get_typestore
-
-    store = get_typestore(Stores.ROS2_JAZZY)
+    store = typestore()
     types = store.types
     arr = types["diagnostic_msgs/msg/DiagnosticArray"](
         header=types["std_msgs/msg/Header"](
