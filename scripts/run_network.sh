@@ -219,7 +219,8 @@ REASON=""
 HUB_FINISHED=""
 NODES_CSV="$(IFS=,; echo "${ALL[*]}")"
 UNTIL=()
-[[ -z "$HUB_HERE" ]] && UNTIL=(--until-done $(( ${STEPS_DURATION%.*} + 30 + ${CONNECT_TIMEOUT%.*} )))
+LIMIT=$(( ${STEPS_DURATION%.*} + 30 + ${CONNECT_TIMEOUT%.*} ))   # s: until the hub is done
+[[ -z "$HUB_HERE" ]] && UNTIL=(--until-done "$LIMIT")
 "${NETNS_RUN[@]}" "$PY" -m tcopc_ros.ros.graph --namespace "$NS" --nodes "$NODES_CSV" \
   --timeout "$CONNECT_TIMEOUT" "${UNTIL[@]}" > "$OUT/logs/graph.log" 2>&1 &
 GPID=$!
@@ -245,7 +246,6 @@ if [[ -z "$REASON" && $GRC -ne 0 ]]; then REASON="network did not connect: $(tai
 if [[ -z "$REASON" ]]; then
   echo "run_network.sh: network connected (${#ORDER[@]} processes, domain $ROS_DOMAIN_ID); running $SCENARIO for ${STEPS_DURATION} s"
   START=$SECONDS
-  LIMIT=$(( ${STEPS_DURATION%.*} + 30 + ${CONNECT_TIMEOUT%.*} ))
   LAST=-1
   # until the hub is done: here, its process ends; elsewhere, the graph check reports it
   while if [[ -n "$HUB_HERE" ]]; then kill -0 "${PID[hub]}" 2>/dev/null; else kill -0 "$GPID" 2>/dev/null; fi; do

@@ -370,7 +370,7 @@ def reconstruct(raw: RawBag, source: str | Path, label: str | None = None) -> Re
     for name in names:
         td = topics.get(T.follower_state(name))
         if td is not None and td.count:
-            rows, _msg, _bad = stack_rows(td.payloads, 1 + 2 * dof)
+            rows, _msg, _bad = stack_rows(td.payloads, len(T.follower_state_fields(dof)))
             rows = rows[np.argsort(rows[:, 0], kind="stable")]
             rec.followers[name] = (rows[:, 0] - t0_epoch, rows[:, 1:1 + dof], rows[:, 1 + dof:])
     rec.diagnostics = _tcopc_statuses(topics.get(T.DIAGNOSTICS), t0_ns, raw.namespace)
@@ -441,7 +441,6 @@ def _links_from_relay_log(rec: Recording) -> None:
                 rec.links.setdefault(name, {})[kind] = LinkStream(
                     name, kind, t, values[good], np.searchsorted(rec.wall, t, side="right") - 1,
                     int((~good).sum()), origin=T.RELAY_LOG)
-    return rec
 
 
 def _state_fields(info: dict, m: int, dof: int) -> list | None:

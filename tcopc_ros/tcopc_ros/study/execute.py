@@ -101,9 +101,8 @@ def evaluate_group(tasks: Sequence[Task]) -> list[dict]:
             scenarios.append(parse_scenario(raw))
         except ConfigError as exc:
             raise RunFailed(run, variant, str(exc), config=True) from None
-    run_batch = _batch_engine()
-    if run_batch is not None and len(scenarios) >= BATCH_MIN_RUNS:
-        return list(run_batch(scenarios))
+    if engine_name(len(scenarios)) == "batch":
+        return list(_batch_engine()(scenarios))
     from ..sim.engine import run as run_one
     from ..sim.summary import summarize
 
