@@ -540,10 +540,20 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
     if unused:
         raise ConfigError(f"files.{_key_text(unused[0])}", "the name of a trace file the scenario "
                           "uses (input.file or nodes[i].delay.file)", "an unused entry")
-    source = yaml.safe_load(yaml.safe_dump(raw))
+    source = _plain_copy(raw)
     return Scenario(name, dt, duration, dof, hub, xi, operator_input, controller, tuple(nodes),
                     speed_limit, source, str(base_dir) if base_dir is not None else None,
                     fault_seed=fault_seed, trace_texts=dict(traces.texts))
+
+
+def _plain_copy(value: Any) -> Any:
+    """A deep copy of YAML data as plain dicts and lists (tuples become lists), as a YAML
+    dump and reload would give, without its cost (~8 ms for a scenario)."""
+    if isinstance(value, dict):
+        return {k: _plain_copy(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain_copy(v) for v in value]
+    return value
 
 
 def _embedded_files(files: Any) -> dict[str, str]:

@@ -14,3 +14,11 @@ if "ROS_DOMAIN_ID" not in os.environ:
     from rosenv import next_domain_id
 
     os.environ["ROS_DOMAIN_ID"] = str(next_domain_id())
+
+# The model memo (tcopc_ros.core.model_cache) of this test session lives in a folder of its
+# own, so the tests neither depend on nor fill the user's ~/.cache; the compiled kernel's
+# cache (tcopc_ros.sim.kernel.cache) is shared: compiling it is what a user pays once.
+if "TCOPC_MODEL_CACHE" not in os.environ:
+    import tempfile
+
+    os.environ["TCOPC_MODEL_CACHE"] = tempfile.mkdtemp(prefix="tcopc-test-models-")

@@ -1,8 +1,8 @@
 """Parity: the simulators are drivers of the same core.
 
 - stepping the core objects by hand reproduces the reference engine exactly;
-- the fast engine reproduces the reference engine to round-off;
-- the vectorized release schedule is the DelayLine's behaviour;
+- the compiled engine reproduces the reference engine to round-off (on the paper's
+  scenarios to the bit; more in test_sim_kernel.py);
 - the scalar hub kernel is bit-identical to the general one.
 """
 
@@ -13,11 +13,10 @@ import math
 import numpy as np
 import pytest
 
-from tcopc_ros.core.delay import DelayLine, SinusoidDelay, TraceDelay, release_schedule
 from tcopc_ros.core.hub import ImplicitEulerHub
 from tcopc_ros.core.hub_core import HubCore
 from tcopc_ros.scenario import load_scenario
-from tcopc_ros.sim.engine import simulate_fast
+from tcopc_ros.sim.kernel import simulate_compiled
 from tcopc_ros.sim.simulator import build_network, simulate
 
 # energy_uncontrolled is left out: on a step where one engine holds the hub (c = ∞) and
@@ -57,10 +56,10 @@ def test_hand_stepping_equals_reference_engine_exactly():
     ("paper-sine", "tdpa", "exact"), ("paper-impulse", "none", "exact"),
     ("paper-impulse", "tcopc", "explicit"), ("paper-sine", "tdpa", "explicit"),
 ])
-def test_fast_engine_matches_reference_engine(name, controller, solver):
+def test_compiled_engine_matches_reference_engine(name, controller, solver):
     scenario = _short(name, controller=controller, solver=solver)
     ref = simulate(scenario)
-    fast = simulate_fast(scenario)
+    fast = simulate_compiled(scenario)
     assert fast.steps == ref.steps
     assert fast.diverged == ref.diverged
     # Held (c = ∞) versus a finite c of 1e15 N·s/m can flip on round-off; both give y ≈ 0.
@@ -72,7 +71,7 @@ def test_fast_engine_matches_reference_engine(name, controller, solver):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * scale, err_msg=field)
 
 
-def test_fast_engine_scenario_with_multiple_dof_and_custom_nodes():
+def test_compiled_engine_scenario_with_multiple_dof_and_custom_nodes():
     raw = dict(load_scenario("paper-sine").source)
     raw.update(duration=1.0, dof=2)
     raw["nodes"] = [
@@ -85,43 +84,12 @@ def test_fast_engine_scenario_with_multiple_dof_and_custom_nodes():
     from tcopc_ros.scenario import parse_scenario
 
     scenario = parse_scenario(raw)
-    ref, fast = simulate(scenario), simulate_fast(scenario)
+    ref, fast = simulate(scenario), simulate_compiled(scenario)
     for field in FIELDS:
         b = getattr(ref, field)
         np.testing.assert_allclose(getattr(fast, field), b, rtol=0,
                                    atol=1e-9 * max(1.0, float(np.max(np.abs(b)))), err_msg=field)
     assert ref.energy.min() >= -1e-9
-
-
-@pytest.mark.parametrize("receiver_first", [True, False])
-@pytest.mark.parametrize("profile", [
-    SinusoidDelay(0.15, share=0.5),
-    SinusoidDelay(0.003, amplitude=1.0, omega=300.0, share=1.0),   # delay < dt at times
-    TraceDelay([0.0, 0.1, 0.1001, 0.3], [0.05, 0.05, 0.001, 0.002]),  # a drop: reordering
-])
-def test_release_schedule_is_the_delay_line(profile, receiver_first):
-    dt, steps = 0.001, 400
-    held_index, stale = release_schedule(profile, steps, dt, receiver_first)
-    line = DelayLine(profile, np.array([-1.0]))
-    seen = []
-    for n in range(steps):
-        t = n * dt
-        if receiver_first:
-            seen.append(line.receive(t)[0])
-            line.send(t, [float(n)])
-        else:
-            line.send(t, [float(n)])
-            seen.append(line.receive(t)[0])
-    assert np.array_equal(np.array(seen), held_index.astype(float))
-    pending_stale = line.stale_dropped
-    assert stale == pending_stale
-    assert np.all(np.diff(held_index) >= 0)
-
-
-def test_reordering_profile_drops_stale_samples():
-    profile = TraceDelay([0.0, 0.1, 0.1001, 0.3], [0.05, 0.05, 0.001, 0.002])
-    _, stale = release_schedule(profile, 400, 0.001, receiver_first=False)
-    assert stale > 0
 
 
 def test_scalar_kernel_is_bit_identical_to_general_kernel():

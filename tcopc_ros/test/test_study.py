@@ -364,25 +364,38 @@ def test_study_example_in_docs_parses(tmp_path):
     assert sample_network(spec, 250).scenario["dt"] == 0.002
 
 
-def test_single_run_fallback_gives_the_batch_results(tmp_path, monkeypatch):
-    """Groups run vectorized (batch engine) or one by one through tcopc_sim's engine: the
-    same summaries."""
-    from tcopc_ros.study import execute
+def test_groups_keep_a_networks_variants_together():
+    from tcopc_ros.study.execute import make_groups
 
-    if execute._batch_engine() is None:
-        pytest.skip("the batch engine is not installed")
-    monkeypatch.setattr(execute, "BATCH_MIN_RUNS", 1)      # every group through run_batch
-    for name in ("batch", "single"):
-        (tmp_path / name).mkdir()
-    batch = run_study(parse_study(TINY), tmp_path / "batch", workers=1, figures=False)
-    monkeypatch.setattr(execute, "_batch_engine", lambda: None)
-    single = run_study(parse_study(TINY), tmp_path / "single", workers=1, figures=False)
-    assert (batch["run"]["engine"], single["run"]["engine"]) == ("batch", "single")
-    rows = pq.read_table(tmp_path / "single" / "results.parquet").to_pylist()
-    reference = pq.read_table(tmp_path / "batch" / "results.parquet").to_pylist()
-    assert len(rows) == len(reference) == 12
-    for row, ref in zip(rows, reference):
+    tasks = [(run, variant, {}) for run in range(5) for variant in ("a", "b", "c")]
+    groups = make_groups(tasks, 4)
+    assert [[t[0] for t in g] for g in groups] == [[0, 0, 0, 1, 1, 1], [2, 2, 2, 3, 3, 3],
+                                                  [4, 4, 4]]
+    assert sum(groups, []) == tasks
+    assert make_groups(tasks, 100) == [tasks] and make_groups([], 3) == []
+
+
+def test_study_runs_are_tcopc_sim_runs(tmp_path):
+    """Every study row is the summary tcopc_sim's engine writes for that scenario."""
+    from tcopc_ros.sim.engine import run
+    from tcopc_ros.sim.summary import summarize
+
+    study = run_study(parse_study(TINY), tmp_path, workers=1, figures=False)
+    assert study["run"]["engine"] == "compiled"
+    assert all(v["compute_time_s"] > 0 for v in study["variants"].values())
+    rows = pq.read_table(tmp_path / "results.parquet").to_pylist()
+    scenarios = [json.loads(line) for line in
+                 (tmp_path / "scenarios.jsonl").read_text().splitlines()]
+    assert len(rows) == 12
+    from tcopc_ros.study.sampling import variant_scenario
+
+    spec = parse_study(TINY)
+    variants = {v.name: v for v in spec.variants}
+    for row in rows:
+        raw = variant_scenario(scenarios[row["run"]]["scenario"], variants[row["variant"]])
+        single = summarize(run(parse_scenario(raw), engine="reference"))
         for key in ("diverged", "passive", "braked_steps", "steps"):
-            assert row[key] == ref[key]
+            assert row[key] == single[key]
         for key in ("min_energy", "dissipated_total", "hub_speed_peak"):
-            assert row[key] == pytest.approx(ref[key], rel=1e-9, abs=1e-12)
+            assert row[key] == pytest.approx(single[key], rel=1e-9, abs=1e-9)
+

@@ -2,7 +2,7 @@
 
 The scenario is rebuilt from the recording (:func:`.recording.full_scenario`:
 the hub's controller, solver, Q, ξ and ΔT win) and run for as many steps as
-were recorded with the fast engine. The comparison has two parts:
+were recorded with the compiled engine. The comparison has two parts:
 
 - ``summary``: every numeric ``summary.json`` key, recorded vs simulated,
   with the difference (lists element by element);
@@ -27,11 +27,11 @@ __all__ = ["simulate_like", "compare_summaries", "compare_signals"]
 
 
 def simulate_like(rec) -> SimResult:
-    """Run the fast simulator on the recording's scenario (raises ConfigError if unknown)."""
+    """Run the compiled simulator on the recording's scenario (raises ConfigError if unknown)."""
     from ..sim.engine import run
     from .recording import full_scenario
 
-    return run(full_scenario(rec), engine="fast")
+    return run(full_scenario(rec), engine="compiled")
 
 
 def _numeric(value: Any) -> bool:

@@ -35,9 +35,10 @@ def build_parser() -> OneLineParser:
     parser.add_argument("--q", help="diagonal of Q, comma-separated (e.g. 1,1e-4,1)")
     parser.add_argument("--duration", type=positive_float("--duration"), help="run length, s")
     parser.add_argument("--dt", type=positive_float("--dt"), help="sampling period, s")
-    parser.add_argument("--engine", choices=("fast", "reference"), default="fast",
-                        help="simulation engine (identical results; 'reference' steps the "
-                             "delay-line objects one sample at a time)")
+    parser.add_argument("--engine", choices=("compiled", "reference"), default="compiled",
+                        help="simulation engine (the same results to round-off): 'compiled' "
+                             "(numba, milliseconds per run) or 'reference' (the core objects "
+                             "stepped one sample at a time in Python)")
     parser.add_argument("--no-figures", action="store_true", help="write no figures")
     parser.add_argument("--trajectories", nargs="?", const="parquet", choices=("parquet", "csv"),
                         help="also write the time series, one column per signal, to "
@@ -123,6 +124,10 @@ def _run(args, scenario, out: Path) -> int:
     from ..sim.summary import summarize, write_json
 
     scenario = save_scenario_folder(scenario, out)   # scenario.yaml and traces/: what runs
+    if args.engine == "compiled":
+        from ..sim.kernel import announce_compile
+
+        announce_compile(PROG)
     start = time.perf_counter()
     result = run(scenario, engine=args.engine,
                  progress=Progress(f"{PROG} {scenario.name}/{scenario.controller.kind}"))

@@ -50,7 +50,7 @@ def build_parser() -> OneLineParser:
     parser.add_argument("--scheduler", help="address of a running Dask scheduler, "
                         "e.g. tcp://10.0.0.5:8786 (its workers need tcopc_ros installed)")
     parser.add_argument("--group-size", type=_count("--group-size"),
-                        help="runs per work unit (default: 256 with the batch engine, else 4)")
+                        help="runs per work unit (default: 40; a network's variants stay together)")
     parser.add_argument("--runs", type=_count("--runs", 1_000_000),
                         help="random draws per grid point, instead of the study file's 'runs' "
                              "(the first N networks of the full study: same seed, same draws)")

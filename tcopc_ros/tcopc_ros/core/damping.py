@@ -1,8 +1,13 @@
 """Closed-form damping solves of the passivity controllers (scalars only).
 
 These functions are the numerical heart of the controllers; they take and
-return plain floats so that every driver (the stateful controller, the fast
-simulator, the ROS hub node) runs the very same arithmetic.
+return plain floats (or sequences of floats) so that every driver runs the
+very same source: :class:`~tcopc_ros.core.hub_core.HubCore` calls them as
+Python (the ROS hub node, the reference simulator), and the compiled offline
+kernel (:mod:`tcopc_ros.sim.kernel`) compiles these very functions with
+numba. They are therefore written in the subset of Python numba compiles:
+plain loops, no generators, no ``key=`` functions, no ``for ... else``.
+This module does not import numba.
 
 Notation for one hub step (notes §5): ``e = E_prev/ΔT`` (W), the hub's
 free-response output ``p_F`` with ``P = p_Fᵀp_F`` ((m/s)²), the received
@@ -16,8 +21,6 @@ hub index ``ξ`` (N·s/m). With total damping ``c`` the output is
 from __future__ import annotations
 
 import math
-
-import numpy as np
 
 __all__ = ["BRAKE", "HOLD_RATIO", "LINK_SCALE_MIN", "solve_exact_total_damping", "energy_after",
            "solve_explicit_total_damping", "solve_link_damping_exact", "link_scale_exact",
@@ -104,11 +107,13 @@ def solve_exact_total_damping(e: float, p2: float, g: float, d: float, xi: float
     if not math.isfinite(c) or c < 0.0:
         return min(BRAKE, c_max)
     # Round-off guard: make the computed energy non-negative in floating point.
+    guarded = False
     for _ in range(4):
         if energy_after(e, p2, g, d, xi, c) >= 0.0:
+            guarded = True
             break
         c = c * (1.0 + 1e-12) + 1e-300
-    else:
+    if not guarded:
         c = BRAKE
     if d * c > HOLD_RATIO:
         c = BRAKE
@@ -126,10 +131,16 @@ def _best_effort_damping(e: float, p2: float, g: float, d: float, xi: float,
     s_min = 0.0 if c_max == math.inf else 1.0 / (1.0 + d * c_max)
     a = p2 * (xi - 1.0 / d)
     b = p2 / d + g
-    candidates = [1.0, s_min]
-    if a < 0.0:
-        candidates.append(min(1.0, max(s_min, -b / (2.0 * a))))
-    best = max(candidates, key=lambda s: e + a * s * s + b * s)
+    # the first of the candidates 1, s_min and (a < 0) the clipped vertex with the largest
+    # energy (ties and NaN keep the earlier one)
+    best = 1.0
+    best_energy = e + a * best * best + b * best
+    n_candidates = 3 if a < 0.0 else 2
+    for k in range(1, n_candidates):
+        s = s_min if k == 1 else min(1.0, max(s_min, -b / (2.0 * a)))
+        energy = e + a * s * s + b * s
+        if energy > best_energy:
+            best, best_energy = s, energy
     if best <= 0.0:
         return BRAKE
     return min((1.0 / best - 1.0) / d, c_max)
@@ -186,20 +197,41 @@ def solve_link_damping_exact(link_e: list[float], link_g: list[float], p2: float
         Per-link damping and the total; ``c = BRAKE`` for a held hub.
     """
     m = len(link_e)
-    if p2 <= 0.0 or all(link_e[i] + link_g[i] >= 0.0 for i in range(m)):
+    quiet = p2 <= 0.0
+    if not quiet:
+        quiet = True
+        for i in range(m):
+            if not link_e[i] + link_g[i] >= 0.0:
+                quiet = False
+                break
+    if quiet:
         return [0.0] * m, 0.0
     s = link_scale_exact(link_e, link_g, p2, d)
     if s is None:
         return [0.0] * m, BRAKE
     c = (1.0 / s - 1.0) / d
     need = link_needs(link_e, link_g, p2, s)
-    total = sum(need)
+    total = _total(need)
     slack = c - total
     alphas = [n + slack * n / total for n in need] if total > 0.0 else [c / m] * m
-    if any(a > amax for a, amax in zip(alphas, alpha_max)):
-        alphas = [min(a, amax) for a, amax in zip(alphas, alpha_max)]
-        c = sum(alphas)
+    clipped = False
+    for i in range(m):
+        if alphas[i] > alpha_max[i]:
+            clipped = True
+    if clipped:
+        alphas = [min(alphas[i], alpha_max[i]) for i in range(m)]
+        c = 0.0
+        for a in alphas:
+            c = c + a
     return alphas, c
+
+
+def _total(values) -> float:
+    """``sum(values)`` in Python's order (from 0, left to right), also when compiled."""
+    out = 0.0
+    for v in values:
+        out = out + v
+    return out
 
 
 def link_needs(link_e: list[float], link_g: list[float], p2: float, s: float) -> list[float]:
@@ -219,7 +251,7 @@ def link_needs(link_e: list[float], link_g: list[float], p2: float, s: float) ->
 def link_feasible(link_e: list[float], link_g: list[float], p2: float, d: float,
                   s: float) -> bool:
     """Whether the links' needs at ``s`` fit the total damping ``(1/s − 1)/d`` (in floats)."""
-    return sum(link_needs(link_e, link_g, p2, s)) <= (1.0 / s - 1.0) / d
+    return _total(link_needs(link_e, link_g, p2, s)) <= (1.0 / s - 1.0) / d
 
 
 #: Smallest scale ``s = 1/(1 + d c)`` before the hub counts as held.
@@ -289,213 +321,3 @@ def _bisect_link_scale(link_e: list[float], link_g: list[float], p2: float, d: f
         if hi - lo <= 1e-15 * hi:
             break
     return lo
-
-
-# ----------------------------------------------------------------------------------------
-# Vectorized twins over many runs (the batch engine). Each repeats its scalar original's
-# floating-point operations in the same order, branch by branch (a parity test checks the
-# bits): keep the two in step when changing either. Arrays have the run axis last.
-
-def _where_min(a, b):
-    """Python's ``min(a, b)`` elementwise: ``b`` only where ``b < a``."""
-    return np.where(b < a, b, a)
-
-
-def _where_max(a, b):
-    """Python's ``max(a, b)`` elementwise: ``b`` only where ``b > a``."""
-    return np.where(b > a, b, a)
-
-
-def energy_after_many(e, p2, g, d, xi, c):
-    """:func:`energy_after` over arrays."""
-    with np.errstate(all="ignore"):
-        return _energy_after_many(e, p2, g, d, xi, c)
-
-
-def _energy_after_many(e, p2, g, d, xi, c):
-    s = 1.0 / (1.0 + d * c)
-    return np.where(c == BRAKE, e, e + (xi + c) * p2 * s * s + g * s)
-
-
-def solve_exact_total_damping_many(e, p2, g, d, xi, c_max):
-    """:func:`solve_exact_total_damping` over 1-D arrays of runs (all of one length).
-
-    Each branch's formulas are evaluated on the runs that take it only.
-    """
-    with np.errstate(all="ignore"):
-        a0 = e + xi * p2 + g
-        out = np.zeros(a0.shape)
-        j = np.flatnonzero(~((a0 >= 0.0) | (p2 <= 0.0)))
-        if j.size == 0:
-            return out
-        e, p2, g, d, xi, c_max, a0 = (v[j] for v in (e, p2, g, d, xi, c_max, a0))
-        a2 = e * d * d
-        a1 = 2.0 * e * d + p2 + d * g
-        c = np.full(j.size, math.nan)
-        pos = a2 > 0.0
-        i = np.flatnonzero(pos)
-        if i.size:
-            a0i, a1i, a2i = a0[i], a1[i], a2[i]
-            root = np.sqrt(a1i * a1i - 4.0 * a2i * a0i)
-            den = -a1i - root
-            c[i] = np.where(a1i >= 0.0,
-                            np.where(den < 0.0, 2.0 * a0i / den, np.sqrt(-a0i) / np.sqrt(a2i)),
-                            (-a1i + root) / (2.0 * a2i))
-        lin = ~pos & (a2 == 0.0) & (a1 > 0.0)
-        if np.any(lin):
-            c[lin] = -a0[lin] / a1[lin]
-        neg = ~pos & ~lin & (a2 < 0.0)
-        best = np.zeros(j.size, dtype=bool)
-        i = np.flatnonzero(neg)
-        if i.size:
-            a0i, a1i, a2i = a0[i], a1[i], a2[i]
-            disc = a1i * a1i - 4.0 * a2i * a0i
-            effort = (disc < 0.0) | (a1i <= 0.0)
-            best[i] = effort
-            c[i] = np.where(effort, math.nan, 2.0 * a0i / (-a1i - np.sqrt(disc)))
-        solved = pos | lin | (neg & ~best)
-        # the rest (a2 = 0 with a1 <= 0, or NaN signals) and failed roots hold the hub
-        brake = ~solved & ~best
-        bad = solved & ~(np.isfinite(c) & ~(c < 0.0))
-        brake |= bad
-        solved &= ~bad
-        # Round-off guard: nudge c up until the computed energy is non-negative (4 tries).
-        short = solved & ~(_energy_after_many(e, p2, g, d, xi, c) >= 0.0)
-        for _ in range(3):
-            if not np.any(short):
-                break
-            c = np.where(short, c * (1.0 + 1e-12) + 1e-300, c)
-            short &= ~(_energy_after_many(e, p2, g, d, xi, c) >= 0.0)
-        c = np.where(short | (d * c > HOLD_RATIO), BRAKE, c)
-        res = np.where(solved, _where_min(c, c_max), _where_min(BRAKE, c_max))
-        i = np.flatnonzero(best)
-        if i.size:
-            res[i] = _best_effort_damping_many(e[i], p2[i], g[i], d[i], xi[i], c_max[i])
-        out[j] = res
-    return out
-
-
-def _best_effort_damping_many(e, p2, g, d, xi, c_max):
-    """:func:`_best_effort_damping` over arrays."""
-    with np.errstate(all="ignore"):
-        s_min = np.where(c_max == math.inf, 0.0, 1.0 / (1.0 + d * c_max))
-        a = p2 * (xi - 1.0 / d)
-        b = p2 / d + g
-
-        def value(s):
-            return e + a * s * s + b * s
-
-        best = np.ones_like(e)
-        best_value = value(best)
-        for cand, valid in ((s_min, True),
-                            (_where_min(1.0, _where_max(s_min, -b / (2.0 * a))), a < 0.0)):
-            v = value(cand)
-            take = valid & (v > best_value)
-            best = np.where(take, cand, best)
-            best_value = np.where(take, v, best_value)
-        out = _where_min((1.0 / best - 1.0) / d, c_max)
-    return np.where(best <= 0.0, BRAKE, out)
-
-
-def solve_explicit_total_damping_many(e_observed, y2, c_max=math.inf):
-    """:func:`solve_explicit_total_damping` over arrays."""
-    with np.errstate(all="ignore"):
-        c = _where_min(-e_observed / y2, np.broadcast_to(c_max, np.shape(y2)))
-    return np.where((e_observed >= 0.0) | ~(y2 > 0.0), 0.0, c)
-
-
-def link_needs_many(link_e, link_g, p2, s):
-    """:func:`link_needs` over arrays: ``link_e``, ``link_g`` shape (M, ...), the rest (...)."""
-    with np.errstate(all="ignore"):
-        scale = s * s * p2
-        deficit = -(link_e + s * link_g)
-        need = np.where(scale > 0.0, deficit / scale, math.inf)
-    return np.where(deficit <= 0.0, 0.0, need)
-
-
-def _sum_rows(values):
-    """``sum(values)`` as Python sums a list: from 0, row by row (axis 0)."""
-    out = 0.0 + values[0]
-    for row in values[1:]:
-        out = out + row
-    return out
-
-
-def link_feasible_many(link_e, link_g, p2, d, s):
-    """:func:`link_feasible` over arrays."""
-    with np.errstate(all="ignore"):
-        return _sum_rows(link_needs_many(link_e, link_g, p2, s)) <= (1.0 / s - 1.0) / d
-
-
-def solve_link_damping_exact_many(link_e, link_g, p2, d, alpha_max):
-    """:func:`solve_link_damping_exact` over runs: ``link_*``, ``alpha_max`` (M, K); p2, d (K,).
-
-    Returns ``(alphas (M, K), c (K,))``.
-    """
-    m, k = link_e.shape
-    with np.errstate(all="ignore"):
-        trivial = (p2 <= 0.0) | np.all(link_e + link_g >= 0.0, axis=0)
-        s = np.ones(k)
-        held = np.zeros(k, dtype=bool)
-        todo = np.nonzero(~trivial)[0]
-        if todo.size:
-            sub = link_scale_exact_many(link_e[:, todo], link_g[:, todo], p2[todo], d[todo])
-            held[todo] = np.isnan(sub)
-            s[todo] = np.where(np.isnan(sub), 1.0, sub)
-        c = (1.0 / s - 1.0) / d
-        need = link_needs_many(link_e, link_g, p2, s)
-        total = _sum_rows(need)
-        slack = c - total
-        alphas = np.where(total > 0.0, need + slack * need / total, c / m)
-        clip = np.any(alphas > alpha_max, axis=0)
-        clipped = _where_min(alphas, alpha_max)
-        alphas = np.where(clip, clipped, alphas)
-        c = np.where(clip, _sum_rows(clipped), c)
-    quiet = trivial | held
-    alphas = np.where(quiet, 0.0, alphas)
-    c = np.where(trivial, 0.0, np.where(held, BRAKE, c))
-    return alphas, c
-
-
-def link_scale_exact_many(link_e, link_g, p2, d):
-    """:func:`link_scale_exact` over runs; NaN where it returns None (hold the hub)."""
-    s_min = LINK_SCALE_MIN
-    m = link_e.shape[0]
-    with np.errstate(all="ignore"):
-        feasible_min = link_feasible_many(link_e, link_g, p2, d, s_min)
-        a = p2 / d
-        lo = np.full_like(a, s_min)
-        hi = np.ones_like(a)
-        breaks = np.where(link_g != 0.0, -link_e / link_g, math.nan)   # (M, K)
-        for i in range(m):
-            t = breaks[i]
-            inside = (s_min < t) & (t < 1.0)
-            deficit = 0.0
-            for k in range(m):
-                term = -(link_e[k] + t * link_g[k])
-                deficit = deficit + np.where(term > 0.0, term, 0.0)
-            up = a * t * (1.0 - t) - deficit >= 0.0
-            lo = np.where(inside & up, _where_max(lo, t), lo)
-            hi = np.where(inside & ~up, _where_min(hi, t), hi)
-        for i in range(m):
-            t = breaks[i]
-            hi = np.where((lo < t) & (t < hi), t, hi)
-        mid = 0.5 * (lo + hi)
-        e_in = g_in = 0.0
-        for k in range(m):
-            inside = link_e[k] + mid * link_g[k] < 0.0
-            e_in = e_in + np.where(inside, link_e[k], 0.0)
-            g_in = g_in + np.where(inside, link_g[k], 0.0)
-        b = a + g_in
-        rad = b * b + 4.0 * a * e_in
-        root = np.sqrt(np.where(rad > 0.0, rad, 0.0))
-        s = np.where(b >= 0.0, (b + root) / (2.0 * a), -2.0 * e_in / (b - root))
-        s = _where_min(_where_max(s, lo), hi)
-        done = np.zeros(s.shape, dtype=bool)
-        for _ in range(8):
-            done |= link_feasible_many(link_e, link_g, p2, d, s)
-            s = np.where(done, s, _where_max(np.full_like(s, s_min), s * (1.0 - 1e-15)))
-    for j in np.nonzero(~done & feasible_min)[0]:
-        s[j] = _bisect_link_scale(link_e[:, j].tolist(), link_g[:, j].tolist(), float(p2[j]),
-                                  float(d[j]))
-    return np.where(feasible_min, s, math.nan)

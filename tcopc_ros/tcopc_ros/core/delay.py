@@ -211,39 +211,3 @@ class DelayLine:
     def in_flight(self) -> int:
         """Number of samples sent but not yet released."""
         return len(self._sorted_keys)
-
-
-def release_schedule(profile: DelayProfile, steps: int, dt: float,
-                     receiver_first: bool) -> tuple[np.ndarray, int]:
-    """Vectorized twin of :class:`DelayLine` for samples sent at every step.
-
-    Sample ``j`` is sent at ``j·ΔT``; the receiver polls at every step time
-    ``n·ΔT``. With ``receiver_first`` the receiver polls *before* the sender
-    sends in the same step (as the remote nodes do with the hub's output), so
-    a sample is never seen in the step it was sent.
-
-    Returns
-    -------
-    held_index : ndarray of int, shape (steps,)
-        Index of the sample held by the receiver at each step (−1: nothing
-        has arrived yet, the initial value is held). Non-decreasing.
-    stale : int
-        Samples released after a newer one (dropped by the newest-wins policy).
-    """
-    send = np.arange(steps) * dt
-    release = send + profile.delays(send)
-    if receiver_first:
-        # Not visible before the next poll: the earliest is one step later.
-        release = np.maximum(release, send + 0.5 * dt)
-    eps = 1e-9
-    order = np.lexsort((send, release))
-    newest = np.maximum.accumulate(order)
-    released = np.searchsorted(release[order], send + eps, side="right")
-    held = np.where(released > 0, newest[np.maximum(released - 1, 0)], -1)
-    last_time = send[-1] + eps if steps else 0.0
-    due = release <= last_time
-    # Stale: some newer sample was released strictly earlier (and both were due).
-    later_min = np.minimum.accumulate(np.where(due, release, np.inf)[::-1])[::-1]
-    later_min = np.append(later_min[1:], np.inf)
-    stale = int(np.count_nonzero(due & (later_min < release)))
-    return held.astype(np.int64), stale

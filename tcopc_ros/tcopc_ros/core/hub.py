@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import ConfigError
+from .model_cache import cached
 from .tf_parse import parse_tf, tf_coefficients
 
 if TYPE_CHECKING:  # python-control is imported where it is used (start-up time)
@@ -76,23 +77,7 @@ class HubModel:
         ConfigError
             If the text does not describe a mass–spring–damper admittance.
         """
-        import control as ct
-
-        sys = parse_tf(text, field)
-        sys = ct.minreal(sys, verbose=False) if np.size(sys.num[0][0]) > 1 else sys
-        num, den = tf_coefficients(sys)
-        expected = "a mass-spring-damper admittance s/(m*s^2+b*s+k) or 1/(m*s+b)"
-        if num.size == 2 and abs(num[1]) <= 1e-12 * abs(num[0]) and den.size == 3:
-            gain = num[0]
-            m, b, k = den / gain
-        elif num.size == 1 and den.size == 2:
-            gain = num[0]
-            m, b = den / gain
-            k = 0.0
-        else:
-            raise ConfigError(field, expected, text)
-        if not (m > 0 and b >= 0 and k >= 0):
-            raise ConfigError(field, expected + " with m > 0, b >= 0, k >= 0", text)
+        m, b, k = cached("hub-model", [text], lambda: _parse_admittance(text, field))
         return cls(float(m), float(b), float(k))
 
     def admittance(self) -> ct.TransferFunction:
@@ -100,6 +85,28 @@ class HubModel:
         import control as ct
 
         return ct.tf([1.0, 0.0], [self.mass, self.damping, self.stiffness])
+
+
+def _parse_admittance(text: str, field: str) -> list[float]:
+    """``[m, b, k]`` of an admittance text (python-control; see :meth:`HubModel.from_text`)."""
+    import control as ct
+
+    sys = parse_tf(text, field)
+    sys = ct.minreal(sys, verbose=False) if np.size(sys.num[0][0]) > 1 else sys
+    num, den = tf_coefficients(sys)
+    expected = "a mass-spring-damper admittance s/(m*s^2+b*s+k) or 1/(m*s+b)"
+    if num.size == 2 and abs(num[1]) <= 1e-12 * abs(num[0]) and den.size == 3:
+        gain = num[0]
+        m, b, k = den / gain
+    elif num.size == 1 and den.size == 2:
+        gain = num[0]
+        m, b = den / gain
+        k = 0.0
+    else:
+        raise ConfigError(field, expected, text)
+    if not (m > 0 and b >= 0 and k >= 0):
+        raise ConfigError(field, expected + " with m > 0, b >= 0, k >= 0", text)
+    return [float(m), float(b), float(k)]
 
 
 def output_feedback_passivity_index(model: HubModel) -> float:
@@ -114,6 +121,11 @@ def output_feedback_passivity_index(model: HubModel) -> float:
     float
         ξ in N·s/m.
     """
+    return float(cached("hub-xi", [model.mass, model.damping, model.stiffness],
+                        lambda: _passivity_index(model)))
+
+
+def _passivity_index(model: HubModel) -> float:
     import control as ct
 
     try:

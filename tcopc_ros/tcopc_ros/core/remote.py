@@ -17,12 +17,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import ConfigError
+from .model_cache import cached
 from .tf_parse import parse_tf, rational_coefficients
 
 if TYPE_CHECKING:  # python-control is imported where it is used (start-up time)
     import control as ct
 
-__all__ = ["RemoteNodeModel", "RemoteNode", "DEFAULT_FOLLOWER_BANDWIDTH"]
+__all__ = ["RemoteNodeModel", "RemoteNode", "DEFAULT_FOLLOWER_BANDWIDTH", "discrete_matrices"]
 
 #: Default follower velocity-loop bandwidth ω_f in rad/s (see docs/models.md).
 DEFAULT_FOLLOWER_BANDWIDTH = 100.0
@@ -100,8 +101,8 @@ class RemoteNode:
     matrices : dict, optional
         The discrete model already computed (:meth:`discrete_model` of an equal node):
         ``a`` (n×n), ``b`` (n), ``c`` (3×n), ``d`` (3). Without it the model is
-        discretized here with python-control (~2 s of CPU for the import and ``c2d``,
-        which is why the runners pass the matrices to the ROS nodes).
+        discretized with python-control (~2 s of CPU for the import and a few ms for
+        ``c2d``), or taken from the model memo (:func:`discrete_matrices`).
     """
 
     def __init__(self, model: RemoteNodeModel, dt: float, dof: int = 1,
@@ -110,11 +111,7 @@ class RemoteNode:
         self.dt = float(dt)
         self.dof = int(dof)
         if matrices is None:
-            import control as ct
-
-            sysd = ct.c2d(model.continuous_system(), self.dt, "zoh")
-            matrices = {"a": sysd.A, "b": np.asarray(sysd.B)[:, 0], "c": sysd.C,
-                        "d": np.asarray(sysd.D)[:, 0]}
+            matrices = discrete_matrices(model, self.dt)
         self.a, self.b, self.c, self.d = _checked_matrices(matrices, model.name)
         self.state = np.zeros((self.a.shape[0], self.dof))
         self.follower_velocity = np.zeros(self.dof)
@@ -155,6 +152,28 @@ class RemoteNode:
         self.follower_velocity = out[1].copy()
         self.follower_position = out[2].copy()
         return out[0].tolist()
+
+
+def discrete_matrices(model: RemoteNodeModel, dt: float) -> dict:
+    """The node's zero-order-hold discretization (python-control ``c2d``), memoized.
+
+    The memo (:mod:`.model_cache`, in memory and on disk) is keyed by the impedance
+    text, the follower bandwidth and ΔT; the node's name does not matter.
+
+    Returns
+    -------
+    dict
+        ``a`` (n×n), ``b`` (n), ``c`` (3×n), ``d`` (3) as nested lists of floats.
+    """
+    def compute() -> dict:
+        import control as ct
+
+        sysd = ct.c2d(model.continuous_system(), float(dt), "zoh")
+        return {"a": np.asarray(sysd.A).tolist(), "b": np.asarray(sysd.B)[:, 0].tolist(),
+                "c": np.asarray(sysd.C).tolist(), "d": np.asarray(sysd.D)[:, 0].tolist()}
+
+    key = [model.impedance, float(model.follower_bandwidth), float(dt)]
+    return cached("node-zoh", key, compute)
 
 
 def _checked_matrices(m: dict, name: str) -> tuple[np.ndarray, ...]:

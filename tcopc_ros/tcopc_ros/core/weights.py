@@ -22,7 +22,7 @@ import numpy as np
 from ..errors import ConfigError
 
 __all__ = ["validate_q", "distribution_weights", "weighted_pseudo_inverse", "water_fill",
-           "bounded_split", "BoundedSplit", "water_fill_many"]
+           "bounded_split", "split_bounded", "BoundedSplit"]
 
 
 def validate_q(q: Sequence[float] | Sequence[Sequence[float]] | np.ndarray, size: int,
@@ -202,38 +202,55 @@ def bounded_split(total: float, q_matrix: np.ndarray, bounds: Sequence[float]) -
     if _is_diagonal(q_matrix):
         weights = distribution_weights(q_matrix).tolist()
         return np.array(water_fill(total, weights, upper.tolist()))
-    return _active_set(total, q_matrix, upper)
+    return active_set_split(total, np.ascontiguousarray(q_matrix, dtype=float), upper)
 
 
-def _active_set(total: float, q: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """Primal active-set solve of the bounded split for a full Q (see :func:`bounded_split`)."""
+# The active-set solve below is written in the subset of Python that numba compiles (index
+# arrays and loops instead of boolean-mask fancy indexing and np.ix_): the compiled offline
+# kernel (tcopc_ros.sim.kernel) compiles these very functions, the Python drivers call them.
+
+def active_set_split(total: float, q: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Primal active-set solve of the bounded split for a full Q (see :func:`bounded_split`).
+
+    ``0 < total < Σ upper``; ``q`` a C-contiguous float array, ``upper`` float (M,).
+    """
     m = q.shape[0]
-    alpha = np.array(water_fill(total, [1.0 / m] * m, upper.tolist()))
+    alpha = np.array(water_fill(total, [1.0 / m] * m, upper))
     # working set: -1 at the lower bound 0, +1 at the upper bound, 0 free
-    work = np.where(alpha >= upper, 1, 0)
+    work = np.zeros(m, dtype=np.int64)
+    for i in range(m):
+        if alpha[i] >= upper[i]:
+            work[i] = 1
     scale = max(total, 1e-300)
     for _ in range(10 * m + 10):
-        free = work == 0
         grad = q @ alpha
-        step, nu = _eqp_step(q, grad, free)
-        if np.max(np.abs(step), initial=0.0) <= 1e-13 * scale:
+        step, nu = _eqp_step(q, grad, work)
+        largest = 0.0
+        for i in range(m):
+            largest = max(largest, abs(step[i]))
+        if largest <= 1e-13 * scale:
             if math.isnan(nu):
                 # no free link (a degenerate vertex): any ν in [max g_upper, min g_lower]
-                at_upper, at_lower = grad[work == 1], grad[work == -1]
-                nu = float(at_upper.max()) if at_upper.size else float(at_lower.min())
+                nu = _vertex_multiplier(grad, work)
             # multipliers of the working bounds: g_i − ν ≥ 0 at 0, ≤ 0 at the upper bound
-            mult = np.where(work == -1, grad - nu, np.where(work == 1, nu - grad, 0.0))
-            worst = int(np.argmin(mult))
-            if mult[worst] >= -1e-12 * max(1.0, float(np.max(np.abs(grad)))):
+            worst, worst_mult, grad_max = -1, math.inf, 1.0
+            for i in range(m):
+                grad_max = max(grad_max, abs(grad[i]))
+                mult = grad[i] - nu if work[i] == -1 else (nu - grad[i] if work[i] == 1 else 0.0)
+                if mult < worst_mult:
+                    worst, worst_mult = i, mult
+            if worst_mult >= -1e-12 * grad_max:
                 break
             work[worst] = 0
             continue
         ratio, blocking, side = 1.0, -1, 0
-        for i in np.nonzero(free)[0]:
+        for i in range(m):
+            if work[i] != 0:
+                continue
             if step[i] < 0.0 and -alpha[i] / step[i] < ratio:
-                ratio, blocking, side = -alpha[i] / step[i], int(i), -1
+                ratio, blocking, side = -alpha[i] / step[i], i, -1
             elif step[i] > 0.0 and (upper[i] - alpha[i]) / step[i] < ratio:
-                ratio, blocking, side = (upper[i] - alpha[i]) / step[i], int(i), 1
+                ratio, blocking, side = (upper[i] - alpha[i]) / step[i], i, 1
         alpha = alpha + ratio * step
         if blocking >= 0:
             work[blocking] = side
@@ -241,32 +258,110 @@ def _active_set(total: float, q: np.ndarray, upper: np.ndarray) -> np.ndarray:
     return _polish(total, q, upper, work)
 
 
-def _eqp_step(q: np.ndarray, grad: np.ndarray, free: np.ndarray) -> tuple[np.ndarray, float]:
-    """Step ``p`` minimising ``½pᵀQp + gᵀp`` with ``Σp = 0``, ``p_i = 0`` off ``free``; and ν."""
+def _vertex_multiplier(grad: np.ndarray, work: np.ndarray) -> float:
+    """ν at a vertex: the largest gradient at an upper bound, else the smallest at 0."""
+    top, bottom, any_top = -math.inf, math.inf, False
+    for i in range(grad.shape[0]):
+        if work[i] == 1:
+            top, any_top = max(top, grad[i]), True
+        elif work[i] == -1:
+            bottom = min(bottom, grad[i])
+    return top if any_top else bottom
+
+
+def _free_indices(work: np.ndarray) -> np.ndarray:
+    count = 0
+    for w in work:
+        if w == 0:
+            count += 1
+    idx = np.empty(count, dtype=np.int64)
+    k = 0
+    for i in range(work.shape[0]):
+        if work[i] == 0:
+            idx[k] = i
+            k += 1
+    return idx
+
+
+def _sub_matrix(q: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    out = np.empty((rows.shape[0], cols.shape[0]))
+    for a in range(rows.shape[0]):
+        for b in range(cols.shape[0]):
+            out[a, b] = q[rows[a], cols[b]]
+    return out
+
+
+def _eqp_step(q: np.ndarray, grad: np.ndarray, work: np.ndarray) -> tuple[np.ndarray, float]:
+    """Step ``p`` minimising ``½pᵀQp + gᵀp`` with ``Σp = 0``, ``p_i = 0`` off the free links
+    (``work == 0``); and ν (NaN when no link is free)."""
     step = np.zeros(q.shape[0])
-    if not np.any(free):
+    free = _free_indices(work)
+    if free.shape[0] == 0:
         return step, math.nan
-    qff = q[np.ix_(free, free)]
-    inv_one = np.linalg.solve(qff, np.ones(int(free.sum())))
+    qff = _sub_matrix(q, free, free)
+    inv_one = np.linalg.solve(qff, np.ones(free.shape[0]))
     inv_g = np.linalg.solve(qff, grad[free])
     nu = float(inv_g.sum() / inv_one.sum())
-    step[free] = nu * inv_one - inv_g
+    for a in range(free.shape[0]):
+        step[free[a]] = nu * inv_one[a] - inv_g[a]
     return step, nu
 
 
 def _polish(total: float, q: np.ndarray, upper: np.ndarray, work: np.ndarray) -> np.ndarray:
     """The point of the final working set, solved directly (no accumulated steps)."""
-    alpha = np.where(work == 1, upper, 0.0)
-    free = work == 0
-    if np.any(free):
-        fixed = alpha[~free]
-        qff = q[np.ix_(free, free)]
-        rhs = -q[np.ix_(free, ~free)] @ fixed
-        inv_one = np.linalg.solve(qff, np.ones(int(free.sum())))
+    m = q.shape[0]
+    alpha = np.zeros(m)
+    for i in range(m):
+        if work[i] == 1:
+            alpha[i] = upper[i]
+    free = _free_indices(work)
+    if free.shape[0] > 0:
+        fixed_idx = np.empty(m - free.shape[0], dtype=np.int64)
+        k = 0
+        for i in range(m):
+            if work[i] != 0:
+                fixed_idx[k] = i
+                k += 1
+        fixed = alpha[fixed_idx]
+        qff = _sub_matrix(q, free, free)
+        rhs = -(_sub_matrix(q, free, fixed_idx) @ fixed)
+        inv_one = np.linalg.solve(qff, np.ones(free.shape[0]))
         inv_r = np.linalg.solve(qff, rhs)
         nu = (total - float(fixed.sum()) - float(inv_r.sum())) / float(inv_one.sum())
-        alpha[free] = np.clip(inv_r + nu * inv_one, 0.0, upper[free])
+        for a in range(free.shape[0]):
+            i = free[a]
+            alpha[i] = min(max(inv_r[a] + nu * inv_one[a], 0.0), upper[i])
     return alpha
+
+
+def split_bounded(total: float, weights: np.ndarray, bounds: np.ndarray, total_max: float,
+                  diagonal: bool, q: np.ndarray) -> list[float]:
+    """The ``redistribute`` split of ``total`` (N·s/m): ``total·w`` while that fits the bounds.
+
+    ``total ≥ total_max`` gives the bounds; otherwise the exact bounded minimiser
+    (:func:`water_fill` for a diagonal Q, :func:`active_set_split` for a full one).
+    One function for :meth:`BoundedSplit.split` and the compiled kernel.
+    """
+    m = len(weights)
+    alpha = [total * weights[i] for i in range(m)]
+    fits = True
+    for i in range(m):
+        if not alpha[i] <= bounds[i]:
+            fits = False
+    if fits:
+        return alpha
+    if total >= total_max:
+        return [float(b) for b in bounds]
+    if diagonal:
+        return water_fill(total, weights, bounds)
+    # the general bounded_split: Σα_max by numpy's pairwise sum there, the same here
+    upper_sum = np.sum(np.asarray(bounds, dtype=np.float64))
+    if total >= upper_sum:
+        return [float(b) for b in bounds]
+    if not total > 0.0:
+        return [0.0] * m
+    split = active_set_split(total, q, np.asarray(bounds, dtype=np.float64))
+    return [float(a) for a in split]
 
 
 class BoundedSplit:
@@ -293,7 +388,7 @@ class BoundedSplit:
     """
 
     def __init__(self, q_matrix: np.ndarray, weights: np.ndarray, bounds: np.ndarray) -> None:
-        self.q = np.asarray(q_matrix, dtype=float)
+        self.q = np.ascontiguousarray(q_matrix, dtype=float)
         self.weights = [float(w) for w in weights]
         self.bounds = [float(b) for b in bounds]
         self.total_max = 0.0
@@ -309,43 +404,8 @@ class BoundedSplit:
     def split(self, total: float) -> list[float]:
         """α for the total damping ``total`` (N·s/m): ``total·w`` while that fits the bounds.
 
-        ``total ≥ total_max`` gives the bounds (every link saturated).
+        ``total ≥ total_max`` gives the bounds (every link saturated); see
+        :func:`split_bounded`.
         """
-        alpha = [total * w for w in self.weights]
-        if all(a <= b for a, b in zip(alpha, self.bounds)):
-            return alpha
-        if total >= self.total_max:
-            return list(self.bounds)
-        if self.diagonal:
-            return water_fill(total, self.weights, self.bounds)
-        return [float(a) for a in bounded_split(total, self.q, self.bounds)]
-
-
-def water_fill_many(total: np.ndarray, weights: np.ndarray, bounds: np.ndarray) -> np.ndarray:
-    """:func:`water_fill` over runs: ``total`` (K,), ``weights`` and ``bounds`` (M, K).
-
-    The same rounds in the same floating-point order, run by run (the batch
-    engine's twin; a parity test checks the bits). Returns α, shape (M, K).
-    """
-    m = weights.shape[0]
-    saturated = np.zeros(weights.shape, dtype=bool)
-    out = np.array(bounds, dtype=float)
-    pending = np.ones(total.shape, dtype=bool)
-    with np.errstate(all="ignore"):
-        for _ in range(m + 1):
-            fixed = np.zeros(total.shape)
-            free_weight = np.zeros(total.shape)
-            for i in range(m):
-                fixed = np.where(saturated[i], fixed + bounds[i], fixed)
-                free_weight = np.where(saturated[i], free_weight, free_weight + weights[i])
-            all_bounds = pending & ~(free_weight > 0.0)
-            pending &= ~all_bounds                       # ``out`` holds the bounds already
-            level = (total - fixed) / free_weight
-            grow = ~saturated & (level * weights > bounds)
-            final = pending & ~np.any(grow, axis=0)
-            out = np.where(final, np.where(saturated, bounds, level * weights), out)
-            pending &= ~final
-            if not np.any(pending):
-                break
-            saturated |= grow & pending
-    return out
+        return split_bounded(total, self.weights, self.bounds, self.total_max, self.diagonal,
+                             self.q)

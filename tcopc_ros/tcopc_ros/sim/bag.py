@@ -34,12 +34,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..core.delay import DelayProfile, release_schedule
+from ..core.delay import DelayProfile
 from ..wire import topics as T
 from ..wire.bag.run_bag import write_bag
 from ..wire.hub_driver import HubDriver
 from ..wire.node_params import HUB, RELAY, scenario_to_params
 from ..wire.run_info import hub_run_info, relay_run_info
+from .kernel.schedule import release_schedule
 from .simulator import SimResult
 
 __all__ = ["LinkSamples", "link_samples", "write_offline_bag"]
@@ -59,7 +60,7 @@ def link_samples(profile: DelayProfile, steps: int, dt: float,
     """Release time and fate of every sample of a delay line, as the relay would log them.
 
     The same rule as :class:`~tcopc_ros.core.delay.DelayLine` and
-    :func:`~tcopc_ros.core.delay.release_schedule`: sample ``j`` (sent at ``j·ΔT``) is
+    :func:`~tcopc_ros.sim.kernel.schedule.release_schedule`: sample ``j`` (sent at ``j·ΔT``) is
     released at ``j·ΔT + delay``; with ``receiver_first`` (the hub's commands: the
     node polls before the hub sends) not before half a step later, i.e. the next poll;
     a sample released after a newer one was released is stale.

@@ -1,11 +1,10 @@
 """Running a study's groups: in this process, on every local core, or on a Dask cluster.
 
-The unit of work is a **group**: concrete scenarios of one variant and one
-structure (node count, DOF, ΔT, duration), evaluated by :func:`evaluate_group`
-into their ``summary.json`` dicts. A group is the batch the vectorized engine
-steps together (``tcopc_ros.sim.batch.run_batch``); where that engine is absent
-the runs of a group go one by one through ``sim.engine.run`` and
-``sim.summary.summarize`` — the same summaries ``tcopc_sim`` writes.
+The unit of work is a **group**: consecutive concrete scenarios (the variants of
+a few networks), evaluated by :func:`evaluate_group` into their ``summary.json``
+dicts with the compiled kernel (:func:`tcopc_ros.sim.kernel.stats_compiled`) —
+the summaries ``tcopc_sim`` writes. A network's variants stay in one group, so
+its nodes are discretized once (the model memo, :mod:`tcopc_ros.core.model_cache`).
 
 Local runs use a standard-library process pool (``multiprocessing``, one worker
 per core by default); ``--scheduler`` submits the same groups to an existing
@@ -23,20 +22,21 @@ import signal
 import socket
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from ..errors import ConfigError, TcopcError
 
-__all__ = ["Task", "GroupResult", "evaluate_group", "engine_name", "run_groups", "make_groups",
-           "default_workers", "RunFailed"]
+__all__ = ["Task", "GroupResult", "evaluate_group", "ENGINE", "run_groups", "make_groups",
+           "default_workers", "RunFailed", "DEFAULT_GROUP_SIZE"]
 
 #: ``(run id, variant name, concrete scenario mapping)``: plain data, cheap to send to a worker.
 Task = tuple[int, str, dict]
-#: Smallest group the batch engine steps; smaller groups run one by one, which is faster
-#: below about 16 runs of Table I size (measured: 8 runs 560 vs 377 ms of CPU per run,
-#: 16 runs 339 vs 353 ms, 40 runs 130 vs 294 ms).
-BATCH_MIN_RUNS = 16
+#: The engine every study run goes through (``study.json`` ``run.engine``).
+ENGINE = "compiled"
+#: Runs per group by default: large enough that a worker's dispatch costs nothing, small
+#: enough for a progress line every few per cent of a 1000-network study.
+DEFAULT_GROUP_SIZE = 40
 
 
 class RunFailed(TcopcError):
@@ -49,39 +49,26 @@ class RunFailed(TcopcError):
 
 @dataclass
 class GroupResult:
-    """What a worker returns for one group."""
+    """What a worker returns for one group (``run_times_s``: one per summary, s)."""
 
     index: int
     summaries: list[tuple[int, str, dict]]
     wall_time_s: float
     engine: str
     error: tuple[int, str, str, bool] | None = None
+    run_times_s: list[float] = field(default_factory=list)
 
 
-def _batch_engine() -> Callable | None:
-    """``run_batch`` of the vectorized batch engine, or None where it is not installed."""
-    try:
-        from ..sim.batch import run_batch
-    except ImportError:
-        return None
-    return run_batch
-
-
-def engine_name(runs: int | None = None) -> str:
-    """``"batch"`` (vectorized over the runs of a group) or ``"single"`` (one run at a time)
-    for a group of ``runs`` runs (None: the engine for large groups)."""
-    if _batch_engine() is None or (runs is not None and runs < BATCH_MIN_RUNS):
-        return "single"
-    return "batch"
-
-
-def evaluate_group(tasks: Sequence[Task]) -> list[dict]:
+def evaluate_group(tasks: Sequence[Task],
+                   times: list[float] | None = None) -> list[dict]:
     """Evaluate a group of concrete scenarios into their summary dicts.
 
     Parameters
     ----------
     tasks : sequence of (run, variant, scenario mapping)
         Every scenario is validated by :func:`~tcopc_ros.scenario.parse_scenario`.
+    times : list, optional
+        Receives each run's time (parsing and running), s.
 
     Returns
     -------
@@ -94,54 +81,55 @@ def evaluate_group(tasks: Sequence[Task]) -> list[dict]:
         For the first task whose scenario is invalid (``config=True``) or whose run failed.
     """
     from ..scenario import parse_scenario
+    from ..sim.kernel import stats_compiled
+    from ..sim.summary import summary_from_stats
 
-    scenarios = []
+    out = []
     for run, variant, raw in tasks:
+        start = time.perf_counter()
         try:
-            scenarios.append(parse_scenario(raw))
+            scenario = parse_scenario(raw)
         except ConfigError as exc:
             raise RunFailed(run, variant, str(exc), config=True) from None
-    if engine_name(len(scenarios)) == "batch":
-        return list(_batch_engine()(scenarios))
-    from ..sim.engine import run as run_one
-    from ..sim.summary import summarize
-
-    return [summarize(run_one(scenario)) for scenario in scenarios]
+        out.append(summary_from_stats(scenario, stats_compiled(scenario)))
+        if times is not None:
+            times.append(time.perf_counter() - start)
+    return out
 
 
 def _evaluate_indexed(item: tuple[int, Sequence[Task]]) -> GroupResult:
     """Worker entry: evaluate one group, timing it; failures come back as data."""
     index, tasks = item
-    engine = engine_name(len(tasks))
     start = time.perf_counter()
+    times: list[float] = []
     try:
-        summaries = evaluate_group(tasks)
+        summaries = evaluate_group(tasks, times)
     except RunFailed as exc:
-        return GroupResult(index, [], time.perf_counter() - start, engine,
+        return GroupResult(index, [], time.perf_counter() - start, ENGINE,
                            (exc.run, exc.variant, str(exc).split(": ", 1)[1], exc.config))
     except Exception as exc:  # a bug or a numerical failure: reported, not a traceback
         run, variant, _ = tasks[0]
-        return GroupResult(index, [], time.perf_counter() - start, engine,
+        return GroupResult(index, [], time.perf_counter() - start, ENGINE,
                            (run, variant, f"{type(exc).__name__}: {exc}", False))
     rows = [(run, variant, summary) for (run, variant, _), summary in zip(tasks, summaries)]
-    return GroupResult(index, rows, time.perf_counter() - start, engine)
+    return GroupResult(index, rows, time.perf_counter() - start, ENGINE, run_times_s=times)
 
 
 def make_groups(tasks: Sequence[Task], group_size: int) -> list[list[Task]]:
-    """Split tasks into groups of one variant and one structure, at most ``group_size`` each.
+    """Split tasks, in order, into groups of about ``group_size``, a network's tasks together.
 
-    The structure is what a batch must share: node count, DOF, ΔT and duration.
-    Groups come out in the order of their first task.
+    A group ends at the first network boundary at or past ``group_size`` tasks (a network
+    with more variants than that is a group of its own).
     """
-    by_key: dict[tuple, list[Task]] = {}
+    groups: list[list[Task]] = []
+    current: list[Task] = []
     for task in tasks:
-        _, variant, raw = task
-        key = (variant, len(raw["nodes"]), raw.get("dof", 1), raw["dt"], raw["duration"])
-        by_key.setdefault(key, []).append(task)
-    groups = []
-    for members in by_key.values():
-        groups.extend(members[i:i + group_size] for i in range(0, len(members), group_size))
-    groups.sort(key=lambda g: g[0][0])
+        if current and len(current) >= group_size and task[0] != current[-1][0]:
+            groups.append(current)
+            current = []
+        current.append(task)
+    if current:
+        groups.append(current)
     return groups
 
 
@@ -261,13 +249,11 @@ def run_groups(groups: list[list[Task]], workers: int = 1, scheduler: str | None
 
 
 def stats_by_variant(results: list[GroupResult]) -> dict[str, dict[str, Any]]:
-    """Per variant: runs and the worker time spent on them, s."""
+    """Per variant: runs and the worker time spent on them (parsing and running), s."""
     stats: dict[str, dict[str, Any]] = {}
     for result in results:
-        if not result.summaries:
-            continue
-        variant = result.summaries[0][1]
-        entry = stats.setdefault(variant, {"runs": 0, "compute_time_s": 0.0})
-        entry["runs"] += len(result.summaries)
-        entry["compute_time_s"] += result.wall_time_s
+        for (_, variant, _), seconds in zip(result.summaries, result.run_times_s):
+            entry = stats.setdefault(variant, {"runs": 0, "compute_time_s": 0.0})
+            entry["runs"] += 1
+            entry["compute_time_s"] += seconds
     return stats

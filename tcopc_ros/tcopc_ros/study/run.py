@@ -24,9 +24,10 @@ import yaml
 from ..errors import ConfigError
 from ..scenario import parse_scenario
 from .execute import (
+    DEFAULT_GROUP_SIZE,
+    ENGINE,
     GroupResult,
     default_workers,
-    engine_name,
     make_groups,
     run_groups,
     stats_by_variant,
@@ -47,9 +48,9 @@ __all__ = ["run_study", "replay", "default_group_size", "check_variants", "STUDY
 STUDY_FORMAT = 1
 
 
-def default_group_size(engine: str) -> int:
-    """Runs per group: large for the vectorized batch engine, small for one-at-a-time runs."""
-    return 256 if engine == "batch" else 4
+def default_group_size() -> int:
+    """Runs per group (:data:`~.execute.DEFAULT_GROUP_SIZE`)."""
+    return DEFAULT_GROUP_SIZE
 
 
 def check_variants(spec: StudySpec, network: Network) -> None:
@@ -101,7 +102,7 @@ def run_study(spec: StudySpec, out: Path, workers: int | None = None,
     check_variants(spec, networks[0])
     tasks = [(n.run, v.name, variant_scenario(n.scenario, v))
              for n in networks for v in spec.variants]
-    groups = make_groups(tasks, group_size or default_group_size(engine_name()))
+    groups = make_groups(tasks, group_size or default_group_size())
     workers = workers or default_workers()
 
     def progress(result: GroupResult) -> None:
@@ -111,7 +112,7 @@ def run_study(spec: StudySpec, out: Path, workers: int | None = None,
     start = time.perf_counter()
     results = run_groups(groups, workers=workers, scheduler=scheduler, on_group=progress)
     wall = time.perf_counter() - start
-    engine = "+".join(sorted({r.engine for r in results})) or engine_name()
+    engine = "+".join(sorted({r.engine for r in results})) or ENGINE
     summaries = {(run, variant): summary for r in results for run, variant, summary in r.summaries}
 
     variants = [v.name for v in spec.variants]

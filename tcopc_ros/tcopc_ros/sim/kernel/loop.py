@@ -1,0 +1,625 @@
+"""The compiled offline loop: nodes, delay lines, hub, observer, controller and metrics.
+
+One function, :func:`network_loop`, steps a whole network for a run (numba,
+``nopython``, cached on disk, no GIL). Each step ``n`` does what the reference
+engine (:func:`~tcopc_ros.sim.simulator.simulate`) does with the core objects:
+
+1. every node reads the hub output its forward line holds (``fwd[i, n]``), steps
+   the force part of its discrete model (:class:`~tcopc_ros.core.remote.RemoteNode`'s
+   matrices restricted to the states that reach the force) and sends its force;
+2. the hub reads the force each backward line holds (``bwd[i, n]``) and runs one
+   step of :meth:`HubCore.step_raw <tcopc_ros.core.hub_core.HubCore.step_raw>`:
+   the same operations in the same order, the damping solves being the very
+   functions of :mod:`tcopc_ros.core.damping` and :mod:`tcopc_ros.core.weights`,
+   compiled (:func:`_register_core`);
+3. the figures of merit of :class:`~tcopc_ros.sim.summary.RunStats` are
+   accumulated, and, when asked, the trajectories recorded.
+
+The followers' own states (velocity loop, position) do not feed back; they are
+stepped after the run from the commands each node read (4.), which keeps the
+per-step loop short. Every sum runs in the order of the reference engine's.
+
+Controllers and node models added to the project are added here (and to the
+reference engine, which checks this one).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numba.extending import register_jitable
+
+from ...core import damping, weights
+from . import cache  # noqa: F401  (sets numba's cache folder before any jit)
+
+__all__ = ["KIND_NONE", "KIND_TCOPC", "KIND_TDPA", "network_loop", "hub_step", "hub_sequence",
+           "STAT_NAMES", "NODE_STAT_NAMES"]
+
+#: Controller kinds as the kernel numbers them.
+KIND_NONE, KIND_TCOPC, KIND_TDPA = 0, 1, 2
+
+#: Entries of the kernel's scalar statistics vector, in order.
+STAT_NAMES = ("steps", "diverged", "min_energy", "final_energy", "hub_energy_max",
+              "injected_energy", "speed_peak", "speed_final", "settling_time",
+              "peak_force_modification", "braked_steps", "sum_sq_transparency",
+              "sum_sq_exerted", "rejected_forces", "rejected_operator")
+#: Rows of the kernel's per-node statistics matrix, in order.
+NODE_STAT_NAMES = ("dissipated", "sum_sq_modification", "sum_sq_received", "sum_sq_sync",
+                   "node_energy_final", "node_energy_min", "node_power_peak")
+
+
+def _register_core() -> None:
+    """Make the core's scalar solves callable from compiled code (same source, compiled).
+
+    ``register_jitable`` leaves each function as it is for Python callers and teaches
+    numba to compile it where the kernel calls it.
+    """
+    for fn in (damping.energy_after, damping.solve_exact_total_damping,
+               damping._best_effort_damping, damping.solve_explicit_total_damping,
+               damping.solve_link_damping_exact, damping.link_needs, damping.link_feasible,
+               damping.link_scale_exact, damping._bisect_link_scale, damping._total,
+               weights.water_fill, weights.split_bounded, weights.active_set_split,
+               weights._vertex_multiplier, weights._free_indices, weights._sub_matrix,
+               weights._eqp_step, weights._polish):
+        register_jitable(fn)
+
+
+_register_core()
+
+_BRAKE = damping.BRAKE
+_solve_exact = damping.solve_exact_total_damping
+_solve_explicit = damping.solve_explicit_total_damping
+_solve_links = damping.solve_link_damping_exact
+_split_bounded = weights.split_bounded
+
+
+@register_jitable
+def _min_nan(current: float, value: float) -> float:
+    """``np.minimum``'s running minimum: NaN, once seen, stays."""
+    if current != current or value != value:
+        return math.nan
+    return value if value < current else current
+
+
+@register_jitable
+def _max_nan(current: float, value: float) -> float:
+    """``np.maximum``'s running maximum: NaN, once seen, stays."""
+    if current != current or value != value:
+        return math.nan
+    return value if value > current else current
+
+
+@register_jitable
+def _dot(a, b) -> float:
+    """``sum(map(mul, a, b))``: from 0, left to right."""
+    out = 0.0
+    for k in range(a.shape[0]):
+        out = out + a[k] * b[k]
+    return out
+
+
+@register_jitable
+def hub_step(dt, hub_params, flags, link_params, q, hold_shares, hold_alpha, f_op, rows, state,
+             x, v, link_energy, dissipated, held, y, direction, gain, alpha, scratch, dof):
+    """One step of :meth:`HubCore.step_raw <tcopc_ros.core.hub_core.HubCore.step_raw>`, compiled.
+
+    The same operations in the same order as the core's general path (a parity test
+    holds the two together on random signal sequences). Updates in place: ``state``
+    ``[energy (J), operator work (J), rejected force rows, rejected operator forces]``,
+    ``x``, ``v`` (dof,), ``link_energy``, ``dissipated`` (M,), ``held`` (M, dof); writes
+    ``y``, ``direction`` (dof,) and ``gain``, ``alpha`` (M,). ``rows`` (M, dof) are the
+    forces as received this step (a row with a non-finite entry holds the link's last
+    value), ``f_op`` the operator force on every DOF (N); ``scratch`` (6, max(M, dof)).
+
+    Returns
+    -------
+    (braked, energy_uncontrolled, hub_energy) : (bool, float, float)
+    """
+    m = held.shape[0]
+    d, m_over_dt, k_hub, mass, xi, c_max, total_max = (
+        hub_params[0], hub_params[1], hub_params[2], hub_params[3], hub_params[4],
+        hub_params[5], hub_params[6])
+    kind, exact, redistribute, diagonal = flags[0], flags[1] == 1, flags[2] == 1, flags[3] == 1
+    w, alpha_max = link_params[0], link_params[1]
+    f_sum, free, new_v = scratch[0, :dof], scratch[1, :dof], scratch[2, :dof]
+    link_e, link_g, tdpa_shares = scratch[3, :m], scratch[4, :m], scratch[5, :m]
+    energy, operator_work = state[0], state[1]
+    fo = f_op
+    fo_sum = 0.0
+    for _ in range(dof):
+        fo_sum = fo_sum + fo
+    if not math.isfinite(fo_sum):
+        state[3] += 1.0
+        fo = 0.0
+    for i in range(m):
+        row_sum = 0.0
+        for kd in range(dof):
+            row_sum = row_sum + rows[i, kd]
+        if math.isfinite(row_sum):
+            for kd in range(dof):
+                held[i, kd] = rows[i, kd]
+        else:
+            state[2] += 1.0
+    for kd in range(dof):
+        col = 0.0
+        for i in range(m):
+            col = col + held[i, kd]
+        f_sum[kd] = col
+        free[kd] = d * (m_over_dt * v[kd] - k_hub * x[kd] + fo - f_sum[kd])
+
+    braked = False
+    if exact:
+        if kind == KIND_NONE:
+            for i in range(m):
+                alpha[i] = 0.0
+                gain[i] = 0.0
+            for kd in range(dof):
+                y[kd] = free[kd]
+                direction[kd] = free[kd]
+        else:
+            p2 = _dot(free, free)
+            if kind == KIND_TCOPC:
+                c = _solve_exact(energy / dt, p2, _dot(f_sum, free), d, xi, c_max)
+                if c != _BRAKE:
+                    if redistribute:
+                        split = _split_bounded(c, w, alpha_max, total_max, diagonal, q)
+                        for i in range(m):
+                            alpha[i] = split[i]
+                    else:
+                        for i in range(m):
+                            alpha[i] = c * w[i]
+            else:   # KIND_TDPA: every link keeps its own energy >= 0
+                for i in range(m):
+                    link_e[i] = link_energy[i] / dt
+                    acc = 0.0
+                    for kd in range(dof):
+                        acc = acc + held[i, kd] * free[kd]
+                    link_g[i] = acc
+                link_alphas, c = _solve_links(link_e, link_g, p2, d, alpha_max)
+                for i in range(m):
+                    if c != 0.0 and c != _BRAKE:
+                        tdpa_shares[i] = link_alphas[i] / c
+                    else:
+                        tdpa_shares[i] = 1.0 / m
+                if c != _BRAKE:
+                    for i in range(m):
+                        alpha[i] = c * tdpa_shares[i]
+            if c == _BRAKE:
+                # infinite damping holds the hub; the damping force is p_F/d, shared
+                braked = True
+                for i in range(m):
+                    if kind == KIND_TDPA:
+                        alpha[i] = np.inf
+                        gain[i] = tdpa_shares[i]
+                    else:
+                        alpha[i] = hold_alpha[i]
+                        gain[i] = hold_shares[i]
+                for kd in range(dof):
+                    y[kd] = 0.0
+                    direction[kd] = free[kd] / d
+            else:
+                scale = 1.0 / (1.0 + d * c)
+                for kd in range(dof):
+                    y[kd] = free[kd] * scale
+                    direction[kd] = y[kd]
+                for i in range(m):
+                    gain[i] = alpha[i]
+    else:   # explicit: the paper's rule on the measured output (the previous velocity)
+        for kd in range(dof):
+            y[kd] = v[kd]
+            direction[kd] = v[kd]
+        y2_prev = _dot(y, y)
+        if kind == KIND_NONE:
+            for i in range(m):
+                alpha[i] = 0.0
+        elif kind == KIND_TCOPC:
+            e_obs = energy / dt + xi * y2_prev + _dot(f_sum, y)
+            c = _solve_explicit(e_obs, y2_prev, np.inf)
+            if redistribute:
+                split = _split_bounded(c, w, alpha_max, total_max, diagonal, q)
+                for i in range(m):
+                    alpha[i] = split[i]
+            else:
+                for i in range(m):
+                    alpha[i] = min(c * w[i], alpha_max[i])
+        else:
+            for i in range(m):
+                acc = 0.0
+                for kd in range(dof):
+                    acc = acc + held[i, kd] * y[kd]
+                alpha[i] = min(_solve_explicit(link_energy[i] / dt + acc, y2_prev, np.inf),
+                               alpha_max[i])
+        for i in range(m):
+            gain[i] = alpha[i]
+
+    y2 = _dot(y, y)
+    energy_unc = energy + dt * (xi * y2 + _dot(f_sum, y))
+    dir_y = _dot(direction, y)
+    dissipated_power = 0.0
+    for i in range(m):
+        dp = gain[i] * dir_y
+        dissipated[i] += dt * dp
+        if kind == KIND_TDPA:
+            acc = 0.0
+            for kd in range(dof):
+                acc = acc + held[i, kd] * y[kd]
+            link_energy[i] += dt * (acc + dp)
+        dissipated_power += dp
+    state[0] = energy_unc + dt * dissipated_power
+    if exact:
+        for kd in range(dof):
+            new_v[kd] = y[kd]
+    else:
+        total_gain = 0.0
+        for i in range(m):
+            total_gain = total_gain + gain[i]
+        for kd in range(dof):
+            new_v[kd] = free[kd] - d * total_gain * direction[kd]
+    work = 0.0
+    for kd in range(dof):
+        work = work + fo * new_v[kd]
+    state[1] = operator_work + dt * work
+    for kd in range(dof):
+        x[kd] = x[kd] + dt * new_v[kd]
+        v[kd] = new_v[kd]
+    v2 = 0.0
+    x2 = 0.0
+    for kd in range(dof):
+        v2 = v2 + v[kd] * v[kd]
+    for kd in range(dof):
+        x2 = x2 + x[kd] * x[kd]
+    hub_energy = 0.5 * mass * v2 + 0.5 * k_hub * x2
+    return braked, energy_unc, hub_energy
+
+
+@njit(cache=True, nogil=True)
+def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n, force_a,
+                 force_b, force_c, force_d, follow_n, follow_a, follow_b, follow_c, follow_d,
+                 dof, speed_limit, record):
+    """Step one network for ``len(f_op)`` steps (or until it diverges).
+
+    Parameters
+    ----------
+    dt : float
+        Step ΔT, s.
+    hub_params : ndarray, shape (7,)
+        ``d`` (m/(N·s)), ``m/ΔT`` (kg/s), ``k`` (N/m), ``m`` (kg), ``ξ`` (N·s/m), the
+        total damping cap ``c_max`` and the redistribute cap ``Σα_max`` (N·s/m).
+    flags : ndarray of int64, shape (4,)
+        Controller kind (``KIND_*``), exact solver (1) or explicit (0), bound policy
+        redistribute (1) or carry (0), Q diagonal (1).
+    link_params : ndarray, shape (4, M)
+        Rows: weights ``w``, bounds ``α_max`` (N·s/m), shares and α of a held hub.
+    q : ndarray, shape (M, M)
+        Q (C-contiguous).
+    f_op : ndarray, shape (N,)
+        Operator force per step (every DOF), N.
+    fwd, bwd : ndarray of int64, shape (M, N)
+        Held sample index of every forward / backward line per step (−1: none yet).
+    force_n, force_a, force_b, force_c, force_d : ndarray
+        Every node's force part: the states that reach the force output (their
+        count ``(M,)``; ``a`` ``(M, F, F)``, ``b`` ``(M, F)``, ``c`` ``(M, F)``, ``d``
+        ``(M,)`` of the node's discrete model restricted to them, zero-padded).
+    follow_n, follow_a, follow_b, follow_c, follow_d : ndarray
+        The follower part likewise (the states that reach the follower's velocity
+        and position; ``c`` ``(M, 2, P)`` and ``d`` ``(M, 2)`` for the two outputs).
+        It does not feed back: it is stepped after the run, from the commands the
+        node read.
+    dof : int
+    speed_limit : float
+        Divergence when ``|y|`` exceeds it (or a signal is not finite), m/s.
+    record : bool
+        Record the trajectories (else the returned trajectory arrays are empty).
+
+    Returns
+    -------
+    stats : ndarray, shape (len(STAT_NAMES),)
+    node_stats : ndarray, shape (len(NODE_STAT_NAMES), M)
+    position : ndarray, shape (dof,)
+        Final hub position, m.
+    trajectories : tuple of ndarray
+        ``y, x, v, received, modified, alpha, energy, energy_uncontrolled,
+        hub_energy, operator_work, dissipated, follower_v, follower_x, braked,
+        sent`` (first axis: step; length 0 unless ``record``).
+    """
+    total = f_op.shape[0]
+    m = fwd.shape[0]
+    redistribute = flags[2] == 1
+    w, brake_gain, brake_alpha = link_params[0], link_params[2], link_params[3]
+    # a held hub: the links' shares of the holding force and the α reported
+    if redistribute:
+        hold_shares, hold_alpha = brake_gain, brake_alpha
+    else:
+        hold_shares, hold_alpha = w, np.full(m, np.inf)
+    rec = total if record else 0
+
+    # what the hub sent (y per step) and what every node sent (force per step)
+    ys = np.zeros((total, dof))
+    xs = np.zeros((total, dof))      # the hub's position per step (the sync error)
+    sent = np.zeros((total, m, dof))
+    # trajectories
+    t_y = np.zeros((rec, dof))
+    t_x = np.zeros((rec, dof))
+    t_v = np.zeros((rec, dof))
+    t_recv = np.zeros((rec, m, dof))
+    t_mod = np.zeros((rec, m, dof))
+    t_alpha = np.zeros((rec, m))
+    t_e = np.zeros(rec)
+    t_eu = np.zeros(rec)
+    t_he = np.zeros(rec)
+    t_w = np.zeros(rec)
+    t_diss = np.zeros((rec, m))
+    t_fv = np.zeros((rec, m, dof))
+    t_fx = np.zeros((rec, m, dof))
+    t_brake = np.zeros(rec, dtype=np.bool_)
+
+    # state
+    x = np.zeros(dof)
+    v = np.zeros(dof)
+    energy = 0.0
+    operator_work = 0.0
+    hub_state = np.zeros(4)
+    link_energy = np.zeros(m)
+    dissipated = np.zeros(m)
+    held = np.zeros((m, dof))
+    rows = np.zeros((m, dof))
+    scratch = np.zeros((6, max(m, dof)))
+    force_x = np.zeros((m, dof, force_a.shape[1]))
+    force_new = np.zeros(force_a.shape[1])
+    y = np.zeros(dof)
+    direction = np.zeros(dof)
+    gain = np.zeros(m)
+    alpha = np.zeros(m)
+    zero_m = np.zeros(m)
+
+    # statistics
+    speeds = np.zeros(total)
+    min_energy = np.inf
+    hub_energy_max = -np.inf
+    injected = -np.inf
+    speed_peak = -np.inf
+    last_exceed = -1
+    all_finite = True
+    peak_mod = math.nan
+    braked_steps = 0
+    sq_transp = 0.0
+    sq_exerted = 0.0
+    sq_mod = np.zeros(m)
+    sq_recv = np.zeros(m)
+    node_energy = np.zeros(m)
+    node_energy_min = np.full(m, np.inf)
+    node_power_peak = np.full(m, -np.inf)
+    felt = np.zeros(dof)
+    exerted = np.zeros(dof)
+
+    diverged = False
+    n_done = total
+    for n in range(total):
+        # 1. the nodes: read the held command, step the force part, send the force
+        for i in range(m):
+            j = fwd[i, n]
+            nf = force_n[i]
+            for kd in range(dof):
+                u = ys[j, kd] if j >= 0 else 0.0
+                acc = 0.0
+                for st in range(nf):
+                    acc = acc + force_c[i, st] * force_x[i, kd, st]
+                sent[n, i, kd] = acc + force_d[i] * u
+                for r in range(nf):
+                    acc = 0.0
+                    for st in range(nf):
+                        acc = acc + force_a[i, r, st] * force_x[i, kd, st]
+                    force_new[r] = acc + force_b[i, r] * u
+                for r in range(nf):
+                    force_x[i, kd, r] = force_new[r]
+
+        # 2. the hub: the force each backward line holds, then HubCore.step_raw
+        for i in range(m):
+            j = bwd[i, n]
+            for kd in range(dof):
+                rows[i, kd] = sent[j, i, kd] if j >= 0 else 0.0
+        braked, energy_unc, hub_energy = hub_step(
+            dt, hub_params, flags, link_params, q, hold_shares, hold_alpha, f_op[n], rows,
+            hub_state, x, v, link_energy, dissipated, held, y, direction, gain, alpha, scratch,
+            dof)
+        energy, operator_work = hub_state[0], hub_state[1]
+        y2 = _dot(y, y)
+        for kd in range(dof):
+            ys[n, kd] = y[kd]
+            xs[n, kd] = x[kd]
+
+        # 3. statistics (the definitions of summary.stats_from_result) and trajectories
+        speed = math.sqrt(y2)
+        speeds[n] = speed
+        if not math.isfinite(speed):
+            all_finite = False
+        speed_peak = _max_nan(speed_peak, speed)
+        if speed > 0.01 * speed_peak:
+            last_exceed = n
+        min_energy = _min_nan(min_energy, energy)
+        hub_energy_max = _max_nan(hub_energy_max, hub_energy)
+        injected = _max_nan(injected, operator_work)
+        if braked:
+            braked_steps += 1
+        for kd in range(dof):
+            felt[kd] = 0.0
+            exerted[kd] = 0.0
+        for i in range(m):
+            mod2 = 0.0
+            recv2 = 0.0
+            power = 0.0
+            for kd in range(dof):
+                modified = held[i, kd] + gain[i] * direction[kd]
+                change = modified - held[i, kd]
+                if math.isfinite(change):
+                    size = abs(change)
+                    if not size <= peak_mod:   # np.nanmax: NaN means none yet
+                        peak_mod = size
+                mod2 = mod2 + change * change
+                recv2 = recv2 + held[i, kd] * held[i, kd]
+                power = power + modified * y[kd]
+                felt[kd] = felt[kd] + modified
+                exerted[kd] = exerted[kd] + sent[n, i, kd]
+                if record:
+                    t_recv[n, i, kd] = held[i, kd]
+                    t_mod[n, i, kd] = modified
+            sq_mod[i] += mod2
+            sq_recv[i] += recv2
+            node_energy[i] = node_energy[i] + dt * power
+            node_energy_min[i] = _min_nan(node_energy_min[i], node_energy[i])
+            node_power_peak[i] = _max_nan(node_power_peak[i], abs(power))
+        transp2 = 0.0
+        exert2 = 0.0
+        for kd in range(dof):
+            error = felt[kd] - exerted[kd]
+            transp2 = transp2 + error * error
+            exert2 = exert2 + exerted[kd] * exerted[kd]
+        sq_transp += transp2
+        sq_exerted += exert2
+        if record:
+            for kd in range(dof):
+                t_y[n, kd] = y[kd]
+                t_x[n, kd] = x[kd]
+                t_v[n, kd] = v[kd]
+            for i in range(m):
+                t_alpha[n, i] = alpha[i]
+                t_diss[n, i] = dissipated[i]
+            t_e[n] = energy
+            t_eu[n] = energy_unc
+            t_he[n] = hub_energy
+            t_w[n] = operator_work
+            t_brake[n] = braked
+
+        # divergence: the run is cut at the first bad step (that step included)
+        if not (speed <= speed_limit) or not math.isfinite(energy) or \
+                not math.isfinite(hub_energy):
+            diverged = True
+            n_done = n + 1
+            break
+
+    # 4. the followers: they do not feed back, so they are stepped now, from the commands
+    #    each node read, with the synchronization error against the hub's position
+    sq_sync = np.zeros(m)
+    follow_x = np.zeros((dof, follow_a.shape[1]))
+    follow_new = np.zeros(follow_a.shape[1])
+    for i in range(m):
+        npf = follow_n[i]
+        follow_x[:, :] = 0.0
+        for n in range(n_done):
+            j = fwd[i, n]
+            sync2 = 0.0
+            for kd in range(dof):
+                u = ys[j, kd] if j >= 0 else 0.0
+                for r in range(2):
+                    acc = 0.0
+                    for st in range(npf):
+                        acc = acc + follow_c[i, r, st] * follow_x[kd, st]
+                    out = acc + follow_d[i, r] * u
+                    if r == 1:
+                        lag = xs[n, kd] - out
+                        sync2 = sync2 + lag * lag
+                    if record:
+                        if r == 0:
+                            t_fv[n, i, kd] = out
+                        else:
+                            t_fx[n, i, kd] = out
+                for r in range(npf):
+                    acc = 0.0
+                    for st in range(npf):
+                        acc = acc + follow_a[i, r, st] * follow_x[kd, st]
+                    follow_new[r] = acc + follow_b[i, r] * u
+                for r in range(npf):
+                    follow_x[kd, r] = follow_new[r]
+            sq_sync[i] += sync2
+
+    stats = np.zeros(len(STAT_NAMES))
+    node_stats = np.zeros((len(NODE_STAT_NAMES), m))
+    stats[0] = n_done
+    stats[1] = 1.0 if diverged else 0.0
+    if n_done:
+        tail_max = -np.inf
+        for n in range(int(0.9 * n_done), n_done):
+            tail_max = _max_nan(tail_max, speeds[n])
+        stats[2] = min_energy
+        stats[3] = energy
+        stats[4] = hub_energy_max
+        stats[5] = injected
+        stats[6] = speed_peak
+        stats[7] = tail_max if int(0.9 * n_done) < n_done else 0.0
+        if not all_finite:
+            settling = math.nan
+        elif speed_peak == 0.0:
+            settling = 0.0
+        elif last_exceed == n_done - 1:
+            settling = math.nan
+        else:
+            settling = (last_exceed + 1) * dt
+        stats[8] = settling
+        stats[9] = peak_mod
+    stats[10] = braked_steps
+    stats[11] = sq_transp
+    stats[12] = sq_exerted
+    stats[13] = hub_state[2]
+    stats[14] = hub_state[3]
+    node_stats[0] = dissipated
+    node_stats[1] = sq_mod
+    node_stats[2] = sq_recv
+    node_stats[3] = sq_sync
+    if n_done:
+        node_stats[4] = node_energy
+        node_stats[5] = node_energy_min
+        node_stats[6] = node_power_peak
+    else:
+        node_stats[4] = zero_m
+        node_stats[5] = zero_m
+        node_stats[6] = zero_m
+    keep = n_done if record else 0
+    trajectories = (t_y[:keep], t_x[:keep], t_v[:keep], t_recv[:keep], t_mod[:keep],
+                    t_alpha[:keep], t_e[:keep], t_eu[:keep], t_he[:keep], t_w[:keep],
+                    t_diss[:keep], t_fv[:keep], t_fx[:keep], t_brake[:keep], sent[:keep])
+    return stats, node_stats, x.copy(), trajectories
+
+
+@njit(cache=True, nogil=True)
+def hub_sequence(dt, hub_params, flags, link_params, q, f_op, rows, dof):
+    """:func:`hub_step` over a given signal sequence (the parity tests' driver).
+
+    Parameters
+    ----------
+    f_op : ndarray, shape (N,)
+        Operator force per step, N.
+    rows : ndarray, shape (N, M, dof)
+        The forces as received per step, N (non-finite rows are lost samples).
+
+    Returns
+    -------
+    y, direction : ndarray, shape (N, dof)
+    gain, alpha : ndarray, shape (N, M)
+    energy, energy_uncontrolled, hub_energy : ndarray, shape (N,)
+    braked : ndarray of bool, shape (N,)
+    state : ndarray, shape (4,)
+        ``hub_step``'s state after the last step.
+    """
+    total, m = rows.shape[0], rows.shape[1]
+    redistribute = flags[2] == 1
+    if redistribute:
+        hold_shares, hold_alpha = link_params[2], link_params[3]
+    else:
+        hold_shares, hold_alpha = link_params[0], np.full(m, np.inf)
+    state = np.zeros(4)
+    x, v = np.zeros(dof), np.zeros(dof)
+    link_energy, dissipated, held = np.zeros(m), np.zeros(m), np.zeros((m, dof))
+    scratch = np.zeros((6, max(m, dof)))
+    ys, dirs = np.zeros((total, dof)), np.zeros((total, dof))
+    gains, alphas = np.zeros((total, m)), np.zeros((total, m))
+    energy, energy_unc, hub_energy = np.zeros(total), np.zeros(total), np.zeros(total)
+    braked = np.zeros(total, dtype=np.bool_)
+    y, direction, gain, alpha = np.zeros(dof), np.zeros(dof), np.zeros(m), np.zeros(m)
+    for n in range(total):
+        braked[n], energy_unc[n], hub_energy[n] = hub_step(
+            dt, hub_params, flags, link_params, q, hold_shares, hold_alpha, f_op[n], rows[n],
+            state, x, v, link_energy, dissipated, held, y, direction, gain, alpha, scratch, dof)
+        ys[n], dirs[n], gains[n], alphas[n], energy[n] = y, direction, gain, alpha, state[0]
+    return ys, dirs, gains, alphas, energy, energy_unc, hub_energy, braked, state

@@ -1,0 +1,171 @@
+"""From a scenario to the kernel's arrays, and from the kernel's arrays to results.
+
+Everything here is plain Python and NumPy around the compiled
+:func:`~.loop.network_loop`: the core objects a scenario describes (the
+implicit-Euler hub, the controller configuration, the nodes' discrete models,
+the delay profiles, the operator input) are turned into flat arrays once per
+run, and the loop's outputs into a :class:`~tcopc_ros.sim.simulator.SimResult`
+or a :class:`~tcopc_ros.sim.summary.RunStats`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...core.controller import ControllerConfig
+from ...core.hub import ImplicitEulerHub
+from ...core.remote import RemoteNode
+from ...scenario import Scenario
+from .loop import KIND_NONE, KIND_TCOPC, KIND_TDPA, NODE_STAT_NAMES, STAT_NAMES, network_loop
+from .schedule import release_schedule
+
+__all__ = ["KernelInputs", "prepare", "hub_arrays", "link_schedules", "execute",
+           "reaching_states", "stat_dict"]
+
+_KINDS = {"none": KIND_NONE, "tcopc": KIND_TCOPC, "tdpa": KIND_TDPA}
+
+
+@dataclass
+class KernelInputs:
+    """One run's arrays for :func:`~.loop.network_loop` (see its parameters)."""
+
+    dt: float
+    hub_params: np.ndarray
+    flags: np.ndarray
+    link_params: np.ndarray
+    q: np.ndarray
+    f_op: np.ndarray
+    fwd: np.ndarray
+    bwd: np.ndarray
+    force_n: np.ndarray
+    force_a: np.ndarray
+    force_b: np.ndarray
+    force_c: np.ndarray
+    force_d: np.ndarray
+    follow_n: np.ndarray
+    follow_a: np.ndarray
+    follow_b: np.ndarray
+    follow_c: np.ndarray
+    follow_d: np.ndarray
+    dof: int
+    speed_limit: float
+    stale: list[int]
+
+
+def link_schedules(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """Release schedules of every link: ``(forward (M, N), backward (M, N), stale counts)``.
+
+    ``forward[i, n]`` is the hub step whose output node ``i`` holds at step ``n`` (it
+    reads before the hub sends), ``backward[i, n]`` the node step whose force the hub
+    holds at step ``n`` (−1: nothing yet); see :mod:`.schedule`. Stale counts: forward
+    links, then backward links.
+    """
+    total, dt = scenario.steps, scenario.dt
+    m = len(scenario.nodes)
+    fwd = np.empty((m, total), dtype=np.int64)
+    bwd = np.empty((m, total), dtype=np.int64)
+    stale_fwd, stale_bwd = [], []
+    for i, spec in enumerate(scenario.nodes):
+        fwd[i], st = release_schedule(spec.forward, total, dt, receiver_first=True)
+        stale_fwd.append(st)
+        bwd[i], st = release_schedule(spec.backward, total, dt, receiver_first=False)
+        stale_bwd.append(st)
+    return fwd, bwd, stale_fwd + stale_bwd
+
+
+def reaching_states(a: np.ndarray, c_rows: np.ndarray) -> list[int]:
+    """Indices of the states that reach the outputs ``c_rows`` (sorted).
+
+    The smallest set holding the states the outputs read (a non-zero in ``c_rows``)
+    and every state that drives a member (``a[r, j] ≠ 0`` for a member ``r``): a
+    self-contained subsystem that computes those outputs exactly as the whole model.
+    """
+    members = set(np.nonzero(np.any(np.atleast_2d(c_rows) != 0.0, axis=0))[0].tolist())
+    frontier = list(members)
+    while frontier:
+        r = frontier.pop()
+        for j in np.nonzero(a[r])[0].tolist():
+            if j not in members:
+                members.add(j)
+                frontier.append(j)
+    return sorted(members)
+
+
+def _node_arrays(scenario: Scenario) -> tuple[np.ndarray, ...]:
+    """Every node's force and follower parts in the kernel's layout (see ``network_loop``)."""
+    models = [RemoteNode(spec.model, scenario.dt, scenario.dof) for spec in scenario.nodes]
+    m = len(models)
+    force = [reaching_states(node.a, node.c[0]) for node in models]
+    follow = [reaching_states(node.a, node.c[1:]) for node in models]
+    nf = max(1, max(len(idx) for idx in force))
+    npf = max(1, max(len(idx) for idx in follow))
+    force_a, force_b, force_c = np.zeros((m, nf, nf)), np.zeros((m, nf)), np.zeros((m, nf))
+    follow_a, follow_b = np.zeros((m, npf, npf)), np.zeros((m, npf))
+    follow_c = np.zeros((m, 2, npf))
+    for i, node in enumerate(models):
+        sel, k = force[i], len(force[i])
+        force_a[i, :k, :k] = node.a[np.ix_(sel, sel)]
+        force_b[i, :k] = node.b[sel]
+        force_c[i, :k] = node.c[0, sel]
+        sel, k = follow[i], len(follow[i])
+        follow_a[i, :k, :k] = node.a[np.ix_(sel, sel)]
+        follow_b[i, :k] = node.b[sel]
+        follow_c[i, :, :k] = node.c[1:, sel]
+    return (np.array([len(i) for i in force], dtype=np.int64), force_a, force_b, force_c,
+            np.array([node.d[0] for node in models]),
+            np.array([len(i) for i in follow], dtype=np.int64), follow_a, follow_b, follow_c,
+            np.ascontiguousarray(np.array([node.d[1:] for node in models])))
+
+
+def hub_arrays(hub: ImplicitEulerHub, config: ControllerConfig
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(hub_params, flags, link_params, q)`` of ``network_loop`` for a hub and controller."""
+    model = hub.model
+    split = config.bounded_split
+    m = config.n_nodes
+    hub_params = np.array([hub.feedthrough, model.mass / hub.dt, model.stiffness, model.mass,
+                           config.xi, config.total_damping_max,
+                           split.total_max if split is not None else math.inf])
+    flags = np.array([_KINDS[config.kind], config.solver == "exact", split is not None,
+                      split is not None and split.diagonal], dtype=np.int64)
+    weights = np.asarray(config.weights, dtype=float)
+    alpha_max = np.asarray(config.alpha_max, dtype=float)
+    if split is not None:
+        brake_gain = np.array(split.brake_shares, dtype=float)
+        brake_alpha = np.where(np.isfinite(alpha_max), alpha_max, math.inf)
+    else:
+        brake_gain, brake_alpha = weights, np.full(m, math.inf)
+    link_params = np.ascontiguousarray(np.stack([weights, alpha_max, brake_gain, brake_alpha]))
+    return hub_params, flags, link_params, np.ascontiguousarray(config.q, dtype=float)
+
+
+def prepare(scenario: Scenario) -> KernelInputs:
+    """The kernel's arrays for ``scenario``."""
+    dt, total = scenario.dt, scenario.steps
+    hub_params, flags, link_params, q = hub_arrays(ImplicitEulerHub(scenario.hub, dt),
+                                                   scenario.controller)
+    fwd, bwd, stale = link_schedules(scenario)
+    nodes = _node_arrays(scenario)
+    f_op = np.ascontiguousarray(scenario.operator_input.forces(total, dt), dtype=float)
+    return KernelInputs(float(dt), hub_params, flags, link_params, q, f_op, fwd, bwd,
+                        *nodes, int(scenario.dof), float(scenario.speed_limit), stale)
+
+
+def execute(inputs: KernelInputs, record: bool):
+    """Run the compiled loop on prepared inputs; its raw outputs (see ``network_loop``)."""
+    return network_loop(inputs.dt, inputs.hub_params, inputs.flags, inputs.link_params,
+                        inputs.q, inputs.f_op, inputs.fwd, inputs.bwd, inputs.force_n,
+                        inputs.force_a, inputs.force_b, inputs.force_c, inputs.force_d,
+                        inputs.follow_n, inputs.follow_a, inputs.follow_b, inputs.follow_c,
+                        inputs.follow_d, inputs.dof,
+                        inputs.speed_limit, bool(record))
+
+
+def stat_dict(stats: np.ndarray, node_stats: np.ndarray) -> dict[str, object]:
+    """The loop's statistics by name (``STAT_NAMES`` and ``NODE_STAT_NAMES``)."""
+    out: dict[str, object] = dict(zip(STAT_NAMES, stats.tolist()))
+    out.update(zip(NODE_STAT_NAMES, node_stats))
+    return out

@@ -1,0 +1,311 @@
+"""The compiled kernel is the reference engine, compiled (issue 15).
+
+* the compiled hub step gives :meth:`HubCore.step_raw`'s numbers step by step on random
+  signal sequences (to 1e-12, in practice the same bits), for every controller, solver,
+  bound policy, DOF and Q shape, with lost samples and bad operator forces;
+* the compiled damping solves are core's own functions: the same bits as in Python;
+* whole-run summaries of the kernel equal the reference engine's to 1e-9 (relative) on
+  randomized scenarios: every controller and bound policy, several DOF, delay traces,
+  runs that diverge or brake;
+* the kernel's accumulated statistics equal the ones computed from its trajectories;
+* the release schedules are the delay line's;
+* the kernel's disk cache is keyed by its source.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tcopc_ros.core import damping as D
+from tcopc_ros.core.controller import ControllerConfig
+from tcopc_ros.core.delay import DelayLine, SinusoidDelay, TraceDelay
+from tcopc_ros.core.hub import HubModel, ImplicitEulerHub
+from tcopc_ros.core.hub_core import HubCore
+from tcopc_ros.scenario import load_scenario, parse_scenario
+from tcopc_ros.sim import kernel
+from tcopc_ros.sim.kernel import cache, loop
+from tcopc_ros.sim.kernel.prepare import KIND_NONE, hub_arrays, prepare
+from tcopc_ros.sim.kernel.schedule import release_schedule
+from tcopc_ros.sim.simulator import simulate
+from tcopc_ros.sim.summary import stats_from_result, summarize, summary_from_stats
+
+
+def signals(rng, size):
+    """Random signals over many decades, with exact zeros and signs."""
+    mag = 10.0 ** rng.uniform(-8, 4, size)
+    return rng.choice([-1.0, 1.0, 0.0], size, p=[0.45, 0.45, 0.1]) * mag
+
+
+def near(a, b, tol=1e-12) -> bool:
+    """Equal to ``tol`` of the larger magnitude (NaN equals NaN, inf equals inf)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.shape != b.shape:
+        return False
+    same = (a == b) | (np.isnan(a) & np.isnan(b))
+    finite = np.isfinite(a) & np.isfinite(b)
+    scale = np.maximum(np.abs(a), np.abs(b))
+    return bool(np.all(same | (finite & (np.abs(a - b) <= tol * scale))))
+
+
+# ------------------------------------------------------------ the hub, step by step
+CASES = [
+    ("tcopc", "exact", "carry", "diag", 1), ("tcopc", "exact", "carry", "full", 2),
+    ("tcopc", "exact", "redistribute", "diag", 1), ("tcopc", "exact", "redistribute", "full", 1),
+    ("tcopc", "exact", "redistribute", "full", 2),
+    ("tcopc", "explicit", "carry", "diag", 1), ("tcopc", "explicit", "redistribute", "diag", 2),
+    ("tdpa", "exact", "carry", "diag", 1), ("tdpa", "exact", "carry", "diag", 2),
+    ("tdpa", "explicit", "carry", "diag", 1), ("none", "exact", "carry", "diag", 1),
+    ("none", "explicit", "carry", "diag", 2),
+]
+
+
+@pytest.mark.parametrize("kind, solver, policy, q_shape, dof", CASES)
+def test_compiled_hub_step_is_hub_core(kind, solver, policy, q_shape, dof):
+    rng = np.random.default_rng(abs(hash((kind, solver, policy, q_shape, dof))) % 2**32)
+    m, steps = 3, 600
+    for trial in range(4):
+        model = HubModel(float(10 ** rng.uniform(-1, 0.5)), float(10 ** rng.uniform(0, 1.5)),
+                         float(rng.choice([0.0, 1.0, 30.0])))
+        if q_shape == "full":
+            q = [[2.0, 0.4, 0.0], [0.4, 1.0, 0.1], [0.0, 0.1, 1.5]]
+        else:
+            q = (10.0 ** rng.uniform(-3, 3, m)).tolist()
+        bounds = None if trial % 3 == 0 else [
+            float(b) if trial % 3 == 1 or i else math.inf
+            for i, b in enumerate(10.0 ** rng.uniform(-1, 3, m))]
+        hub = ImplicitEulerHub(model, 1e-3)
+        config = ControllerConfig.build(kind, solver, q, m, model.damping * rng.random(),
+                                        bounds, policy)
+        core = HubCore(hub, config, dof)
+        hub_params, flags, link_params, q_array = hub_arrays(hub, config)
+        f_op = np.where(np.arange(steps) % 5 == 0, signals(rng, steps), 0.0)
+        f_op[rng.random(steps) < 0.01] = math.inf                    # rejected operator force
+        rows = signals(rng, (steps, m, dof))
+        rows[rng.random((steps, m)) < 0.05] = math.nan               # lost samples
+        ys, dirs, gains, alphas, energy, energy_unc, hub_energy, braked, state = \
+            loop.hub_sequence(hub.dt, hub_params, flags, link_params, q_array, f_op, rows, dof)
+        for n in range(steps):
+            y, _, gain, direction, alpha, e, e_unc, held = core.step_raw(
+                [float(f_op[n])] * dof, rows[n].tolist())
+            ok = (near(ys[n], y) and near(gains[n], gain) and near(dirs[n], direction)
+                  and near(alphas[n], alpha) and bool(braked[n]) == held
+                  and near(energy[n], e) and near(energy_unc[n], e_unc)
+                  and near(hub_energy[n], core.hub_energy()))
+            assert ok, (trial, n)
+        assert near(state[:2], [core.energy, core.operator_work])
+        assert (state[2], state[3]) == (core.rejected_forces, core.rejected_operator)
+        assert core.rejected_forces > 0
+
+
+def test_kernel_kinds_cover_the_controllers():
+    from tcopc_ros.core.controller import CONTROLLERS
+
+    sc = load_scenario("paper-impulse").with_overrides(duration=0.01, controller="none")
+    assert prepare(sc).flags[0] == KIND_NONE
+    assert set(CONTROLLERS) == {"tcopc", "tdpa", "none"}, "a new controller goes in the kernel"
+
+
+def test_compiled_solves_are_cores_functions_bit_for_bit():
+    """register_jitable compiles core's source: the same bits as its Python run."""
+    from numba import njit
+
+    @njit
+    def exact_many(e, p2, g, d, xi, c_max):
+        out = np.empty(e.shape[0])
+        for k in range(e.shape[0]):
+            out[k] = D.solve_exact_total_damping(e[k], p2[k], g[k], d[k], xi[k], c_max[k])
+        return out
+
+    rng = np.random.default_rng(1)
+    n = 5000
+    e = np.where(rng.random(n) < 0.2, -np.abs(signals(rng, n)), np.abs(signals(rng, n)))
+    p2, g = np.abs(signals(rng, n)), signals(rng, n)
+    d = 10.0 ** rng.uniform(-4, 0, n)
+    xi = np.where(rng.random(n) < 0.5, 0.0, 10.0 ** rng.uniform(-2, 2, n))
+    c_max = np.where(rng.random(n) < 0.5, math.inf, 10.0 ** rng.uniform(-2, 6, n))
+    compiled = exact_many(e, p2, g, d, xi, c_max)
+    python = np.array([D.solve_exact_total_damping(*a) for a in zip(e, p2, g, d, xi, c_max)])
+    assert np.array_equal(compiled.view(np.int64), python.view(np.int64))
+    kinds = {"zero": np.sum(python == 0.0), "held": np.sum(np.isinf(python)),
+             "capped": np.sum(python == c_max), "carried": np.sum(e < 0.0)}
+    assert all(count > 20 for count in kinds.values()), kinds
+
+
+# --------------------------------------------------------------- whole runs
+#: Energies that are round-off zeros in a passive run (the observer's E near 0): compared to
+#: the run's energy scale, max(1 J, injected energy), not to their own size.
+ENERGY_KEYS = ("min_energy", "final_energy", "uncompensated_deficit", "node_energy_final",
+               "node_energy_min")
+
+
+def close(a, b, tol=1e-9, atol=0.0) -> bool:
+    """Equal to ``tol`` (relative) or ``atol`` (absolute); summaries key by key."""
+    if isinstance(a, dict):
+        scale = max(1.0, abs(a.get("injected_energy") or 0.0))
+        return a.keys() == b.keys() and all(
+            close(a[k], b[k], tol, tol * scale if k in ENERGY_KEYS else 0.0) for k in a)
+    if isinstance(a, (list, tuple)):
+        # a per-node list is compared relative to its largest entry (a node whose power is
+        # a round-off zero next to the others' is not compared to its own size)
+        sizes = [abs(v) for v in (*a, *b) if isinstance(v, float) and math.isfinite(v)]
+        atol = max([atol] + [tol * v for v in sizes])
+        return len(a) == len(b) and all(close(x, y, tol, atol) for x, y in zip(a, b))
+    if isinstance(a, float) and isinstance(b, float):
+        if math.isnan(a) or math.isnan(b):
+            return math.isnan(a) and math.isnan(b)
+        return a == b or abs(a - b) <= max(tol * max(abs(a), abs(b)), atol)
+    return a == b
+
+
+def random_network(rng, base: str, duration: float, dof: int = 1, trace: bool = False,
+                   **controller):
+    raw = dict(load_scenario(base).source, duration=duration, dof=dof)
+    raw["controller"] = dict(raw.get("controller", {}), **controller)
+    mixed = raw["controller"].pop("mixed", False)
+    nodes, files = [], {}
+    for i, node in enumerate(raw["nodes"]):
+        shape = rng.integers(3) if mixed else 0
+        impedance = [f"{rng.uniform(-20, 20):.6g}*s + {rng.uniform(-10, 10):.6g} + "
+                     f"{rng.uniform(-900, 900):.6g}/s",
+                     f"{rng.uniform(1, 20):.6g} + {rng.uniform(-900, 900):.6g}/s",
+                     f"{rng.uniform(-40, 40):.6g}"][shape]
+        delay = {"type": "sinusoid", "a": float(rng.uniform(0.01, 0.3)),
+                 "split": float(rng.uniform(0.2, 0.8))}
+        if trace and i == 0:
+            times = np.cumsum(rng.uniform(0.01, 0.1, 40))
+            values = rng.uniform(0.0, 0.2, 40)
+            files["delay.csv"] = "time,delay\n" + "".join(
+                f"{t:.6g},{v:.6g}\n" for t, v in zip(times, values))
+            delay = {"type": "trace", "file": "delay.csv"}
+        nodes.append(dict(node, impedance=impedance, follower_bandwidth=float(
+            rng.choice([30.0, 100.0])), delay=delay))
+    raw["nodes"] = nodes
+    if files:
+        raw["files"] = files
+    return parse_scenario(raw)
+
+
+RUNS = [
+    ("paper-impulse", {}, dict(kind="tcopc")),
+    ("paper-sine", {}, dict(kind="tcopc", alpha_max=[40.0, 400.0, 4000.0])),
+    ("paper-sine", {}, dict(kind="tcopc", alpha_max=[40.0, 400.0, 4000.0],
+                            bound_policy="redistribute", mixed=True)),
+    ("paper-sine", {}, dict(kind="tcopc", alpha_max=[40.0, 400.0, 4000.0],
+                            bound_policy="redistribute",
+                            q=[[2.0, 0.4, 0.0], [0.4, 1.0, 0.1], [0.0, 0.1, 1.5]])),
+    ("paper-sine", {}, dict(kind="tcopc", solver="explicit")),
+    ("paper-sine", {"dof": 2}, dict(kind="tcopc")),
+    ("paper-sine", {"dof": 3, "trace": True}, dict(kind="tdpa")),
+    ("paper-impulse", {"trace": True}, dict(kind="tdpa")),
+    ("paper-sine", {}, dict(kind="tdpa", solver="explicit", alpha_max=300.0)),
+    ("paper-sine", {}, dict(kind="none")),
+    ("paper-impulse", {"dof": 2}, dict(kind="none", solver="explicit")),
+]
+
+
+@pytest.mark.parametrize("base, shape, controller", RUNS)
+def test_kernel_summaries_equal_reference_engine(base, shape, controller):
+    rng = np.random.default_rng(len(str(controller)) * 7 + len(base) + 13 * len(shape))
+    for _ in range(3):
+        sc = random_network(rng, base, 0.6, **shape, **controller)
+        reference = summarize(simulate(sc))
+        compiled = summary_from_stats(sc, kernel.stats_compiled(sc))
+        assert close(reference, compiled), [k for k in reference
+                                            if not close(reference[k], compiled[k])]
+        recorded = summarize(kernel.simulate_compiled(sc))
+        assert close(reference, recorded), [k for k in reference
+                                            if not close(reference[k], recorded[k])]
+
+
+def test_kernel_statistics_are_those_of_its_trajectories():
+    """What the kernel accumulates is what summary.stats_from_result computes."""
+    rng = np.random.default_rng(5)
+    for kind in ("none", "tcopc", "tdpa"):
+        sc = random_network(rng, "paper-sine", 1.0, kind=kind)
+        accumulated = summary_from_stats(sc, kernel.stats_compiled(sc))
+        from_trajectories = summary_from_stats(
+            sc, stats_from_result(kernel.simulate_compiled(sc)))
+        assert close(accumulated, from_trajectories, 1e-12)
+
+
+def test_kernel_holds_diverging_and_braking_runs():
+    rng = np.random.default_rng(17)
+    summaries = [summary_from_stats(sc, kernel.stats_compiled(sc)) for sc in
+                 (random_network(rng, "paper-sine", 1.0, kind=kind)
+                  for kind in ("none", "tcopc", "none", "tcopc", "tdpa", "none"))]
+    assert len({s["steps"] for s in summaries if s["diverged"]}) >= 2
+    assert any(s["braked_steps"] for s in summaries)
+    assert kernel.summarize_compiled([]) == []
+
+
+def test_summarize_compiled_reports_progress():
+    sc = load_scenario("paper-impulse").with_overrides(duration=0.05)
+    seen = []
+    out = kernel.summarize_compiled([sc, sc], progress=lambda d, t: seen.append((d, t)))
+    assert seen == [(1, 2), (2, 2)] and close(out[0], summarize(simulate(sc)))
+
+
+# ------------------------------------------------------------------ delay lines
+@pytest.mark.parametrize("receiver_first", [True, False])
+@pytest.mark.parametrize("profile", [
+    SinusoidDelay(0.15, share=0.5),
+    SinusoidDelay(0.003, amplitude=1.0, omega=300.0, share=1.0),   # delay < dt at times
+    TraceDelay([0.0, 0.1, 0.1001, 0.3], [0.05, 0.05, 0.001, 0.002]),  # a drop: reordering
+])
+def test_release_schedule_is_the_delay_line(profile, receiver_first):
+    dt, steps = 0.001, 400
+    held_index, stale = release_schedule(profile, steps, dt, receiver_first)
+    line = DelayLine(profile, np.array([-1.0]))
+    seen = []
+    for n in range(steps):
+        t = n * dt
+        if receiver_first:
+            seen.append(line.receive(t)[0])
+            line.send(t, [float(n)])
+        else:
+            line.send(t, [float(n)])
+            seen.append(line.receive(t)[0])
+    assert np.array_equal(np.array(seen), held_index.astype(float))
+    assert stale == line.stale_dropped
+    assert np.all(np.diff(held_index) >= 0)
+
+
+def test_reordering_profile_drops_stale_samples():
+    profile = TraceDelay([0.0, 0.1, 0.1001, 0.3], [0.05, 0.05, 0.001, 0.002])
+    _, stale = release_schedule(profile, 400, 0.001, receiver_first=False)
+    assert stale > 0
+    held, none = release_schedule(profile, 0, 0.001, receiver_first=True)
+    assert held.size == 0 and none == 0
+
+
+# ------------------------------------------------------------------- the cache
+def test_kernel_cache_is_keyed_by_every_source(monkeypatch, tmp_path):
+    before = cache.source_hash()
+    assert before == cache.source_hash() and len(before) == 16
+    for name in cache.KERNEL_SOURCES:     # every file the compiled code comes from exists
+        assert (cache._PACKAGE / name).is_file(), name
+    copy = tmp_path / "pkg"
+    for name in cache.KERNEL_SOURCES:
+        target = copy / name
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_bytes((cache._PACKAGE / name).read_bytes())
+    monkeypatch.setattr(cache, "_PACKAGE", copy)
+    assert cache.source_hash() == before
+    damping = copy / "core" / "damping.py"
+    damping.write_text(damping.read_text() + "\n# changed\n")
+    assert cache.source_hash() != before
+    assert cache.cache_dir().name == before
+
+
+def test_cache_root_follows_the_environment(monkeypatch, tmp_path):
+    monkeypatch.setenv("TCOPC_KERNEL_CACHE", str(tmp_path / "k"))
+    assert cache.cache_root() == tmp_path / "k"
+    monkeypatch.delenv("TCOPC_KERNEL_CACHE")
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "n"))
+    assert cache.cache_root() == tmp_path / "n" / "tcopc_ros"
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "x"))
+    assert cache.cache_root() == tmp_path / "x" / "tcopc_ros" / "kernel"
