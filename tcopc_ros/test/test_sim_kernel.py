@@ -85,18 +85,24 @@ def test_compiled_hub_step_is_hub_core(kind, solver, policy, q_shape, dof):
         f_op[rng.random(steps) < 0.01] = math.inf                    # rejected operator force
         rows = signals(rng, (steps, m, dof))
         rows[rng.random((steps, m)) < 0.05] = math.nan               # lost samples
-        ys, dirs, gains, alphas, energy, energy_unc, hub_energy, braked, state = \
-            loop.hub_sequence(hub.dt, hub_params, flags, link_params, q_array, f_op, rows, dof)
+        stats, _, _, traj = loop.hub_sequence(hub.dt, hub_params, flags, link_params,
+                                               q_array, f_op, rows, dof)
+        ys, _, _, received, modified, alphas, energy, energy_unc, hub_energy, _, _, _, _, \
+            braked, _ = traj
+        assert ys.shape[0] == steps
         for n in range(steps):
-            y, _, gain, direction, alpha, e, e_unc, held = core.step_raw(
+            y, got, gain, direction, alpha, e, e_unc, held = core.step_raw(
                 [float(f_op[n])] * dof, rows[n].tolist())
-            ok = (near(ys[n], y) and near(gains[n], gain) and near(dirs[n], direction)
+            ok = (near(ys[n], y) and near(received[n], got)
+                  and near(modified[n], np.asarray(got) + np.outer(gain, direction))
                   and near(alphas[n], alpha) and bool(braked[n]) == held
                   and near(energy[n], e) and near(energy_unc[n], e_unc)
                   and near(hub_energy[n], core.hub_energy()))
             assert ok, (trial, n)
-        assert near(state[:2], [core.energy, core.operator_work])
-        assert (state[2], state[3]) == (core.rejected_forces, core.rejected_operator)
+        names = dict(zip(loop.STAT_NAMES, stats))
+        assert near(names["final_energy"], core.energy)
+        assert (names["rejected_forces"], names["rejected_operator"]) == (
+            core.rejected_forces, core.rejected_operator)
         assert core.rejected_forces > 0
 
 

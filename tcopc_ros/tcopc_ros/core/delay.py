@@ -77,7 +77,11 @@ class SinusoidDelay(DelayProfile):
 
     def delays(self, t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=float)
-        return self.share * (self.a * self.amplitude * np.sin(self.omega * t) + self.a)
+        return self.delays_from_sine(np.sin(self.omega * t))
+
+    def delays_from_sine(self, sine: np.ndarray) -> np.ndarray:
+        """:meth:`delays` from ``sin(ω t)`` already computed (links that share ω share it)."""
+        return self.share * (self.a * self.amplitude * sine + self.a)
 
 
 class TraceDelay(DelayProfile):

@@ -34,7 +34,7 @@ from numba.extending import register_jitable
 from ...core import damping, weights
 from . import cache  # noqa: F401  (sets numba's cache folder before any jit)
 
-__all__ = ["KIND_NONE", "KIND_TCOPC", "KIND_TDPA", "network_loop", "hub_step", "hub_sequence",
+__all__ = ["KIND_NONE", "KIND_TCOPC", "KIND_TDPA", "network_loop", "hub_sequence",
            "STAT_NAMES", "NODE_STAT_NAMES"]
 
 #: Controller kinds as the kernel numbers them.
@@ -100,184 +100,10 @@ def _dot(a, b) -> float:
     return out
 
 
-@register_jitable
-def hub_step(dt, hub_params, flags, link_params, q, hold_shares, hold_alpha, f_op, rows, state,
-             x, v, link_energy, dissipated, held, y, direction, gain, alpha, scratch, dof):
-    """One step of :meth:`HubCore.step_raw <tcopc_ros.core.hub_core.HubCore.step_raw>`, compiled.
-
-    The same operations in the same order as the core's general path (a parity test
-    holds the two together on random signal sequences). Updates in place: ``state``
-    ``[energy (J), operator work (J), rejected force rows, rejected operator forces]``,
-    ``x``, ``v`` (dof,), ``link_energy``, ``dissipated`` (M,), ``held`` (M, dof); writes
-    ``y``, ``direction`` (dof,) and ``gain``, ``alpha`` (M,). ``rows`` (M, dof) are the
-    forces as received this step (a row with a non-finite entry holds the link's last
-    value), ``f_op`` the operator force on every DOF (N); ``scratch`` (6, max(M, dof)).
-
-    Returns
-    -------
-    (braked, energy_uncontrolled, hub_energy) : (bool, float, float)
-    """
-    m = held.shape[0]
-    d, m_over_dt, k_hub, mass, xi, c_max, total_max = (
-        hub_params[0], hub_params[1], hub_params[2], hub_params[3], hub_params[4],
-        hub_params[5], hub_params[6])
-    kind, exact, redistribute, diagonal = flags[0], flags[1] == 1, flags[2] == 1, flags[3] == 1
-    w, alpha_max = link_params[0], link_params[1]
-    f_sum, free, new_v = scratch[0, :dof], scratch[1, :dof], scratch[2, :dof]
-    link_e, link_g, tdpa_shares = scratch[3, :m], scratch[4, :m], scratch[5, :m]
-    energy, operator_work = state[0], state[1]
-    fo = f_op
-    fo_sum = 0.0
-    for _ in range(dof):
-        fo_sum = fo_sum + fo
-    if not math.isfinite(fo_sum):
-        state[3] += 1.0
-        fo = 0.0
-    for i in range(m):
-        row_sum = 0.0
-        for kd in range(dof):
-            row_sum = row_sum + rows[i, kd]
-        if math.isfinite(row_sum):
-            for kd in range(dof):
-                held[i, kd] = rows[i, kd]
-        else:
-            state[2] += 1.0
-    for kd in range(dof):
-        col = 0.0
-        for i in range(m):
-            col = col + held[i, kd]
-        f_sum[kd] = col
-        free[kd] = d * (m_over_dt * v[kd] - k_hub * x[kd] + fo - f_sum[kd])
-
-    braked = False
-    if exact:
-        if kind == KIND_NONE:
-            for i in range(m):
-                alpha[i] = 0.0
-                gain[i] = 0.0
-            for kd in range(dof):
-                y[kd] = free[kd]
-                direction[kd] = free[kd]
-        else:
-            p2 = _dot(free, free)
-            if kind == KIND_TCOPC:
-                c = _solve_exact(energy / dt, p2, _dot(f_sum, free), d, xi, c_max)
-                if c != _BRAKE:
-                    if redistribute:
-                        split = _split_bounded(c, w, alpha_max, total_max, diagonal, q)
-                        for i in range(m):
-                            alpha[i] = split[i]
-                    else:
-                        for i in range(m):
-                            alpha[i] = c * w[i]
-            else:   # KIND_TDPA: every link keeps its own energy >= 0
-                for i in range(m):
-                    link_e[i] = link_energy[i] / dt
-                    acc = 0.0
-                    for kd in range(dof):
-                        acc = acc + held[i, kd] * free[kd]
-                    link_g[i] = acc
-                link_alphas, c = _solve_links(link_e, link_g, p2, d, alpha_max)
-                for i in range(m):
-                    if c != 0.0 and c != _BRAKE:
-                        tdpa_shares[i] = link_alphas[i] / c
-                    else:
-                        tdpa_shares[i] = 1.0 / m
-                if c != _BRAKE:
-                    for i in range(m):
-                        alpha[i] = c * tdpa_shares[i]
-            if c == _BRAKE:
-                # infinite damping holds the hub; the damping force is p_F/d, shared
-                braked = True
-                for i in range(m):
-                    if kind == KIND_TDPA:
-                        alpha[i] = np.inf
-                        gain[i] = tdpa_shares[i]
-                    else:
-                        alpha[i] = hold_alpha[i]
-                        gain[i] = hold_shares[i]
-                for kd in range(dof):
-                    y[kd] = 0.0
-                    direction[kd] = free[kd] / d
-            else:
-                scale = 1.0 / (1.0 + d * c)
-                for kd in range(dof):
-                    y[kd] = free[kd] * scale
-                    direction[kd] = y[kd]
-                for i in range(m):
-                    gain[i] = alpha[i]
-    else:   # explicit: the paper's rule on the measured output (the previous velocity)
-        for kd in range(dof):
-            y[kd] = v[kd]
-            direction[kd] = v[kd]
-        y2_prev = _dot(y, y)
-        if kind == KIND_NONE:
-            for i in range(m):
-                alpha[i] = 0.0
-        elif kind == KIND_TCOPC:
-            e_obs = energy / dt + xi * y2_prev + _dot(f_sum, y)
-            c = _solve_explicit(e_obs, y2_prev, np.inf)
-            if redistribute:
-                split = _split_bounded(c, w, alpha_max, total_max, diagonal, q)
-                for i in range(m):
-                    alpha[i] = split[i]
-            else:
-                for i in range(m):
-                    alpha[i] = min(c * w[i], alpha_max[i])
-        else:
-            for i in range(m):
-                acc = 0.0
-                for kd in range(dof):
-                    acc = acc + held[i, kd] * y[kd]
-                alpha[i] = min(_solve_explicit(link_energy[i] / dt + acc, y2_prev, np.inf),
-                               alpha_max[i])
-        for i in range(m):
-            gain[i] = alpha[i]
-
-    y2 = _dot(y, y)
-    energy_unc = energy + dt * (xi * y2 + _dot(f_sum, y))
-    dir_y = _dot(direction, y)
-    dissipated_power = 0.0
-    for i in range(m):
-        dp = gain[i] * dir_y
-        dissipated[i] += dt * dp
-        if kind == KIND_TDPA:
-            acc = 0.0
-            for kd in range(dof):
-                acc = acc + held[i, kd] * y[kd]
-            link_energy[i] += dt * (acc + dp)
-        dissipated_power += dp
-    state[0] = energy_unc + dt * dissipated_power
-    if exact:
-        for kd in range(dof):
-            new_v[kd] = y[kd]
-    else:
-        total_gain = 0.0
-        for i in range(m):
-            total_gain = total_gain + gain[i]
-        for kd in range(dof):
-            new_v[kd] = free[kd] - d * total_gain * direction[kd]
-    work = 0.0
-    for kd in range(dof):
-        work = work + fo * new_v[kd]
-    state[1] = operator_work + dt * work
-    for kd in range(dof):
-        x[kd] = x[kd] + dt * new_v[kd]
-        v[kd] = new_v[kd]
-    v2 = 0.0
-    x2 = 0.0
-    for kd in range(dof):
-        v2 = v2 + v[kd] * v[kd]
-    for kd in range(dof):
-        x2 = x2 + x[kd] * x[kd]
-    hub_energy = 0.5 * mass * v2 + 0.5 * k_hub * x2
-    return braked, energy_unc, hub_energy
-
-
 @njit(cache=True, nogil=True)
 def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n, force_a,
                  force_b, force_c, force_d, follow_n, follow_a, follow_b, follow_c, follow_d,
-                 dof, speed_limit, record):
+                 dof, speed_limit, record, forces_given):
     """Step one network for ``len(f_op)`` steps (or until it diverges).
 
     Parameters
@@ -312,6 +138,9 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
         Divergence when ``|y|`` exceeds it (or a signal is not finite), m/s.
     record : bool
         Record the trajectories (else the returned trajectory arrays are empty).
+    forces_given : ndarray, shape (N, M, dof) or (0, M, dof)
+        The nodes' forces, given instead of computed from the node models (the parity
+        tests drive the hub with random signals this way); empty: computed.
 
     Returns
     -------
@@ -326,8 +155,13 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     """
     total = f_op.shape[0]
     m = fwd.shape[0]
-    redistribute = flags[2] == 1
-    w, brake_gain, brake_alpha = link_params[0], link_params[2], link_params[3]
+    d, m_over_dt, k_hub, mass, xi, c_max, total_max = (
+        hub_params[0], hub_params[1], hub_params[2], hub_params[3], hub_params[4],
+        hub_params[5], hub_params[6])
+    kind, exact, redistribute, diagonal = flags[0], flags[1] == 1, flags[2] == 1, flags[3] == 1
+    w, alpha_max, brake_gain, brake_alpha = (link_params[0], link_params[1], link_params[2],
+                                             link_params[3])
+    given = forces_given.shape[0] > 0
     # a held hub: the links' shares of the holding force and the α reported
     if redistribute:
         hold_shares, hold_alpha = brake_gain, brake_alpha
@@ -360,12 +194,14 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     v = np.zeros(dof)
     energy = 0.0
     operator_work = 0.0
-    hub_state = np.zeros(4)
+    rejected_forces = 0
+    rejected_operator = 0
     link_energy = np.zeros(m)
     dissipated = np.zeros(m)
     held = np.zeros((m, dof))
-    rows = np.zeros((m, dof))
-    scratch = np.zeros((6, max(m, dof)))
+    f_row = np.zeros(dof)
+    f_sum, free, new_v = np.zeros(dof), np.zeros(dof), np.zeros(dof)
+    link_e, link_g, tdpa_shares = np.zeros(m), np.zeros(m), np.zeros(m)
     force_x = np.zeros((m, dof, force_a.shape[1]))
     force_new = np.zeros(force_a.shape[1])
     y = np.zeros(dof)
@@ -398,34 +234,177 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     n_done = total
     for n in range(total):
         # 1. the nodes: read the held command, step the force part, send the force
-        for i in range(m):
-            j = fwd[i, n]
-            nf = force_n[i]
-            for kd in range(dof):
-                u = ys[j, kd] if j >= 0 else 0.0
-                acc = 0.0
-                for st in range(nf):
-                    acc = acc + force_c[i, st] * force_x[i, kd, st]
-                sent[n, i, kd] = acc + force_d[i] * u
-                for r in range(nf):
+        if given:
+            for i in range(m):
+                for kd in range(dof):
+                    sent[n, i, kd] = forces_given[n, i, kd]
+        else:
+            for i in range(m):
+                j = fwd[i, n]
+                nf = force_n[i]
+                for kd in range(dof):
+                    u = ys[j, kd] if j >= 0 else 0.0
                     acc = 0.0
                     for st in range(nf):
-                        acc = acc + force_a[i, r, st] * force_x[i, kd, st]
-                    force_new[r] = acc + force_b[i, r] * u
-                for r in range(nf):
-                    force_x[i, kd, r] = force_new[r]
+                        acc = acc + force_c[i, st] * force_x[i, kd, st]
+                    sent[n, i, kd] = acc + force_d[i] * u
+                    for r in range(nf):
+                        acc = 0.0
+                        for st in range(nf):
+                            acc = acc + force_a[i, r, st] * force_x[i, kd, st]
+                        force_new[r] = acc + force_b[i, r] * u
+                    for r in range(nf):
+                        force_x[i, kd, r] = force_new[r]
 
-        # 2. the hub: the force each backward line holds, then HubCore.step_raw
+        # 2. the hub: the force each backward line holds, then HubCore.step_raw's general
+        #    path (the same operations in the same order)
+        fo = f_op[n]
+        fo_sum = 0.0
+        for _ in range(dof):
+            fo_sum = fo_sum + fo
+        if not math.isfinite(fo_sum):
+            rejected_operator += 1
+            fo = 0.0
         for i in range(m):
             j = bwd[i, n]
+            row_sum = 0.0
             for kd in range(dof):
-                rows[i, kd] = sent[j, i, kd] if j >= 0 else 0.0
-        braked, energy_unc, hub_energy = hub_step(
-            dt, hub_params, flags, link_params, q, hold_shares, hold_alpha, f_op[n], rows,
-            hub_state, x, v, link_energy, dissipated, held, y, direction, gain, alpha, scratch,
-            dof)
-        energy, operator_work = hub_state[0], hub_state[1]
+                f_row[kd] = sent[j, i, kd] if j >= 0 else 0.0
+                row_sum = row_sum + f_row[kd]
+            if math.isfinite(row_sum):
+                for kd in range(dof):
+                    held[i, kd] = f_row[kd]
+            else:
+                rejected_forces += 1
+        for kd in range(dof):
+            col = 0.0
+            for i in range(m):
+                col = col + held[i, kd]
+            f_sum[kd] = col
+            free[kd] = d * (m_over_dt * v[kd] - k_hub * x[kd] + fo - f_sum[kd])
+
+        braked = False
+        if exact:
+            if kind == KIND_NONE:
+                for i in range(m):
+                    alpha[i] = 0.0
+                    gain[i] = 0.0
+                for kd in range(dof):
+                    y[kd] = free[kd]
+                    direction[kd] = free[kd]
+            else:
+                p2 = _dot(free, free)
+                if kind == KIND_TCOPC:
+                    c = _solve_exact(energy / dt, p2, _dot(f_sum, free), d, xi, c_max)
+                    if c != _BRAKE:
+                        if redistribute:
+                            split = _split_bounded(c, w, alpha_max, total_max, diagonal, q)
+                            for i in range(m):
+                                alpha[i] = split[i]
+                        else:
+                            for i in range(m):
+                                alpha[i] = c * w[i]
+                else:   # KIND_TDPA: every link keeps its own energy >= 0
+                    for i in range(m):
+                        link_e[i] = link_energy[i] / dt
+                        acc = 0.0
+                        for kd in range(dof):
+                            acc = acc + held[i, kd] * free[kd]
+                        link_g[i] = acc
+                    link_alphas, c = _solve_links(link_e, link_g, p2, d, alpha_max)
+                    for i in range(m):
+                        if c != 0.0 and c != _BRAKE:
+                            tdpa_shares[i] = link_alphas[i] / c
+                        else:
+                            tdpa_shares[i] = 1.0 / m
+                    if c != _BRAKE:
+                        for i in range(m):
+                            alpha[i] = c * tdpa_shares[i]
+                if c == _BRAKE:
+                    # infinite damping holds the hub; the damping force is p_F/d, shared
+                    braked = True
+                    for i in range(m):
+                        if kind == KIND_TDPA:
+                            alpha[i] = np.inf
+                            gain[i] = tdpa_shares[i]
+                        else:
+                            alpha[i] = hold_alpha[i]
+                            gain[i] = hold_shares[i]
+                    for kd in range(dof):
+                        y[kd] = 0.0
+                        direction[kd] = free[kd] / d
+                else:
+                    scale = 1.0 / (1.0 + d * c)
+                    for kd in range(dof):
+                        y[kd] = free[kd] * scale
+                        direction[kd] = y[kd]
+                    for i in range(m):
+                        gain[i] = alpha[i]
+        else:   # explicit: the paper's rule on the measured output (the previous velocity)
+            for kd in range(dof):
+                y[kd] = v[kd]
+                direction[kd] = v[kd]
+            y2_prev = _dot(y, y)
+            if kind == KIND_NONE:
+                for i in range(m):
+                    alpha[i] = 0.0
+            elif kind == KIND_TCOPC:
+                e_obs = energy / dt + xi * y2_prev + _dot(f_sum, y)
+                c = _solve_explicit(e_obs, y2_prev, np.inf)
+                if redistribute:
+                    split = _split_bounded(c, w, alpha_max, total_max, diagonal, q)
+                    for i in range(m):
+                        alpha[i] = split[i]
+                else:
+                    for i in range(m):
+                        alpha[i] = min(c * w[i], alpha_max[i])
+            else:
+                for i in range(m):
+                    acc = 0.0
+                    for kd in range(dof):
+                        acc = acc + held[i, kd] * y[kd]
+                    alpha[i] = min(_solve_explicit(link_energy[i] / dt + acc, y2_prev, np.inf),
+                                   alpha_max[i])
+            for i in range(m):
+                gain[i] = alpha[i]
+
         y2 = _dot(y, y)
+        energy_unc = energy + dt * (xi * y2 + _dot(f_sum, y))
+        dir_y = _dot(direction, y)
+        dissipated_power = 0.0
+        for i in range(m):
+            dp = gain[i] * dir_y
+            dissipated[i] += dt * dp
+            if kind == KIND_TDPA:
+                acc = 0.0
+                for kd in range(dof):
+                    acc = acc + held[i, kd] * y[kd]
+                link_energy[i] += dt * (acc + dp)
+            dissipated_power += dp
+        energy = energy_unc + dt * dissipated_power
+        if exact:
+            for kd in range(dof):
+                new_v[kd] = y[kd]
+        else:
+            total_gain = 0.0
+            for i in range(m):
+                total_gain = total_gain + gain[i]
+            for kd in range(dof):
+                new_v[kd] = free[kd] - d * total_gain * direction[kd]
+        work = 0.0
+        for kd in range(dof):
+            work = work + fo * new_v[kd]
+        operator_work += dt * work
+        for kd in range(dof):
+            x[kd] = x[kd] + dt * new_v[kd]
+            v[kd] = new_v[kd]
+        v2 = 0.0
+        x2 = 0.0
+        for kd in range(dof):
+            v2 = v2 + v[kd] * v[kd]
+        for kd in range(dof):
+            x2 = x2 + x[kd] * x[kd]
+        hub_energy = 0.5 * mass * v2 + 0.5 * k_hub * x2
         for kd in range(dof):
             ys[n, kd] = y[kd]
             xs[n, kd] = x[kd]
@@ -501,38 +480,46 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
 
     # 4. the followers: they do not feed back, so they are stepped now, from the commands
     #    each node read, with the synchronization error against the hub's position
+    sync_dof = np.zeros(dof)
     sq_sync = np.zeros(m)
-    follow_x = np.zeros((dof, follow_a.shape[1]))
-    follow_new = np.zeros(follow_a.shape[1])
+    n_follow = follow_a.shape[1]
     for i in range(m):
         npf = follow_n[i]
-        follow_x[:, :] = 0.0
-        for n in range(n_done):
-            j = fwd[i, n]
-            sync2 = 0.0
-            for kd in range(dof):
+        fa, fb, fc = follow_a[i].copy(), follow_b[i].copy(), follow_c[i].copy()
+        dv, dx = follow_d[i, 0], follow_d[i, 1]
+        for kd in range(dof):
+            fx = np.zeros(n_follow)
+            fnew = np.zeros(n_follow)
+            sync = 0.0
+            for n in range(n_done):
+                j = fwd[i, n]
                 u = ys[j, kd] if j >= 0 else 0.0
-                for r in range(2):
+                acc = 0.0
+                for st in range(npf):
+                    acc = acc + fc[1, st] * fx[st]
+                position = acc + dx * u
+                lag = xs[n, kd] - position
+                sync = sync + lag * lag
+                if record:
                     acc = 0.0
                     for st in range(npf):
-                        acc = acc + follow_c[i, r, st] * follow_x[kd, st]
-                    out = acc + follow_d[i, r] * u
-                    if r == 1:
-                        lag = xs[n, kd] - out
-                        sync2 = sync2 + lag * lag
-                    if record:
-                        if r == 0:
-                            t_fv[n, i, kd] = out
-                        else:
-                            t_fx[n, i, kd] = out
+                        acc = acc + fc[0, st] * fx[st]
+                    t_fv[n, i, kd] = acc + dv * u
+                    t_fx[n, i, kd] = position
                 for r in range(npf):
                     acc = 0.0
                     for st in range(npf):
-                        acc = acc + follow_a[i, r, st] * follow_x[kd, st]
-                    follow_new[r] = acc + follow_b[i, r] * u
+                        acc = acc + fa[r, st] * fx[st]
+                    fnew[r] = acc + fb[r] * u
                 for r in range(npf):
-                    follow_x[kd, r] = follow_new[r]
-            sq_sync[i] += sync2
+                    fx[r] = fnew[r]
+            sync_dof[kd] = sync
+        # Σ_k Σ_n (x − x_i)²: for several DOF in another order than the reference's
+        # Σ_n Σ_k (round-off apart)
+        total = 0.0
+        for kd in range(dof):
+            total = total + sync_dof[kd]
+        sq_sync[i] = total
 
     stats = np.zeros(len(STAT_NAMES))
     node_stats = np.zeros((len(NODE_STAT_NAMES), m))
@@ -561,8 +548,8 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     stats[10] = braked_steps
     stats[11] = sq_transp
     stats[12] = sq_exerted
-    stats[13] = hub_state[2]
-    stats[14] = hub_state[3]
+    stats[13] = rejected_forces
+    stats[14] = rejected_operator
     node_stats[0] = dissipated
     node_stats[1] = sq_mod
     node_stats[2] = sq_recv
@@ -582,9 +569,8 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     return stats, node_stats, x.copy(), trajectories
 
 
-@njit(cache=True, nogil=True)
 def hub_sequence(dt, hub_params, flags, link_params, q, f_op, rows, dof):
-    """:func:`hub_step` over a given signal sequence (the parity tests' driver).
+    """The hub of :func:`network_loop` driven by a given signal sequence (the parity tests).
 
     Parameters
     ----------
@@ -595,31 +581,16 @@ def hub_sequence(dt, hub_params, flags, link_params, q, f_op, rows, dof):
 
     Returns
     -------
-    y, direction : ndarray, shape (N, dof)
-    gain, alpha : ndarray, shape (N, M)
-    energy, energy_uncontrolled, hub_energy : ndarray, shape (N,)
-    braked : ndarray of bool, shape (N,)
-    state : ndarray, shape (4,)
-        ``hub_step``'s state after the last step.
+    stats, node_stats, position, trajectories
+        As :func:`network_loop` (``record`` on, no delay, no divergence limit).
     """
     total, m = rows.shape[0], rows.shape[1]
-    redistribute = flags[2] == 1
-    if redistribute:
-        hold_shares, hold_alpha = link_params[2], link_params[3]
-    else:
-        hold_shares, hold_alpha = link_params[0], np.full(m, np.inf)
-    state = np.zeros(4)
-    x, v = np.zeros(dof), np.zeros(dof)
-    link_energy, dissipated, held = np.zeros(m), np.zeros(m), np.zeros((m, dof))
-    scratch = np.zeros((6, max(m, dof)))
-    ys, dirs = np.zeros((total, dof)), np.zeros((total, dof))
-    gains, alphas = np.zeros((total, m)), np.zeros((total, m))
-    energy, energy_unc, hub_energy = np.zeros(total), np.zeros(total), np.zeros(total)
-    braked = np.zeros(total, dtype=np.bool_)
-    y, direction, gain, alpha = np.zeros(dof), np.zeros(dof), np.zeros(m), np.zeros(m)
-    for n in range(total):
-        braked[n], energy_unc[n], hub_energy[n] = hub_step(
-            dt, hub_params, flags, link_params, q, hold_shares, hold_alpha, f_op[n], rows[n],
-            state, x, v, link_energy, dissipated, held, y, direction, gain, alpha, scratch, dof)
-        ys[n], dirs[n], gains[n], alphas[n], energy[n] = y, direction, gain, alpha, state[0]
-    return ys, dirs, gains, alphas, energy, energy_unc, hub_energy, braked, state
+    fwd = np.full((m, total), -1, dtype=np.int64)
+    bwd = np.ascontiguousarray(np.broadcast_to(np.arange(total, dtype=np.int64), (m, total)))
+    ones = np.ones(m, dtype=np.int64)
+    node_a, node_b = np.zeros((m, 1, 1)), np.zeros((m, 1))
+    follow_c, follow_d = np.zeros((m, 2, 1)), np.zeros((m, 2))
+    return network_loop(float(dt), hub_params, flags, link_params, q,
+                        np.ascontiguousarray(f_op, dtype=float), fwd, bwd, ones, node_a, node_b,
+                        node_b, np.zeros(m), ones, node_a, node_b, follow_c, follow_d, int(dof),
+                        math.inf, True, np.ascontiguousarray(rows, dtype=float))

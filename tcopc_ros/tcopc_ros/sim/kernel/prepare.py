@@ -16,16 +16,28 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...core.controller import ControllerConfig
+from ...core.delay import SinusoidDelay
 from ...core.hub import ImplicitEulerHub
 from ...core.remote import RemoteNode
 from ...scenario import Scenario
 from .loop import KIND_NONE, KIND_TCOPC, KIND_TDPA, NODE_STAT_NAMES, STAT_NAMES, network_loop
-from .schedule import release_schedule
+from .schedule import schedule_from_release
 
 __all__ = ["KernelInputs", "prepare", "hub_arrays", "link_schedules", "execute",
            "reaching_states", "stat_dict"]
 
 _KINDS = {"none": KIND_NONE, "tcopc": KIND_TCOPC, "tdpa": KIND_TDPA}
+
+
+class _Empty(dict):
+    """``network_loop``'s "no given forces", one (0, 0, dof) array per dof."""
+
+    def __missing__(self, dof: int) -> np.ndarray:
+        self[dof] = np.zeros((0, 0, dof))
+        return self[dof]
+
+
+_NO_FORCES = _Empty()
 
 
 @dataclass
@@ -61,17 +73,28 @@ def link_schedules(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, list[int
     ``forward[i, n]`` is the hub step whose output node ``i`` holds at step ``n`` (it
     reads before the hub sends), ``backward[i, n]`` the node step whose force the hub
     holds at step ``n`` (−1: nothing yet); see :mod:`.schedule`. Stale counts: forward
-    links, then backward links.
+    links, then backward links. The sinusoidal profiles' ``sin(ω t)`` is computed once
+    per ω (the paper's links share one).
     """
     total, dt = scenario.steps, scenario.dt
     m = len(scenario.nodes)
+    send = np.arange(total) * dt
+    sines: dict[float, np.ndarray] = {}
+
+    def delays(profile) -> np.ndarray:
+        if isinstance(profile, SinusoidDelay):
+            if profile.omega not in sines:
+                sines[profile.omega] = np.sin(profile.omega * send)
+            return profile.delays_from_sine(sines[profile.omega])
+        return profile.delays(send)
+
     fwd = np.empty((m, total), dtype=np.int64)
     bwd = np.empty((m, total), dtype=np.int64)
     stale_fwd, stale_bwd = [], []
     for i, spec in enumerate(scenario.nodes):
-        fwd[i], st = release_schedule(spec.forward, total, dt, receiver_first=True)
+        fwd[i], st = schedule_from_release(send + delays(spec.forward), dt, True)
         stale_fwd.append(st)
-        bwd[i], st = release_schedule(spec.backward, total, dt, receiver_first=False)
+        bwd[i], st = schedule_from_release(send + delays(spec.backward), dt, False)
         stale_bwd.append(st)
     return fwd, bwd, stale_fwd + stale_bwd
 
@@ -161,7 +184,7 @@ def execute(inputs: KernelInputs, record: bool):
                         inputs.force_a, inputs.force_b, inputs.force_c, inputs.force_d,
                         inputs.follow_n, inputs.follow_a, inputs.follow_b, inputs.follow_c,
                         inputs.follow_d, inputs.dof,
-                        inputs.speed_limit, bool(record))
+                        inputs.speed_limit, bool(record), _NO_FORCES[inputs.dof])
 
 
 def stat_dict(stats: np.ndarray, node_stats: np.ndarray) -> dict[str, object]:

@@ -21,7 +21,7 @@ from numba import njit
 from ...core.delay import DelayProfile
 from . import cache  # noqa: F401  (sets numba's cache folder before any jit)
 
-__all__ = ["POLL_TOLERANCE", "release_schedule", "held_and_stale"]
+__all__ = ["POLL_TOLERANCE", "release_schedule", "schedule_from_release", "held_and_stale"]
 
 #: A sample released up to this long after a poll (s) is seen by it (``DelayLine``'s eps).
 POLL_TOLERANCE = 1e-9
@@ -84,10 +84,16 @@ def held_and_stale(release: np.ndarray, dt: float, receiver_first: bool,
     return held, stale
 
 
+def schedule_from_release(release: np.ndarray, dt: float,
+                          receiver_first: bool) -> tuple[np.ndarray, int]:
+    """:func:`held_and_stale` of release times ``j·dt + delay_j`` (s), with the poll tolerance."""
+    held, stale = held_and_stale(np.ascontiguousarray(release, dtype=np.float64), float(dt),
+                                 bool(receiver_first), POLL_TOLERANCE)
+    return held, int(stale)
+
+
 def release_schedule(profile: DelayProfile, steps: int, dt: float,
                      receiver_first: bool) -> tuple[np.ndarray, int]:
     """:func:`held_and_stale` of a delay profile for ``steps`` samples sent every ``dt`` s."""
     send = np.arange(steps) * dt
-    release = np.ascontiguousarray(send + profile.delays(send), dtype=np.float64)
-    held, stale = held_and_stale(release, float(dt), bool(receiver_first), POLL_TOLERANCE)
-    return held, int(stale)
+    return schedule_from_release(send + profile.delays(send), dt, receiver_first)
