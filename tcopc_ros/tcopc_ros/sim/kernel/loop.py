@@ -54,7 +54,9 @@ def _register_core() -> None:
     """Make the core's scalar solves callable from compiled code (same source, compiled).
 
     ``register_jitable`` leaves each function as it is for Python callers and teaches
-    numba to compile it where the kernel calls it.
+    numba to compile it where the kernel calls it. ``error_model="numpy"``: a division by
+    zero gives IEEE inf/NaN instead of a check and an exception (the core's divisions are
+    guarded; the checks cost ~20 % of a run).
     """
     for fn in (damping.energy_after, damping.solve_exact_total_damping,
                damping._best_effort_damping, damping.solve_explicit_total_damping,
@@ -63,7 +65,7 @@ def _register_core() -> None:
                weights.water_fill, weights.split_bounded, weights.active_set_split,
                weights._vertex_multiplier, weights._free_indices, weights._sub_matrix,
                weights._eqp_step, weights._polish):
-        register_jitable(fn)
+        register_jitable(error_model="numpy")(fn)
 
 
 _register_core()
@@ -100,7 +102,7 @@ def _dot(a, b) -> float:
     return out
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n, force_a,
                  force_b, force_c, force_d, follow_n, follow_a, follow_b, follow_c, follow_d,
                  dof, speed_limit, record, forces_given):

@@ -10,6 +10,7 @@ or a :class:`~tcopc_ros.sim.summary.RunStats`.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -118,8 +119,19 @@ def reaching_states(a: np.ndarray, c_rows: np.ndarray) -> list[int]:
 
 
 def _node_arrays(scenario: Scenario) -> tuple[np.ndarray, ...]:
-    """Every node's force and follower parts in the kernel's layout (see ``network_loop``)."""
-    models = [RemoteNode(spec.model, scenario.dt, scenario.dof) for spec in scenario.nodes]
+    """Every node's force and follower parts in the kernel's layout (see ``network_loop``).
+
+    Memoized per process by the nodes' models and ΔT (a study's variants of a network,
+    repeated runs): the arrays are shared, nothing writes to them. (Not flagged
+    read-only: numba would compile the kernel a second time for read-only arrays.)
+    """
+    key = (tuple(spec.model for spec in scenario.nodes), float(scenario.dt))
+    return _node_layout(*key)
+
+
+@functools.lru_cache(maxsize=512)
+def _node_layout(models_in: tuple, dt: float) -> tuple[np.ndarray, ...]:
+    models = [RemoteNode(model, dt) for model in models_in]
     m = len(models)
     force = [reaching_states(node.a, node.c[0]) for node in models]
     follow = [reaching_states(node.a, node.c[1:]) for node in models]
@@ -137,10 +149,11 @@ def _node_arrays(scenario: Scenario) -> tuple[np.ndarray, ...]:
         follow_a[i, :k, :k] = node.a[np.ix_(sel, sel)]
         follow_b[i, :k] = node.b[sel]
         follow_c[i, :, :k] = node.c[1:, sel]
-    return (np.array([len(i) for i in force], dtype=np.int64), force_a, force_b, force_c,
-            np.array([node.d[0] for node in models]),
-            np.array([len(i) for i in follow], dtype=np.int64), follow_a, follow_b, follow_c,
-            np.ascontiguousarray(np.array([node.d[1:] for node in models])))
+    arrays = (np.array([len(i) for i in force], dtype=np.int64), force_a, force_b, force_c,
+              np.array([node.d[0] for node in models]),
+              np.array([len(i) for i in follow], dtype=np.int64), follow_a, follow_b, follow_c,
+              np.ascontiguousarray(np.array([node.d[1:] for node in models])))
+    return arrays   # shared by the runs that use these nodes: never written to
 
 
 def hub_arrays(hub: ImplicitEulerHub, config: ControllerConfig

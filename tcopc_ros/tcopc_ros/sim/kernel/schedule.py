@@ -27,7 +27,7 @@ __all__ = ["POLL_TOLERANCE", "release_schedule", "schedule_from_release", "held_
 POLL_TOLERANCE = 1e-9
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def held_and_stale(release: np.ndarray, dt: float, receiver_first: bool,
                    eps: float) -> tuple[np.ndarray, int]:
     """Held sample index per step and the stale count, for samples sent at every step.
