@@ -226,3 +226,30 @@ def test_rational_coefficients_equal_python_control_to_the_bit(text):
                 or np.any(coefs < 1e-100) or np.any(coefs > 1e100)), text
         return
     assert np.array_equal(num, expected[0]) and np.array_equal(den, expected[1]), text
+
+
+@pytest.mark.parametrize("text", ["10*s + 5 + 400/s", "-20*s - 10 - 800/s", "5", "2*s",
+                                  "-5 - 100/s", "s*(s+30)/(s+30)", "1/(s^2+2*s+5)",
+                                  "(s+1)^2/(s+3)", "37.3*s - 12.9 + 1234.5/s"])
+@pytest.mark.parametrize("wf", [30.0, 100.0, 1e4])
+def test_discretization_is_python_controls_to_the_bit(text, wf, monkeypatch, tmp_path):
+    """The node's ZOH model without python-control objects equals c2d of the
+    python-control model bit for bit (and the memo returns exactly what it stored)."""
+    import control as ct
+
+    from tcopc_ros.core import model_cache
+    from tcopc_ros.core.remote import discrete_matrices
+
+    monkeypatch.setenv("TCOPC_MODEL_CACHE", str(tmp_path))
+    model_cache.clear_memory()
+    model = RemoteNodeModel("n", text, wf)
+    sysd = ct.c2d(model.continuous_system(), DT, "zoh")
+    expected = {"a": np.asarray(sysd.A), "b": np.asarray(sysd.B)[:, 0],
+                "c": np.asarray(sysd.C), "d": np.asarray(sysd.D)[:, 0]}
+    for _ in range(2):                       # computed, then read back from the disk memo
+        got = discrete_matrices(model, DT)
+        for key, value in expected.items():
+            array = np.asarray(got[key], dtype=float)
+            assert array.shape == value.shape and np.array_equal(array, value), key
+        model_cache.clear_memory()
+    assert len(list(tmp_path.glob("node-zoh-*.json"))) == 1

@@ -11,6 +11,8 @@ zero-order hold of ``v_cmd`` (python-control ``c2d(..., 'zoh')``).
 
 from __future__ import annotations
 
+import math
+import sys
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -18,7 +20,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from .model_cache import cached
-from .tf_parse import parse_tf, rational_coefficients
+from .tf_parse import Rational, parse_tf, rational_coefficients
 
 if TYPE_CHECKING:  # python-control is imported where it is used (start-up time)
     import control as ct
@@ -166,14 +168,74 @@ def discrete_matrices(model: RemoteNodeModel, dt: float) -> dict:
         ``a`` (n×n), ``b`` (n), ``c`` (3×n), ``d`` (3) as nested lists of floats.
     """
     def compute() -> dict:
-        import control as ct
+        from scipy.signal import cont2discrete
 
-        sysd = ct.c2d(model.continuous_system(), float(dt), "zoh")
-        return {"a": np.asarray(sysd.A).tolist(), "b": np.asarray(sysd.B)[:, 0].tolist(),
-                "c": np.asarray(sysd.C).tolist(), "d": np.asarray(sysd.D)[:, 0].tolist()}
+        a, b, c, d, _ = cont2discrete(_continuous_matrices(model), float(dt), method="zoh")
+        return {"a": np.asarray(a).tolist(), "b": np.asarray(b)[:, 0].tolist(),
+                "c": np.asarray(c).tolist(), "d": np.asarray(d)[:, 0].tolist()}
 
     key = [model.impedance, float(model.follower_bandwidth), float(dt)]
     return cached("node-zoh", key, compute)
+
+
+def _continuous_matrices(model: RemoteNodeModel) -> tuple[np.ndarray, ...]:
+    """:meth:`RemoteNodeModel.continuous_system`'s matrices without python-control objects.
+
+    The same operations python-control performs there — transfer-function arithmetic
+    (:class:`~.tf_parse.Rational`), ``minreal``'s pole–zero cancellation and SciPy's
+    ``tf2ss`` — so the matrices are the same to the bit (a test checks it), in ~1 ms
+    instead of ~4 ms and without importing python-control.
+    """
+    num, den = rational_coefficients(model.impedance, f"nodes[{model.name}].impedance")
+    z = Rational(num, den)
+    wf = float(model.follower_bandwidth)
+    s = Rational([1.0, 0.0], [1.0])
+    loop = wf / (s + wf)
+    parts = [_tf2ss(_minreal(z * loop)), _tf2ss(loop), _tf2ss(loop / s)]
+    n_states = [p[0].shape[0] for p in parts]
+    a = np.zeros((sum(n_states), sum(n_states)))
+    b = np.zeros((sum(n_states), 1))
+    c = np.zeros((3, sum(n_states)))
+    dmat = np.zeros((3, 1))
+    offset = 0
+    for row, (pa, pb, pc, pd) in enumerate(parts):
+        sl = slice(offset, offset + pa.shape[0])
+        a[sl, sl] = pa
+        b[sl, :] = pb
+        c[row, sl] = pc
+        dmat[row, 0] = pd[0, 0]
+        offset += pa.shape[0]
+    return a, b, c, dmat
+
+
+def _minreal(tf: Rational) -> Rational:
+    """python-control's ``TransferFunction.minreal`` (SISO): cancel pole–zero pairs."""
+    sqrt_eps = math.sqrt(sys.float_info.epsilon)
+    newzeros = []
+    zeros = np.roots(tf.num)
+    poles = np.roots(tf.den)
+    gain = tf.num[0] / tf.den[0]
+    for zero in zeros:
+        tol = 1000 * max(sys.float_info.epsilon, abs(zero) * sqrt_eps)
+        idx = np.where(abs(zero - poles) < tol)[0]
+        if len(idx):
+            poles = np.delete(poles, idx[0])
+        else:
+            newzeros.append(zero)
+    return Rational(np.atleast_1d(gain * np.real(np.poly(newzeros))),
+                    np.atleast_1d(np.real(np.poly(poles))))
+
+
+def _tf2ss(tf: Rational) -> tuple[np.ndarray, ...]:
+    """python-control's ``tf2ss`` without slycot (SISO): SciPy's, a gain for static ones."""
+    if tf.num.size == 1 and tf.den.size == 1:
+        return (np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)),
+                np.array([[tf.num[0] / tf.den[0]]]))
+    from scipy.signal import tf2ss
+
+    a, b, c, d = tf2ss(np.squeeze(tf.num), np.squeeze(tf.den))
+    return (np.atleast_2d(np.asarray(a, dtype=float)), np.asarray(b, dtype=float).reshape(-1, 1),
+            np.asarray(c, dtype=float).reshape(1, -1), np.asarray(d, dtype=float).reshape(1, 1))
 
 
 def _checked_matrices(m: dict, name: str) -> tuple[np.ndarray, ...]:

@@ -15,39 +15,15 @@ scale; on the paper's scenarios they agree to the bit).
 from __future__ import annotations
 
 from collections.abc import Callable
-from contextlib import contextmanager
 
 from ..scenario import Scenario
+from .blas import single_threaded_blas
 from .simulator import SimResult, simulate
 
 __all__ = ["ENGINES", "run", "single_threaded_blas"]
 
 #: Engine names accepted by :func:`run` (and ``tcopc_sim --engine``).
 ENGINES = ("compiled", "reference")
-
-_BLAS = None
-
-
-@contextmanager
-def single_threaded_blas():
-    """Limit BLAS to one thread inside (restored on exit).
-
-    The reference engine's matrices are tiny (a node model, a 3x3 Q): with
-    OpenBLAS' threads each product wakes a thread pool, which on a busy machine
-    costs milliseconds of spinning per call. threadpoolctl's controller is built
-    once per process.
-    """
-    global _BLAS
-    try:
-        from threadpoolctl import ThreadpoolController
-    except ImportError:  # pragma: no cover - pinned in requirements.txt
-        yield
-        return
-    if _BLAS is None:
-        _BLAS = ThreadpoolController()
-    with _BLAS.limit(limits=1, user_api="blas"):
-        yield
-
 
 def run(scenario: Scenario, engine: str = "compiled",
         progress: Callable[[int, int], None] | None = None) -> SimResult:

@@ -81,9 +81,15 @@ def evaluate_group(tasks: Sequence[Task],
         For the first task whose scenario is invalid (``config=True``) or whose run failed.
     """
     from ..scenario import parse_scenario
+    from ..sim.blas import single_threaded_blas
     from ..sim.kernel import stats_compiled
     from ..sim.summary import summary_from_stats
 
+    with single_threaded_blas():
+        return _evaluate(tasks, times, parse_scenario, stats_compiled, summary_from_stats)
+
+
+def _evaluate(tasks, times, parse_scenario, stats_compiled, summary_from_stats) -> list[dict]:
     out = []
     for run, variant, raw in tasks:
         start = time.perf_counter()

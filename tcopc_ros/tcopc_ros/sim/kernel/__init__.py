@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from ...scenario import Scenario
+from ..blas import single_threaded_blas
 from ..simulator import SimResult
 from ..summary import RunStats, summary_from_stats
 from .cache import cache_dir, is_compiled
@@ -50,7 +51,8 @@ def simulate_compiled(scenario: Scenario,
     total, dt, dof = scenario.steps, scenario.dt, scenario.dof
     if progress is not None:
         progress(0, total)
-    inputs = prepare(scenario)
+    with single_threaded_blas():
+        inputs = prepare(scenario)
     stats, _, _, traj = execute(inputs, record=True)
     n_done = int(stats[0])
     (y, x, _v, received, modified, alpha, energy, energy_unc, hub_energy, operator_work,
@@ -69,7 +71,8 @@ def simulate_compiled(scenario: Scenario,
 
 def stats_compiled(scenario: Scenario) -> RunStats:
     """The :class:`RunStats` of a run, accumulated by the kernel (no trajectories kept)."""
-    inputs = prepare(scenario)
+    with single_threaded_blas():
+        inputs = prepare(scenario)
     stats, node_stats, position, _ = execute(inputs, record=False)
     s = stat_dict(stats, node_stats)
     settling = s["settling_time"]
