@@ -46,6 +46,21 @@ def _trimmed(p: np.ndarray) -> np.ndarray:
     return p[nonzero[0]:] if nonzero.size else np.zeros(1)
 
 
+def _polymul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.polymul`` of trimmed coefficient arrays: its convolution, without poly1d."""
+    return np.convolve(a, b)
+
+
+def _polyadd(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.polyadd``: the shorter array padded with leading zeros, then added."""
+    diff = b.size - a.size
+    if diff > 0:
+        return np.concatenate((np.zeros(diff), a)) + b
+    if diff < 0:
+        return a + np.concatenate((np.zeros(-diff), b))
+    return a + b
+
+
 class Rational:
     """A ratio of two polynomials in ``s`` (coefficients, highest power first).
 
@@ -75,8 +90,8 @@ class Rational:
 
     def __add__(self, other) -> Rational:
         o = Rational._of(other)
-        return Rational(np.polyadd(np.polymul(self.num, o.den), np.polymul(o.num, self.den)),
-                        np.polymul(self.den, o.den))
+        return Rational(_polyadd(_polymul(self.num, o.den), _polymul(o.num, self.den)),
+                        _polymul(self.den, o.den))
 
     __radd__ = __add__
 
@@ -91,15 +106,15 @@ class Rational:
 
     def __mul__(self, other) -> Rational:
         o = Rational._of(other)
-        return Rational(np.polymul(self.num, o.num), np.polymul(self.den, o.den))
+        return Rational(_polymul(self.num, o.num), _polymul(self.den, o.den))
 
     def __rmul__(self, other) -> Rational:
         o = Rational._of(other)
-        return Rational(np.polymul(o.num, self.num), np.polymul(o.den, self.den))
+        return Rational(_polymul(o.num, self.num), _polymul(o.den, self.den))
 
     def __truediv__(self, other) -> Rational:
         o = Rational._of(other)
-        return Rational(np.polymul(self.num, o.den), np.polymul(self.den, o.num))
+        return Rational(_polymul(self.num, o.den), _polymul(self.den, o.num))
 
     def __rtruediv__(self, other) -> Rational:
         return Rational._of(other) / self
