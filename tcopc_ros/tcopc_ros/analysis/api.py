@@ -135,7 +135,11 @@ def _analyze_one(rec: Recording, out_dir: Path, compare_sim: bool, figures: bool
         compare = _compare(rec, result, summary, series, out_dir, figures, reference)
     report = run_report(rec, rc, summary, network, checks, fig_paths, compare, faults,
                         completion(rec))
-    if export:
+    if export == "foxglove":
+        from .viewer_export import VIEWER_FILE, write_viewer_mcap
+
+        report["viewer"] = write_viewer_mcap(rec, result, samples, out_dir / VIEWER_FILE).name
+    elif export:
         report["trajectories"] = export_trajectories(rec, result, out_dir, export).name
     return RunAnalysis(rec, rc, checks, report, out_dir, series)
 
@@ -247,9 +251,10 @@ def analyze(bags: list[str | Path], out: str | Path, compare_sim: bool = False, 
     compare_bag : path, optional
         Compare each run with this recorded run instead of a fresh simulation (e.g. the
         offline bag ``tcopc_sim --bag`` wrote for the same scenario); excludes ``compare_sim``.
-    export : {"parquet", "csv"}, optional
+    export : {"parquet", "csv", "foxglove"}, optional
         Also write each run's time series (``trajectories.parquet``/``.csv``, the
-        columns of ``tcopc_sim --trajectories``).
+        columns of ``tcopc_sim --trajectories``), or (``foxglove``) its viewer channels,
+        one message per hub step, to ``viewer.mcap`` (:mod:`.viewer_export`).
 
     Returns
     -------

@@ -1,7 +1,7 @@
 """``tcopc_analyze``: analyze recorded network runs (rosbag2, MCAP or sqlite3).
 
     tcopc_analyze BAG [BAG ...] --out DIR [--compare-sim | --compare-bag REF_BAG]
-                  [--export parquet|csv] [--no-figures] [--no-recover] [--quiet]
+                  [--export parquet|csv|foxglove] [--no-figures] [--no-recover] [--quiet]
 
 Exit codes: 0 report written, every invariant holds and the run is complete; 1 report
 written and an invariant failed (each failure on one stderr line: the check, the first
@@ -41,10 +41,11 @@ def build_parser() -> OneLineParser:
                         help="compare each bag with this recorded run instead of a fresh "
                              "simulation, e.g. the offline bag tcopc_sim --bag wrote for the "
                              "same scenario (a network run against its offline twin)")
-    parser.add_argument("--export", choices=("parquet", "csv"),
+    parser.add_argument("--export", choices=("parquet", "csv", "foxglove"),
                         help="also write each run's time series, one column per signal (the "
                              "columns of tcopc_sim --trajectories), to trajectories.parquet or "
-                             "trajectories.csv")
+                             "trajectories.csv; foxglove: named channels, one message per "
+                             "hub step, to viewer.mcap (opens in Foxglove; docs/viewing.md)")
     parser.add_argument("--no-figures", action="store_true",
                         help="write report.json and report.md only")
     parser.add_argument("--no-recover", action="store_true",
