@@ -2,6 +2,7 @@
 
     tcopc_monitor [--namespace NS] [--domain N] [--once] [--json] [--wait S]
                   [--refresh HZ] [--connect-timeout S]
+                  [--foxglove [PORT]] [--foxglove-host ADDRESS] [--foxglove-linger S]
 
 It attaches to a network that is already running — started by the runners, or one
 with nodes of its own — and shows, a few times a second: the observed energy and its
@@ -17,6 +18,11 @@ publishes on the run's topics. Its data: ``run/info`` (the layouts of ``hub/stat
 ``relay/log``, read from its ``state_fields`` and ``relay_log_fields``: a message may
 carry several rows), ``hub/state``, ``relay/log``, ``/diagnostics`` and the ROS graph
 (publishers of the link topics).
+
+``--foxglove [PORT]`` also serves the run live over the Foxglove WebSocket protocol
+(:mod:`.foxglove_live`; 127.0.0.1:8765 by default, read-only), on the channels of
+``tcopc_analyze --export foxglove`` (:mod:`tcopc_ros.wire.viewer`); for it the monitor
+also subscribes to the followers' ``follower_state``.
 
 :class:`RunView` holds what was received and computes the snapshot (no rclpy);
 :class:`Tap` is the rclpy side; :func:`render` draws a snapshot as text.
@@ -50,6 +56,8 @@ PROG = "tcopc_monitor"
 FINAL_STATUSES = T.FINAL_HUB_STATUSES
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 EXIT_OK, EXIT_NO_RUN, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+#: Default port of ``--foxglove`` (Foxglove's own default for WebSocket connections).
+DEFAULT_FOXGLOVE_PORT = 8765
 #: Relay/log columns the monitor reads (names of ``run/info``'s ``relay_log_fields``).
 _RELAY_COLUMNS = ("link", "direction", "t_send", "target_delay", "t_release", "status")
 _DIRECTIONS = ("forward", "backward")
@@ -107,6 +115,9 @@ class RunView:
                        "malformed": 0}
         self.publishers: dict[str, list[str]] = {}
         self.hub_gone = False
+        #: objects that get what is received, as it is received (``tcopc_monitor
+        #: --foxglove``: :class:`~tcopc_ros.ros.foxglove_live.LiveViewer`)
+        self.listeners: list[Any] = []
         self._reset_run()
 
     def _reset_run(self) -> None:
@@ -147,6 +158,8 @@ class RunView:
         cols = list(info.get("relay_log_fields") or T.RELAY_LOG_FIELDS)
         self._relay_cols = {name: cols.index(name) for name in _RELAY_COLUMNS if name in cols}
         self._relay_ncols = len(cols)
+        for listener in self.listeners:
+            listener.on_info(info)
 
     def on_diagnostic(self, name: str, hardware_id: str, level: int, message: str,
                       values: dict[str, str], now: float) -> None:
@@ -186,6 +199,10 @@ class RunView:
         horizon = self._ticks[-1][1] - self.window
         while self._ticks and self._ticks[0][1] < horizon:
             self._ticks.popleft()
+        if self.listeners:
+            fields = {name: rows[:, s] for name, s in sl.items()}
+            for listener in self.listeners:
+                listener.on_state(fields)
 
     def on_relay_log(self, values: np.ndarray) -> None:
         """A ``relay/log`` message (rows of ``relay_log_fields``)."""
@@ -212,6 +229,25 @@ class RunView:
         latest = max(t for t, *_ in self._relay)
         while self._relay and self._relay[0][0] < latest - self.window:
             self._relay.popleft()
+        if self.listeners:
+            fwd = rows[rows[:, c["status"]] == T.RELAY_STATUS["forwarded"]]
+            for listener in self.listeners:
+                listener.on_relay(fwd[:, c["link"]], fwd[:, c["direction"]], fwd[:, c["t_send"]],
+                                  fwd[:, c["target_delay"]], fwd[:, c["t_release"]])
+
+    def on_follower_state(self, name: str, values: np.ndarray) -> None:
+        """A ``link/<name>/follower_state`` message (rows of ``follower_state_fields``)."""
+        if self.info is None or name not in self.names:
+            return
+        dof = int(self.info.get("dof") or 1)
+        width = len(T.follower_state_fields(dof))
+        if values.size == 0 or values.size % width:
+            self.counts["malformed"] += 1
+            return
+        rows = values.reshape(-1, width)
+        t = rows[:, 0] - float(self.info.get("t0_epoch") or 0.0)
+        for listener in self.listeners:
+            listener.on_follower(self.names.index(name), t, rows[:, 1 + dof:])
 
     # ------------------------------------------------------------------ derived
     @property
@@ -453,6 +489,19 @@ class Tap:
             # monitor matched the relay (history of 5000 batches) are counted too
             T.RELAY_LOG: (sub(Float64MultiArray, T.RELAY_LOG, qos("analysis")), True),
         }
+        self._sub = sub
+        self._float_array = Float64MultiArray
+        self._analysis_qos = qos("analysis")
+        #: link name → topic of its follower_state (subscribed with follow_followers)
+        self.follower_topics: dict[str, str] = {}
+
+    def follow_followers(self, names: list[str]) -> None:
+        """Also subscribe to the followers' ``follower_state`` (for ``--foxglove``)."""
+        for name in names:
+            topic = T.follower_state(name)
+            if topic not in self.subs:
+                self.subs[topic] = (self._sub(self._float_array, topic, self._analysis_qos), True)
+                self.follower_topics[name] = topic
 
     def _take(self, topic: str):
         """Every message waiting on ``topic`` (raw bytes for the Float64MultiArray ones)."""
@@ -484,6 +533,14 @@ class Tap:
                     view.counts["malformed"] += 1
                     continue
                 handler(values)
+        for name, topic in self.follower_topics.items():
+            for data in self._take(topic):
+                try:
+                    values = decode_f64(data)
+                except DecodeError:
+                    view.counts["malformed"] += 1
+                    continue
+                view.on_follower_state(name, values)
 
     def publishers(self, topic: str) -> list[str]:
         """Nodes publishing on a topic of the run (relative name), as ``ns/name``."""
@@ -542,6 +599,17 @@ def build_parser() -> OneLineParser:
                     help="redraws per second (default 4)")
     ap.add_argument("--connect-timeout", type=positive_float("--connect-timeout"), default=30.0,
                     help="give up when no run appears within this many seconds (default 30)")
+    ap.add_argument("--foxglove", nargs="?", const=DEFAULT_FOXGLOVE_PORT, default=None,
+                    type=int_range("--foxglove", 0, 65535), metavar="PORT",
+                    help="also serve the run live to Foxglove (WebSocket, read-only) on PORT "
+                         f"(default {DEFAULT_FOXGLOVE_PORT}; 0: any free port): the channels of "
+                         "tcopc_analyze --export foxglove (docs/viewing.md)")
+    ap.add_argument("--foxglove-host", default="127.0.0.1", metavar="ADDRESS",
+                    help="address the Foxglove server binds (default 127.0.0.1: this machine "
+                         "only)")
+    ap.add_argument("--foxglove-linger", type=positive_float("--foxglove-linger"), default=2.0,
+                    metavar="S", help="keep the Foxglove server up this many seconds after "
+                    "the run ended (default 2)")
     return ap
 
 
@@ -590,6 +658,21 @@ def run(args) -> int:
     def on_signal(signum, _frame):
         stop["sig"] = signum
 
+    live = None
+    if getattr(args, "foxglove", None) is not None:
+        from .foxglove_live import LiveViewer
+
+        try:
+            live = LiveViewer(args.foxglove_host, args.foxglove)
+        except Exception as exc:  # noqa: BLE001 - the SDK's error (address in use, bad host)
+            sys.stderr.write(f"{PROG}: error: --foxglove: expected a free port on "
+                             f"{args.foxglove_host}, got {args.foxglove} "
+                             f"({' '.join(str(exc).split())})\n")
+            return EXIT_USAGE
+        view.listeners.append(live)
+        sys.stderr.write(f"{PROG}: Foxglove live view on {live.url} (open a Foxglove "
+                         "WebSocket connection to it)\n")
+        sys.stderr.flush()
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     tap = Tap(args.namespace, args.domain)
     screen = _Screen()
@@ -603,6 +686,8 @@ def run(args) -> int:
         while True:
             tap.poll(view)
             now = time.monotonic()
+            if live is not None and view.names and set(tap.follower_topics) != set(view.names):
+                tap.follow_followers(view.names)
             if now >= next_graph:
                 next_graph = now + 0.5
                 _graph(tap, view, graph)
@@ -633,7 +718,14 @@ def run(args) -> int:
         _show(view, args, screen, final=True)
         if view.status == "hub gone" and code == EXIT_OK:
             code = EXIT_NO_RUN
+        if live is not None:
+            live.flush(everything=True)
+            end = time.monotonic() + (args.foxglove_linger if code != EXIT_INTERRUPTED else 0)
+            while time.monotonic() < end and not stop["sig"]:
+                time.sleep(0.05)
     finally:
+        if live is not None:
+            live.close()
         tap.close()
         for s, h in old.items():
             signal.signal(s, h)

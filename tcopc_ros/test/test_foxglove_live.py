@@ -1,0 +1,257 @@
+"""``tcopc_monitor --foxglove``: the live viewer channels.
+
+Without ROS processes: a recorded bag's messages are handed to the monitor's
+:class:`~tcopc_ros.ros.monitor.RunView` with a :class:`~tcopc_ros.ros.foxglove_live.LiveViewer`
+listening; what the server logs (captured by a foxglove-sdk MCAP sink on the same
+context, and by a WebSocket client) must equal the ``viewer.mcap`` export of the same bag.
+
+On the node network (marker ``ros``): a short run watched by ``tcopc_monitor --foxglove
+PORT`` (loopback, its own domain id); a WebSocket client speaking the Foxglove protocol
+subscribes to every advertised channel and the values it receives must be the recording's.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from rosenv import ros_env
+from test_viewer_export import TOPICS, read_viewer
+
+from tcopc_ros.analysis import analyze
+from tcopc_ros.analysis.synthetic import synthesize
+from tcopc_ros.cli import sim as sim_cli
+from tcopc_ros.ros.foxglove_live import LiveViewer
+from tcopc_ros.ros.monitor import RunView
+from tcopc_ros.wire import topics as T
+from tcopc_ros.wire.bag.reader import read_bag
+from tcopc_ros.wire.cdr import decode_f64
+from tcopc_ros.wire.cdr_bulk import decode_json_string
+
+ROOT = Path(__file__).resolve().parents[2]
+#: The Foxglove WebSocket subprotocols a client offers (foxglove-sdk 0.30 speaks the first).
+SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Client:
+    """A Foxglove WebSocket client in a thread: subscribes to every advertised channel.
+
+    ``messages``: topic → list of (log time ns, decoded JSON message).
+    """
+
+    def __init__(self, port: int, timeout: float = 180.0) -> None:
+        self.port, self.timeout = port, timeout
+        self.server_info: dict | None = None
+        self.advertised: dict[int, dict] = {}
+        self.messages: dict[str, list] = {}
+        self.error: BaseException | None = None
+        self.closed = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _connect(self):
+        from websockets.sync.client import connect
+
+        deadline = time.monotonic() + self.timeout
+        while True:
+            try:
+                return connect(f"ws://127.0.0.1:{self.port}", subprotocols=SUBPROTOCOLS,
+                               open_timeout=5, max_size=None)
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
+
+    def _run(self) -> None:
+        from websockets.exceptions import ConnectionClosed
+
+        subs: dict[int, str] = {}
+        try:
+            with self._connect() as ws:
+                end = time.monotonic() + self.timeout
+                while time.monotonic() < end:
+                    try:
+                        frame = ws.recv(timeout=1.0)
+                    except TimeoutError:
+                        continue
+                    if isinstance(frame, str):
+                        msg = json.loads(frame)
+                        if msg["op"] == "serverInfo":
+                            self.server_info = msg
+                        elif msg["op"] == "advertise":
+                            req = []
+                            for ch in msg["channels"]:
+                                self.advertised[ch["id"]] = ch
+                                sid = len(subs) + 1
+                                subs[sid] = ch["topic"]
+                                req.append({"id": sid, "channelId": ch["id"]})
+                            ws.send(json.dumps({"op": "subscribe", "subscriptions": req}))
+                    elif frame[0] == 0x01:                  # message data
+                        sid, log_time = struct.unpack_from("<IQ", frame, 1)
+                        self.messages.setdefault(subs[sid], []).append(
+                            (log_time, json.loads(frame[13:])))
+        except ConnectionClosed:
+            pass
+        except BaseException as exc:  # noqa: BLE001 - reported by the test
+            self.error = exc
+        finally:
+            self.closed.set()
+
+    def wait_for(self, predicate, timeout: float = 30.0) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if predicate():
+                return True
+            time.sleep(0.05)
+        return predicate()
+
+
+def feed(view: RunView, bag: Path) -> None:
+    """Hand a bag's run/info, relay/log, follower_state and hub/state to ``view`` (in that
+    order: every step is covered by the relay's and followers' rows when it arrives)."""
+    raw = read_bag(bag)
+    view.on_info(decode_json_string(raw.topics[T.RUN_INFO].payload(-1)))
+    for name in (T.RELAY_LOG, *(T.follower_state(n) for n in view.names), T.HUB_STATE):
+        td = raw.topics.get(name)
+        for k in range(td.count if td is not None else 0):
+            values = decode_f64(bytes(td.payload(k)))
+            if name == T.RELAY_LOG:
+                view.on_relay_log(values)
+            elif name == T.HUB_STATE:
+                view.on_state(values)
+            else:
+                view.on_follower_state(name.split("/")[1], values)
+
+
+@pytest.fixture(scope="module")
+def bags(tmp_path_factory):
+    base = tmp_path_factory.mktemp("live")
+    synthesize(base / "synthetic" / "bag", "paper-sine", duration=0.3, lateness=0.002)
+    assert sim_cli.main(["--out", str(base / "offline"), "--no-figures", "--scenario",
+                         "paper-impulse", "--duration", "0.3", "--bag"]) == 0
+    return {"synthetic": base / "synthetic", "offline": base / "offline"}
+
+
+@pytest.mark.parametrize("which", ["synthetic", "offline"])
+def test_live_channels_equal_the_export(bags, which, tmp_path):
+    import foxglove
+
+    run = bags[which]
+    assert analyze([run], tmp_path / "a", figures=False, quiet=True, export="foxglove") == 0
+    _schemas, counts, exported = read_viewer(tmp_path / "a" / "viewer.mcap")
+    live = LiveViewer(port=0)
+    client = Client(live.port, timeout=60)
+    sink = foxglove.open_mcap(tmp_path / "live.mcap", context=live.context)
+    try:
+        view = RunView("/tcopc")
+        view.listeners.append(live)
+        feed(view, run / "bag")
+        # the client subscribes once the channels are advertised; then the steps go out
+        assert client.wait_for(lambda: len(client.advertised) == len(TOPICS)), client.error
+        live.flush(everything=True)
+        assert live.sent == counts["/tcopc/hub"]
+        assert client.wait_for(lambda: client.messages and min(
+            len(v) for v in client.messages.values()) >= 1)
+    finally:
+        sink.close()
+        live.close()
+    assert client.closed.wait(30) and client.error is None, client.error
+    assert client.server_info["capabilities"] == [], client.server_info   # read-only
+    schemas, live_counts, logged = read_viewer(tmp_path / "live.mcap")
+    assert live_counts == counts
+    for topic in TOPICS:
+        assert schemas[topic].name == _schemas[topic].name
+        assert json.loads(schemas[topic].data) == json.loads(_schemas[topic].data)
+        assert logged[topic] == exported[topic], topic          # log times and every value
+    # what reached the WebSocket client is the same data
+    for topic, got in client.messages.items():
+        assert got == exported[topic][len(exported[topic]) - len(got):], topic
+    assert {ch["topic"]: ch["schemaName"] for ch in client.advertised.values()} == \
+        {t: _schemas[t].name for t in TOPICS}
+
+
+def test_a_busy_port_is_a_one_line_error():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        res = subprocess.run([sys.executable, "-m", "tcopc_ros.ros.monitor", "--foxglove",
+                              str(port), "--connect-timeout", "1"], capture_output=True,
+                             text=True, timeout=120, env=ros_env())
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("tcopc_monitor: error: --foxglove: "), lines
+
+
+# ------------------------------------------------------------------ on the node network
+@pytest.mark.ros
+def test_live_view_of_a_network_run(tmp_path):
+    env = ros_env()
+    port = free_port()
+    out = tmp_path / "run"
+    monitor = subprocess.Popen([sys.executable, "-m", "tcopc_ros.ros.monitor", "--foxglove",
+                                str(port), "--domain", env["ROS_DOMAIN_ID"],
+                                "--connect-timeout", "180", "--json", "--refresh", "1"],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                               env=env)
+    client = Client(port, timeout=240)
+    try:
+        res = subprocess.run([sys.executable, str(ROOT / "scripts" / "run_network.py"),
+                              "--scenario", "paper-impulse", "--rate", "500", "--duration",
+                              "4", "--out", str(out), "--quiet"], capture_output=True,
+                             text=True, timeout=300, env=env)
+        assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+        _out, err = monitor.communicate(timeout=120)
+    finally:
+        if monitor.poll() is None:
+            monitor.kill()
+            monitor.wait(timeout=30)
+    assert monitor.returncode == 0, err[-3000:]
+    assert "Traceback" not in err
+    assert f"ws://127.0.0.1:{port}" in err
+    assert client.closed.wait(60) and client.error is None, client.error
+    assert client.server_info is not None and client.server_info["capabilities"] == []
+    assert {ch["topic"] for ch in client.advertised.values()} == set(TOPICS)
+
+    assert analyze([out], tmp_path / "a", figures=False, quiet=True, export="foxglove") == 0
+    _schemas, _counts, exported = read_viewer(tmp_path / "a" / "viewer.mcap")
+    by_step = {m["step"]: k for k, (_t, m) in enumerate(exported["/tcopc/hub"])}
+    hub = client.messages.get("/tcopc/hub", [])
+    # best effort and attached while the run goes: at least a second of the 4 s run
+    assert len(hub) >= 500, len(hub)
+    rows = [by_step[m["step"]] for _t, m in hub]
+    for _t, m in hub:
+        assert (_t, m) == exported["/tcopc/hub"][by_step[m["step"]]]   # log time and values
+    delays_equal = followers_equal = total = 0
+    for topic in TOPICS[1:]:
+        got = client.messages.get(topic, [])
+        assert len(got) == len(hub), topic
+        for k, (t, m) in zip(rows, got):
+            t_ref, ref = exported[topic][k]
+            assert t == t_ref, topic
+            if "/link/" in topic:
+                for key in ("time", "force_received", "force_used", "alpha",
+                            "dissipated_share"):
+                    assert m[key] == ref[key], (topic, key, k)
+                total += 1
+                delays_equal += all(m[key] == ref[key] for key in m if "delay" in key
+                                    or "lateness" in key)
+            else:
+                assert m["time"] == ref["time"]
+                followers_equal += m == ref
+    # delays and follower positions: equal unless a step went out on the hold timeout
+    assert delays_equal >= 0.8 * total, (delays_equal, total)
+    assert followers_equal >= 0.8 * total, (followers_equal, total)
