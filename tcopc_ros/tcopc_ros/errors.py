@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["TcopcError", "ConfigError"]
+__all__ = ["TcopcError", "ConfigError", "UnknownKeyError", "UnknownKey"]
 
 
 class TcopcError(Exception):
@@ -34,7 +34,36 @@ class ConfigError(TcopcError, ValueError):
         self.field = field
         self.expected = expected
         self.actual = actual
-        shown = actual if isinstance(actual, str) and actual.startswith("<") else repr(actual)
+        shown = actual if isinstance(actual, str) and actual.startswith("<") \
+            and not isinstance(actual, UnknownKey) else repr(actual)
         if len(shown) > 120:
             shown = shown[:117] + "..."
-        super().__init__(f"{field}: expected {expected}, got {shown}")
+        problem = "unknown key; " if isinstance(actual, UnknownKey) else ""
+        super().__init__(f"{field}: {problem}expected {expected}, got {shown}")
+
+
+class UnknownKey(str):
+    """A key a mapping does not allow, as given: a :class:`ConfigError` whose ``actual`` is
+    one reads ``FIELD: unknown key; expected ..., got 'KEY'`` (also after an error is
+    re-raised under another field name with the same ``actual``)."""
+
+
+class UnknownKeyError(ConfigError):
+    """A mapping has a key it does not allow.
+
+    Renders as ``FIELD: unknown key; expected one of A, B, C, got 'KEY'``: the field (the
+    key's full dotted name), the allowed keys and the key that was given, on one line.
+
+    Parameters
+    ----------
+    field : str
+        Dotted name of the unknown key, e.g. ``"hub.force_max"``.
+    key : str
+        The key as given (``"force_max"``).
+    allowed : iterable of str
+        The keys the mapping allows (shown sorted).
+    """
+
+    def __init__(self, field: str, key: str, allowed) -> None:
+        self.allowed = sorted(map(str, allowed))
+        super().__init__(field, "one of " + ", ".join(self.allowed), UnknownKey(key))

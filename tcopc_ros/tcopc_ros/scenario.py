@@ -25,7 +25,7 @@ from .core.hub import HubModel, output_feedback_passivity_index
 from .core.inputs import OperatorInput, input_from_config
 from .core.remote import DEFAULT_FOLLOWER_BANDWIDTH, RemoteNodeModel
 from .core.traces import MAX_TRACE_BYTES, TraceFiles, read_bounded_text
-from .errors import ConfigError
+from .errors import ConfigError, UnknownKeyError
 
 __all__ = ["BUILTIN_SCENARIOS", "NODE_NAME_RE", "RESERVED_NODE_NAMES", "NodeSpec", "Scenario",
            "YamlLoader", "check_document", "load_scenario", "load_yaml_file", "load_yaml_text",
@@ -402,8 +402,7 @@ def _check_keys(mapping: Any, allowed: set[str], field: str) -> dict:
     unknown = sorted(set(map(str, mapping)) - allowed)
     if unknown:
         key = _key_text(unknown[0])
-        raise ConfigError(f"{field}.{key}" if field else key,
-                          "one of the keys " + ", ".join(sorted(allowed)), "an unknown key")
+        raise UnknownKeyError(f"{field}.{key}" if field else key, str(unknown[0]), allowed)
     return mapping
 
 

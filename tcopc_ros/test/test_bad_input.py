@@ -94,6 +94,8 @@ BAD_FILES = {
                                 "  time: 0.0        # s",
                                 "input: {type: trace, file: /etc/passwd}"),
                           "the operator input is a trace file that is not CSV (/etc/passwd)"),
+    "unknown_key.yaml": (_edit("  xi: auto", "  xi: auto\n  force_max: 100"),
+                         "hub has a key it does not know (force_max)"),
 }
 
 
@@ -247,6 +249,14 @@ CASES: list[Case] = [
     Case("bad ROS arguments", "hub_node", ("-r", "__node:=a/b"), "--ros-args"),
     Case("wrong parameter type", "remote_node", ("-p", "impedance:=s", "-p", "dof:=two"),
          "parameter dof"),
+    # issue 19: an unknown key names the key; tcopc_sim has --set PATH=VALUE
+    *_cli("unknown scenario key", ("--scenario", "{d}/unknown_key.yaml"), "hub.force_max"),
+    Case("unknown scenario key", "tcopc_sim", ("--set", "hub.force_max=100"),
+         "--set hub.force_max"),
+    Case("bad --set item", "tcopc_sim", ("--set", "hub"), "--set"),
+    Case("bad --set item", "tcopc_sim", ("--set", "nodes[x].delay.a=1"), "--set nodes[x].delay.a"),
+    Case("bad --set item", "tcopc_sim", ("--set", "nodes[0].delay.a=[1,"),
+         "--set nodes[0].delay.a"),
 ]
 
 
@@ -397,7 +407,8 @@ def problems(res: Outcome) -> list[str]:
     lines = res.error_lines
     if len(lines) != 1:
         bad.append(f"{len(lines)} error lines, expected 1")
-    elif f"{res.case.field}: expected " not in lines[0] or ", got " not in lines[0]:
+    elif not any(f"{res.case.field}: {form}expected " in lines[0]
+                 for form in ("", "unknown key; ")) or ", got " not in lines[0]:
         bad.append(f"the line does not read '{res.case.field}: expected ..., got ...'")
     if [ln for ln in res.stdout.splitlines() if ln.strip() and not ROS_LOG_LINE.match(ln)]:
         bad.append("output on stdout")

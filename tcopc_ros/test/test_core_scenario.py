@@ -38,8 +38,18 @@ def expect_error(tmp_path, data, field):
         load_scenario(str(write(tmp_path, data)))
     err = info.value
     assert err.field == field, str(err)
-    assert str(err).startswith(field + ": expected "), str(err)
+    assert str(err).startswith((field + ": expected ", field + ": unknown key; expected ")), \
+        str(err)
     assert "\n" not in str(err)
+    return err
+
+
+def expect_unknown_key(tmp_path, data, field):
+    """An unknown key: the line names the field, the allowed keys and the key given."""
+    err = expect_error(tmp_path, data, field)
+    key = field.rsplit(".", 1)[-1]
+    assert str(err).startswith(field + ": unknown key; expected one of "), str(err)
+    assert str(err).endswith(f", got {key!r}"), str(err)
     return err
 
 
@@ -114,22 +124,22 @@ def test_malformed_yaml(tmp_path):
 
 def test_unknown_top_level_key(tmp_path, raw):
     raw["durration"] = 5.0
-    expect_error(tmp_path, raw, "durration")
+    expect_unknown_key(tmp_path, raw, "durration")
 
 
 def test_unknown_hub_key(tmp_path, raw):
     raw["hub"]["mas"] = 1.0
-    expect_error(tmp_path, raw, "hub.mas")
+    expect_unknown_key(tmp_path, raw, "hub.mas")
 
 
 def test_unknown_node_key(tmp_path, raw):
     raw["nodes"][1]["impedence"] = "5"
-    expect_error(tmp_path, raw, "nodes[1].impedence")
+    expect_unknown_key(tmp_path, raw, "nodes[1].impedence")
 
 
 def test_unknown_controller_key(tmp_path, raw):
     raw["controller"]["gain"] = 1
-    expect_error(tmp_path, raw, "controller.gain")
+    expect_unknown_key(tmp_path, raw, "controller.gain")
 
 
 def test_q_wrong_size(tmp_path, raw):

@@ -116,7 +116,8 @@ def _parse_checked(raw) -> Scenario | None:
         sc = parse_scenario(raw)
     except ConfigError as exc:
         text = str(exc)
-        assert "\n" not in text and ": expected " in text and ", got " in text, text
+        assert "\n" not in text and ", got " in text, text
+        assert ": expected " in text or ": unknown key; expected " in text, text
         assert exc.field, text
         return None
     assert isinstance(sc, Scenario)

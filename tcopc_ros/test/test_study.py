@@ -88,7 +88,9 @@ def test_bad_study_through_the_cli_exits_2_with_one_line(tmp_path, capsys):
     assert exit_info.value.code == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
-    assert err.startswith("tcopc_study: error: variants.x (run 0): controller.kindd: expected")
+    # issue 19: the unknown key is named as given
+    assert err == ("tcopc_study: error: variants.x (run 0): controller.kindd: unknown key; "
+                   "expected one of alpha_max, bound_policy, kind, q, solver, got 'kindd'")
     assert not (tmp_path / "out" / "results.parquet").exists()
 
 

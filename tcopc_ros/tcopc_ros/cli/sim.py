@@ -20,6 +20,7 @@ from ..console import OneLineParser, Progress, fail, make_output_dir, positive_f
 from ..core.controller import CONTROLLERS, SOLVERS
 from ..errors import ConfigError
 from ..scenario import BUILTIN_SCENARIOS, load_scenario, parse_q_text, save_scenario_folder
+from .scenario_set import add_scenario_set, apply_scenario_set
 
 PROG = "tcopc_sim"
 
@@ -46,6 +47,7 @@ def build_parser() -> OneLineParser:
                         help="also write the run as the rosbag2 bag a network run leaves (same "
                              "topics, types and layouts) to OUT/bag (MCAP by default): "
                              "tcopc_analyze OUT reads it")
+    add_scenario_set(parser)
     parser.add_argument("--out", required=True, help="output folder (created if missing)")
     return parser
 
@@ -80,7 +82,8 @@ def check_fits_in_memory(scenario, field: str = "--duration") -> None:
 def _load(args) -> object:
     """The scenario with the command-line overrides; errors name the option that was wrong."""
     q = parse_q_text(args.q) if args.q is not None else None
-    scenario = load_scenario(args.scenario)
+    # --set first: the dedicated options (--q, --duration, ...) win over a --set of theirs
+    scenario = apply_scenario_set(load_scenario(args.scenario), args.set)
     try:
         return scenario.with_overrides(controller=args.controller, solver=args.solver, q=q,
                                        duration=args.duration, dt=args.dt)

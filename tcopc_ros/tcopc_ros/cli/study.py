@@ -1,6 +1,7 @@
 """``tcopc_study``: Monte Carlo studies and sweeps of scenarios, and replaying one of their runs.
 
     tcopc_study --study FILE --out DIR [--workers N | --scheduler tcp://HOST:PORT]
+                [--set PATH=VALUE ...]
     tcopc_study --replay DIR RUN_ID [--variant NAME] --out FILE.yaml
 
 Exit codes: 0 written; 2 bad arguments, study file or sampled scenario (one line,
@@ -16,6 +17,7 @@ from pathlib import Path
 
 from ..console import OneLineParser, fail, make_output_dir
 from ..errors import ConfigError
+from .scenario_set import add_scenario_set, scenario_set_items
 
 PROG = "tcopc_study"
 
@@ -56,6 +58,7 @@ def build_parser() -> OneLineParser:
                              "(the first N networks of the full study: same seed, same draws)")
     parser.add_argument("--variant", help="variant to replay (needed when the study has several)")
     parser.add_argument("--no-figures", action="store_true", help="no report figures")
+    add_scenario_set(parser)
     return parser
 
 
@@ -81,6 +84,9 @@ def _replay(args) -> int:
         run = int(run_text)
     except ValueError:
         raise ConfigError("RUN_ID", "a run id (an integer, the 'run' column)", run_text) from None
+    if args.set:
+        raise ConfigError("--set", "nothing with --replay (the study's own set: is replayed)",
+                          args.set[0])
     for option in ("workers", "scheduler", "group_size", "runs"):
         if getattr(args, option) is not None:
             raise ConfigError(f"--{option.replace('_', '-')}", "nothing with --replay",
@@ -95,6 +101,23 @@ def _replay(args) -> int:
              code=1)
     print(f"{PROG}: run {run} -> {out}")
     return 0
+
+
+def _study_with_set(path_text: str, items: list[str]):
+    """The study file with ``--set`` items added to its ``set:`` (they win over its own)."""
+    from ..scenario import load_yaml_file
+    from ..study.spec import load_study, parse_study
+    from ..wire.set_items import parse_set_items
+    from .scenario_set import FORM
+
+    scenario_set_items(items)                    # one-line errors naming --set first
+    path = Path(path_text)
+    if not path.is_file():
+        return load_study(path)                  # its own error about the file
+    raw = load_yaml_file(path, "--study")
+    if isinstance(raw, dict) and isinstance(raw.get("set") or {}, dict):
+        raw["set"] = {**(raw.get("set") or {}), **dict(parse_set_items(items, FORM))}
+    return parse_study(raw, base_dir=path.parent, default_name=path.stem)
 
 
 def _stop(signum, frame) -> None:
@@ -113,7 +136,7 @@ def _study(args) -> int:
     from ..study.spec import load_study, with_runs
 
     signal.signal(signal.SIGTERM, _stop)  # a kill stops the workers like Ctrl-C does
-    spec = load_study(args.study)
+    spec = load_study(args.study) if not args.set else _study_with_set(args.study, args.set)
     if args.runs is not None:
         spec = with_runs(spec, args.runs)
     out = make_output_dir(args.out)

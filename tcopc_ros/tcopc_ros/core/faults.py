@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, UnknownKeyError
 
 __all__ = [
     "DIRECTIONS", "FORWARDED", "LOST", "SILENCED", "VERDICT_NAMES",
@@ -85,8 +85,7 @@ def _mapping(value, field_: str, allowed: Sequence[str]) -> dict:
         raise ConfigError(field_, "a mapping with keys " + ", ".join(allowed), value)
     unknown = [k for k in value if k not in allowed]
     if unknown:
-        raise ConfigError(f"{field_}.{unknown[0]}", "one of the keys " + ", ".join(allowed),
-                          unknown[0])
+        raise UnknownKeyError(f"{field_}.{unknown[0]}", str(unknown[0]), allowed)
     return value
 
 

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, UnknownKeyError
 
 __all__ = ["Grid", "Distribution", "parse_variation", "DISTRIBUTIONS", "MAX_GRID_POINTS"]
 
@@ -128,8 +128,7 @@ def parse_variation(spec: Any, field: str, per_node: bool) -> Grid | Distributio
     allowed = {kind, "shared"} | _OPTIONS.get(kind, set())
     unknown = sorted(set(map(str, spec)) - allowed)
     if unknown:
-        raise ConfigError(f"{field}.{unknown[0]}", "one of the keys " + ", ".join(sorted(allowed)),
-                          "an unknown key")
+        raise UnknownKeyError(f"{field}.{unknown[0]}", unknown[0], allowed)
     shared = spec.get("shared", False)
     if not isinstance(shared, bool):
         raise ConfigError(f"{field}.shared", "true or false", shared)

@@ -14,7 +14,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from ..errors import ConfigError
+from ..errors import ConfigError, UnknownKeyError
 from ..scenario import (
     BUILTIN_SCENARIOS,
     Scenario,
@@ -161,8 +161,8 @@ def _check_keys(mapping: Any, allowed: set[str], field: str) -> dict:
         raise ConfigError(field, "a mapping", mapping)
     unknown = sorted(set(map(str, mapping)) - allowed)
     if unknown:
-        raise ConfigError(f"{field}.{unknown[0]}" if field != "study" else unknown[0],
-                          "one of the keys " + ", ".join(sorted(allowed)), "an unknown key")
+        raise UnknownKeyError(f"{field}.{unknown[0]}" if field != "study" else unknown[0],
+                              unknown[0], allowed)
     return mapping
 
 

@@ -20,8 +20,9 @@ from typing import Any
 import yaml
 
 from ..errors import ConfigError
-from ..scenario import Scenario, yaml_safe_load
+from ..scenario import Scenario
 from .param_names import check_parameter_name
+from .set_items import parse_set_items
 
 __all__ = ["HUB", "RELAY", "RECORDER", "OUTPUT_PATH_PARAMETERS", "scenario_to_params",
            "apply_overrides", "build_params", "write_param_files", "parse_param_overrides"]
@@ -179,22 +180,19 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
 def parse_param_overrides(items: list[str] | None) -> dict[str, dict[str, Any]]:
     """``["hub.fault_energy_offset=-0.5", ...]`` → ``{"hub": {"fault_energy_offset": -0.5}}``.
 
-    The value is read as YAML by the scenario files' loader
-    (:func:`~tcopc_ros.scenario.yaml_safe_load`: ``1e-3``, ``true``, ``[1, 2]`` keep their
-    types); it must be a scalar or a list of scalars of one type (what a ROS 2 parameter
-    can hold).
+    Each item is read by :func:`~tcopc_ros.wire.set_items.parse_set_items` (the value as
+    YAML by the scenario files' loader: ``1e-3``, ``true``, ``[1, 2]`` keep their types),
+    the reading ``tcopc_sim --set`` and ``tcopc_study --set`` share; it must be a scalar
+    or a list of scalars of one type (what a ROS 2 parameter can hold).
     """
+    form = "NODE.PARAM=VALUE (e.g. hub.rate=500)"
     out: dict[str, dict[str, Any]] = {}
     for item in items or []:
         key, eq, text = item.partition("=")
         node, dot, name = key.partition(".")
         if not eq or not dot or not node or not name:
-            raise ConfigError("--set", "NODE.PARAM=VALUE (e.g. hub.rate=500)", item)
-        try:
-            value = yaml_safe_load(text)
-        except yaml.YAMLError:
-            raise ConfigError(f"--set {key}", "a YAML scalar or list as the value", text) \
-                from None
+            raise ConfigError("--set", form, item)
+        ((key, value),) = parse_set_items([item], form)   # the one --set reading (set_items)
         if not _is_parameter_value(value):
             raise ConfigError(f"--set {key}", "a scalar or a list of scalars of one type", text)
         out.setdefault(node, {})[name] = value
