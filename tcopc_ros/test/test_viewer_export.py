@@ -214,3 +214,23 @@ def test_non_finite_values_are_null():
     assert step1["/tcopc/follower/n"]["sync_error"] == [None]
     assert step1["/tcopc/hub"]["braked"] is True
     json.dumps([m for _t, _topic, m in out], allow_nan=False)     # strict JSON
+
+
+def test_shipped_layout_is_generated_and_names_real_fields():
+    """docs/foxglove/tcopc_layout.json = the generator's output; every plotted path is a
+    channel of the export and a field of its schema (an index only on a DOF vector)."""
+    import re
+
+    from tcopc_ros.wire.viewer_layout import layout_json, plot_paths
+
+    shipped = Path(__file__).resolve().parents[2] / "docs" / "foxglove" / "tcopc_layout.json"
+    assert shipped.read_text(encoding="utf-8") == layout_json(NODES, 1)
+    specs = {c.topic: c.schema for c in V.channels(NODES, 1)}
+    values = re.findall(r'"value": "([^"]+)"', shipped.read_text(encoding="utf-8"))
+    wanted = [p for series in plot_paths(NODES).values() for p, _label in series]
+    assert values == wanted and len(values) == 1 + 3 + 3 + 4 + 6
+    for path in values:
+        topic, _, field = path.partition(".")
+        name, index = re.fullmatch(r"(\w+)(?:\[(\d+)\])?", field).groups()
+        prop = specs[topic]["properties"][name]
+        assert (index is not None) == (prop["type"] == "array"), path
