@@ -56,6 +56,8 @@ class Client:
         self.port, self.timeout = port, timeout
         self.server_info: dict | None = None
         self.advertised: dict[int, dict] = {}
+        #: channels subscribed to so far
+        self.subscribed = 0
         self.messages: dict[str, list] = {}
         self.error: BaseException | None = None
         self.closed = threading.Event()
@@ -99,6 +101,7 @@ class Client:
                                 subs[sid] = ch["topic"]
                                 req.append({"id": sid, "channelId": ch["id"]})
                             ws.send(json.dumps({"op": "subscribe", "subscriptions": req}))
+                            self.subscribed += len(req)
                     elif frame[0] == 0x01:                  # message data
                         sid, log_time = struct.unpack_from("<IQ", frame, 1)
                         self.messages.setdefault(subs[sid], []).append(
@@ -119,11 +122,14 @@ class Client:
         return predicate()
 
 
-def feed(view: RunView, bag: Path) -> None:
+def feed(view: RunView, bag: Path, on_info=None) -> None:
     """Hand a bag's run/info, relay/log, follower_state and hub/state to ``view`` (in that
-    order: every step is covered by the relay's and followers' rows when it arrives)."""
+    order: every step is covered by the relay's and followers' rows when it arrives);
+    ``on_info()`` is called after run/info."""
     raw = read_bag(bag)
     view.on_info(decode_json_string(raw.topics[T.RUN_INFO].payload(-1)))
+    if on_info is not None:
+        on_info()
     for name in (T.RELAY_LOG, *(T.follower_state(n) for n in view.names), T.HUB_STATE):
         td = raw.topics.get(name)
         for k in range(td.count if td is not None else 0):
@@ -158,13 +164,18 @@ def test_live_channels_equal_the_export(bags, which, tmp_path):
     try:
         view = RunView("/tcopc")
         view.listeners.append(live)
-        feed(view, run / "bag")
-        # the client subscribes once the channels are advertised; then the steps go out
-        assert client.wait_for(lambda: len(client.advertised) == len(TOPICS)), client.error
+
+        def subscribed():
+            # run/info creates the channels: the client sees them advertised and subscribes
+            assert client.wait_for(lambda: client.subscribed == len(TOPICS)), client.error
+            time.sleep(0.5)                  # the server handles the subscribe message
+
+        feed(view, run / "bag", on_info=subscribed)
         live.flush(everything=True)
         assert live.sent == counts["/tcopc/hub"]
-        assert client.wait_for(lambda: client.messages and min(
-            len(v) for v in client.messages.values()) >= 1)
+        assert client.wait_for(lambda: len(client.messages) == len(TOPICS) and all(
+            len(v) == counts[t] for t, v in client.messages.items())), \
+            str({t: len(v) for t, v in client.messages.items()})
     finally:
         sink.close()
         live.close()
@@ -177,8 +188,8 @@ def test_live_channels_equal_the_export(bags, which, tmp_path):
         assert json.loads(schemas[topic].data) == json.loads(_schemas[topic].data)
         assert logged[topic] == exported[topic], topic          # log times and every value
     # what reached the WebSocket client is the same data
-    for topic, got in client.messages.items():
-        assert got == exported[topic][len(exported[topic]) - len(got):], topic
+    for topic in TOPICS:
+        assert client.messages[topic] == exported[topic], topic
     assert {ch["topic"]: ch["schemaName"] for ch in client.advertised.values()} == \
         {t: _schemas[t].name for t in TOPICS}
 

@@ -30,6 +30,16 @@ DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
 
 
+def _free_port(host: str, port: int) -> int:
+    """``port`` if it can be bound on ``host`` (0: a free one); OSError if it cannot."""
+    import socket
+
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as sock:
+        sock.bind((host, port))
+        return int(sock.getsockname()[1])
+
+
 class _Held:
     """The newest value of one source at increasing query times (zero-order hold)."""
 
@@ -71,7 +81,8 @@ class LiveViewer:
     host : str
         Address to bind (default 127.0.0.1: this machine only).
     port : int
-        TCP port (0: any free one; :attr:`port` tells which).
+        TCP port (0: any free one; :attr:`port` tells which). It is checked at once; the
+        server starts when the run's ``run/info`` arrives.
     hold : float
         Longest a hub step waits for the relay's and followers' rows, s (hub wall time).
     """
@@ -83,10 +94,10 @@ class LiveViewer:
         self._fx = foxglove
         self.hold = hold
         self.context = foxglove.Context()
-        self.server = foxglove.start_server(name="tcopc_monitor", host=host, port=port,
-                                            capabilities=[], context=self.context,
-                                            message_backlog_size=1 << 16)
         self.host = host
+        self._port = _free_port(host, port)
+        #: started once the run's channels exist (see :meth:`_start`)
+        self.server: Any = None
         self.channels: dict[str, Any] = {}
         self.layout: tuple | None = None
         self.sent = 0
@@ -96,7 +107,17 @@ class LiveViewer:
 
     @property
     def port(self) -> int:
-        return int(self.server.port)
+        return int(self.server.port) if self.server is not None else self._port
+
+    def _start(self) -> None:
+        """Start the server after the channels exist: a client then gets them all in its
+        first advertisement (a channel created while a client is connected can, with
+        foxglove-sdk 0.30.3, refuse a subscription sent right after its advertisement:
+        "Unknown channel ID")."""
+        if self.server is None:
+            self.server = self._fx.start_server(
+                name="tcopc_monitor", host=self.host, port=self._port, capabilities=[],
+                context=self.context, message_backlog_size=1 << 16)
 
     @property
     def url(self) -> str:
@@ -126,6 +147,7 @@ class LiveViewer:
         self._followers = {i: _Held(dof, rest=0.0) for i in range(m)}
         self._pending = []
         self._newest_wall = -np.inf
+        self._start()
 
     def on_relay(self, link: np.ndarray, direction: np.ndarray, t_send: np.ndarray,
                  target: np.ndarray, t_release: np.ndarray) -> None:
@@ -188,6 +210,11 @@ class LiveViewer:
             for i, held in self._followers.items():
                 follower[k, i] = held.at(w)
 
+        wanted = {topic for topic, channel in self.channels.items() if channel.has_sinks()}
+        if not wanted:                   # nobody is watching: nothing to encode
+            self.sent += len(ready)
+            return len(ready)
+
         def col(name: str) -> np.ndarray:
             return np.stack([r[name] for r in ready])
 
@@ -199,7 +226,9 @@ class LiveViewer:
             alpha=col("alpha"), dissipated=col("dissipated"), delay=delay, lateness=late,
             follower_position=follower)
         for log_time, topic, message in V.messages(frame, list(names)):
-            self.channels[topic].log(self._encode(message).encode("utf-8"), log_time=log_time)
+            if topic in wanted:
+                self.channels[topic].log(self._encode(message).encode("utf-8"),
+                                         log_time=log_time)
         self.sent += frame.n
         return frame.n
 
@@ -208,4 +237,5 @@ class LiveViewer:
         try:
             self.flush(everything=True)
         finally:
-            self.server.stop()
+            if self.server is not None:
+                self.server.stop()

@@ -525,7 +525,13 @@ class Tap:
                 level = st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
                 view.on_diagnostic(st.name, st.hardware_id, level, st.message,
                                    {kv.key: kv.value for kv in st.values}, now)
-        for topic, handler in ((T.HUB_STATE, view.on_state), (T.RELAY_LOG, view.on_relay_log)):
+        # relay/log and the followers before hub/state: a step's delays and follower
+        # positions are then in (for --foxglove) when its row is handed over
+        handlers = [(T.RELAY_LOG, view.on_relay_log)]
+        handlers += [(topic, lambda v, n=name: view.on_follower_state(n, v))
+                     for name, topic in self.follower_topics.items()]
+        handlers.append((T.HUB_STATE, view.on_state))
+        for topic, handler in handlers:
             for data in self._take(topic):
                 try:
                     values = decode_f64(data)
@@ -533,14 +539,6 @@ class Tap:
                     view.counts["malformed"] += 1
                     continue
                 handler(values)
-        for name, topic in self.follower_topics.items():
-            for data in self._take(topic):
-                try:
-                    values = decode_f64(data)
-                except DecodeError:
-                    view.counts["malformed"] += 1
-                    continue
-                view.on_follower_state(name, values)
 
     def publishers(self, topic: str) -> list[str]:
         """Nodes publishing on a topic of the run (relative name), as ``ns/name``."""
@@ -670,8 +668,8 @@ def run(args) -> int:
                              f"({' '.join(str(exc).split())})\n")
             return EXIT_USAGE
         view.listeners.append(live)
-        sys.stderr.write(f"{PROG}: Foxglove live view on {live.url} (open a Foxglove "
-                         "WebSocket connection to it)\n")
+        sys.stderr.write(f"{PROG}: Foxglove live view on {live.url} once the run is found "
+                         "(open a Foxglove WebSocket connection to it)\n")
         sys.stderr.flush()
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     tap = Tap(args.namespace, args.domain)
