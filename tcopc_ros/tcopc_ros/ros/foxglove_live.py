@@ -27,6 +27,9 @@ from ..wire import viewer as V
 __all__ = ["LiveViewer", "DEFAULT_PORT", "DEFAULT_HOST"]
 
 DEFAULT_HOST = "127.0.0.1"
+#: The ``hub/state`` fields the channels are made of.
+_STATE_FIELDS = {"step", "wall_time", "output", "position", "energy", "operator_force", "braked",
+                 "forces_received", "forces_modified", "alpha", "dissipated"}
 DEFAULT_PORT = 8765
 
 
@@ -170,8 +173,8 @@ class LiveViewer:
 
     def on_state(self, rows: dict[str, np.ndarray]) -> None:
         """``hub/state`` rows (field → (N, size)), in any order; sent when covered."""
-        if self.layout is None or "wall_time" not in rows:
-            return
+        if self.layout is None or not _STATE_FIELDS <= rows.keys():
+            return                        # a layout without the fields the channels need
         n = rows["wall_time"].shape[0]
         for k in range(n):
             self._pending.append({name: v[k] for name, v in rows.items()})
