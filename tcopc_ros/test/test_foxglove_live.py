@@ -266,3 +266,19 @@ def test_live_view_of_a_network_run(tmp_path):
     # delays and follower positions: equal unless a step went out on the hold timeout
     assert delays_equal >= 0.8 * total, (delays_equal, total)
     assert followers_equal >= 0.8 * total, (followers_equal, total)
+
+
+def test_foxglove_option_defaults_to_8765_on_loopback(capsys):
+    from tcopc_ros.ros.monitor import build_parser
+
+    parse = build_parser().parse_args
+    args = parse([])
+    assert args.foxglove is None                          # off unless asked for
+    args = parse(["--foxglove"])
+    assert (args.foxglove, args.foxglove_host) == (8765, "127.0.0.1")
+    assert parse(["--foxglove", "9000"]).foxglove == 9000
+    with pytest.raises(SystemExit) as info:
+        parse(["--foxglove", "http"])
+    assert info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--foxglove: expected an integer 0..65535, got 'http'" in err[0]
