@@ -35,7 +35,7 @@ def energy_tolerance(injected_energy: float) -> float:
 class RunStats:
     """What a summary is computed from: extremes, finals and running sums of one run.
 
-    :func:`stats_from_result` reduces a run's trajectories to it; the batch engine
+    :func:`stats_from_result` reduces a run's trajectories to it; the compiled kernel
     accumulates it step by step without storing trajectories. Units: J, m/s, m, N.
 
     Attributes
