@@ -64,11 +64,15 @@ def one(m: int, rate: float, duration: float, folder: Path, rt: int) -> dict:
            "cpu_us_per_link_step": window.get("cpu_us_per_link_step"),
            "cpu_window_s": window.get("cpu_s"),
            "ticks_per_s": net["hub_ticks_per_s"], "period_p99_ms": _ms(net["hub_period_p99"]),
+           "period_max_ms": _ms(net.get("hub_period_max")),
            "relay_lateness_p99_ms": _ms(net["relay_lateness_p99"]),
            "relay_lateness_max_ms": _ms(net["relay_lateness_max"]),
            "loss_percent": net["loss_percent"], "hub_overruns": net["hub_overruns"],
            "hub_slips": hub.get("slips"), "hub_work_p99_ms": _ms(hub.get("work_p99")),
-           "cpu_s": cpu}
+           "cpu_s": cpu,
+           # per process: collections per generation and the longest pause, ms
+           "gc": {name: {"collections": g["collections"], "max_ms": _ms(max(g["max_s"]))}
+                  for name, d in summaries.items() if (g := d.get("gc"))}}
     res["ok"] = bool(info["status"] == "completed" and res["ticks_per_s"] >= 0.99 * rate
                      and res["period_p99_ms"] <= 1.5 * 1000.0 / rate
                      and res["relay_lateness_p99_ms"] <= 1.0 and res["loss_percent"] == 0.0)
@@ -106,8 +110,11 @@ def main(argv=None) -> int:
     base = one(3, 1000.0, args.duration, folder, args.rt_priority)
     show(base)
     print(f"  hub ticks/s          {base.get('ticks_per_s', 0):.1f}")
-    print(f"  hub period p99       {base.get('period_p99_ms')} ms")
-    print(f"  relay lateness p99   {base.get('relay_lateness_p99_ms')} ms")
+    print(f"  hub period p99       {base.get('period_p99_ms')} ms (max "
+          f"{base.get('period_max_ms')} ms)")
+    print(f"  relay lateness p99   {base.get('relay_lateness_p99_ms')} ms (max "
+          f"{base.get('relay_lateness_max_ms')} ms)")
+    print(f"  GC pauses            {base.get('gc')}")
     print(f"  message loss         {base.get('loss_percent')} %")
     print(f"  hub work p99         {base.get('hub_work_p99_ms')} ms, overruns "
           f"{base.get('hub_overruns')}, slips {base.get('hub_slips')}")

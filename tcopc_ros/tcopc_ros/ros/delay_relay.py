@@ -227,6 +227,7 @@ class RelayRun:
         self.rows: list = []
         self.lateness: list[float] = []
         self.lateness_all: list[float] = []
+        self.lateness_max, self.lateness_max_at = -math.inf, None
         self.t0: float | None = None
         self.t0_epoch: float | None = None
         self.counter = 0
@@ -391,8 +392,17 @@ class RelayRun:
             self.pub_log.publish(encode_rows(np.asarray(self.rows, dtype=float)))
             self.rows = []
 
-    def publish_diag(self) -> None:
+    def _merge_lateness(self) -> None:
+        """Move the lateness of the last diagnostics period into the run's list."""
+        if self.lateness:
+            worst = max(self.lateness)
+            if worst > self.lateness_max:
+                # by when the worst release had happened (within a diagnostics period)
+                self.lateness_max, self.lateness_max_at = worst, time.monotonic()
         self.lateness_all.extend(self.lateness)
+
+    def publish_diag(self) -> None:
+        self._merge_lateness()
         p99 = percentile(self.lateness, 99) * 1e3 if self.lateness else float("nan")
         self.lateness = []
         intrusions = self.guard.intrusions
@@ -466,7 +476,7 @@ class RelayRun:
 
     def finish(self) -> int:
         """Flush the log, wait for acknowledgements, write the summary."""
-        self.lateness_all.extend(self.lateness)
+        self._merge_lateness()
         if self.rows and self.p["publish_log"]:
             self.publish_log(force=True)
         from rclpy.duration import Duration
@@ -493,6 +503,7 @@ class RelayRun:
             "in_flight_at_stop": in_flight, "pending_without_t0": len(self.pending_no_t0),
             "lateness_p50": percentile(lat, 50), "lateness_p99": percentile(lat, 99),
             "lateness_max": float(lat.max()) if lat.size else float("nan"),
+            "lateness_max_by_monotonic": self.lateness_max_at,
             "released": int(lat.size), "cpu_at_ready_s": self.cpu_at_ready,
         }
         write_summary(self.p["summary_file"], summary)

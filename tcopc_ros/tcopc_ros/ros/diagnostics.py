@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-__all__ = ["diag_status", "diag_array", "Throttle", "percentile", "write_summary", "cpu_s"]
+__all__ = ["diag_status", "diag_array", "Throttle", "percentile", "write_summary", "cpu_s",
+           "warm_up"]
 
 
 def diag_status(name: str, hardware_id: str, level: int, message: str,
@@ -64,6 +65,18 @@ def percentile(values, q: float) -> float:
     return float(np.percentile(arr, q)) if arr.size else float("nan")
 
 
+def warm_up() -> None:
+    """Run once, before a deadline loop, what the loops' diagnostics first do lazily.
+
+    numpy imports and sets up parts of ``percentile`` on its first call: 18 ms here, which
+    was the one 10–14 ms stall of every network run — the hub's and the relay's first
+    diagnostics, one second into the run (the relay's stall delayed every link, so the
+    remote nodes' periods showed it too).
+    """
+    percentile([0.0, 1.0], 99)
+    _fmt([0.0])
+
+
 def cpu_s() -> float:
     """CPU this process used so far (user + system, all threads), s."""
     import resource
@@ -78,9 +91,12 @@ def write_summary(path: str, data: dict) -> None:
         return
     import resource
 
+    from .memory import gc_report
+
     ru = resource.getrusage(resource.RUSAGE_SELF)
     data = {**data, "cpu_user_s": ru.ru_utime, "cpu_system_s": ru.ru_stime,
-            "process_uptime_s": time.monotonic() - _START, "threads": _threads()}
+            "process_uptime_s": time.monotonic() - _START, "threads": _threads(),
+            "gc": gc_report()}
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     tmp = p.with_suffix(p.suffix + ".tmp")

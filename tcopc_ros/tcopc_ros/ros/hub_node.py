@@ -468,6 +468,9 @@ class HubRun:
             "ticks_per_s": (ticks.size - 1) / (ticks[-1] - ticks[0]) if ticks.size > 1 else 0.0,
             "period_p50": percentile(periods, 50), "period_p99": percentile(periods, 99),
             "period_max": float(periods.max()) if periods.size else float("nan"),
+            # when the longest period ended (monotonic s, the clock every process here shares)
+            "period_max_at_monotonic": self.t_start + float(ticks[int(np.argmax(periods)) + 1])
+            if periods.size else None,
             "lateness_p99": percentile(ticks - np.arange(ticks.size) * self.period, 99),
             "overruns": self.overruns, "slips": self.slips, "slipped_s": self.slipped,
             "work_p50": percentile(work[:ticks.size], 50),

@@ -234,6 +234,7 @@ def network_figures(out: Path, names: list[str]) -> dict:
     relay = _read_json(logs / f"{RELAY}.summary.json")
     fig: dict = {"hub_ticks_per_s": hub.get("ticks_per_s"),
                  "hub_period_p99": hub.get("period_p99"),
+                 "hub_period_max": hub.get("period_max"),
                  "hub_overruns": hub.get("overruns"),
                  "relay_lateness_p99": relay.get("lateness_p99"),
                  "relay_lateness_max": relay.get("lateness_max"),

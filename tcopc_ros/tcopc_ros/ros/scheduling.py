@@ -17,10 +17,16 @@ def enter_realtime(node) -> None:
     node's loop: threads inherit the policy of the thread that creates them, so DDS and
     BLAS worker threads created later would otherwise run at real-time priority too
     (spinning OpenBLAS workers at SCHED_FIFO starved a whole network in an experiment).
+    First the start-up heap is collected and frozen (:func:`tcopc_ros.ros.memory.settle_heap`):
+    no garbage collection in the loop walks it again.
     """
-    note = apply_rt_priority(os.environ.get("TCOPC_RT_PRIORITY", ""))
-    if note:
-        node.get_logger().info(note)
+    from .diagnostics import warm_up
+    from .memory import settle_heap
+
+    warm_up()
+    for note in (settle_heap(), apply_rt_priority(os.environ.get("TCOPC_RT_PRIORITY", ""))):
+        if note:
+            node.get_logger().info(note)
 
 
 def leave_realtime() -> None:
