@@ -2,9 +2,14 @@
 """Benchmark the ROS 2 node network: hub rate, jitter, relay accuracy, loss, and how far M scales.
 
     scripts/bench_network.py [--duration 10] [--ms 3,4,6,8,10,12] [--rt-priority 10] [--out DIR]
+                             [--repeat N] [--no-sweep] [--no-probe]
 
 1. M = 3 (the paper's nodes) at 1 kHz, everything running (recorder included): prints hub
-   ticks/s, hub period p99, relay release lateness p99, message loss %, and CPU per process.
+   ticks/s, hub period p99 and max, relay release lateness p99 and max, message loss %, CPU
+   per process, GC pauses per process, and what a bare real-time sleeper
+   (scripts/platform_probe.py, run next to the network) saw in the same window — the
+   machine's own stalls, a floor under the maxima — with the VM's steal time and the load
+   average. ``--repeat N`` runs it N times and prints the median and range.
 2. For 1000 Hz and 500 Hz: runs M = 3, 4, 6, ... (nodes cycle through the paper's three
    impedances and delays) and reports the largest M that *holds* the rate, i.e.
    ticks >= 99 % of the rate, period p99 <= 1.5 periods, relay lateness p99 <= 1 ms and 0 % loss.
@@ -15,6 +20,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -40,15 +47,73 @@ def scenario_file(m: int, folder: Path) -> Path:
     return path
 
 
-def one(m: int, rate: float, duration: float, folder: Path, rt: int) -> dict:
-    out = folder / f"m{m}-{int(rate)}hz"
+PROBE = Path(__file__).resolve().parent / "platform_probe.py"
+
+
+def start_probe(rt: int) -> subprocess.Popen | None:
+    """scripts/platform_probe.py next to a run, above every node's priority (None: off)."""
+    return subprocess.Popen([sys.executable, str(PROBE), "--duration", "100000",
+                             "--priority", str(rt + 3 if rt > 0 else 0)],
+                            stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)
+
+
+def stop_probe(proc: subprocess.Popen | None) -> dict | None:
+    """Stop the probe (SIGTERM, by its PID) and read its figures."""
+    if proc is None:
+        return None
+    proc.terminate()
+    try:
+        out, _ = proc.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        return None
+    try:
+        return json.loads(out.strip().splitlines()[-1])
+    except (ValueError, IndexError):
+        return None
+
+
+def probe_window(platform: dict | None, window: dict) -> dict | None:
+    """The probe's stalls inside the run window: count > 2 ms, the longest (ms) and when
+    (s into the run)."""
+    t0, length = window.get("t_start_monotonic"), window.get("window_s")
+    if not platform or t0 is None or length is None:
+        return None
+    inside = [(t - t0, ms) for t, ms in platform.get("stalls", []) if t0 <= t <= t0 + length]
+    worst = max(inside, key=lambda s: s[1], default=(None, 0.0))
+    return {"max_ms": worst[1], "at_s": None if worst[0] is None else round(worst[0], 3),
+            "over_2ms": sum(1 for _t, ms in inside if ms > 2.0)}
+
+
+def run_folder(folder: Path, m: int, rate: float) -> Path:
+    """A fresh run folder for (M, rate) in ``folder``: ``m3-500hz``, then ``m3-500hz-2``...
+
+    A sweep runs M = 3 again at each rate, and a bench may be rerun into the same folder;
+    the runner refuses a folder that holds a previous run's bag.
+    """
+    base = f"m{m}-{int(rate)}hz"
+    out, k = folder / base, 1
+    while out.exists():
+        k += 1
+        out = folder / f"{base}-{k}"
+    return out
+
+
+def one(m: int, rate: float, duration: float, folder: Path, rt: int,
+        probe: bool = True) -> dict:
+    out = run_folder(folder, m, rate)
     cli = ["--scenario", str(scenario_file(m, folder)), "--rate", str(rate), "--duration",
            str(duration), "--out", str(out), "--rt-priority", str(rt), "--quiet"]
-    code = run(build_parser().parse_args(cli), argv0=f"bench[M={m},{rate:g}Hz]")
+    prober = start_probe(rt) if probe else None
+    try:
+        code = run(build_parser().parse_args(cli), argv0=f"bench[M={m},{rate:g}Hz]")
+    finally:
+        platform = stop_probe(prober)
     try:
         info = json.loads((out / "run.json").read_text())
     except (OSError, ValueError):
-        return {"m": m, "rate": rate, "ok": False, "exit_code": code}
+        return {"m": m, "rate": rate, "ok": False, "exit_code": code, "out": str(out)}
     net = info["network"]
     cpu, ready_cpu, summaries = {}, {}, {}
     for f in sorted((out / "logs").glob("*.summary.json")):
@@ -59,7 +124,9 @@ def one(m: int, rate: float, duration: float, folder: Path, rt: int) -> dict:
             ready_cpu[name] = round(d["cpu_at_ready_s"], 3)
     hub = summaries.get("hub", {})
     window = info.get("cpu_window") or {}
-    res = {"m": m, "rate": rate, "exit_code": code, "status": info["status"],
+    res = {"m": m, "rate": rate, "out": str(out), "exit_code": code, "status": info["status"],
+           "platform_probe": platform, "loadavg": window.get("loadavg"),
+           "steal_s": (window.get("machine_s") or {}).get("steal"),
            "connect_s": info.get("connect_s"), "cpu_at_ready_s": ready_cpu,
            "cpu_us_per_link_step": window.get("cpu_us_per_link_step"),
            "cpu_window_s": window.get("cpu_s"),
@@ -73,6 +140,7 @@ def one(m: int, rate: float, duration: float, folder: Path, rt: int) -> dict:
            # per process: collections per generation and the longest pause, ms
            "gc": {name: {"collections": g["collections"], "max_ms": _ms(max(g["max_s"]))}
                   for name, d in summaries.items() if (g := d.get("gc"))}}
+    res["platform_window"] = probe_window(platform, window)
     res["ok"] = bool(info["status"] == "completed" and res["ticks_per_s"] >= 0.99 * rate
                      and res["period_p99_ms"] <= 1.5 * 1000.0 / rate
                      and res["relay_lateness_p99_ms"] <= 1.0 and res["loss_percent"] == 0.0)
@@ -88,9 +156,18 @@ def show(r: dict) -> None:
           f"period p99 {r.get('period_p99_ms')} ms  relay lateness p99 "
           f"{r.get('relay_lateness_p99_ms')} ms (max {r.get('relay_lateness_max_ms')})  "
           f"loss {r.get('loss_percent')} %  cpu/link-step "
-          f"{r.get('cpu_us_per_link_step') or 0:.0f} us  -> "
-          f"{'holds' if r['ok'] else 'does not hold'}",
+          f"{r.get('cpu_us_per_link_step') or 0:.0f} us  probe max "
+          f"{(r.get('platform_window') or {}).get('max_ms')} ms  load "
+          f"{(r.get('loadavg') or ['-'])[0]}  -> {'holds' if r['ok'] else 'does not hold'}",
           flush=True)
+
+
+def spread(runs: list[dict], key: str) -> str:
+    """'median (min–max)' of one figure over repeated runs."""
+    vals = sorted(r[key] for r in runs if r.get(key) is not None)
+    if not vals:
+        return "-"
+    return f"{statistics.median(vals):g} ({vals[0]:g}-{vals[-1]:g})"
 
 
 def main(argv=None) -> int:
@@ -102,19 +179,32 @@ def main(argv=None) -> int:
     ap.add_argument("--rt-priority", type=int, default=10)
     ap.add_argument("--out", default=None)
     ap.add_argument("--no-sweep", action="store_true")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="run M = 3 at 1 kHz this many times in a row and print the median "
+                    "and range of its maxima")
+    ap.add_argument("--no-probe", action="store_true",
+                    help="do not run scripts/platform_probe.py next to each run")
     args = ap.parse_args(argv)
     folder = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="tcopc-bench-"))
     folder.mkdir(parents=True, exist_ok=True)
     print(f"bench: M = 3 at 1000 Hz for {args.duration:g} s (recorder included, rt priority "
           f"{args.rt_priority})", flush=True)
-    base = one(3, 1000.0, args.duration, folder, args.rt_priority)
-    show(base)
+    repeats = []
+    for _ in range(max(1, args.repeat)):
+        repeats.append(one(3, 1000.0, args.duration, folder, args.rt_priority,
+                           not args.no_probe))
+        show(repeats[-1])
+    base = repeats[0]
     print(f"  hub ticks/s          {base.get('ticks_per_s', 0):.1f}")
     print(f"  hub period p99       {base.get('period_p99_ms')} ms (max "
           f"{base.get('period_max_ms')} ms)")
     print(f"  relay lateness p99   {base.get('relay_lateness_p99_ms')} ms (max "
           f"{base.get('relay_lateness_max_ms')} ms)")
     print(f"  GC pauses            {base.get('gc')}")
+    pp = base.get("platform_window") or {}
+    print(f"  platform probe       max {pp.get('max_ms')} ms (at {pp.get('at_s')} s), "
+          f"{pp.get('over_2ms')} stalls > 2 ms (a real-time sleeper above the nodes, run "
+          f"window); VM steal {base.get('steal_s')} s; load average {base.get('loadavg')}")
     print(f"  message loss         {base.get('loss_percent')} %")
     print(f"  hub work p99         {base.get('hub_work_p99_ms')} ms, overruns "
           f"{base.get('hub_overruns')}, slips {base.get('hub_slips')}")
@@ -125,14 +215,24 @@ def main(argv=None) -> int:
           "run window only)")
     print(f"  connected in         {base.get('connect_s') or 0:.2f} s")
     print(f"  CPU s at ready       {base.get('cpu_at_ready_s')}")
-    results = {"base": base, "sweep": {}}
+    if len(repeats) > 1:
+        for r in repeats:
+            r["probe_max_ms"] = (r.get("platform_window") or {}).get("max_ms")
+        print(f"  {len(repeats)} runs, median (range): hub period max "
+              f"{spread(repeats, 'period_max_ms')} ms, relay lateness max "
+              f"{spread(repeats, 'relay_lateness_max_ms')} ms, period p99 "
+              f"{spread(repeats, 'period_p99_ms')} ms, lateness p99 "
+              f"{spread(repeats, 'relay_lateness_p99_ms')} ms, probe max "
+              f"{spread(repeats, 'probe_max_ms')} ms, CPU/link-step "
+              f"{spread(repeats, 'cpu_us_per_link_step')} us")
+    results = {"base": base, "repeats": repeats, "sweep": {}}
     if not args.no_sweep:
         for rate in [float(r) for r in args.rates.split(",")]:
             largest = None
             rows = []
             for m in [3] + [int(x) for x in args.ms.split(",")]:
-                r = base if (m == 3 and rate == 1000.0) else one(m, rate, args.sweep_duration,
-                                                                 folder, args.rt_priority)
+                r = base if (m == 3 and rate == 1000.0) else one(
+                    m, rate, args.sweep_duration, folder, args.rt_priority, not args.no_probe)
                 show(r)
                 rows.append(r)
                 if not r["ok"]:
