@@ -9,22 +9,24 @@
 # Options: --scenario NAME|FILE --controller tcopc|tdpa|none --q 1,1e-4,1 --duration S --rate HZ
 #          --out DIR [--namespace /tcopc] [--rt-priority N] [--record-links] [--connect-timeout S]
 #          [--stop-timeout S] [--set NODE.PARAM=VALUE ...] [--hosts single|netns]
-#          [--only ROLE,...] [--external NAME,...] [--strict-graph] [--quiet]
+#          [--only ROLE,...] [--external NAME,...] [--strict-graph] [--transport udp|shm]
+#          [--quiet]
 # Exit: 0 completed or diverged (reported), 1 a process failed / no connection, 2 bad
 # configuration, 3 stopped for an intrusion (--strict-graph), 130 interrupted.
 set -uo pipefail
 
-usage() { sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'; }
 
 SCENARIO=paper-impulse CONTROLLER="" Q="" DURATION="" RATE="" OUT="" NS=/tcopc RT=10
 RECORD_LINKS="" CONNECT_TIMEOUT=60 STOP_TIMEOUT=5 QUIET="" SETS=() HOSTS=single ONLY="" EXTERNAL=""
+TRANSPORT=udp
 # One-line errors in the package's form: "run_network.sh: error: FIELD: expected X, got Y".
 die() { echo "run_network.sh: error: $1: expected $2, got $3" >&2; exit 2; }
 need() { [[ $# -ge 2 && -n "$2" && "$2" != --* ]] || die "$1" "a value" "nothing"; }
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --scenario|--controller|--q|--duration|--rate|--out|--namespace|--rt-priority|\
-    --connect-timeout|--stop-timeout|--set|--hosts|--only|--external) need "$@" ;;
+    --connect-timeout|--stop-timeout|--set|--hosts|--only|--external|--transport) need "$@" ;;
   esac
   case "$1" in
     --scenario) SCENARIO="$2"; shift 2 ;;
@@ -42,6 +44,7 @@ while [[ $# -gt 0 ]]; do
     --hosts) HOSTS="$2"; shift 2 ;;
     --only) ONLY="$2"; shift 2 ;;
     --external) EXTERNAL="$2"; shift 2 ;;
+    --transport) TRANSPORT="$2"; shift 2 ;;
     --strict-graph) SETS+=(--set hub.strict_graph=true); shift ;;
     --quiet) QUIET=1; shift ;;
     -h|--help) usage; exit 0 ;;
@@ -61,6 +64,9 @@ esac
 [[ "$NS" =~ ^(/[A-Za-z_][A-Za-z0-9_]*)+$ ]] ||
   die --namespace "an absolute ROS namespace such as /tcopc" "'$NS'"
 case "$HOSTS" in single|netns) ;; *) die --hosts "one of single, netns" "'$HOSTS'" ;; esac
+case "$TRANSPORT" in udp|shm) ;; *) die --transport "one of udp, shm" "'$TRANSPORT'" ;; esac
+[[ "$HOSTS" == netns && "$TRANSPORT" == shm ]] &&
+  die --transport "udp with --hosts netns (shared memory does not cross hosts)" "shm"
 # --scenario, --q, --duration, --rate, --set and --out are checked by tcopc_ros.ros.params
 # below (the same function as the Python runner), before anything is written or started.
 
@@ -100,7 +106,7 @@ PLAN="$("$PY" -m tcopc_ros.ros.params "${PARAM_ARGS[@]}")" || exit 2
 OUT="$(cd "$OUT" && pwd)"
 
 if [[ -z "${FASTDDS_DEFAULT_PROFILES_FILE:-}${FASTRTPS_DEFAULT_PROFILES_FILE:-}" && "${TCOPC_FASTDDS_PROFILE:-1}" != 0 ]]; then
-  PROFILE="$("$PY" -c 'from tcopc_ros.ros.runner import fastdds_profile as f; p = f(); print(p or "")')"
+  PROFILE="$("$PY" -c 'import sys; from tcopc_ros.ros.runner import TRANSPORT_PROFILES as t, fastdds_profile as f; print(f(t[sys.argv[1]]) or "")' "$TRANSPORT")"
   # Fast DDS 2.x (Jazzy) reads FASTRTPS_..., Fast DDS 3.x FASTDDS_...
   [[ -n "$PROFILE" ]] && export FASTRTPS_DEFAULT_PROFILES_FILE="$PROFILE" FASTDDS_DEFAULT_PROFILES_FILE="$PROFILE"
 fi
@@ -271,7 +277,7 @@ trap 'destroy_hosts' EXIT
 CODES=""
 for node in "${ORDER[@]}"; do CODES+="${node}=${CODE[$node]:-1}:${HOW[$node]:-unknown},"; done
 REPORT=(--out "$OUT" --codes "$CODES" --domain-id "$ROS_DOMAIN_ID" --namespace "$NS" --runner run_network.sh
-        --started "$(IFS=,; echo "${ORDER[*]}")" --external "$EXTERNAL")
+        --started "$(IFS=,; echo "${ORDER[*]}")" --external "$EXTERNAL" --transport "$TRANSPORT")
 [[ -n "$TOKEN" ]] && REPORT+=(--hosts-token "$TOKEN")
 [[ -n "$REASON" && "$REASON" != interrupted ]] && REPORT+=(--reason "$REASON")
 [[ -n "$INTERRUPTED" || "$REASON" == interrupted ]] && REPORT+=(--interrupted)

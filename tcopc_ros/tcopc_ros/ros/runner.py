@@ -87,6 +87,9 @@ def build_parser(prog: str = "run_network") -> argparse.ArgumentParser:
     ap.add_argument("--strict-graph", action="store_true",
                     help="on an intrusion (an unexpected publisher on a link topic) hold the "
                     "hub and stop the run (exit 3)")
+    ap.add_argument("--transport", choices=tuple(TRANSPORT_PROFILES), default=DEFAULT_TRANSPORT,
+                    help="one host: udp (default; UDP on 127.0.0.1 only) or shm (Fast DDS "
+                    "shared memory, the transport before issue 18; see docs/ros.md)")
     ap.add_argument("--quiet", action="store_true", help="no progress line")
     return ap
 
@@ -142,8 +145,17 @@ def fresh_domain_id() -> int:
     return random.SystemRandom().randint(lo, hi)
 
 
-def fastdds_profile(name: str = "fastdds_tcopc.xml") -> Path | None:
-    """A Fast DDS profile of the package (``config/<name>``), source tree or installed."""
+#: The Fast DDS profile of each one-host transport (``--transport``): UDP on 127.0.0.1, the
+#: default, or shared memory (with UDP on 127.0.0.1 next to it). See docs/ros.md, "Timing and
+#: performance".
+TRANSPORT_PROFILES = {"udp": "fastdds_localhost_udp.xml", "shm": "fastdds_tcopc.xml"}
+DEFAULT_TRANSPORT = "udp"
+
+
+def fastdds_profile(name: str = TRANSPORT_PROFILES[DEFAULT_TRANSPORT]) -> Path | None:
+    """A Fast DDS profile of the package (``config/<name>``), source tree or installed.
+
+    The default is the profile of the default one-host transport (UDP on 127.0.0.1)."""
     here = Path(__file__).resolve()
     for cand in (here.parents[2] / "config" / name,
                  here.parents[5] / "share" / "tcopc_ros" / "config" / name
@@ -153,7 +165,9 @@ def fastdds_profile(name: str = "fastdds_tcopc.xml") -> Path | None:
     return None
 
 
-def ros_env(domain_id: int | None = None) -> dict:
+def ros_env(domain_id: int | None = None, transport: str = DEFAULT_TRANSPORT) -> dict:
+    """The environment of a run's processes on this host (``transport``: ``udp`` or ``shm``,
+    the Fast DDS profile of :data:`TRANSPORT_PROFILES` unless the user set one)."""
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.pop("ROS_LOCALHOST_ONLY", None)
@@ -166,7 +180,7 @@ def ros_env(domain_id: int | None = None) -> dict:
         env["ROS_DOMAIN_ID"] = str(fresh_domain_id())
     if "FASTDDS_DEFAULT_PROFILES_FILE" not in env and "FASTRTPS_DEFAULT_PROFILES_FILE" not in env \
             and env.get("TCOPC_FASTDDS_PROFILE", "1") != "0":
-        profile = fastdds_profile()
+        profile = fastdds_profile(TRANSPORT_PROFILES[transport])
         if profile is not None:
             # Fast DDS 2.x (Jazzy) reads FASTRTPS_…, Fast DDS 3.x FASTDDS_…
             env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
@@ -281,6 +295,18 @@ def network_figures(out: Path, names: list[str]) -> dict:
     return fig
 
 
+def loss_text(figures: dict) -> str:
+    """The loss of :func:`network_figures` for the result line: ``loss 0.0 %``, or which
+    directions it could not be counted on here (their sender's or receiver's summary is on
+    another machine, ``--only``/``--external``)."""
+    lp, unobserved = figures.get("loss_percent"), figures.get("unobserved") or []
+    if lp is None:
+        return ("loss not measured here (no counts for " + ", ".join(unobserved) + ")"
+                if unobserved else "loss not measured (nothing sent)")
+    text = f"loss {round(lp, 3)} %"
+    return text + (f" (not counted here: {', '.join(unobserved)})" if unobserved else "")
+
+
 def intrusion_report(out: Path) -> dict:
     """Intrusions and foreign samples the hub, the relay and the nodes reported."""
     logs = out / "logs"
@@ -348,6 +374,9 @@ def run(args, argv0: str = "run_network") -> int:
         overrides = parse_param_overrides(args.set)
         if args.strict_graph:
             overrides.setdefault(HUB, {})["strict_graph"] = True
+        if args.transport == "shm" and (args.hosts == "netns" or args.discovery == "subnet"):
+            raise ConfigError("--transport", "udp with --hosts netns or --discovery subnet "
+                              "(shared memory does not cross hosts)", "shm")
         if args.discovery == "subnet":
             if args.hosts == "netns":
                 raise ConfigError("--discovery", "localhost with --hosts netns (the emulated "
@@ -379,7 +408,7 @@ def run(args, argv0: str = "run_network") -> int:
 
 
 def _run(args, argv0, out, sc, paths, here, external, hosts) -> int:
-    env = ros_env()
+    env = ros_env(transport=args.transport)
     if hosts is not None or args.discovery == "subnet":
         env = _udp_env(env)
     for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "RMW_FASTRTPS_PUBLICATION_MODE",
@@ -488,19 +517,20 @@ def _run(args, argv0, out, sc, paths, here, external, hosts) -> int:
             signal.signal(s, h)
     extra = {"connect_s": connect_s, "started_here": here, "external": external,
              "cpu_window": cpu_window.report(1.0 / sc.dt, len(names)) if cpu_window else None,
-             "hosts": hosts_report(hosts),
+             "hosts": hosts_report(hosts, args.transport),
              "intrusions": intrusion_report(out), "hub_status": hub_status,
              "shm_files_owned": len(shm.seen), "shm_files_removed": shm_removed}
     return finish(out, sc, codes, stopped_how, reason, bool(interrupted["sig"]),
                   int(env["ROS_DOMAIN_ID"]), args.namespace, argv0, extra)
 
 
-def hosts_report(hosts) -> dict:
+def hosts_report(hosts, transport: str = DEFAULT_TRANSPORT) -> dict:
     """run.json's ``hosts``: where each process ran, the transport, the traffic per host."""
     if hosts is None:
-        return {"mode": "single", "host": socket.gethostname(),
-                "transport": "Fast DDS shared memory (and UDP on loopback), "
-                             "ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST"}
+        what = {"udp": "UDP on 127.0.0.1 only",
+                "shm": "Fast DDS shared memory (and UDP on 127.0.0.1)"}[transport]
+        return {"mode": "single", "host": socket.gethostname(), "transport_option": transport,
+                "transport": f"{what}, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST"}
     return hosts.describe()
 
 
@@ -592,10 +622,9 @@ def finish(out: Path, sc, codes: dict, stopped_how: dict, reason: str, interrupt
     elif status == "completed" and "steps" not in hub_sum:
         print(f"{argv0}: completed (the hub ran elsewhere; its figures are in its run folder)")
     elif status == "completed":
-        lp = figures.get("loss_percent")
         print(f"{argv0}: completed {hub_sum.get('steps')} steps, min energy "
               f"{hub_sum.get('energy_min'):.4g} J, hub {figures['hub_ticks_per_s']:.1f} ticks/s, "
-              f"loss {lp if lp is None else round(lp, 3)} %")
+              f"{loss_text(figures)}")
     elif status == "intrusion":
         print(f"{argv0}: run STOPPED for an intrusion (--strict-graph): {reason}; the hub was "
               "held (y = 0)", file=sys.stderr)
@@ -626,6 +655,7 @@ def report_main(argv: list[str] | None = None) -> int:
     ap.add_argument("--hosts-token", default="", help="the emulated hosts of the run (netns)")
     ap.add_argument("--started", default="", help="processes started here, comma-separated")
     ap.add_argument("--external", default="", help="external nodes, comma-separated")
+    ap.add_argument("--transport", choices=tuple(TRANSPORT_PROFILES), default=DEFAULT_TRANSPORT)
     a = ap.parse_args(argv)
     out = Path(a.out)
     from ..scenario import load_scenario
@@ -648,7 +678,7 @@ def report_main(argv: list[str] | None = None) -> int:
         hosts = EmulatedHosts.from_token(a.hosts_token)
     extra = {"started_here": [n for n in a.started.split(",") if n],
              "external": [n for n in a.external.split(",") if n],
-             "hosts": hosts_report(hosts), "intrusions": intrusion_report(out)}
+             "hosts": hosts_report(hosts, a.transport), "intrusions": intrusion_report(out)}
     return finish(out, sc, codes, how, a.reason, a.interrupted, a.domain_id, a.namespace,
                   a.runner, extra)
 

@@ -1,0 +1,62 @@
+<?xml version="1.0" encoding="UTF-8" ?>
+<!-- The default Fast DDS profile of one-host runs (runners' transport "udp", see docs/ros.md,
+     "Timing and performance"): every sample crosses UDP on 127.0.0.1, nothing goes through
+     shared memory.
+     - With ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST rmw_fastrtps adds a shared-memory transport
+       to whatever the profile lists; it still creates its segment, but a transport is only used
+       to reach locators a participant announces, and these lists announce UDP on 127.0.0.1 only
+       (default and discovery unicast), so no shared-memory port is ever opened: a killed
+       process leaves no port for its writers to block on, a restarted one none to fail on.
+     - The UDP transport is whitelisted to 127.0.0.1: no traffic on any other interface.
+     - 4 MB socket buffers (a descheduled reader must not lose a burst); writer heartbeats every
+       10 ms and immediate NACK responses, as in fastdds_tcopc.xml.
+     fastdds_tcopc.xml is the shared-memory profile (transport "shm"). -->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>tcopc_udp_lo</transport_id>
+      <type>UDPv4</type>
+      <sendBufferSize>4194304</sendBufferSize>
+      <receiveBufferSize>4194304</receiveBufferSize>
+      <interfaceWhiteList>
+        <address>127.0.0.1</address>
+      </interfaceWhiteList>
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="tcopc_participant_localhost_udp" is_default_profile="true">
+    <rtps>
+      <userTransports>
+        <transport_id>tcopc_udp_lo</transport_id>
+      </userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>
+      <defaultUnicastLocatorList>
+        <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+      </defaultUnicastLocatorList>
+      <builtin>
+        <metatrafficUnicastLocatorList>
+          <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+        </metatrafficUnicastLocatorList>
+      </builtin>
+    </rtps>
+  </participant>
+  <data_writer profile_name="tcopc_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod>
+        <sec>0</sec>
+        <nanosec>10000000</nanosec>
+      </heartbeatPeriod>
+      <nackResponseDelay>
+        <sec>0</sec>
+        <nanosec>0</nanosec>
+      </nackResponseDelay>
+    </times>
+  </data_writer>
+  <data_reader profile_name="tcopc_reader" is_default_profile="true">
+    <times>
+      <heartbeatResponseDelay>
+        <sec>0</sec>
+        <nanosec>0</nanosec>
+      </heartbeatResponseDelay>
+    </times>
+  </data_reader>
+</profiles>
