@@ -91,7 +91,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="tcopc-kills-"))
     first_kill = 3.0
-    duration = first_kill + args.kills * (args.down + args.up + 1.0) + 10.0
+    # long enough for slow restarts under load; the hub is stopped after the last kill
+    duration = first_kill + args.kills * (args.down + args.up + 30.0) + 10.0
     sc = prepare_scenario("paper-impulse", "tcopc", None, duration, None)
     names = sc.node_names
     paths = prepare_run(out, sc)
@@ -140,6 +141,7 @@ def main(argv=None) -> int:
                           "log": str(logs / f"{victim}.restart{n}.log")})
             if procs[HUB][-1].poll() is not None:
                 break
+        runner.stop_process(procs[HUB][-1], 10.0)     # the run ends with the last kill
     finally:
         for b in burners:
             b.terminate()

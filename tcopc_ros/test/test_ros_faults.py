@@ -247,8 +247,7 @@ def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
 class Network:
     """The processes of one run, started here so they can be killed and restarted by PID."""
 
-    def __init__(self, out: Path, duration: float, sets: list[str] = (),
-                 fast_fail: bool = False) -> None:
+    def __init__(self, out: Path, duration: float, sets: list[str] = ()) -> None:
         from tcopc_ros.ros.params import parse_param_overrides, prepare_run, prepare_scenario
         from tcopc_ros.ros.runner import ros_env
 
@@ -257,14 +256,10 @@ class Network:
         self.names = sc.node_names
         self.paths = prepare_run(out, sc, overrides=parse_param_overrides(list(sets)),
                                  record_links=True)
+        # the runners' default transport (UDP on 127.0.0.1): killed and restarted processes
+        # need no special profile (no shared-memory port to block on or to fail to open)
         self.env = ros_env(next_domain_id())
         self.env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"
-        if fast_fail:       # processes get killed: the 100 ms port health check profile
-            from tcopc_ros.ros.runner import fastdds_profile
-
-            profile = str(fastdds_profile("fastdds_tcopc_fast_fail.xml"))
-            self.env["FASTRTPS_DEFAULT_PROFILES_FILE"] = profile
-            self.env["FASTDDS_DEFAULT_PROFILES_FILE"] = profile
         self.procs: dict[str, list[subprocess.Popen]] = {}
         self.logs: list = []
         from tcopc_ros.ros.shmclean import ShmTracker
@@ -310,12 +305,6 @@ class Network:
         if prio:
             env["TCOPC_RT_PRIORITY"] = str(prio)
         k = len(self.procs.get(node, []))
-        if k:       # a restart: a fresh participant id, so fresh shared-memory ports
-            from tcopc_ros.ros.shmclean import restart_profile
-
-            base = env.get("FASTRTPS_DEFAULT_PROFILES_FILE") or str(runner.fastdds_profile())
-            prof = str(restart_profile(base, self.out / f"{node}.restart{k}.fastdds.xml"))
-            env["FASTRTPS_DEFAULT_PROFILES_FILE"] = env["FASTDDS_DEFAULT_PROFILES_FILE"] = prof
         log_path = self.out / "logs" / (f"{node}.log" if k == 0 else f"{node}.restart{k}.log")
         fh = open(log_path, "wb")  # noqa: SIM115 - closed in close()
         self.logs.append(fh)
@@ -333,9 +322,9 @@ class Network:
     def kill(self, node: str) -> float:
         """SIGKILL the current instance of ``node``; time.monotonic() of the kill.
 
-        Its Fast DDS shared-memory port is left in place, as a crash leaves it (removing the
-        file would leave the writers that had it open writing into an unlinked segment); the
-        restarted process gets a fresh participant id (:meth:`start`), hence fresh ports.
+        What it had in /dev/shm (the segment rmw_fastrtps's shared-memory transport creates
+        even though the profile never uses it) is left in place, as a crash leaves it;
+        :meth:`close` removes it as the runner does, and the tests assert nothing is left.
         """
         proc = self.current(node)
         self.shm.track([proc.pid])
@@ -653,7 +642,7 @@ def test_remote_node_sigkill_and_restart(tmp_path):
     from tcopc_ros.wire.bag.recording import read_recording
 
     out = tmp_path / "nodekill"
-    net = Network(out, 60.0, [f"hub.input_time={IMPULSE_AT}"], fast_fail=True)
+    net = Network(out, 60.0, [f"hub.input_time={IMPULSE_AT}"])
     try:
         for node in ["recorder", "delay_relay", *net.names, "hub"]:
             net.start(node)
@@ -673,6 +662,8 @@ def test_remote_node_sigkill_and_restart(tmp_path):
     assert hub_code == 0
     assert codes["node2"][0] == -signal.SIGKILL and codes["node2"][1] == 0, codes
     assert all(c == [0] for n, c in codes.items() if n != "node2"), codes
+    # nothing left in /dev/shm by the killed node or anyone else; no shared-memory port
+    assert net.shm.seen and not net.shm.ports and not net.shm_left, net.shm_left
     _no_traceback(out)
     hub = _summary(out, "hub")
     assert hub["status"] == "stopped"
@@ -708,13 +699,13 @@ def test_remote_node_sigkill_and_restart(tmp_path):
     assert g["cause"] == "node_silent", g
     for other in ("node1", "node3"):
         assert f["outages"]["per_link"][other]["longest"]["duration"] < 0.5 * g["duration"]
-    # ... and the relay kept its schedule on them: a killed reader's stale shared-memory port
-    # does not block the writers that served it (config/fastdds_tcopc_fast_fail.xml, 100 ms
-    # port health check; with Fast DDS's 1 s default the relay stalled ~2 s, every link late)
+    # ... and the relay kept its schedule on them: over UDP a dead reader holds up no writer
+    # (over shared memory, --transport shm, the writers that served a killed reader block in
+    # Fast DDS's port health check: the relay stalled ~2 s, every link late, in half the runs)
     r = rec.relay
     others = (r[:, 0] != 1) & (r[:, 6] == 1.0)
     late = r[others, 5] - (r[others, 3] + r[others, 4])
-    assert np.nanmax(late) < 1.5, np.nanmax(late)
+    assert np.nanmax(late) < 0.5, np.nanmax(late)    # ≤ 0.19 s in 20 kills next to burners
     assert f["relay"]["restarts"] == 0 and f["injected"]["none_injected"]
     assert "node2 outage" in f["summary"] and "node silent" in f["summary"]
     (out / "nodekill_faults.json").write_text(json.dumps(f["outages"]["per_link"]["node2"]))
@@ -726,7 +717,7 @@ def test_relay_and_recorder_sigkill(tmp_path):
     from tcopc_ros.wire.bag.recover import bag_is_readable, recover_bag
 
     out = tmp_path / "relaykill"
-    net = Network(out, 60.0, [f"hub.input_time={IMPULSE_AT}"], fast_fail=True)
+    net = Network(out, 60.0, [f"hub.input_time={IMPULSE_AT}"])
     net.add_recorder("recorder_b", "bag_b")
     try:
         for node in ["recorder", "recorder_b"]:
@@ -752,8 +743,9 @@ def test_relay_and_recorder_sigkill(tmp_path):
     assert hub_code == 0
     assert codes["delay_relay"][0] == -signal.SIGKILL and codes["delay_relay"][1] == 0, codes
     assert codes["recorder_b"] == [-signal.SIGKILL], codes
-    # nothing left in /dev/shm (files they owned, ports they mapped: both kinds tracked)
-    assert net.shm.seen and net.shm.ports and not net.shm_left, net.shm_left
+    # nothing left in /dev/shm: the killed processes' files were seen and removed, and over
+    # UDP nobody opened a shared-memory port
+    assert net.shm.seen and not net.shm.ports and not net.shm_left, net.shm_left
     assert all(c == [0] for n, c in codes.items() if n not in ("delay_relay", "recorder_b"))
     _no_traceback(out)
     hub = _summary(out, "hub")
@@ -768,9 +760,8 @@ def test_relay_and_recorder_sigkill(tmp_path):
     wall, fresh = st["wall_time"][:, 0], st["fresh"]
     # ---- relay gone: no fresh force from any link, all held; the hub kept stepping
     gone = _drained_after(wall, t_kill - t0 + SLACK) & (wall < t_back - t0)
-    # (the hub itself can be blocked for up to ~2 s in its publish to the killed relay's
-    # shared-memory port, see docs/ros.md "Killed processes and the port health check": of an
-    # outage of ~1.5 s it may step through only a part)
+    # (over UDP the hub's publishes to the killed relay do not block; over shared memory,
+    # --transport shm, they could for ~2 s, see docs/ros.md "Timing and performance")
     assert _span(wall, gone) > 0.05, _span(wall, gone)
     assert np.all(fresh[gone] == 0)
     assert np.all(np.ptp(st["forces_received"][gone], axis=0) == 0.0)

@@ -56,6 +56,9 @@ def test_tcopc_impulse_energy_nonnegative_and_settles(tcopc_run):
     run = json.loads((out / "run.json").read_text())
     assert run["status"] == "completed"
     assert all(c == 0 for c in run["exit_codes"].values()), run["exit_codes"]
+    # the default transport is UDP on 127.0.0.1; the processes' /dev/shm files are gone
+    assert run["hosts"]["transport_option"] == "udp"
+    assert run["shm_files_owned"] > 0 and run["shm_files_left"] == []
     _no_traceback(out)
     rec = read_recording(out / "bag")
     st = rec.state
@@ -167,6 +170,7 @@ def test_no_controller_diverges_reported_and_clean(tmp_path):
     assert "DIVERGED" in res.stdout
     run = json.loads((out / "run.json").read_text())
     assert run["status"] == "diverged" and run["diverged"]
+    assert run["shm_files_left"] == []          # every exit path cleans up
     assert run["diverged_step"] is not None and run["diverged_step"] < 3000
     assert all(c == 0 for c in run["exit_codes"].values()), run["exit_codes"]
     _no_traceback(out)

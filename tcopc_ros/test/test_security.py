@@ -127,6 +127,35 @@ def test_fastdds_profile_keeps_udp_on_loopback():
     assert "<useBuiltinTransports>false</useBuiltinTransports>" in text
 
 
+def test_default_one_host_profile_is_udp_on_loopback_only(monkeypatch):
+    """The default (``--transport udp``): one UDP transport whitelisted to 127.0.0.1, no
+    shared memory, and every locator a participant announces on 127.0.0.1 — so the
+    shared-memory transport rmw_fastrtps adds in LOCALHOST mode is never used."""
+    import xml.etree.ElementTree as ET
+
+    from tcopc_ros.ros.runner import TRANSPORT_PROFILES, fastdds_profile, ros_env
+
+    ns = "{http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles}"
+    path = fastdds_profile()
+    assert path is not None and path.name == TRANSPORT_PROFILES["udp"]
+    root = ET.parse(path).getroot()
+    kinds = [t.findtext(f"{ns}type") for t in root.iter(f"{ns}transport_descriptor")]
+    assert kinds == ["UDPv4"]
+    white = [a.text for a in root.iter(f"{ns}interfaceWhiteList") for a in a]
+    assert white == ["127.0.0.1"]
+    rtps = root.find(f"{ns}participant/{ns}rtps")
+    assert rtps.findtext(f"{ns}useBuiltinTransports") == "false"
+    for lists in ("defaultUnicastLocatorList", f"builtin/{ns}metatrafficUnicastLocatorList"):
+        addrs = [a.text for a in rtps.find(f"{ns}{lists}").iter(f"{ns}address")]
+        assert addrs == ["127.0.0.1"], lists
+    monkeypatch.delenv("FASTRTPS_DEFAULT_PROFILES_FILE", raising=False)
+    monkeypatch.delenv("FASTDDS_DEFAULT_PROFILES_FILE", raising=False)
+    monkeypatch.delenv("TCOPC_FASTDDS_PROFILE", raising=False)
+    assert ros_env(5)["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(path)
+    assert ros_env(5, "shm")["FASTDDS_DEFAULT_PROFILES_FILE"] == \
+        str(fastdds_profile("fastdds_tcopc.xml"))
+
+
 # ------------------------------------------------------------------------- safe parsing
 PYTHON_TAG = "!!python/object/apply:os.system ['echo pwned > {marker}']\n"
 

@@ -456,7 +456,15 @@ def _run(args, argv0, out, sc, paths, here, external, hosts) -> int:
 
         monitor = Monitor(args.namespace)
 
+        last_track = [0.0]
+
         def alive() -> str | None:
+            now = time.monotonic()
+            if now - last_track[0] >= 0.5:
+                # learn each process's /dev/shm files while it starts: one that dies during
+                # start-up leaves them behind, and the clean-up removes only known files
+                last_track[0] = now
+                shm.track(p.pid for p in procs.values() if p.poll() is None)
             if interrupted["sig"]:
                 return "interrupted"
             if HUB in procs and procs[HUB].poll() == 0:
@@ -498,6 +506,9 @@ def _run(args, argv0, out, sc, paths, here, external, hosts) -> int:
             reason = _follow(args, sc, procs, monitor, interrupted, shm)
             hub_status = monitor.hub.get("status")
     finally:
+        # the files of every process still running: a process that must be killed below
+        # leaves them behind
+        shm.track(p.pid for p in procs.values() if p.poll() is None)
         for node in [HUB, *names, RELAY, RECORDER]:
             if node in procs:
                 codes[node], stopped_how[node] = stop_process(procs[node], args.stop_timeout)
@@ -519,7 +530,8 @@ def _run(args, argv0, out, sc, paths, here, external, hosts) -> int:
              "cpu_window": cpu_window.report(1.0 / sc.dt, len(names)) if cpu_window else None,
              "hosts": hosts_report(hosts, args.transport),
              "intrusions": intrusion_report(out), "hub_status": hub_status,
-             "shm_files_owned": len(shm.seen), "shm_files_removed": shm_removed}
+             "shm_files_owned": len(shm.seen), "shm_files_removed": shm_removed,
+             "shm_files_left": shm.leftovers()}
     return finish(out, sc, codes, stopped_how, reason, bool(interrupted["sig"]),
                   int(env["ROS_DOMAIN_ID"]), args.namespace, argv0, extra)
 
