@@ -101,10 +101,11 @@ def run_folder(folder: Path, m: int, rate: float) -> Path:
 
 
 def one(m: int, rate: float, duration: float, folder: Path, rt: int,
-        probe: bool = True) -> dict:
+        probe: bool = True, transport: str = "udp") -> dict:
     out = run_folder(folder, m, rate)
     cli = ["--scenario", str(scenario_file(m, folder)), "--rate", str(rate), "--duration",
-           str(duration), "--out", str(out), "--rt-priority", str(rt), "--quiet"]
+           str(duration), "--out", str(out), "--rt-priority", str(rt), "--quiet",
+           "--transport", transport]
     prober = start_probe(rt) if probe else None
     try:
         code = run(build_parser().parse_args(cli), argv0=f"bench[M={m},{rate:g}Hz]")
@@ -182,17 +183,19 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=1,
                     help="run M = 3 at 1 kHz this many times in a row and print the median "
                     "and range of its maxima")
+    ap.add_argument("--transport", choices=("udp", "shm"), default="udp",
+                    help="the runners' --transport (one host)")
     ap.add_argument("--no-probe", action="store_true",
                     help="do not run scripts/platform_probe.py next to each run")
     args = ap.parse_args(argv)
     folder = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="tcopc-bench-"))
     folder.mkdir(parents=True, exist_ok=True)
     print(f"bench: M = 3 at 1000 Hz for {args.duration:g} s (recorder included, rt priority "
-          f"{args.rt_priority})", flush=True)
+          f"{args.rt_priority}, transport {args.transport})", flush=True)
     repeats = []
     for _ in range(max(1, args.repeat)):
         repeats.append(one(3, 1000.0, args.duration, folder, args.rt_priority,
-                           not args.no_probe))
+                           not args.no_probe, args.transport))
         show(repeats[-1])
     base = repeats[0]
     print(f"  hub ticks/s          {base.get('ticks_per_s', 0):.1f}")
@@ -232,7 +235,8 @@ def main(argv=None) -> int:
             rows = []
             for m in [3] + [int(x) for x in args.ms.split(",")]:
                 r = base if (m == 3 and rate == 1000.0) else one(
-                    m, rate, args.sweep_duration, folder, args.rt_priority, not args.no_probe)
+                    m, rate, args.sweep_duration, folder, args.rt_priority, not args.no_probe,
+                    args.transport)
                 show(r)
                 rows.append(r)
                 if not r["ok"]:
