@@ -15,8 +15,8 @@ Afterwards, from the recorded bag (``relay/log``, ``hub/state``), per kill:
   to the first force of its link the relay received (it heard a command and answered;
   target: < 1 s), and ``spawn_to_hear_s`` from the restart itself.
 
-A platform probe (scripts/platform_probe.py) runs next to it: ``probe_max_ms`` per kill is
-the machine's own worst stall in the window (the VM stood still; no software could have
+A platform probe (scripts/platform_probe.py, one per CPU) runs next to it: ``probe_max_ms``
+per kill is the machine's own worst stall in the window (the VM stood still; no software could have
 kept its schedule through it). Prints one line per kill and a summary, writes
 ``DIR/kills.json``; then lists what the killed processes left in /dev/shm after the
 runner-style clean-up (``ShmTracker``).
@@ -103,7 +103,7 @@ def main(argv=None) -> int:
     burners: list[subprocess.Popen] = []
     shm = ShmTracker()
     kills: list[dict] = []
-    prober: subprocess.Popen | None = None
+    probers: list[subprocess.Popen] = []
     stalls: list[tuple[float, float]] = []      # the platform probe's, epoch s and ms
     mono_minus_epoch = 0.0
     print(f"bench_kills: {args.kills} follower kills, transport {args.transport}, "
@@ -118,9 +118,10 @@ def main(argv=None) -> int:
             return 1
         burners = [subprocess.Popen([sys.executable, "-c", BURN], start_new_session=True)
                    for _ in range(args.burners)]
-        prober = subprocess.Popen([sys.executable, str(PROBE), "--duration", "100000",
-                                   "--priority", "13"], stdout=subprocess.PIPE,
-                                  stdin=subprocess.DEVNULL, text=True)
+        probers = [subprocess.Popen([sys.executable, str(PROBE), "--duration", "100000",
+                                     "--priority", "13", "--cpu", str(cpu)],
+                                    stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)
+                   for cpu in sorted(os.sched_getaffinity(0))]
         mono_minus_epoch = time.monotonic() - time.time()
         time.sleep(first_kill)
         for k in range(args.kills):
@@ -146,14 +147,14 @@ def main(argv=None) -> int:
         for b in burners:
             b.terminate()
             b.wait(timeout=10)
-        if prober is not None:
+        for prober in probers:
             prober.terminate()
             text, _ = prober.communicate(timeout=10)
             try:
                 probe = json.loads(text.strip().splitlines()[-1])
-                stalls = [(t - mono_minus_epoch, ms) for t, ms in probe["stalls"]]
+                stalls += [(t - mono_minus_epoch, ms) for t, ms in probe["stalls"]]
             except (ValueError, IndexError, KeyError):
-                stalls = []
+                pass
         shm.track(p.pid for ps in procs.values() for p in ps if p.poll() is None)
         for node in [HUB, *names, RELAY, RECORDER]:
             for p in procs.get(node, []):

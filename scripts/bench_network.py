@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -50,28 +51,36 @@ def scenario_file(m: int, folder: Path) -> Path:
 PROBE = Path(__file__).resolve().parent / "platform_probe.py"
 
 
-def start_probe(rt: int) -> subprocess.Popen | None:
-    """scripts/platform_probe.py next to a run, above every node's priority (None: off)."""
-    return subprocess.Popen([sys.executable, str(PROBE), "--duration", "100000",
-                             "--priority", str(rt + 3 if rt > 0 else 0)],
-                            stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)
+def start_probe(rt: int) -> list[subprocess.Popen]:
+    """scripts/platform_probe.py next to a run, one per CPU (each pinned to its CPU), above
+    every node's priority: the host can stop one vCPU and not the other."""
+    return [subprocess.Popen([sys.executable, str(PROBE), "--duration", "100000", "--priority",
+                              str(rt + 3 if rt > 0 else 0), "--cpu", str(cpu)],
+                             stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)
+            for cpu in sorted(os.sched_getaffinity(0))]
 
 
-def stop_probe(proc: subprocess.Popen | None) -> dict | None:
-    """Stop the probe (SIGTERM, by its PID) and read its figures."""
-    if proc is None:
+def stop_probe(procs: list[subprocess.Popen] | None) -> dict | None:
+    """Stop the probes (SIGTERM, by PID) and merge their figures (stalls of every CPU)."""
+    if not procs:
         return None
-    proc.terminate()
-    try:
-        out, _ = proc.communicate(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.communicate()
-        return None
-    try:
-        return json.loads(out.strip().splitlines()[-1])
-    except (ValueError, IndexError):
-        return None
+    merged: dict = {"stalls": [], "per_cpu": []}
+    for proc in procs:
+        proc.terminate()
+        try:
+            out, _ = proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+            continue
+        try:
+            res = json.loads(out.strip().splitlines()[-1])
+        except (ValueError, IndexError):
+            continue
+        merged["stalls"] += res.get("stalls", [])
+        merged["per_cpu"].append({k: res.get(k) for k in ("cpu", "max_ms", "over_2ms")})
+    merged["stalls"].sort()
+    return merged
 
 
 def probe_window(platform: dict | None, window: dict) -> dict | None:

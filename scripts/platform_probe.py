@@ -4,8 +4,10 @@
     scripts/platform_probe.py [--duration S] [--priority N] [--cpu K]
 
 The thread sleeps to deadlines 1 ms apart at ``SCHED_FIFO`` priority N (default 30, above
-every node of a run) and records how late it woke. Whatever delays it — the hypervisor
-descheduling the VM (steal), interrupts, a kernel thread — delays the node loops too, so
+every node of a run) and records how late it woke; ``--cpu K`` pins it to one CPU (the
+benchmarks run one per CPU: the host may stop one vCPU while the other runs). Whatever
+delays it — the hypervisor descheduling the VM (steal), interrupts, a kernel thread —
+delays the node loops too, so
 its maximum is the floor under the hub's period maximum and the relay's lateness maximum
 measured in the same window (``scripts/bench_network.py`` runs it next to every run).
 It stops after ``--duration`` s or on SIGINT/SIGTERM and prints one JSON line: ``max_ms``,
@@ -70,7 +72,7 @@ def probe(duration: float, priority: int, cpu: int | None) -> dict:
             break
     steal1 = machine_cpu_s()
     srt = sorted(late)
-    return {"wakeups": len(late), "start": start, "window_s": round(clock() - start, 3),
+    return {"cpu": cpu, "wakeups": len(late), "start": start, "window_s": round(clock() - start, 3),
             "p99_ms": round(1e3 * srt[int(0.99 * (len(srt) - 1))], 3) if srt else None,
             "max_ms": round(1e3 * srt[-1], 3) if srt else None,
             "over_1ms": sum(1 for v in late if v > 1e-3),
