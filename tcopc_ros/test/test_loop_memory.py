@@ -90,3 +90,32 @@ def test_summary_reports_the_collections(tmp_path):
     write_summary(str(path), {"node": "x"})
     data = json.loads(path.read_text())
     assert "gc" in data          # None in a process that never settled its heap
+
+
+def test_loop_logger_writes_the_nodes_lines_at_its_level():
+    """LoopLogger (the loops' logger without rclpy's caller lookup): the same console lines,
+    the logger's level respected, and no source file read for a new call site."""
+    out = subprocess.run([sys.executable, "-c", textwrap.dedent("""
+        import linecache, rclpy
+        from rclpy.logging import LoggingSeverity
+        from rclpy.signals import SignalHandlerOptions
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        node = rclpy.create_node("looplog_probe")
+        from tcopc_ros.ros.diagnostics import LoopLogger
+        log = LoopLogger(node.get_logger())
+        linecache.clearcache()
+        log.info("step 5000/20000")
+        log.warning("link node2: rejected force: NaN")
+        node.get_logger().set_level(LoggingSeverity.ERROR)
+        log.warning("HIDDEN")
+        log.error("DIVERGED at step 7")
+        print("cached", len(linecache.cache), flush=True)
+        node.destroy_node()
+        rclpy.shutdown()
+    """)], capture_output=True, text=True, timeout=120, env={**os.environ}, check=True)
+    err = out.stderr
+    assert "[INFO]" in err and "[looplog_probe]: step 5000/20000" in err
+    assert "[WARN]" in err and "rejected force: NaN" in err
+    assert "[ERROR]" in err and "DIVERGED at step 7" in err
+    assert "HIDDEN" not in err
+    assert "cached 0" in out.stdout

@@ -61,7 +61,15 @@ from ..errors import ConfigError
 from ..wire import topics as T
 from ..wire.cdr import DecodeError, decode_values, encode_rows
 from ..wire.run_info import relay_run_info
-from .diagnostics import Throttle, cpu_s, diag_array, diag_status, percentile, write_summary
+from .diagnostics import (
+    LoopLogger,
+    Throttle,
+    cpu_s,
+    diag_array,
+    diag_status,
+    percentile,
+    write_summary,
+)
 from .graph_guard import SourceGuard
 from .lifecycle import run_node
 from .parameters import Params
@@ -178,7 +186,7 @@ class RelayRun:
     """
 
     def __init__(self, node, stop) -> None:
-        self.node, self.stop, self.log = node, stop, node.get_logger()
+        self.node, self.stop, self.log = node, stop, LoopLogger(node.get_logger())
         p, profiles = declare_relay_params(node)
         self.p, self.profiles = p, profiles
         names = self.names = p["node_names"]

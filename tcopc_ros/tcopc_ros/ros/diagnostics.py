@@ -13,7 +13,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 __all__ = ["diag_status", "diag_array", "Throttle", "percentile", "write_summary", "cpu_s",
-           "warm_up"]
+           "warm_up", "LoopLogger"]
 
 
 def diag_status(name: str, hardware_id: str, level: int, message: str,
@@ -40,6 +40,54 @@ def diag_array(node, statuses: list[DiagnosticStatus]) -> DiagnosticArray:
     arr.header.stamp = node.get_clock().now().to_msg()
     arr.status = statuses
     return arr
+
+
+class LoopLogger:
+    """A node's logger for its deadline loop: the same lines, without rclpy's caller lookup.
+
+    rclpy's ``logger.info`` finds its caller with ``inspect`` on every call (0.45 ms here) and
+    reads the caller's source file on the first call from each line (19 ms): a progress line
+    or the first rejected sample in the hub's loop cost a tick. This calls rcutils directly
+    (10 µs), which writes the line to the console and ``/rosout`` as before; only the
+    caller's function, file and line, which the default console format does not show, are
+    not filled in.
+
+    Parameters
+    ----------
+    logger : rclpy logger
+        ``node.get_logger()``.
+    """
+
+    def __init__(self, logger) -> None:
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from rclpy.logging import LoggingSeverity
+
+        self.logger = logger
+        self.name = logger.name
+        self._log = getattr(_rclpy, "rclpy_logging_rcutils_log", None)
+        self._enabled = getattr(_rclpy, "rclpy_logging_logger_is_enabled_for", None)
+        self._sev = {"debug": int(LoggingSeverity.DEBUG), "info": int(LoggingSeverity.INFO),
+                     "warning": int(LoggingSeverity.WARN), "error": int(LoggingSeverity.ERROR)}
+
+    def _emit(self, kind: str, message: str) -> None:
+        if self._log is None or self._enabled is None:
+            getattr(self.logger, kind)(message)         # an rclpy without these entry points
+            return
+        severity = self._sev[kind]
+        if self._enabled(self.name, severity):
+            self._log(severity, self.name, str(message), "", "", 0)
+
+    def debug(self, message: str) -> None:
+        self._emit("debug", message)
+
+    def info(self, message: str) -> None:
+        self._emit("info", message)
+
+    def warning(self, message: str) -> None:
+        self._emit("warning", message)
+
+    def error(self, message: str) -> None:
+        self._emit("error", message)
 
 
 class Throttle:

@@ -33,7 +33,15 @@ from ..wire.cdr import encode_f64, encode_rows
 from ..wire.hub_driver import HubDriver
 from ..wire.run_info import hub_run_info
 from ..wire.samples import read_sample
-from .diagnostics import Throttle, cpu_s, diag_array, diag_status, percentile, write_summary
+from .diagnostics import (
+    LoopLogger,
+    Throttle,
+    cpu_s,
+    diag_array,
+    diag_status,
+    percentile,
+    write_summary,
+)
 from .graph_guard import Intrusion, SourceGuard
 from .lifecycle import run_node
 from .parameters import Params
@@ -136,7 +144,7 @@ class HubRun:
     """One run of the hub node: endpoints, graph wait, tick loop, final report."""
 
     def __init__(self, node, stop) -> None:
-        self.node, self.stop, self.log = node, stop, node.get_logger()
+        self.node, self.stop, self.log = node, stop, LoopLogger(node.get_logger())
         p = self.p = declare_hub_params(node)
         self.driver = HubDriver(p)
         self.names, self.m, self.dof = self.driver.names, self.driver.m, self.driver.dof

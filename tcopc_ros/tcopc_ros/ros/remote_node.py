@@ -29,7 +29,7 @@ from ..errors import ConfigError
 from ..wire import topics as T
 from ..wire.cdr import encode_rows
 from ..wire.samples import remote_command
-from .diagnostics import Throttle, cpu_s, diag_array, diag_status, write_summary
+from .diagnostics import LoopLogger, Throttle, cpu_s, diag_array, diag_status, write_summary
 from .graph_guard import SourceGuard
 from .lifecycle import run_node
 from .parameters import Params
@@ -71,7 +71,7 @@ def model_from_params(link: str, impedance: str, wf: float, rate: float, dof: in
 
 
 def _body(node, stop) -> int:
-    log = node.get_logger()
+    log = LoopLogger(node.get_logger())   # no caller lookup per line in the loop
     P = Params(node)
     link = P.get("link_name", "", "Link (remote node) name; empty: the node name") \
         or node.get_name()
