@@ -305,9 +305,44 @@ def _pids_with(text: str) -> list[int]:
     return pids
 
 
+def _alive(pids: list[int]) -> list[int]:
+    """Those of ``pids`` that still exist (not zombies)."""
+    out = []
+    for pid in pids:
+        try:
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except (OSError, IndexError):
+            continue
+        if state != "Z":
+            out.append(pid)
+    return sorted(set(out))
+
+
+def _descendants(pid: int) -> list[int]:
+    """``pid`` and every live process below it (parent links read from /proc)."""
+    parent = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except (OSError, IndexError):
+                continue
+            parent[int(entry.name)] = int(stat[1])
+    found, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        found.append(p)
+        todo += [c for c, pp in parent.items() if pp == p]
+    return found
+
+
 @pytest.mark.parametrize("runner", ["py", "sh"])
 def test_nodes_exit_when_the_runner_is_killed(tmp_path, runner):
-    """A runner killed with SIGKILL (no chance to clean up) leaves no orphaned nodes."""
+    """A runner killed with SIGKILL (no chance to clean up) leaves no orphaned nodes, and
+    what it had in /dev/shm itself (its graph check's participant) can be removed after it."""
+    from tcopc_ros.ros.shmclean import ShmTracker
+
+    shm = ShmTracker()
     out = tmp_path / f"killed-{runner}"
     cmd = ([sys.executable, str(RUN_PY)] if runner == "py" else ["bash", str(RUN_SH)]) + [
         "--scenario", "paper-impulse", "--duration", "60", "--out", str(out), "--quiet"]
@@ -321,13 +356,19 @@ def test_nodes_exit_when_the_runner_is_killed(tmp_path, runner):
             assert proc.poll() is None, proc.stdout.read()
             time.sleep(0.2)
         assert len(_pids_with(str(out / "params"))) == 6     # every node is up and running
+        family = _descendants(proc.pid)[1:]      # nodes, and the shell runner's graph check
+        shm.track([proc.pid, *family])
     finally:
         proc.kill()
         proc.wait(timeout=30)
     deadline = time.time() + 30
-    while time.time() < deadline and _pids_with(str(out / "params")):
+    while time.time() < deadline and (_pids_with(str(out / "params")) or _alive(family)):
         time.sleep(0.5)
-    left = _pids_with(str(out / "params"))
-    for pid in left:            # clean up what a failure left behind, by PID
+    left = _pids_with(str(out / "params")) + _alive(family)
+    for pid in set(left):       # clean up what a failure left behind, by PID
         os.kill(pid, signal.SIGKILL)
-    assert not left, f"orphaned node processes: {left}"
+    assert not left, f"orphaned processes: {left}"
+    # the runner (and the shell runner's graph check) were killed: their files stay behind
+    # until someone removes them; the nodes, which exited themselves, took theirs along
+    shm.cleanup()
+    assert shm.seen and shm.leftovers() == [], shm.leftovers()

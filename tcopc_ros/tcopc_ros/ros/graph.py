@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -107,14 +108,25 @@ def main(argv: list[str] | None = None) -> int:
                         help="once connected, also wait (up to S s) until the hub reports its "
                         "final status (a hub that runs on another machine)")
     args = parser.parse_args(argv)
+    # started by run_network.sh (TCOPC_EXIT_WITH_PARENT=1): stop when the script is gone, as
+    # the nodes do — a script killed with SIGKILL left this check running for its --until-done
+    parent = os.getppid() if os.environ.get("TCOPC_EXIT_WITH_PARENT") == "1" else None
+
+    def runner_gone() -> str | None:
+        return "the runner is gone" if parent is not None and os.getppid() != parent else None
+
     mon = Monitor(args.namespace)
     try:
-        why = mon.wait_connected([n for n in args.nodes.split(",") if n], args.timeout)
+        why = mon.wait_connected([n for n in args.nodes.split(",") if n], args.timeout,
+                                 runner_gone)
         if not why:
             print("graph: connected", flush=True)
         if not why and args.until_done > 0:
             end = time.monotonic() + args.until_done
             while mon.hub.get("status") not in T.FINAL_HUB_STATUSES and time.monotonic() < end:
+                why = runner_gone()
+                if why:
+                    break
                 mon.spin(0.2)
             print(f"graph: hub {mon.hub.get('status', 'unknown')}", flush=True)
     except KeyboardInterrupt:
