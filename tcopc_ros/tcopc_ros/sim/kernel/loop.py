@@ -171,25 +171,26 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
         hold_shares, hold_alpha = w, np.full(m, np.inf)
     rec = total if record else 0
 
-    # what the hub sent (y per step) and what every node sent (force per step)
-    ys = np.zeros((total, dof))
-    xs = np.zeros((total, dof))      # the hub's position per step (the sync error)
-    sent = np.zeros((total, m, dof))
+    # what the hub sent (y per step) and what every node sent (force per step); these and
+    # the trajectories are written at every step before they are read (np.empty: no memset)
+    ys = np.empty((total, dof))
+    xs = np.empty((total, dof))      # the hub's position per step (the sync error)
+    sent = np.empty((total, m, dof))
     # trajectories
-    t_y = np.zeros((rec, dof))
-    t_x = np.zeros((rec, dof))
-    t_v = np.zeros((rec, dof))
-    t_recv = np.zeros((rec, m, dof))
-    t_mod = np.zeros((rec, m, dof))
-    t_alpha = np.zeros((rec, m))
-    t_e = np.zeros(rec)
-    t_eu = np.zeros(rec)
-    t_he = np.zeros(rec)
-    t_w = np.zeros(rec)
-    t_diss = np.zeros((rec, m))
-    t_fv = np.zeros((rec, m, dof))
-    t_fx = np.zeros((rec, m, dof))
-    t_brake = np.zeros(rec, dtype=np.bool_)
+    t_y = np.empty((rec, dof))
+    t_x = np.empty((rec, dof))
+    t_v = np.empty((rec, dof))
+    t_recv = np.empty((rec, m, dof))
+    t_mod = np.empty((rec, m, dof))
+    t_alpha = np.empty((rec, m))
+    t_e = np.empty(rec)
+    t_eu = np.empty(rec)
+    t_he = np.empty(rec)
+    t_w = np.empty(rec)
+    t_diss = np.empty((rec, m))
+    t_fv = np.empty((rec, m, dof))
+    t_fx = np.empty((rec, m, dof))
+    t_brake = np.empty(rec, dtype=np.bool_)
 
     # state
     x = np.zeros(dof)
@@ -213,7 +214,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     zero_m = np.zeros(m)
 
     # statistics
-    speeds = np.zeros(total)
+    speeds = np.empty(total)
     min_energy = np.inf
     hub_energy_max = -np.inf
     injected = -np.inf
