@@ -47,7 +47,8 @@ def near(a, b, tol=1e-12) -> bool:
     same = (a == b) | (np.isnan(a) & np.isnan(b))
     finite = np.isfinite(a) & np.isfinite(b)
     scale = np.maximum(np.abs(a), np.abs(b))
-    return bool(np.all(same | (finite & (np.abs(a - b) <= tol * scale))))
+    with np.errstate(invalid="ignore"):      # inf - inf where both are infinite
+        return bool(np.all(same | (finite & (np.abs(a - b) <= tol * scale))))
 
 
 # ------------------------------------------------------------ the hub, step by step
