@@ -10,6 +10,16 @@ matplotlib.use("Agg")
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_LOCALHOST_ONLY", None)
+# Every ROS process of the suite — the runners' and the tests' own small rclpy scripts —
+# uses the default one-host transport (UDP on 127.0.0.1, no shared memory): nothing is
+# left in /dev/shm after the suite. The runners would pick this profile themselves.
+if "FASTRTPS_DEFAULT_PROFILES_FILE" not in os.environ and \
+        "FASTDDS_DEFAULT_PROFILES_FILE" not in os.environ:
+    from pathlib import Path as _Path
+
+    _profile = _Path(__file__).resolve().parents[1] / "config" / "fastdds_localhost_udp.xml"
+    os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(_profile)
+    os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = str(_profile)
 if "ROS_DOMAIN_ID" not in os.environ:
     from rosenv import next_domain_id
 

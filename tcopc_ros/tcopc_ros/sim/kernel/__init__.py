@@ -14,7 +14,8 @@ Layout:
 - :mod:`.schedule` — the delay lines' release schedules (compiled);
 - :mod:`.loop` — the per-step loop: nodes, hub, observer, controllers, metrics
   (compiled; the damping solves are core's own functions, compiled);
-- :mod:`.prepare` — scenario → arrays → results (Python).
+- :mod:`.prepare` — scenario → arrays → results (Python);
+- :mod:`.memory` — malloc kept from handing a run's freed memory back (page faults).
 
 A controller or node model added to the project is added to the loop (and to
 the core, which the reference engine and the ROS hub node run).
@@ -34,7 +35,10 @@ from ..blas import single_threaded_blas
 from ..simulator import SimResult
 from ..summary import RunStats, summary_from_stats
 from .cache import cache_dir, is_compiled
+from .memory import keep_freed_memory
 from .prepare import execute, prepare, stat_dict
+
+keep_freed_memory()
 
 __all__ = ["simulate_compiled", "summarize_compiled", "stats_compiled", "is_compiled",
            "cache_dir", "warm_up", "announce_compile"]
