@@ -10,10 +10,13 @@ every core, the tables and report written; figures off):
   0.3–0.7; TCoPC (exact). Written to a temporary study file.
 - ``robustness``: ``studies/robustness.yaml`` in full (1000 networks × 5 variants).
 
-Prints the median and spread of ``--repeat`` processes and the load average (the
-machine is shared). Not a test: it asserts nothing.
+Each with the model memo empty (``cold``: every node discretized during the run) and
+as a user's would be after a first run (``warm``). Prints the median and spread of
+``--repeat`` processes and the load average (the machine is shared). Not a test: it
+asserts nothing.
 
-Usage: bench_study.py [--workload tablei|robustness|both] [--repeat N] [--workers N]
+Usage: bench_study.py [--workload tablei|robustness|both] [--memo cold|warm|both]
+                      [--repeat N] [--workers N]
 """
 
 from __future__ import annotations
@@ -51,7 +54,7 @@ TABLE_I_STUDY = {
 }
 
 
-def time_study(study: Path, workers: int | None, repeat: int) -> list[float]:
+def time_study(study: Path, workers: int | None, repeat: int, cold: bool) -> list[float]:
     exe = Path(sys.executable).with_name("tcopc_study")
     times = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -61,8 +64,12 @@ def time_study(study: Path, workers: int | None, repeat: int) -> list[float]:
             cmd = [str(exe), "--study", str(study), "--out", str(out), "--no-figures"]
             if workers:
                 cmd += ["--workers", str(workers)]
+            env = dict(os.environ)
+            if cold:       # an empty model memo: every node discretized in the run
+                env["TCOPC_MODEL_CACHE"] = str(Path(tmp) / f"models{i}")
             t0 = time.perf_counter()
-            subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                           env=env)
             times.append(time.perf_counter() - t0)
     return times
 
@@ -72,6 +79,9 @@ def main() -> int:
     parser.add_argument("--workload", choices=("tablei", "robustness", "both"), default="both")
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--workers", type=int, help="worker processes (default: every core)")
+    parser.add_argument("--memo", choices=("warm", "cold", "both"), default="both",
+                        help="the model memo as the user's (warm: the nodes seen before) or "
+                             "empty (cold: every node discretized during the run)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         studies = {}
@@ -81,11 +91,13 @@ def main() -> int:
             studies["tablei"] = path
         if args.workload in ("robustness", "both"):
             studies["robustness"] = ROOT / "studies" / "robustness.yaml"
-        for name, path in studies.items():
+        memos = ("cold", "warm") if args.memo == "both" else (args.memo,)
+        for (name, path), memo in ((item, memo) for item in studies.items() for memo in memos):
             load = os.getloadavg()[0]
-            times = time_study(path, args.workers, args.repeat)
+            times = time_study(path, args.workers, args.repeat, memo == "cold")
             median = statistics.median(times)
-            print(f"{name:10s} {len(times)} fresh processes: wall median {median:.2f} s "
+            print(f"{name:10s} memo {memo}, {len(times)} fresh processes: wall median "
+                  f"{median:.2f} s "
                   f"(min {min(times):.2f}, max {max(times):.2f}); goal <= {GOALS[name]:g} s: "
                   f"{'met' if median <= GOALS[name] else 'MISSED'}; load average "
                   f"{load:.2f} -> {os.getloadavg()[0]:.2f}")

@@ -216,11 +216,12 @@ def impedance_coefficients(text: Any, field: str) -> dict[str, float]:
     """
     import numpy as np
 
-    from ..core.tf_parse import parse_tf, tf_coefficients
+    from ..core.tf_parse import rational_coefficients
 
     if not isinstance(text, str):
         raise ConfigError(field, "impedance text such as '10*s + 5 + 400/s'", text)
-    num, den = tf_coefficients(parse_tf(text, field))
+    # the coefficients python-control would hold, without importing it (~2 s)
+    num, den = rational_coefficients(text, field)
     num = num / den[0]
     den = den / den[0]
     form = ConfigError(field, "an impedance of the form m*s + b + k/s (to vary its "
