@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import math
+import zlib
 
 import numpy as np
 import pytest
@@ -65,7 +66,7 @@ CASES = [
 
 @pytest.mark.parametrize("kind, solver, policy, q_shape, dof", CASES)
 def test_compiled_hub_step_is_hub_core(kind, solver, policy, q_shape, dof):
-    rng = np.random.default_rng(abs(hash((kind, solver, policy, q_shape, dof))) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(f"{kind}-{solver}-{policy}-{q_shape}-{dof}".encode()))
     m, steps = 3, 600
     for trial in range(4):
         model = HubModel(float(10 ** rng.uniform(-1, 0.5)), float(10 ** rng.uniform(0, 1.5)),
@@ -148,12 +149,16 @@ ENERGY_KEYS = ("min_energy", "final_energy", "uncompensated_deficit", "node_ener
                "node_energy_min")
 
 
+#: Held (c = ∞) versus a finite c just under the hold threshold can flip on round-off
+#: (with several DOF the reference's node products run in another order): the count of
+#: held steps may differ by 1 % of the steps, as in test_sim_parity.
+HOLD_KEYS = {"braked_steps": 0.01, "braked_fraction": 0.01}
+
+
 def close(a, b, tol=1e-9, atol=0.0) -> bool:
     """Equal to ``tol`` (relative) or ``atol`` (absolute); summaries key by key."""
     if isinstance(a, dict):
-        scale = max(1.0, abs(a.get("injected_energy") or 0.0))
-        return a.keys() == b.keys() and all(
-            close(a[k], b[k], tol, tol * scale if k in ENERGY_KEYS else 0.0) for k in a)
+        return a.keys() == b.keys() and not differing(a, b, tol)
     if isinstance(a, (list, tuple)):
         # a per-node list is compared relative to its largest entry (a node whose power is
         # a round-off zero next to the others' is not compared to its own size)
@@ -167,8 +172,23 @@ def close(a, b, tol=1e-9, atol=0.0) -> bool:
     return a == b
 
 
+def differing(a: dict, b: dict, tol=1e-9) -> list[str]:
+    """The keys of two summaries that differ beyond the tolerances of :func:`close`."""
+    scale = max(1.0, abs(a.get("injected_energy") or 0.0))
+    out = []
+    for k in a:
+        if k in HOLD_KEYS and isinstance(a[k], (int, float)):
+            limit = HOLD_KEYS[k] * (a["steps"] if k == "braked_steps" else 1.0)
+            ok = abs(a[k] - b[k]) <= limit
+        else:
+            ok = close(a[k], b[k], tol, tol * scale if k in ENERGY_KEYS else 0.0)
+        if not ok:
+            out.append(k)
+    return out
+
+
 def random_network(rng, base: str, duration: float, dof: int = 1, trace: bool = False,
-                   **controller):
+                   reorder: bool = False, **controller):
     raw = dict(load_scenario(base).source, duration=duration, dof=dof)
     raw["controller"] = dict(raw.get("controller", {}), **controller)
     mixed = raw["controller"].pop("mixed", False)
@@ -181,6 +201,9 @@ def random_network(rng, base: str, duration: float, dof: int = 1, trace: bool = 
                      f"{rng.uniform(-40, 40):.6g}"][shape]
         delay = {"type": "sinusoid", "a": float(rng.uniform(0.01, 0.3)),
                  "split": float(rng.uniform(0.2, 0.8))}
+        if reorder:     # a fast, deep variation: later samples overtake earlier ones (stale)
+            delay = {"type": "sinusoid", "a": float(rng.uniform(0.2, 0.3)), "amplitude": 0.9,
+                     "omega": 40.0, "split": 0.9}
         if trace and i == 0:
             times = np.cumsum(rng.uniform(0.01, 0.1, 40))
             values = rng.uniform(0.0, 0.2, 40)
@@ -209,22 +232,28 @@ RUNS = [
     ("paper-impulse", {"trace": True}, dict(kind="tdpa")),
     ("paper-sine", {}, dict(kind="tdpa", solver="explicit", alpha_max=300.0)),
     ("paper-sine", {}, dict(kind="none")),
+    ("paper-sine", {"reorder": True}, dict(kind="none")),          # diverges, with stale samples
+    ("paper-sine", {"reorder": True}, dict(kind="tdpa")),
     ("paper-impulse", {"dof": 2}, dict(kind="none", solver="explicit")),
 ]
 
 
 @pytest.mark.parametrize("base, shape, controller", RUNS)
 def test_kernel_summaries_equal_reference_engine(base, shape, controller):
-    rng = np.random.default_rng(len(str(controller)) * 7 + len(base) + 13 * len(shape))
+    rng = np.random.default_rng(zlib.crc32(f"{base}-{shape}-{controller}".encode()))
     for _ in range(3):
-        sc = random_network(rng, base, 0.6, **shape, **controller)
-        reference = summarize(simulate(sc))
+        duration = 2.0 if shape.get("reorder") else 0.6     # long enough to diverge
+        sc = random_network(rng, base, duration, **shape, **controller)
+        result = simulate(sc)
+        reference = summarize(result)
+        if shape.get("reorder"):
+            assert reference["stale_samples_dropped"] > 0
+            if controller["kind"] == "none":
+                assert reference["diverged"] and reference["steps"] < sc.steps
         compiled = summary_from_stats(sc, kernel.stats_compiled(sc))
-        assert close(reference, compiled), [k for k in reference
-                                            if not close(reference[k], compiled[k])]
+        assert not differing(reference, compiled), differing(reference, compiled)
         recorded = summarize(kernel.simulate_compiled(sc))
-        assert close(reference, recorded), [k for k in reference
-                                            if not close(reference[k], recorded[k])]
+        assert not differing(reference, recorded), differing(reference, recorded)
 
 
 def test_kernel_statistics_are_those_of_its_trajectories():

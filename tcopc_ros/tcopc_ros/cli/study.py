@@ -141,6 +141,13 @@ def _study(args) -> int:
         spec = with_runs(spec, args.runs)
     out = make_output_dir(args.out)
     rows = spec.total_runs * len(spec.variants)
+    if not args.scheduler:
+        # compile (or load) the kernel once here: the forked workers inherit it instead of
+        # each compiling its own copy on a cold cache
+        from ..sim.kernel import announce_compile, warm_up
+
+        announce_compile(PROG)
+        warm_up()
     progress = RunProgress(f"{PROG} {spec.name}", rows)
     try:
         study = run_study(spec, out, workers=args.workers, scheduler=args.scheduler,

@@ -12,10 +12,11 @@ inputs (model text, bandwidth, ΔT), so they are kept:
 
 Floats are written with ``repr`` (JSON), which round-trips every float64
 exactly: a cached result equals the computed one to the bit. The key includes
-python-control's version and this module's format; an unreadable or malformed
-file is ignored (and recomputed). ``TCOPC_MODEL_CACHE`` sets the folder
-(default ``$XDG_CACHE_HOME/tcopc_ros/models``, i.e. ``~/.cache/...``);
-``TCOPC_MODEL_CACHE=off`` keeps the memo in memory only.
+this module's format, the versions of python-control, cvxopt, NumPy and SciPy and
+a hash of the modules that compute the results (``core/hub.py``, ``core/remote.py``,
+``core/tf_parse.py``); an unreadable or malformed file is ignored (and recomputed).
+``TCOPC_MODEL_CACHE`` sets the folder (default ``$XDG_CACHE_HOME/tcopc_ros/models``,
+i.e. ``~/.cache/...``); ``TCOPC_MODEL_CACHE=off`` keeps the memo in memory only.
 """
 
 from __future__ import annotations
@@ -35,14 +36,33 @@ _FORMAT = 1
 _memory: dict[str, Any] = {}
 
 
-def _control_version() -> str:
+#: Packages whose numbers the memoized results are made of.
+_PACKAGES = ("control", "cvxopt", "numpy", "scipy")
+#: The project's modules that compute them (their source is part of the key).
+_SOURCES = ("core/hub.py", "core/remote.py", "core/tf_parse.py")
+
+
+def _version(name: str) -> str:
     try:
-        return metadata.version("control")
-    except metadata.PackageNotFoundError:  # pragma: no cover - pinned in requirements.txt
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
         return "absent"
 
 
-_VERSION = f"{_FORMAT}/{_control_version()}"
+def _key_version() -> str:
+    """The memo's format, the packages' versions and a hash of the computing source."""
+    digest = hashlib.sha256()
+    package = Path(__file__).resolve().parents[1]
+    for name in _SOURCES:
+        try:
+            digest.update((package / name).read_bytes())
+        except OSError:  # pragma: no cover - installed without sources
+            digest.update(name.encode())
+    versions = ",".join(f"{name}={_version(name)}" for name in _PACKAGES)
+    return f"{_FORMAT}/{versions}/{digest.hexdigest()[:16]}"
+
+
+_VERSION = _key_version()
 
 
 def cache_folder() -> Path | None:

@@ -354,7 +354,8 @@ def split_bounded(total: float, weights: np.ndarray, bounds: np.ndarray, total_m
         return [float(b) for b in bounds]
     if diagonal:
         return water_fill(total, weights, bounds)
-    # the general bounded_split: Σα_max by numpy's pairwise sum there, the same here
+    # as bounded_split: Σα_max by np.sum (pairwise in NumPy, sequential when compiled:
+    # the two differ by round-off from 8 links on, as do the active set's sums)
     upper_sum = np.sum(np.asarray(bounds, dtype=np.float64))
     if total >= upper_sum:
         return [float(b) for b in bounds]

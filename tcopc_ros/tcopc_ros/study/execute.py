@@ -95,9 +95,13 @@ def _evaluate(tasks, times, parse_scenario, stats_compiled, summary_from_stats) 
         start = time.perf_counter()
         try:
             scenario = parse_scenario(raw)
+            stats = stats_compiled(scenario)      # may still reject a model (ConfigError)
         except ConfigError as exc:
             raise RunFailed(run, variant, str(exc), config=True) from None
-        out.append(summary_from_stats(scenario, stats_compiled(scenario)))
+        except Exception as exc:  # a bug or a numerical failure, named by its own run
+            raise RunFailed(run, variant, f"{type(exc).__name__}: {exc}", config=False) \
+                from None
+        out.append(summary_from_stats(scenario, stats))
         if times is not None:
             times.append(time.perf_counter() - start)
     return out

@@ -70,7 +70,7 @@ def simulate_compiled(scenario: Scenario,
         alpha=alpha, energy=energy, energy_uncontrolled=energy_unc, hub_energy=hub_energy,
         operator_work=operator_work, dissipated=dissipated, follower_velocity=follower_v,
         follower_position=follower_x, braked=braked, diverged=bool(stats[1]),
-        stale_dropped=list(inputs.stale), forces_sent=sent)
+        stale_dropped=inputs.stale_until(n_done), forces_sent=sent)
 
 
 def stats_compiled(scenario: Scenario) -> RunStats:
@@ -82,7 +82,7 @@ def stats_compiled(scenario: Scenario) -> RunStats:
     settling = s["settling_time"]
     return RunStats(
         steps=int(s["steps"]), diverged=bool(s["diverged"]),
-        stale_dropped=int(sum(inputs.stale)), min_energy=s["min_energy"],
+        stale_dropped=int(sum(inputs.stale_until(int(s["steps"])))), min_energy=s["min_energy"],
         final_energy=s["final_energy"], hub_energy_max=s["hub_energy_max"],
         injected_energy=s["injected_energy"], speed_peak=s["speed_peak"],
         speed_final=s["speed_final"],

@@ -60,9 +60,12 @@ def cache_dir() -> Path:
 
 
 def is_compiled() -> bool:
-    """Whether this kernel's cache folder holds compiled code (else the next call compiles)."""
+    """Whether this kernel's cache holds the compiled main loop (else the next run compiles).
+
+    The loop (``loop.network_loop``) is the long compile; the schedule's function is
+    compiled (and cached) first, so its files alone do not count."""
     try:
-        return any(p.suffix == ".nbc" for p in _DIR.rglob("*.nbc"))
+        return any(_DIR.rglob("loop.network_loop-*.nbc"))
     except OSError:
         return False
 

@@ -66,16 +66,28 @@ class KernelInputs:
     dof: int
     speed_limit: float
     stale: list[int]
+    #: release times of every line (forward links, then backward links) and its poll order
+    releases: list[tuple[np.ndarray, bool]]
+
+    def stale_until(self, steps: int) -> list[int]:
+        """Stale counts of the lines over the first ``steps`` steps (a run cut at divergence
+        drops only what its polls saw, as the reference engine's delay lines count)."""
+        if steps >= self.f_op.shape[0]:
+            return list(self.stale)
+        return [schedule_from_release(release[:steps], self.dt, first)[1]
+                for release, first in self.releases]
 
 
-def link_schedules(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, list[int]]:
-    """Release schedules of every link: ``(forward (M, N), backward (M, N), stale counts)``.
+def link_schedules(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, list[int], list]:
+    """Release schedules of every link: ``(forward (M, N), backward (M, N), stale counts,
+    release times)``.
 
     ``forward[i, n]`` is the hub step whose output node ``i`` holds at step ``n`` (it
     reads before the hub sends), ``backward[i, n]`` the node step whose force the hub
     holds at step ``n`` (−1: nothing yet); see :mod:`.schedule`. Stale counts: forward
-    links, then backward links. The sinusoidal profiles' ``sin(ω t)`` is computed once
-    per ω (the paper's links share one).
+    links, then backward links; the release times ``[(times (N,), receiver first), ...]``
+    in the same order. The sinusoidal profiles' ``sin(ω t)`` is computed once per ω (the
+    paper's links share one).
     """
     total, dt = scenario.steps, scenario.dt
     m = len(scenario.nodes)
@@ -91,13 +103,17 @@ def link_schedules(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, list[int
 
     fwd = np.empty((m, total), dtype=np.int64)
     bwd = np.empty((m, total), dtype=np.int64)
-    stale_fwd, stale_bwd = [], []
+    stale_fwd, stale_bwd, rel_fwd, rel_bwd = [], [], [], []
     for i, spec in enumerate(scenario.nodes):
-        fwd[i], st = schedule_from_release(send + delays(spec.forward), dt, True)
+        release = send + delays(spec.forward)
+        fwd[i], st = schedule_from_release(release, dt, True)
         stale_fwd.append(st)
-        bwd[i], st = schedule_from_release(send + delays(spec.backward), dt, False)
+        rel_fwd.append((release, True))
+        release = send + delays(spec.backward)
+        bwd[i], st = schedule_from_release(release, dt, False)
         stale_bwd.append(st)
-    return fwd, bwd, stale_fwd + stale_bwd
+        rel_bwd.append((release, False))
+    return fwd, bwd, stale_fwd + stale_bwd, rel_fwd + rel_bwd
 
 
 def reaching_states(a: np.ndarray, c_rows: np.ndarray) -> list[int]:
@@ -183,11 +199,12 @@ def prepare(scenario: Scenario) -> KernelInputs:
     dt, total = scenario.dt, scenario.steps
     hub_params, flags, link_params, q = hub_arrays(ImplicitEulerHub(scenario.hub, dt),
                                                    scenario.controller)
-    fwd, bwd, stale = link_schedules(scenario)
+    fwd, bwd, stale, releases = link_schedules(scenario)
     nodes = _node_arrays(scenario)
     f_op = np.ascontiguousarray(scenario.operator_input.forces(total, dt), dtype=float)
     return KernelInputs(float(dt), hub_params, flags, link_params, q, f_op, fwd, bwd,
-                        *nodes, int(scenario.dof), float(scenario.speed_limit), stale)
+                        *nodes, int(scenario.dof), float(scenario.speed_limit), stale,
+                        releases)
 
 
 def execute(inputs: KernelInputs, record: bool):
