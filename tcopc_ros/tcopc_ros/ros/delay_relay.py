@@ -449,7 +449,11 @@ class RelayRun:
             now = self.release_due(clock(), clock)
             if not ready and now >= ready_next:
                 ready_next = now + 0.02
+                # both sides matched: every writer sees its reader(s) and every reader its
+                # writer (over UDP a reader may match its writer well after the writer
+                # matched it: a node's first second of forces was lost that way)
                 if all(pb.get_subscription_count() >= expected for pb in self.pubs) and \
+                        all(sb.handle.get_publisher_count() >= 1 for sb in self.subs) and \
                         (expected < 2 or self.pub_log.get_subscription_count() >= 1):
                     ready = True
                     self.pub_ready.publish(String(data=json.dumps(

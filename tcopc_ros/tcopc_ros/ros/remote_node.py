@@ -131,7 +131,12 @@ def _body(node, stop) -> int:
     enter_realtime(node)
     while not stop:
         waiter.wait(0.05)
-        if not ready and pub.get_subscription_count() >= expected:
+        # ready once both sides of both of its links have matched: its force publisher sees
+        # the relay's reader, and its command reader sees the relay's writer (over UDP a
+        # reader can match its writer well after the writer matched it; samples sent in
+        # between are dropped)
+        if not ready and pub.get_subscription_count() >= expected and \
+                sub.handle.get_publisher_count() >= 1:
             ready = True
             guard.pin()
             pub_ready.publish(String(data=json.dumps({"role": "remote", "link": link,
