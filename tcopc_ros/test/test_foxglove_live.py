@@ -213,8 +213,12 @@ def test_live_view_of_a_network_run(tmp_path):
     env = ros_env()
     port = free_port()
     out = tmp_path / "run"
+    # --foxglove-hold 3: a step waits for its relay and follower rows even when a loaded
+    # machine delivers them late (with the default 0.25 s, 64 % of the steps' delays matched
+    # the recording in a fresh-clone CI run)
     monitor = subprocess.Popen([sys.executable, "-m", "tcopc_ros.ros.monitor", "--foxglove",
-                                str(port), "--domain", env["ROS_DOMAIN_ID"],
+                                str(port), "--foxglove-hold", "3",
+                                "--domain", env["ROS_DOMAIN_ID"],
                                 "--connect-timeout", "180", "--json", "--refresh", "1"],
                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                                env=env)

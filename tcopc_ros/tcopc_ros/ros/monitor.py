@@ -3,6 +3,7 @@
     tcopc_monitor [--namespace NS] [--domain N] [--once] [--json] [--wait S]
                   [--refresh HZ] [--connect-timeout S]
                   [--foxglove [PORT]] [--foxglove-host ADDRESS] [--foxglove-linger S]
+                  [--foxglove-hold S]
 
 It attaches to a network that is already running — started by the runners, or one
 with nodes of its own — and shows, a few times a second: the observed energy and its
@@ -608,6 +609,10 @@ def build_parser() -> OneLineParser:
     ap.add_argument("--foxglove-linger", type=positive_float("--foxglove-linger"), default=2.0,
                     metavar="S", help="keep the Foxglove server up this many seconds after "
                     "the run ended (default 2)")
+    ap.add_argument("--foxglove-hold", type=positive_float("--foxglove-hold"), default=0.25,
+                    metavar="S", help="longest a hub step waits for the relay's and the "
+                    "followers' rows before it is sent with the newest values held (default "
+                    "0.25 s of hub time)")
     return ap
 
 
@@ -661,7 +666,7 @@ def run(args) -> int:
         from .foxglove_live import LiveViewer
 
         try:
-            live = LiveViewer(args.foxglove_host, args.foxglove)
+            live = LiveViewer(args.foxglove_host, args.foxglove, hold=args.foxglove_hold)
         except Exception as exc:  # noqa: BLE001 - the SDK's error (address in use, bad host)
             sys.stderr.write(f"{PROG}: error: --foxglove: expected a free port on "
                              f"{args.foxglove_host}, got {args.foxglove} "
