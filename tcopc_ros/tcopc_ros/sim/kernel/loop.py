@@ -94,6 +94,22 @@ def _max_nan(current: float, value: float) -> float:
 
 
 @register_jitable
+def _split(alpha, c, w, alpha_max, total_max, diagonal, q, redistribute, clip) -> None:
+    """α for the total damping ``c``: the bounded Q-optimal split (redistribute), else
+    ``c·w``, each link clipped at its bound with ``clip`` (HubCore's explicit path)."""
+    if redistribute:
+        split = _split_bounded(c, w, alpha_max, total_max, diagonal, q)
+        for i in range(alpha.shape[0]):
+            alpha[i] = split[i]
+    elif clip:
+        for i in range(alpha.shape[0]):
+            alpha[i] = min(c * w[i], alpha_max[i])
+    else:
+        for i in range(alpha.shape[0]):
+            alpha[i] = c * w[i]
+
+
+@register_jitable
 def _dot(a, b) -> float:
     """``sum(map(mul, a, b))``: from 0, left to right."""
     out = 0.0
@@ -299,14 +315,9 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                 p2 = _dot(free, free)
                 if kind == KIND_TCOPC:
                     c = _solve_exact(energy / dt, p2, _dot(f_sum, free), d, xi, c_max)
-                    if c != _BRAKE:
-                        if redistribute:
-                            split = _split_bounded(c, w, alpha_max, total_max, diagonal, q)
-                            for i in range(m):
-                                alpha[i] = split[i]
-                        else:
-                            for i in range(m):
-                                alpha[i] = c * w[i]
+                    if c != _BRAKE:     # c ≤ c_max already: the carry split fits the bounds
+                        _split(alpha, c, w, alpha_max, total_max, diagonal, q, redistribute,
+                               False)
                 else:   # KIND_TDPA: every link keeps its own energy >= 0
                     for i in range(m):
                         link_e[i] = link_energy[i] / dt
@@ -354,13 +365,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
             elif kind == KIND_TCOPC:
                 e_obs = energy / dt + xi * y2_prev + _dot(f_sum, y)
                 c = _solve_explicit(e_obs, y2_prev, np.inf)
-                if redistribute:
-                    split = _split_bounded(c, w, alpha_max, total_max, diagonal, q)
-                    for i in range(m):
-                        alpha[i] = split[i]
-                else:
-                    for i in range(m):
-                        alpha[i] = min(c * w[i], alpha_max[i])
+                _split(alpha, c, w, alpha_max, total_max, diagonal, q, redistribute, True)
             else:
                 for i in range(m):
                     acc = 0.0
