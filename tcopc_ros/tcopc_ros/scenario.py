@@ -37,7 +37,8 @@ BUILTIN_SCENARIOS = ("paper-impulse", "paper-sine")
 _TOP_KEYS = {"name", "dt", "duration", "dof", "hub", "input", "controller", "nodes", "divergence",
              "fault_seed", "files"}
 _HUB_KEYS = {"model", "mass", "damping", "stiffness", "xi"}
-_CONTROLLER_KEYS = {"kind", "solver", "q", "alpha_max", "bound_policy"}
+_CONTROLLER_KEYS = {"kind", "solver", "q", "alpha_max", "bound_policy", "hub_index",
+                    "wave_impedance"}
 _NODE_KEYS = {"name", "impedance", "follower_bandwidth", "delay", "faults"}
 _DIVERGENCE_KEYS = {"speed_limit"}
 
@@ -521,9 +522,11 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
     q = ctrl_raw.get("q", [1.0] * len(nodes))
     try:
         controller = ControllerConfig.build(kind, solver, q, len(nodes), xi,
-                                            ctrl_raw.get("alpha_max"), bound_policy)
+                                            ctrl_raw.get("alpha_max"), bound_policy,
+                                            ctrl_raw.get("hub_index", "none"),
+                                            ctrl_raw.get("wave_impedance"))
     except ConfigError as exc:
-        if exc.field in ("q", "alpha_max"):
+        if exc.field in ("q", "alpha_max", "hub_index", "wave_impedance"):
             raise ConfigError(f"controller.{exc.field}", exc.expected, exc.actual) from None
         raise
 

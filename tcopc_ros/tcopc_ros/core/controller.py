@@ -14,6 +14,16 @@ Damping bounds ``alpha_max`` are applied by one of two policies
 
 Both apply to ``tcopc``; ``tdpa`` (each link corrects its own deficit, clipped
 at its own bound) and ``none`` ignore the policy.
+
+The baselines of docs/method.md §8:
+
+- ``tdpa`` with ``hub_index = "share"``: the one-port TDPA whose link observers
+  are credited the hub's ``ξ·yᵀy`` split by the TCoPC weights ``w``;
+- ``tdpn``: the two-port TDPA per link ("time delay power network"): energy
+  messages across each channel, an admittance-type controller at the hub and an
+  impedance-type one at the node (:mod:`tcopc_ros.core.ports`);
+- ``wave``: wave variables with a wave impedance ``b_i`` per link and
+  energy-limited wave reconstruction at both receivers.
 """
 
 from __future__ import annotations
@@ -26,10 +36,17 @@ import numpy as np
 from ..errors import ConfigError
 from .weights import BoundedSplit, distribution_weights, validate_q
 
-__all__ = ["CONTROLLERS", "SOLVERS", "BOUND_POLICIES", "ControllerConfig"]
+__all__ = ["CONTROLLERS", "PORTED_KINDS", "HUB_INDEX_MODES", "SOLVERS", "BOUND_POLICIES",
+           "ControllerConfig"]
 
 #: Stabilizers selectable by name.
-CONTROLLERS = ("tcopc", "tdpa", "none")
+CONTROLLERS = ("tcopc", "tdpa", "tdpn", "wave", "none")
+#: Kinds whose links carry an energy element next to the signal (one more value per
+#: message; docs/contract.md): the hub and node ports of :mod:`tcopc_ros.core.ports`.
+PORTED_KINDS = ("tdpn", "wave")
+#: What the ``tdpa`` observers are credited of the hub's own dissipation ``ξ·yᵀy``:
+#: ``none`` (today's TDPA) or ``share`` (split by the TCoPC weights ``w``).
+HUB_INDEX_MODES = ("none", "share")
 #: Damping solvers: ``exact`` (joint solve with the hub's feedthrough) or
 #: ``explicit`` (the paper's rule applied to a measured hub output).
 SOLVERS = ("exact", "explicit")
@@ -60,6 +77,10 @@ class ControllerConfig:
         Unbounded distribution weights ``Q⁻¹1/(1ᵀQ⁻¹1)`` (derived).
     bounded_split : BoundedSplit or None
         The ``redistribute`` policy's split (derived; None for ``carry``).
+    hub_index : str
+        ``tdpa`` only: ``"none"`` or ``"share"`` (:data:`HUB_INDEX_MODES`).
+    wave_impedance : ndarray, shape (M,)
+        ``wave`` only: wave impedance ``b_i`` per link, N·s/m (> 0).
     """
 
     kind: str
@@ -70,6 +91,8 @@ class ControllerConfig:
     bound_policy: str = "carry"
     weights: np.ndarray = field(init=False, repr=False)
     bounded_split: BoundedSplit | None = field(init=False, repr=False, compare=False)
+    hub_index: str = "none"
+    wave_impedance: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in CONTROLLERS:
@@ -84,6 +107,16 @@ class ControllerConfig:
         if self.bound_policy not in BOUND_POLICIES:
             raise ConfigError("bound_policy", "one of " + ", ".join(BOUND_POLICIES),
                               self.bound_policy)
+        if self.hub_index not in HUB_INDEX_MODES:
+            raise ConfigError("hub_index", "one of " + ", ".join(HUB_INDEX_MODES), self.hub_index)
+        if self.hub_index != "none" and self.kind != "tdpa":
+            raise ConfigError("hub_index", "'none' unless kind is tdpa", self.hub_index)
+        m = self.q.shape[0]
+        if self.wave_impedance is None:
+            object.__setattr__(self, "wave_impedance", np.full(m, 10.0))
+        b = self.wave_impedance
+        if b.shape != (m,) or np.any(~(b > 0.0)) or np.any(~np.isfinite(b)):
+            raise ConfigError("wave_impedance", f"{m} finite impedances > 0 N*s/m", b.tolist())
         object.__setattr__(self, "weights", distribution_weights(self.q))
         split = BoundedSplit(self.q, self.weights, self.alpha_max) \
             if self.bound_policy == "redistribute" else None
@@ -91,18 +124,19 @@ class ControllerConfig:
 
     @classmethod
     def build(cls, kind: str, solver: str, q, n_nodes: int, xi: float,
-              alpha_max=None, bound_policy: str = "carry") -> ControllerConfig:
+              alpha_max=None, bound_policy: str = "carry", hub_index: str = "none",
+              wave_impedance=None) -> ControllerConfig:
         """Validate raw values (lists, numbers) and build the configuration."""
         q_matrix = validate_q(q, n_nodes)
-        if alpha_max is None:
-            bounds = np.full(n_nodes, math.inf)
-        else:
-            try:
-                bounds = np.broadcast_to(np.asarray(alpha_max, dtype=float), (n_nodes,)).copy()
-            except (TypeError, ValueError):
-                raise ConfigError("alpha_max", f"a number or {n_nodes} numbers",
-                                  alpha_max) from None
-        return cls(kind, solver, q_matrix, float(xi), bounds, bound_policy)
+        bounds = _per_link(alpha_max, n_nodes, "alpha_max", math.inf)
+        impedance = _per_link(wave_impedance, n_nodes, "wave_impedance", 10.0)
+        return cls(kind, solver, q_matrix, float(xi), bounds, bound_policy, str(hub_index),
+                   impedance)
+
+    @property
+    def ported(self) -> bool:
+        """Whether the links carry an energy element (``tdpn``, ``wave``)."""
+        return self.kind in PORTED_KINDS
 
     @property
     def n_nodes(self) -> int:
@@ -119,3 +153,13 @@ class ControllerConfig:
         if self.bounded_split is not None:
             return self.bounded_split.total_max
         return float(np.min(self.alpha_max / self.weights))
+
+
+def _per_link(value, n_nodes: int, name: str, default: float) -> np.ndarray:
+    """A number or one number per link as a float array (``default`` when None)."""
+    if value is None:
+        return np.full(n_nodes, default)
+    try:
+        return np.broadcast_to(np.asarray(value, dtype=float), (n_nodes,)).copy()
+    except (TypeError, ValueError):
+        raise ConfigError(name, f"a number or {n_nodes} numbers", value) from None

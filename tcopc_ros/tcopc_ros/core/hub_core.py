@@ -28,6 +28,7 @@ from .damping import (
     solve_link_damping_exact,
 )
 from .hub import ImplicitEulerHub
+from .ports import energy_limited_scale
 
 __all__ = ["HubStep", "HubCore", "RawStep"]
 
@@ -129,6 +130,22 @@ class HubCore:
         self._xi = config.xi
         self._exact = config.solver == "exact"
         self._kind = config.kind
+        # the hub ends of the tdpn / wave channels (docs/method.md §8)
+        self._ported = config.ported
+        self.message_width = self.dof + 1 if self._ported else self.dof
+        if self._ported:
+            self._held = [[0.0] * self.message_width for _ in range(m)]
+        self._forces = [[0.0] * self.dof for _ in range(m)]
+        #: tdpn: energy that entered / left each channel at the hub's port, J
+        self.port_energy_in = [0.0] * m
+        self.port_energy_out = [0.0] * m
+        #: wave: returned-wave energy output by the hub's reconstruction, J
+        self.wave_energy_used = [0.0] * m
+        self._wave_b = [float(b) for b in config.wave_impedance]
+        self._wave_root = [math.sqrt(2.0 * b) for b in self._wave_b]
+        self._wave_used = [[0.0] * self.dof for _ in range(m)]
+        self._share_xi = config.hub_index == "share"
+        self._outgoing = [[0.0] * self.message_width for _ in range(m)]
         # dof = 1 with the exact solver is the common case; a scalar kernel
         # computes it bit-for-bit like the general one, about 3x faster.
         self._scalar = self.dof == 1 and self._exact and self._kind in ("tcopc", "none")
@@ -164,8 +181,19 @@ class HubCore:
 
     @property
     def held_forces(self) -> np.ndarray:
-        """Last valid received force per link, N."""
-        return np.array(self._held)
+        """Last valid received force per link (decoded for ``tdpn``/``wave``), N."""
+        return np.array(self._forces if self._ported else self._held)
+
+    def outgoing(self) -> list[list[float]]:
+        """What the last step sends on each link (shape (M, message width)).
+
+        ``y`` on every link for ``tcopc``/``tdpa``/``none``; ``[y, E_in]`` (the energy that
+        has entered the channel at the hub's port, J) for ``tdpn``; ``[u, E_u]`` (the forward
+        wave and its cumulative energy, J) for ``wave``.
+        """
+        if self._ported:
+            return [list(row) for row in self._outgoing]
+        return [list(self._v) for _ in range(self._m)]
 
     def hub_energy(self) -> float:
         """Stored hub energy ``½ m vᵀv + ½ k xᵀx``, J."""
@@ -180,17 +208,18 @@ class HubCore:
         ----------
         operator_force : array_like, shape (dof,)
             Force of the operator on the hub, N.
-        forces : array_like, shape (M, dof)
-            Latest force of each node as received at the hub, N; a row with a
-            non-finite entry means "no valid sample": the link's previous value
-            is held (initially zero).
+        forces : array_like, shape (M, dof) or (M, dof + 1)
+            Latest force of each node as received at the hub, N (for ``tdpn`` and
+            ``wave`` the whole message: force or returned wave, then the energy
+            element, see :meth:`outgoing`); a row with a non-finite entry means
+            "no valid sample": the link's previous value is held (initially zero).
 
         Returns
         -------
         HubStep
         """
         f_op = np.asarray(operator_force, dtype=float).reshape(self.dof).tolist()
-        rows = np.asarray(forces, dtype=float).reshape(self._m, self.dof).tolist()
+        rows = np.asarray(forces, dtype=float).reshape(self._m, self.message_width).tolist()
         y, received, gain, direction, alpha, energy, energy_unc, braked = self.step_raw(f_op, rows)
         received_arr = np.array(received)
         return HubStep(
@@ -225,6 +254,8 @@ class HubCore:
                 held[i] = list(row)
             else:
                 self.rejected_forces += 1
+        if self._ported:
+            held = self._decode(held)
         f_sum = [sum(col) for col in zip(*held)]
         m_over_dt, k = self._m_over_dt, self._k
         free = [d * (m_over_dt * v - k * x + fo - fs)
@@ -239,15 +270,25 @@ class HubCore:
         energy_unc = self.energy + dt * (self._xi * y2 + sum(map(mul, f_sum, y)))
         dir_y = sum(map(mul, direction, y))
         link_energy, dissipated = self._link_energy, self._dissipated
-        tdpa = self._kind == "tdpa"
+        kind = self._kind
+        credit = self._xi * y2 if self._share_xi else 0.0
         dissipated_power = 0.0
         for i in range(m):
             dp = gain[i] * dir_y
-            dissipated[i] += dt * dp
-            if tdpa:  # the per-link energies are tdpa's observers
-                link_energy[i] += dt * (sum(map(mul, held[i], y)) + dp)
+            if kind != "wave":      # wave: b·y is the wave transform, not a dissipation
+                dissipated[i] += dt * dp
+            if kind == "tdpa":      # the per-link energies are tdpa's observers
+                link_energy[i] += dt * (sum(map(mul, held[i], y)) + dp + self._weights[i] * credit)
+            elif kind == "tdpn":    # the hub port's energy in / out of channel i
+                power = sum(map(mul, held[i], y)) + dp
+                if power > 0.0:
+                    self.port_energy_in[i] += dt * power
+                else:
+                    self.port_energy_out[i] -= dt * power
             dissipated_power += dp
         self.energy = energy_unc + dt * dissipated_power
+        if self._ported:
+            self._encode(y)
 
         if self._exact:
             new_v = y
@@ -259,6 +300,42 @@ class HubCore:
         self._v = new_v
         self.steps += 1
         return y, held, gain, direction, alpha, self.energy, energy_unc, braked
+
+    # ------------------------------------------------------ tdpn / wave ports
+    def _decode(self, held: list[list[float]]) -> list[list[float]]:
+        """The force rows of the ported kinds from the held messages (N)."""
+        dof, forces = self.dof, self._forces
+        if self._kind == "tdpn":
+            for i, row in enumerate(held):
+                forces[i] = row[:dof]
+            return forces
+        # wave: the returned wave, reconstructed with at most the energy the node sent,
+        # as the force -sqrt(2b)·v (the b·y part is the link's fixed damping b)
+        half_dt = 0.5 * self._dt
+        for i, row in enumerate(held):
+            demand = half_dt * sum(row[k] * row[k] for k in range(dof))
+            scale = energy_limited_scale(row[dof] - self.wave_energy_used[i], demand)
+            self.wave_energy_used[i] += scale * scale * demand
+            self._dissipated[i] += (1.0 - scale * scale) * demand
+            used = [scale * row[k] for k in range(dof)]
+            self._wave_used[i] = used
+            root = self._wave_root[i]
+            forces[i] = [-root * u for u in used]
+        return forces
+
+    def _encode(self, y: list[float]) -> None:
+        """This step's outgoing messages of the ported kinds (:meth:`outgoing`)."""
+        out = self._outgoing
+        if self._kind == "tdpn":
+            for i in range(self._m):
+                out[i] = list(y) + [self.port_energy_in[i]]
+            return
+        half_dt = 0.5 * self._dt
+        for i in range(self._m):
+            root, used = self._wave_root[i], self._wave_used[i]
+            wave = [root * yk - uk for yk, uk in zip(y, used)]
+            previous = out[i][self.dof]
+            out[i] = wave + [previous + half_dt * sum(w * w for w in wave)]
 
     def _step_scalar(self, f_op: list[float], rows: list[list[float]]) -> RawStep:
         """:meth:`step_raw` for one degree of freedom, exact solver, ``tcopc``/``none``.
@@ -330,9 +407,14 @@ class HubCore:
                 return self._exact_output(c, free, self._brake_gain, self._brake_alpha,
                                           self._split)
             weights = self._weights
+        elif kind == "wave":        # the fixed wave damping b_i of every link
+            b = self._wave_b
+            c = sum(b)
+            weights = [bi / c for bi in b]
+            return self._exact_output(c, free, weights, [math.inf] * m, lambda total: list(b))
         else:
             link_g = [sum(map(mul, h, free)) for h in held]
-            alphas, c = solve_link_damping_exact([e / dt for e in self._link_energy], link_g, p2,
+            alphas, c = solve_link_damping_exact(self._link_budgets(), link_g, p2,
                                                  d, self._alpha_max)
             weights = [a / c for a in alphas] if c not in (0.0, BRAKE) else [1.0 / m] * m
         return self._exact_output(c, free, weights, [math.inf] * m,
@@ -367,7 +449,21 @@ class HubCore:
                 # c·w (the tests check this against weighted_pseudo_inverse), each link
                 # clipped at its bound.
                 alpha = [min(c * w, a_max) for w, a_max in zip(self._weights, self._alpha_max)]
+        elif self._kind == "wave":
+            alpha = list(self._wave_b)
         else:
-            alpha = [min(solve_explicit_total_damping(e / dt + sum(map(mul, h, y)), y2), a_max)
-                     for e, h, a_max in zip(self._link_energy, held, self._alpha_max)]
+            alpha = [min(solve_explicit_total_damping(e + sum(map(mul, h, y)), y2), a_max)
+                     for e, h, a_max in zip(self._link_budgets(), held, self._alpha_max)]
         return alpha, y, alpha, y, False
+
+    def _link_budgets(self) -> list[float]:
+        """Each link observer's energy before the step divided by ΔT, W.
+
+        ``tdpa``: the link's own energy; ``tdpn``: the node port's input energy as received
+        minus the energy that has left the channel at the hub's port.
+        """
+        dt = self._dt
+        if self._kind == "tdpn":
+            dof = self.dof
+            return [(row[dof] - out) / dt for row, out in zip(self._held, self.port_energy_out)]
+        return [e / dt for e in self._link_energy]

@@ -125,6 +125,19 @@ class RemoteNode:
         return {"a": self.a.tolist(), "b": self.b.tolist(), "c": self.c.tolist(),
                 "d": self.d.tolist()}
 
+    @property
+    def feedthrough(self) -> float:
+        """``D`` of the force output: the force's direct response to the command, N·s/m."""
+        return float(self.d[0])
+
+    def free_force(self) -> np.ndarray:
+        """The force of the next :meth:`step` without the command's direct part, N.
+
+        ``step(u)`` returns exactly ``free_force() + feedthrough·u`` (the same operations),
+        which the ``tdpn`` and ``wave`` node ports use to solve with the feedthrough.
+        """
+        return (self.c @ self.state)[0]
+
     def step(self, velocity_command: np.ndarray) -> np.ndarray:
         """Apply ``v_cmd`` for one period; return the force on the hub side, N (shape (dof,))."""
         u = np.asarray(velocity_command, dtype=float).reshape(self.dof)

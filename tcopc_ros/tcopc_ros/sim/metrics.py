@@ -40,7 +40,7 @@ import numpy as np
 
 __all__ = ["row_dot", "braked_fraction", "rms_from_sum", "ratio_or_nan", "force_distortion",
            "force_distortion_from_sums", "sync_error", "transparency_error", "node_power",
-           "node_energy", "energy_flow_stats", "square_sums", "node_sum"]
+           "node_energy", "energy_flow_stats", "channel_energy_min", "square_sums", "node_sum"]
 
 
 def row_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -146,6 +146,21 @@ def node_power(forces_modified: np.ndarray, output: np.ndarray) -> np.ndarray:
 def node_energy(power: np.ndarray, dt: float) -> np.ndarray:
     """``E_i[n] = Σ_{k≤n} ΔT·P_i[k]``, J, shape (N, M) (a sequential running sum)."""
     return np.cumsum(dt * power, axis=0)
+
+
+def channel_energy_min(forces_modified: np.ndarray, output: np.ndarray,
+                       forces_sent: np.ndarray, command: np.ndarray, dt: float) -> np.ndarray:
+    """``min_n ΔT·Σ_{k≤n} (u'_i·y − f_i·v_i)`` per link, J (zeros for an empty run).
+
+    The energy stored in channel ``i`` between the hub's port (the force the hub
+    used, ``u'_i``, at its output ``y``) and the node's (the node's force ``f_i`` at the
+    velocity its follower was commanded, ``v_i``): the two-port statement of the
+    ``tdpn`` and ``wave`` baselines, ≥ 0 at every step when the channel is passive.
+    """
+    if output.shape[0] == 0:
+        return np.zeros(forces_sent.shape[1])
+    power = node_power(forces_modified, output) - row_dot(forces_sent, command)
+    return np.min(np.cumsum(dt * power, axis=0), axis=0)
 
 
 def energy_flow_stats(power: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray,

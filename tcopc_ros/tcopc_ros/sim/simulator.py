@@ -2,10 +2,15 @@
 
 Each step ``n`` (time ``t = n·ΔT``):
 
-1. every remote node reads its forward delay line (the newest velocity command
-   released by ``t``), steps its model and sends its force into its backward line;
+1. every remote node reads its forward delay line (the newest message released
+   by ``t``), turns it into its follower's command (its port: the received
+   velocity for tcopc, tdpa and none; the node ends of the ``tdpn`` and ``wave``
+   channels, :mod:`~tcopc_ros.core.ports`), steps its model and sends its
+   reply (its force, and for the ported kinds an energy element) into its
+   backward line;
 2. the hub reads every backward line and runs :meth:`HubCore.step`;
-3. the hub's output is sent into every forward line.
+3. the hub's message of each link (:meth:`HubCore.outgoing`) is sent into its
+   forward line.
 
 The ROS 2 network runs the same three roles as separate processes.
 """
@@ -21,6 +26,7 @@ import numpy as np
 from ..core.delay import DelayLine
 from ..core.hub import ImplicitEulerHub
 from ..core.hub_core import HubCore
+from ..core.ports import PlainPort, node_port
 from ..core.remote import RemoteNode
 from ..scenario import Scenario
 
@@ -55,6 +61,9 @@ class SimResult:
     #: summary keys this result cannot supply, with the reason (e.g. a network
     #: recording has no follower positions); :func:`~.summary.summarize` writes them as null
     unavailable: dict[str, str] = field(default_factory=dict)
+    #: (N, M, dof) m/s, the velocity each node's follower was commanded (after the node's
+    #: port: the received y, or the tdpn/wave node end's output); None: not available
+    node_command: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -67,9 +76,16 @@ def build_network(scenario: Scenario) -> tuple[HubCore, list[RemoteNode], list[D
     dof = scenario.dof
     hub = HubCore(ImplicitEulerHub(scenario.hub, scenario.dt), scenario.controller, dof)
     nodes = [RemoteNode(spec.model, scenario.dt, dof) for spec in scenario.nodes]
-    forward = [DelayLine(spec.forward, np.zeros(dof)) for spec in scenario.nodes]
-    backward = [DelayLine(spec.backward, np.zeros(dof)) for spec in scenario.nodes]
+    width = hub.message_width
+    forward = [DelayLine(spec.forward, np.zeros(width)) for spec in scenario.nodes]
+    backward = [DelayLine(spec.backward, np.zeros(width)) for spec in scenario.nodes]
     return hub, nodes, forward, backward
+
+
+def build_ports(scenario: Scenario, nodes: list[RemoteNode]) -> list[PlainPort]:
+    """The node-side port of every link (:func:`~tcopc_ros.core.ports.node_port`)."""
+    return [node_port(scenario.controller, i, scenario.dof, scenario.dt, node.feedthrough)
+            for i, node in enumerate(nodes)]
 
 
 def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = None) -> SimResult:
@@ -91,6 +107,8 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
     total = scenario.steps
     m = len(scenario.nodes)
     hub, nodes, forward, backward = build_network(scenario)
+    ports = build_ports(scenario, nodes)
+    plain = not scenario.controller.ported
     f_op = scenario.operator_input.forces(total, dt)
 
     rec = {
@@ -101,9 +119,9 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
         "operator_work": np.zeros(total), "dissipated": np.zeros((total, m)),
         "follower_velocity": np.zeros((total, m, dof)),
         "follower_position": np.zeros((total, m, dof)), "braked": np.zeros(total, dtype=bool),
-        "forces_sent": np.zeros((total, m, dof)),
+        "forces_sent": np.zeros((total, m, dof)), "node_command": np.zeros((total, m, dof)),
     }
-    received = np.zeros((m, dof))
+    received = np.zeros((m, hub.message_width))
     op = np.zeros(dof)
     diverged = False
     stride = max(1, total // 50)
@@ -111,17 +129,30 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
     for n in range(total):
         t = n * dt
         for i in range(m):
-            force = nodes[i].step(forward[i].receive(t))
-            backward[i].send(t, force)
+            if plain:
+                command = forward[i].receive(t)
+                force = nodes[i].step(command)
+                backward[i].send(t, force)
+            else:
+                node = nodes[i]
+                command = ports[i].command(forward[i].receive(t).tolist(),
+                                           node.free_force().tolist(), node.feedthrough)
+                force = node.step(np.array(command))
+                backward[i].send(t, np.array(ports[i].reply(force.tolist(), command)))
             rec["forces_sent"][n, i] = force
+            rec["node_command"][n, i] = command
             rec["follower_velocity"][n, i] = nodes[i].follower_velocity
             rec["follower_position"][n, i] = nodes[i].follower_position
         for i in range(m):
             received[i] = backward[i].receive(t)
         op[:] = f_op[n]
         step = hub.step(op, received)
-        for i in range(m):
-            forward[i].send(t, step.output)
+        if plain:
+            for i in range(m):
+                forward[i].send(t, step.output)
+        else:
+            for i, message in enumerate(hub.outgoing()):
+                forward[i].send(t, np.array(message))
         rec["output"][n] = step.output
         rec["hub_position"][n] = hub.position
         rec["forces_received"][n] = step.forces_received

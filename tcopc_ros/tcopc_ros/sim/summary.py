@@ -67,6 +67,8 @@ class RunStats:
         ``Σ_n |Σu'_i − Σf_i|²`` and ``Σ_n |Σf_i|²``, N² (None: sent forces unknown).
     node_energy_final, node_energy_min, node_power_peak : ndarray, shape (M,)
         See :mod:`.metrics`, J, J, W.
+    channel_energy_min : ndarray, shape (M,), or None
+        :func:`.metrics.channel_energy_min`, J (None: the nodes' commands unknown).
     """
 
     steps: int
@@ -91,6 +93,7 @@ class RunStats:
     node_energy_final: np.ndarray
     node_energy_min: np.ndarray
     node_power_peak: np.ndarray
+    channel_energy_min: np.ndarray | None = None
 
 
 def hub_speed(output: np.ndarray) -> np.ndarray:
@@ -123,6 +126,10 @@ def stats_from_result(result: SimResult) -> RunStats:
         power = metrics.node_power(result.forces_modified, result.output) if n else \
             np.zeros((0, m))
         e_final, e_min, p_peak = metrics.energy_flow_stats(power, sc.dt)
+        channel = None
+        if result.node_command is not None and result.forces_sent is not None:
+            channel = metrics.channel_energy_min(result.forces_modified, result.output,
+                                                 result.forces_sent, result.node_command, sc.dt)
     return RunStats(
         steps=n, diverged=bool(result.diverged), stale_dropped=int(sum(result.stale_dropped)),
         min_energy=float(np.min(result.energy)) if n else 0.0,
@@ -139,7 +146,7 @@ def stats_from_result(result: SimResult) -> RunStats:
         sum_sq_received=metrics.square_sums(result.forces_received) if n else np.zeros(m),
         sum_sq_sync=sum_sq_sync, sum_sq_transparency=sum_sq_transp,
         sum_sq_exerted=sum_sq_exerted, node_energy_final=e_final, node_energy_min=e_min,
-        node_power_peak=p_peak)
+        node_power_peak=p_peak, channel_energy_min=channel)
 
 
 def summarize(result: SimResult) -> dict[str, Any]:
@@ -175,6 +182,11 @@ def summarize(result: SimResult) -> dict[str, Any]:
     force_distortion, sync_error_rms, sync_error_worst, sync_error_worst_node,
     transparency_error_rms, transparency_error_relative, node_energy_final,
     node_energy_min, node_power_peak, metrics_unavailable
+        See :mod:`.metrics` and docs/cli.md.
+    channel_energy_min, channel_passive : list of float, bool
+        Per link, the least energy stored in the channel between the hub's and the
+        node's port, J (:func:`.metrics.channel_energy_min`), and whether every channel
+        stayed passive (≥ −energy_tolerance): the ``tdpn`` and ``wave`` statement.
         See :mod:`.metrics` and docs/cli.md.
     """
     return summary_from_stats(result.scenario, stats_from_result(result), result.unavailable)
@@ -234,6 +246,14 @@ def summary_from_stats(sc, stats: RunStats, unavailable: dict[str, str] | None =
         "node_energy_min": [float(x) for x in stats.node_energy_min],
         "node_power_peak": [float(x) for x in stats.node_power_peak],
     }
+    if stats.channel_energy_min is None:
+        unavailable.setdefault("channel_energy_min", "the nodes' commands unknown")
+        out["channel_energy_min"] = None
+        out["channel_passive"] = None
+    else:
+        channel = [float(x) for x in stats.channel_energy_min]
+        out["channel_energy_min"] = channel
+        out["channel_passive"] = bool(min(channel, default=0.0) >= -energy_tolerance(injected))
     if stats.sum_sq_sync is None:
         unavailable.setdefault("sync_error_rms", "follower positions unknown")
     if stats.sum_sq_transparency is None:

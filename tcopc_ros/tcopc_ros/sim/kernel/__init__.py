@@ -60,7 +60,7 @@ def simulate_compiled(scenario: Scenario,
     stats, _, _, traj = execute(inputs, record=True)
     n_done = int(stats[0])
     (y, x, _v, received, modified, alpha, energy, energy_unc, hub_energy, operator_work,
-     dissipated, follower_v, follower_x, braked, sent) = traj
+     dissipated, follower_v, follower_x, braked, sent, command) = traj
     if progress is not None:
         progress(n_done, total)
     return SimResult(
@@ -70,7 +70,7 @@ def simulate_compiled(scenario: Scenario,
         alpha=alpha, energy=energy, energy_uncontrolled=energy_unc, hub_energy=hub_energy,
         operator_work=operator_work, dissipated=dissipated, follower_velocity=follower_v,
         follower_position=follower_x, braked=braked, diverged=bool(stats[1]),
-        stale_dropped=inputs.stale_until(n_done), forces_sent=sent)
+        stale_dropped=inputs.stale_until(n_done), forces_sent=sent, node_command=command)
 
 
 def stats_compiled(scenario: Scenario) -> RunStats:
@@ -94,7 +94,8 @@ def stats_compiled(scenario: Scenario) -> RunStats:
         sum_sq_transparency=s["sum_sq_transparency"], sum_sq_exerted=s["sum_sq_exerted"],
         node_energy_final=s["node_energy_final"].copy(),
         node_energy_min=s["node_energy_min"].copy(),
-        node_power_peak=s["node_power_peak"].copy())
+        node_power_peak=s["node_power_peak"].copy(),
+        channel_energy_min=s["channel_energy_min"].copy())
 
 
 def summarize_compiled(scenarios: Sequence[Scenario],

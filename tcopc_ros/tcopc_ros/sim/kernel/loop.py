@@ -31,14 +31,14 @@ import numpy as np
 from numba import njit
 from numba.extending import register_jitable
 
-from ...core import damping, weights
+from ...core import damping, ports, weights
 from . import cache  # noqa: F401  (sets numba's cache folder before any jit)
 
-__all__ = ["KIND_NONE", "KIND_TCOPC", "KIND_TDPA", "network_loop", "hub_sequence",
-           "STAT_NAMES", "NODE_STAT_NAMES"]
+__all__ = ["KIND_NONE", "KIND_TCOPC", "KIND_TDPA", "KIND_TDPN", "KIND_WAVE", "network_loop",
+           "hub_sequence", "STAT_NAMES", "NODE_STAT_NAMES"]
 
 #: Controller kinds as the kernel numbers them.
-KIND_NONE, KIND_TCOPC, KIND_TDPA = 0, 1, 2
+KIND_NONE, KIND_TCOPC, KIND_TDPA, KIND_TDPN, KIND_WAVE = 0, 1, 2, 3, 4
 
 #: Entries of the kernel's scalar statistics vector, in order.
 STAT_NAMES = ("steps", "diverged", "min_energy", "final_energy", "hub_energy_max",
@@ -47,7 +47,8 @@ STAT_NAMES = ("steps", "diverged", "min_energy", "final_energy", "hub_energy_max
               "sum_sq_exerted", "rejected_forces", "rejected_operator")
 #: Rows of the kernel's per-node statistics matrix, in order.
 NODE_STAT_NAMES = ("dissipated", "sum_sq_modification", "sum_sq_received", "sum_sq_sync",
-                   "node_energy_final", "node_energy_min", "node_power_peak")
+                   "node_energy_final", "node_energy_min", "node_power_peak",
+                   "channel_energy_min")
 
 
 def _register_core() -> None:
@@ -64,7 +65,8 @@ def _register_core() -> None:
                damping.link_scale_exact, damping._bisect_link_scale, damping._total,
                weights.water_fill, weights.split_bounded, weights.active_set_split,
                weights._vertex_multiplier, weights._free_indices, weights._sub_matrix,
-               weights._eqp_step, weights._polish):
+               weights._eqp_step, weights._polish, ports.tdpn_node_scale,
+               ports.energy_limited_scale):
         register_jitable(error_model="numpy")(fn)
 
 
@@ -75,6 +77,8 @@ _solve_exact = damping.solve_exact_total_damping
 _solve_explicit = damping.solve_explicit_total_damping
 _solve_links = damping.solve_link_damping_exact
 _split_bounded = weights.split_bounded
+_tdpn_scale = ports.tdpn_node_scale
+_wave_scale = ports.energy_limited_scale
 
 
 @register_jitable
@@ -131,11 +135,12 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     hub_params : ndarray, shape (7,)
         ``d`` (m/(N·s)), ``m/ΔT`` (kg/s), ``k`` (N/m), ``m`` (kg), ``ξ`` (N·s/m), the
         total damping cap ``c_max`` and the redistribute cap ``Σα_max`` (N·s/m).
-    flags : ndarray of int64, shape (4,)
+    flags : ndarray of int64, shape (5,)
         Controller kind (``KIND_*``), exact solver (1) or explicit (0), bound policy
-        redistribute (1) or carry (0), Q diagonal (1).
-    link_params : ndarray, shape (4, M)
-        Rows: weights ``w``, bounds ``α_max`` (N·s/m), shares and α of a held hub.
+        redistribute (1) or carry (0), Q diagonal (1), tdpa's hub index shared (1).
+    link_params : ndarray, shape (5, M)
+        Rows: weights ``w``, bounds ``α_max`` (N·s/m), shares and α of a held hub,
+        wave impedances ``b`` (N·s/m).
     q : ndarray, shape (M, M)
         Q (C-contiguous).
     f_op : ndarray, shape (N,)
@@ -156,9 +161,10 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
         Divergence when ``|y|`` exceeds it (or a signal is not finite), m/s.
     record : bool
         Record the trajectories (else the returned trajectory arrays are empty).
-    forces_given : ndarray, shape (N, M, dof) or (0, M, dof)
-        The nodes' forces, given instead of computed from the node models (the parity
-        tests drive the hub with random signals this way); empty: computed.
+    forces_given : ndarray, shape (N, M, width) or (0, M, width)
+        The nodes' messages (forces; for tdpn/wave with the energy element, width
+        dof + 1), given instead of computed from the node models (the parity tests
+        drive the hub with random signals this way); empty: computed.
 
     Returns
     -------
@@ -169,7 +175,13 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     trajectories : tuple of ndarray
         ``y, x, v, received, modified, alpha, energy, energy_uncontrolled,
         hub_energy, operator_work, dissipated, follower_v, follower_x, braked,
-        sent`` (first axis: step; length 0 unless ``record``).
+        sent, command`` (first axis: step; length 0 unless ``record``).
+
+    For ``KIND_TDPN`` and ``KIND_WAVE`` the links carry messages of ``dof + 1`` values
+    (the signal and an energy element) and every node runs its end of the channel
+    (:mod:`tcopc_ros.core.ports`, the same functions compiled) between the message it
+    reads and the force it computes; the hub runs the other end
+    (:class:`~tcopc_ros.core.hub_core.HubCore`'s ``_decode``/``_encode``).
     """
     total = f_op.shape[0]
     m = fwd.shape[0]
@@ -177,9 +189,14 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
         hub_params[0], hub_params[1], hub_params[2], hub_params[3], hub_params[4],
         hub_params[5], hub_params[6])
     kind, exact, redistribute, diagonal = flags[0], flags[1] == 1, flags[2] == 1, flags[3] == 1
+    share_xi = flags[4] == 1
     w, alpha_max, brake_gain, brake_alpha = (link_params[0], link_params[1], link_params[2],
                                              link_params[3])
+    wave_b = link_params[4]
     given = forces_given.shape[0] > 0
+    tdpn = kind == KIND_TDPN
+    wave = kind == KIND_WAVE
+    ported = tdpn or wave
     # a held hub: the links' shares of the holding force and the α reported
     if redistribute:
         hold_shares, hold_alpha = brake_gain, brake_alpha
@@ -192,6 +209,12 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     ys = np.empty((total, dof))
     xs = np.empty((total, dof))      # the hub's position per step (the sync error)
     sent = np.empty((total, m, dof))
+    # the ported kinds' messages (hub → node per link, node → hub) and the nodes' commands
+    n_msg = total if ported else 0
+    out_msg = np.empty((n_msg, m, dof + 1))
+    back_msg = np.empty((n_msg, m, dof + 1))
+    cmd = np.empty((n_msg, m, dof))
+    t_cmd = np.empty((rec, m, dof))
     # trajectories
     t_y = np.empty((rec, dof))
     t_x = np.empty((rec, dof))
@@ -228,6 +251,21 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     gain = np.zeros(m)
     alpha = np.zeros(m)
     zero_m = np.zeros(m)
+    # the channel ends (tdpn: energy in / out at each port; wave: the energy each
+    # reconstruction has output and each sender's cumulative wave energy)
+    node_in, node_out, hub_in, hub_out = np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(m)
+    wave_root = np.sqrt(2.0 * wave_b)
+    wave_den = wave_b + force_d
+    held_msg = np.zeros((m, dof + 1))
+    msg_row = np.zeros(dof + 1)
+    recv_msg = np.zeros(dof + 1)
+    free_force = np.zeros(dof)
+    node_u = np.zeros(dof)
+    node_wave = np.zeros(dof)
+    wave_used = np.zeros((m, dof))
+    node_power = np.zeros(m)
+    channel = np.zeros(m)
+    channel_min = np.full(m, np.inf)
 
     # statistics
     speeds = np.empty(total)
@@ -257,16 +295,24 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
             for i in range(m):
                 for kd in range(dof):
                     sent[n, i, kd] = forces_given[n, i, kd]
-        else:
+                if ported:
+                    for kd in range(dof + 1):
+                        back_msg[n, i, kd] = forces_given[n, i, kd]
+                node_power[i] = 0.0
+        elif not ported:
             for i in range(m):
                 j = fwd[i, n]
                 nf = force_n[i]
+                power = 0.0
                 for kd in range(dof):
                     u = ys[j, kd] if j >= 0 else 0.0
                     acc = 0.0
                     for st in range(nf):
                         acc = acc + force_c[i, st] * force_x[i, kd, st]
                     sent[n, i, kd] = acc + force_d[i] * u
+                    power = power + sent[n, i, kd] * u
+                    if record:
+                        t_cmd[n, i, kd] = u
                     for r in range(nf):
                         acc = 0.0
                         for st in range(nf):
@@ -274,6 +320,69 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                         force_new[r] = acc + force_b[i, r] * u
                     for r in range(nf):
                         force_x[i, kd, r] = force_new[r]
+                node_power[i] = power
+        else:
+            # the node ends of the tdpn / wave channels (core.ports, compiled)
+            for i in range(m):
+                j = fwd[i, n]
+                nf = force_n[i]
+                for kd in range(dof + 1):
+                    recv_msg[kd] = out_msg[j, i, kd] if j >= 0 else 0.0
+                for kd in range(dof):
+                    acc = 0.0
+                    for st in range(nf):
+                        acc = acc + force_c[i, st] * force_x[i, kd, st]
+                    free_force[kd] = acc
+                if tdpn:
+                    p1 = 0.0
+                    p2 = 0.0
+                    for kd in range(dof):
+                        p1 = p1 + free_force[kd] * recv_msg[kd]
+                        p2 = p2 + recv_msg[kd] * recv_msg[kd]
+                    lam = _tdpn_scale(p1, force_d[i] * p2, (recv_msg[dof] - node_out[i]) / dt)
+                    for kd in range(dof):
+                        node_u[kd] = lam * recv_msg[kd]
+                else:
+                    demand = 0.0
+                    for kd in range(dof):
+                        demand = demand + recv_msg[kd] * recv_msg[kd]
+                    demand = 0.5 * dt * demand
+                    scale = _wave_scale(recv_msg[dof] - node_in[i], demand)
+                    node_in[i] += scale * scale * demand
+                    for kd in range(dof):
+                        node_wave[kd] = scale * recv_msg[kd]
+                        node_u[kd] = (wave_root[i] * node_wave[kd] - free_force[kd]) / wave_den[i]
+                power = 0.0
+                for kd in range(dof):
+                    u = node_u[kd]
+                    sent[n, i, kd] = free_force[kd] + force_d[i] * u
+                    power = power + sent[n, i, kd] * u
+                    cmd[n, i, kd] = u
+                    if record:
+                        t_cmd[n, i, kd] = u
+                    for r in range(nf):
+                        acc = 0.0
+                        for st in range(nf):
+                            acc = acc + force_a[i, r, st] * force_x[i, kd, st]
+                        force_new[r] = acc + force_b[i, r] * u
+                    for r in range(nf):
+                        force_x[i, kd, r] = force_new[r]
+                node_power[i] = power
+                if tdpn:
+                    if power > 0.0:
+                        node_out[i] += dt * power
+                    else:
+                        node_in[i] -= dt * power
+                    for kd in range(dof):
+                        back_msg[n, i, kd] = sent[n, i, kd]
+                    back_msg[n, i, dof] = node_in[i]
+                else:
+                    energy_out = 0.0
+                    for kd in range(dof):
+                        back_msg[n, i, kd] = wave_root[i] * node_u[kd] - node_wave[kd]
+                        energy_out = energy_out + back_msg[n, i, kd] * back_msg[n, i, kd]
+                    node_out[i] += 0.5 * dt * energy_out
+                    back_msg[n, i, dof] = node_out[i]
 
         # 2. the hub: the force each backward line holds, then HubCore.step_raw's general
         #    path (the same operations in the same order)
@@ -284,17 +393,44 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
         if not math.isfinite(fo_sum):
             rejected_operator += 1
             fo = 0.0
-        for i in range(m):
-            j = bwd[i, n]
-            row_sum = 0.0
-            for kd in range(dof):
-                f_row[kd] = sent[j, i, kd] if j >= 0 else 0.0
-                row_sum = row_sum + f_row[kd]
-            if math.isfinite(row_sum):
+        if not ported:
+            for i in range(m):
+                j = bwd[i, n]
+                row_sum = 0.0
                 for kd in range(dof):
-                    held[i, kd] = f_row[kd]
-            else:
-                rejected_forces += 1
+                    f_row[kd] = sent[j, i, kd] if j >= 0 else 0.0
+                    row_sum = row_sum + f_row[kd]
+                if math.isfinite(row_sum):
+                    for kd in range(dof):
+                        held[i, kd] = f_row[kd]
+                else:
+                    rejected_forces += 1
+        else:
+            for i in range(m):
+                j = bwd[i, n]
+                row_sum = 0.0
+                for kd in range(dof + 1):
+                    msg_row[kd] = back_msg[j, i, kd] if j >= 0 else 0.0
+                    row_sum = row_sum + msg_row[kd]
+                if math.isfinite(row_sum):
+                    for kd in range(dof + 1):
+                        held_msg[i, kd] = msg_row[kd]
+                else:
+                    rejected_forces += 1
+                if tdpn:
+                    for kd in range(dof):
+                        held[i, kd] = held_msg[i, kd]
+                else:   # the returned wave, energy-limited, as the force -sqrt(2b)·v
+                    demand = 0.0
+                    for kd in range(dof):
+                        demand = demand + held_msg[i, kd] * held_msg[i, kd]
+                    demand = 0.5 * dt * demand
+                    scale = _wave_scale(held_msg[i, dof] - hub_out[i], demand)
+                    hub_out[i] += scale * scale * demand
+                    dissipated[i] += (1.0 - scale * scale) * demand
+                    for kd in range(dof):
+                        wave_used[i, kd] = scale * held_msg[i, kd]
+                        held[i, kd] = -wave_root[i] * wave_used[i, kd]
         for kd in range(dof):
             col = 0.0
             for i in range(m):
@@ -318,9 +454,18 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                     if c != _BRAKE:     # c ≤ c_max already: the carry split fits the bounds
                         _split(alpha, c, w, alpha_max, total_max, diagonal, q, redistribute,
                                False)
-                else:   # KIND_TDPA: every link keeps its own energy >= 0
+                elif wave:      # the fixed wave damping b_i of every link
+                    c = 0.0
                     for i in range(m):
-                        link_e[i] = link_energy[i] / dt
+                        c = c + wave_b[i]
+                    for i in range(m):
+                        alpha[i] = wave_b[i]
+                else:   # KIND_TDPA / KIND_TDPN: every link keeps its own observer >= 0
+                    for i in range(m):
+                        if tdpn:
+                            link_e[i] = (held_msg[i, dof] - hub_out[i]) / dt
+                        else:
+                            link_e[i] = link_energy[i] / dt
                         acc = 0.0
                         for kd in range(dof):
                             acc = acc + held[i, kd] * free[kd]
@@ -338,7 +483,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                     # infinite damping holds the hub; the damping force is p_F/d, shared
                     braked = True
                     for i in range(m):
-                        if kind == KIND_TDPA:
+                        if kind == KIND_TDPA or tdpn:
                             alpha[i] = np.inf
                             gain[i] = tdpa_shares[i]
                         else:
@@ -366,12 +511,17 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                 e_obs = energy / dt + xi * y2_prev + _dot(f_sum, y)
                 c = _solve_explicit(e_obs, y2_prev, np.inf)
                 _split(alpha, c, w, alpha_max, total_max, diagonal, q, redistribute, True)
+            elif wave:
+                for i in range(m):
+                    alpha[i] = wave_b[i]
             else:
                 for i in range(m):
                     acc = 0.0
                     for kd in range(dof):
                         acc = acc + held[i, kd] * y[kd]
-                    alpha[i] = min(_solve_explicit(link_energy[i] / dt + acc, y2_prev, np.inf),
+                    budget = (held_msg[i, dof] - hub_out[i]) / dt if tdpn else \
+                        link_energy[i] / dt
+                    alpha[i] = min(_solve_explicit(budget + acc, y2_prev, np.inf),
                                    alpha_max[i])
             for i in range(m):
                 gain[i] = alpha[i]
@@ -379,17 +529,41 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
         y2 = _dot(y, y)
         energy_unc = energy + dt * (xi * y2 + _dot(f_sum, y))
         dir_y = _dot(direction, y)
+        credit = xi * y2 if share_xi else 0.0
         dissipated_power = 0.0
         for i in range(m):
             dp = gain[i] * dir_y
-            dissipated[i] += dt * dp
+            if not wave:    # wave: b·y is the wave transform, not a dissipation
+                dissipated[i] += dt * dp
             if kind == KIND_TDPA:
                 acc = 0.0
                 for kd in range(dof):
                     acc = acc + held[i, kd] * y[kd]
-                link_energy[i] += dt * (acc + dp)
+                link_energy[i] += dt * (acc + dp + w[i] * credit)
+            elif tdpn:      # the hub port's energy in / out of channel i
+                acc = 0.0
+                for kd in range(dof):
+                    acc = acc + held[i, kd] * y[kd]
+                power = acc + dp
+                if power > 0.0:
+                    hub_in[i] += dt * power
+                else:
+                    hub_out[i] -= dt * power
             dissipated_power += dp
         energy = energy_unc + dt * dissipated_power
+        if tdpn:
+            for i in range(m):
+                for kd in range(dof):
+                    out_msg[n, i, kd] = y[kd]
+                out_msg[n, i, dof] = hub_in[i]
+        elif wave:
+            for i in range(m):
+                energy_out = 0.0
+                for kd in range(dof):
+                    out_msg[n, i, kd] = wave_root[i] * y[kd] - wave_used[i, kd]
+                    energy_out = energy_out + out_msg[n, i, kd] * out_msg[n, i, kd]
+                hub_in[i] = hub_in[i] + 0.5 * dt * energy_out
+                out_msg[n, i, dof] = hub_in[i]
         if exact:
             for kd in range(dof):
                 new_v[kd] = y[kd]
@@ -454,6 +628,8 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                     t_mod[n, i, kd] = modified
             sq_mod[i] += mod2
             sq_recv[i] += recv2
+            channel[i] = channel[i] + dt * (power - node_power[i])
+            channel_min[i] = _min_nan(channel_min[i], channel[i])
             node_energy[i] = node_energy[i] + dt * power
             node_energy_min[i] = _min_nan(node_energy_min[i], node_energy[i])
             node_power_peak[i] = _max_nan(node_power_peak[i], abs(power))
@@ -500,8 +676,11 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
             fnew = np.zeros(n_follow)
             sync = 0.0
             for n in range(n_done):
-                j = fwd[i, n]
-                u = ys[j, kd] if j >= 0 else 0.0
+                if ported:
+                    u = cmd[n, i, kd]
+                else:
+                    j = fwd[i, n]
+                    u = ys[j, kd] if j >= 0 else 0.0
                 acc = 0.0
                 for st in range(npf):
                     acc = acc + fc[1, st] * fx[st]
@@ -566,14 +745,17 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
         node_stats[4] = node_energy
         node_stats[5] = node_energy_min
         node_stats[6] = node_power_peak
+        node_stats[7] = channel_min
     else:
         node_stats[4] = zero_m
         node_stats[5] = zero_m
         node_stats[6] = zero_m
+        node_stats[7] = zero_m
     keep = n_done if record else 0
     trajectories = (t_y[:keep], t_x[:keep], t_v[:keep], t_recv[:keep], t_mod[:keep],
                     t_alpha[:keep], t_e[:keep], t_eu[:keep], t_he[:keep], t_w[:keep],
-                    t_diss[:keep], t_fv[:keep], t_fx[:keep], t_brake[:keep], sent[:keep])
+                    t_diss[:keep], t_fv[:keep], t_fx[:keep], t_brake[:keep], sent[:keep],
+                    t_cmd[:keep])
     return stats, node_stats, x.copy(), trajectories
 
 

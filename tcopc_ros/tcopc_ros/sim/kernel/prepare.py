@@ -21,13 +21,24 @@ from ...core.delay import SinusoidDelay
 from ...core.hub import ImplicitEulerHub
 from ...core.remote import RemoteNode
 from ...scenario import Scenario
-from .loop import KIND_NONE, KIND_TCOPC, KIND_TDPA, NODE_STAT_NAMES, STAT_NAMES, network_loop
+from ...core.ports import wave_node_denominator
+from .loop import (
+    KIND_NONE,
+    KIND_TCOPC,
+    KIND_TDPA,
+    KIND_TDPN,
+    KIND_WAVE,
+    NODE_STAT_NAMES,
+    STAT_NAMES,
+    network_loop,
+)
 from .schedule import schedule_from_release
 
 __all__ = ["KernelInputs", "prepare", "hub_arrays", "link_schedules", "execute",
            "reaching_states", "stat_dict"]
 
-_KINDS = {"none": KIND_NONE, "tcopc": KIND_TCOPC, "tdpa": KIND_TDPA}
+_KINDS = {"none": KIND_NONE, "tcopc": KIND_TCOPC, "tdpa": KIND_TDPA, "tdpn": KIND_TDPN,
+          "wave": KIND_WAVE}
 
 
 class _Empty(dict):
@@ -182,7 +193,8 @@ def hub_arrays(hub: ImplicitEulerHub, config: ControllerConfig
                            config.xi, config.total_damping_max,
                            split.total_max if split is not None else math.inf])
     flags = np.array([_KINDS[config.kind], config.solver == "exact", split is not None,
-                      split is not None and split.diagonal], dtype=np.int64)
+                      split is not None and split.diagonal, config.hub_index == "share"],
+                     dtype=np.int64)
     weights = np.asarray(config.weights, dtype=float)
     alpha_max = np.asarray(config.alpha_max, dtype=float)
     if split is not None:
@@ -190,7 +202,9 @@ def hub_arrays(hub: ImplicitEulerHub, config: ControllerConfig
         brake_alpha = np.where(np.isfinite(alpha_max), alpha_max, math.inf)
     else:
         brake_gain, brake_alpha = weights, np.full(m, math.inf)
-    link_params = np.ascontiguousarray(np.stack([weights, alpha_max, brake_gain, brake_alpha]))
+    link_params = np.ascontiguousarray(np.stack([
+        weights, alpha_max, brake_gain, brake_alpha,
+        np.asarray(config.wave_impedance, dtype=float)]))
     return hub_params, flags, link_params, np.ascontiguousarray(config.q, dtype=float)
 
 
@@ -201,6 +215,9 @@ def prepare(scenario: Scenario) -> KernelInputs:
                                                    scenario.controller)
     fwd, bwd, stale, releases = link_schedules(scenario)
     nodes = _node_arrays(scenario)
+    if scenario.controller.kind == "wave":
+        for b, feedthrough in zip(link_params[4], nodes[4]):
+            wave_node_denominator(float(b), float(feedthrough))
     f_op = np.ascontiguousarray(scenario.operator_input.forces(total, dt), dtype=float)
     return KernelInputs(float(dt), hub_params, flags, link_params, q, f_op, fwd, bwd,
                         *nodes, int(scenario.dof), float(scenario.speed_limit), stale,
