@@ -61,7 +61,23 @@ CASES = [
     ("tdpa", "exact", "carry", "diag", 1), ("tdpa", "exact", "carry", "diag", 2),
     ("tdpa", "explicit", "carry", "diag", 1), ("none", "exact", "carry", "diag", 1),
     ("none", "explicit", "carry", "diag", 2),
+    ("tdpa-share", "exact", "carry", "diag", 1), ("tdpa-share", "explicit", "carry", "diag", 2),
+    ("tdpn", "exact", "carry", "diag", 1), ("tdpn", "exact", "carry", "diag", 2),
+    ("tdpn", "explicit", "carry", "diag", 1), ("wave", "exact", "carry", "diag", 1),
+    ("wave", "exact", "carry", "diag", 2), ("wave", "explicit", "carry", "diag", 1),
 ]
+
+
+def config_of(kind: str, solver: str, q, m: int, xi: float, bounds, policy: str, rng):
+    """A ControllerConfig for a CASES kind (``tdpa-share``: tdpa with the hub index shared)."""
+    extra = {}
+    if kind == "tdpa-share":
+        kind, extra = "tdpa", {"hub_index": "share"}
+    elif kind == "wave":
+        # explicit: b on the measured velocity is unstable once d·Σb > 2 (docs/method.md §8)
+        top = 3.0 if solver == "exact" else 1.0
+        extra = {"wave_impedance": (10.0 ** rng.uniform(0, top, m)).tolist()}
+    return ControllerConfig.build(kind, solver, q, m, xi, bounds, policy, **extra)
 
 
 @pytest.mark.parametrize("kind, solver, policy, q_shape, dof", CASES)
@@ -79,18 +95,20 @@ def test_compiled_hub_step_is_hub_core(kind, solver, policy, q_shape, dof):
             float(b) if trial % 3 == 1 or i else math.inf
             for i, b in enumerate(10.0 ** rng.uniform(-1, 3, m))]
         hub = ImplicitEulerHub(model, 1e-3)
-        config = ControllerConfig.build(kind, solver, q, m, model.damping * rng.random(),
-                                        bounds, policy)
+        config = config_of(kind, solver, q, m, model.damping * rng.random(), bounds, policy,
+                           rng)
         core = HubCore(hub, config, dof)
         hub_params, flags, link_params, q_array = hub_arrays(hub, config)
         f_op = np.where(np.arange(steps) % 5 == 0, signals(rng, steps), 0.0)
         f_op[rng.random(steps) < 0.01] = math.inf                    # rejected operator force
-        rows = signals(rng, (steps, m, dof))
+        rows = signals(rng, (steps, m, core.message_width))
+        if config.ported:   # the energy elements: cumulative, as a sender makes them
+            rows[:, :, dof] = np.cumsum(np.abs(rows[:, :, dof]) * 1e-3, axis=0)
         rows[rng.random((steps, m)) < 0.05] = math.nan               # lost samples
         stats, _, _, traj = loop.hub_sequence(hub.dt, hub_params, flags, link_params,
                                                q_array, f_op, rows, dof)
         ys, _, _, received, modified, alphas, energy, energy_unc, hub_energy, _, _, _, _, \
-            braked, _ = traj
+            braked, _, _ = traj
         assert ys.shape[0] == steps
         for n in range(steps):
             y, got, gain, direction, alpha, e, e_unc, held = core.step_raw(
@@ -113,7 +131,8 @@ def test_kernel_kinds_cover_the_controllers():
 
     sc = load_scenario("paper-impulse").with_overrides(duration=0.01, controller="none")
     assert prepare(sc).flags[0] == KIND_NONE
-    assert set(CONTROLLERS) == {"tcopc", "tdpa", "none"}, "a new controller goes in the kernel"
+    assert set(CONTROLLERS) == {"tcopc", "tdpa", "tdpn", "wave", "none"}, \
+        "a new controller goes in the kernel"
 
 
 def test_compiled_solves_are_cores_functions_bit_for_bit():
@@ -235,6 +254,16 @@ RUNS = [
     ("paper-sine", {"reorder": True}, dict(kind="none")),          # diverges, with stale samples
     ("paper-sine", {"reorder": True}, dict(kind="tdpa")),
     ("paper-impulse", {"dof": 2}, dict(kind="none", solver="explicit")),
+    ("paper-sine", {}, dict(kind="tdpa", hub_index="share")),
+    ("paper-sine", {"dof": 2}, dict(kind="tdpa", hub_index="share", solver="explicit")),
+    ("paper-sine", {}, dict(kind="tdpn", mixed=True)),
+    ("paper-sine", {"dof": 2, "trace": True}, dict(kind="tdpn")),
+    ("paper-sine", {"reorder": True}, dict(kind="tdpn")),
+    ("paper-sine", {}, dict(kind="tdpn", solver="explicit", alpha_max=300.0)),
+    ("paper-sine", {}, dict(kind="wave", wave_impedance=[5.0, 50.0, 500.0], mixed=True)),
+    ("paper-sine", {"dof": 3, "trace": True}, dict(kind="wave")),
+    ("paper-sine", {"dof": 2, "reorder": True}, dict(kind="wave", wave_impedance=40.0)),
+    ("paper-impulse", {}, dict(kind="wave", solver="explicit", wave_impedance=30.0)),
 ]
 
 

@@ -314,7 +314,7 @@ class HubCore:
         half_dt = 0.5 * self._dt
         for i, row in enumerate(held):
             demand = half_dt * sum(row[k] * row[k] for k in range(dof))
-            scale = energy_limited_scale(row[dof] - self.wave_energy_used[i], demand)
+            scale = energy_limited_scale(row[dof], self.wave_energy_used[i], demand)
             self.wave_energy_used[i] += scale * scale * demand
             self._dissipated[i] += (1.0 - scale * scale) * demand
             used = [scale * row[k] for k in range(dof)]

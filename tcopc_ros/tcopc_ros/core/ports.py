@@ -89,22 +89,34 @@ def tdpn_node_scale(power_linear: float, power_quadratic: float, budget: float) 
     return 0.0
 
 
-def energy_limited_scale(available: float, demand: float) -> float:
+#: Round-off slack of the wave reconstruction, relative to the cumulative energy sent.
+WAVE_SLACK = 8.0 * 2.220446049250313e-16
+
+
+def energy_limited_scale(sent: float, used: float, demand: float) -> float:
     """Scale of a received wave so that its energy fits what the sender has sent.
 
     Parameters
     ----------
-    available : float
-        Wave energy sent (as received) minus the energy already output, J (≥ 0).
+    sent : float
+        Cumulative wave energy the sender has sent, as received, J.
+    used : float
+        Wave energy this receiver has already output, J.
     demand : float
         ``½·ΔT·|w|²`` of the received wave ``w``, J.
 
     Returns
     -------
     float
-        1 when ``demand ≤ available``, else ``√(available/demand)`` (0 when nothing is
-        available).
+        1 when ``demand`` fits the energy available, ``sent − used``, else
+        ``√(available/demand)`` (0 when nothing is available). ``available`` is a
+        difference of two cumulative sums, so a sample that exactly uses up what was
+        sent can miss it by an ulp of ``sent``; a slack of a few ulps of ``sent``
+        (:data:`WAVE_SLACK`) lets it through. The slack does not accumulate: ``used``
+        is compared with ``sent`` at every sample, so the output never exceeds what
+        was sent by more than that slack.
     """
+    available = (sent - used) + WAVE_SLACK * abs(sent)
     if demand <= available:
         return 1.0
     if not available > 0.0:
@@ -229,7 +241,7 @@ class WaveNodePort(PlainPort):
         for k in range(dof):
             demand = demand + message[k] * message[k]
         demand = 0.5 * dt * demand
-        scale = energy_limited_scale(message[dof] - self.energy_used, demand)
+        scale = energy_limited_scale(message[dof], self.energy_used, demand)
         self.energy_used += scale * scale * demand
         self.dissipated += (1.0 - scale * scale) * demand
         wave = [scale * message[k] for k in range(dof)]

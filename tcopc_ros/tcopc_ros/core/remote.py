@@ -130,13 +130,22 @@ class RemoteNode:
         """``D`` of the force output: the force's direct response to the command, N·s/m."""
         return float(self.d[0])
 
-    def free_force(self) -> np.ndarray:
+    def free_force(self) -> list[float]:
         """The force of the next :meth:`step` without the command's direct part, N.
 
-        ``step(u)`` returns exactly ``free_force() + feedthrough·u`` (the same operations),
-        which the ``tdpn`` and ``wave`` node ports use to solve with the feedthrough.
+        ``Σ_j c_0j·x_j`` per DOF, summed left to right (the compiled kernel's order):
+        the ``tdpn`` and ``wave`` node ports solve with the feedthrough on it, and their
+        drivers send ``free_force() + feedthrough·u`` (which equals :meth:`step`'s force
+        to round-off).
         """
-        return (self.c @ self.state)[0]
+        row = self.c[0].tolist()
+        out = []
+        for k in range(self.dof):
+            acc = 0.0
+            for c, x in zip(row, self.state[:, k].tolist()):
+                acc = acc + c * x
+            out.append(acc)
+        return out
 
     def step(self, velocity_command: np.ndarray) -> np.ndarray:
         """Apply ``v_cmd`` for one period; return the force on the hub side, N (shape (dof,))."""

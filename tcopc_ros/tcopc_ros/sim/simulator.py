@@ -135,10 +135,12 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
                 backward[i].send(t, force)
             else:
                 node = nodes[i]
-                command = ports[i].command(forward[i].receive(t).tolist(),
-                                           node.free_force().tolist(), node.feedthrough)
-                force = node.step(np.array(command))
-                backward[i].send(t, np.array(ports[i].reply(force.tolist(), command)))
+                free, feedthrough = node.free_force(), node.feedthrough
+                command = ports[i].command(forward[i].receive(t).tolist(), free, feedthrough)
+                node.step(np.array(command))
+                sent = [f + feedthrough * u for f, u in zip(free, command)]
+                force = np.array(sent)
+                backward[i].send(t, np.array(ports[i].reply(sent, command)))
             rec["forces_sent"][n, i] = force
             rec["node_command"][n, i] = command
             rec["follower_velocity"][n, i] = nodes[i].follower_velocity

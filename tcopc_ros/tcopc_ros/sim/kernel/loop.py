@@ -347,7 +347,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                     for kd in range(dof):
                         demand = demand + recv_msg[kd] * recv_msg[kd]
                     demand = 0.5 * dt * demand
-                    scale = _wave_scale(recv_msg[dof] - node_in[i], demand)
+                    scale = _wave_scale(recv_msg[dof], node_in[i], demand)
                     node_in[i] += scale * scale * demand
                     for kd in range(dof):
                         node_wave[kd] = scale * recv_msg[kd]
@@ -425,7 +425,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                     for kd in range(dof):
                         demand = demand + held_msg[i, kd] * held_msg[i, kd]
                     demand = 0.5 * dt * demand
-                    scale = _wave_scale(held_msg[i, dof] - hub_out[i], demand)
+                    scale = _wave_scale(held_msg[i, dof], hub_out[i], demand)
                     hub_out[i] += scale * scale * demand
                     dissipated[i] += (1.0 - scale * scale) * demand
                     for kd in range(dof):
