@@ -19,9 +19,9 @@ import numpy as np
 from ...core.controller import ControllerConfig
 from ...core.delay import SinusoidDelay
 from ...core.hub import ImplicitEulerHub
+from ...core.ports import wave_node_denominator
 from ...core.remote import RemoteNode
 from ...scenario import Scenario
-from ...core.ports import wave_node_denominator
 from .loop import (
     KIND_NONE,
     KIND_TCOPC,
