@@ -120,6 +120,53 @@ def _study_with_set(path_text: str, items: list[str]):
     return parse_study(raw, base_dir=path.parent, default_name=path.stem)
 
 
+def _is_family_file(path_text: str) -> bool:
+    """Whether ``--study`` names a family study (``families:``, studies/baselines.yaml)."""
+    from ..scenario import load_yaml_file
+    from ..study.families import is_family_study
+
+    path = Path(path_text)
+    return path.is_file() and is_family_study(load_yaml_file(path, "--study"))
+
+
+def _families(args) -> int:
+    """``tcopc_study --study FAMILIES.yaml``: every family as a study, then side by side."""
+    from ..study.execute import RunFailed
+    from ..study.families import load_family_study, markdown_table, run_family_study
+    from ..study.progress import RunProgress
+    from ..study.run import run_study
+    from ..wire.set_items import parse_set_items
+    from .scenario_set import FORM
+
+    scenario_set_items(args.set)                 # one-line errors naming --set first
+    items = dict(parse_set_items(args.set, FORM)) if args.set else None
+    fs = load_family_study(args.study, items, args.runs)
+    out = make_output_dir(args.out)
+    if not args.scheduler:
+        from ..sim.kernel import announce_compile, warm_up
+
+        announce_compile(PROG)
+        warm_up()
+    progress = RunProgress(f"{PROG} {fs.name}", fs.total_rows)
+
+    def run_one(spec, folder):
+        return run_study(spec, folder, workers=args.workers, scheduler=args.scheduler,
+                         group_size=args.group_size, on_runs=progress.advance,
+                         figures=not args.no_figures)
+
+    try:
+        result = run_family_study(fs, out, run_one, figures=not args.no_figures)
+    except RunFailed as exc:
+        fail(PROG, exc, code=2 if exc.config else 1)
+    except OSError as exc:
+        fail(PROG, ConfigError("--out", "a folder the results can be written to",
+                               f"{out} ({exc.strerror or exc})"), code=1)
+    print(f"{PROG}: {fs.name}: {result['rows']} runs in {len(fs.families)} families in "
+          f"{result['wall_time_s']:.1f} s -> {out / 'report.md'}")
+    print(markdown_table(result), end="")
+    return 0
+
+
 def _stop(signum, frame) -> None:
     raise KeyboardInterrupt
 
@@ -136,6 +183,8 @@ def _study(args) -> int:
     from ..study.spec import load_study, with_runs
 
     signal.signal(signal.SIGTERM, _stop)  # a kill stops the workers like Ctrl-C does
+    if _is_family_file(args.study):
+        return _families(args)
     spec = load_study(args.study) if not args.set else _study_with_set(args.study, args.set)
     if args.runs is not None:
         spec = with_runs(spec, args.runs)

@@ -1,0 +1,17 @@
+# Family "many": 8-32 nodes, mixed as in "mixed".
+base: paper-sine
+set:
+  duration: 10.0
+runs: 300
+seed: 20261222
+vary:
+  nodes: {integer: [8, 32]}
+  nodes[*].impedance.m: {loguniform: [5, 40]}
+  nodes[*].impedance.b: {loguniform: [2.5, 20]}
+  nodes[*].impedance.k: {loguniform: [200, 1600]}
+  nodes[*].impedance.sign: {choice: [1, -1]}
+  nodes[*].delay.a: {uniform: [0.01, 0.30]}
+  nodes[*].delay.split: {uniform: [0.2, 0.8]}
+  controller.q[*]: {loguniform: [1.0e-3, 1.0e3]}
+require:
+  min_active_nodes: 1

@@ -1,0 +1,17 @@
+# Family "mixed": the networks of studies/robustness.yaml (2-8 nodes, at least one active).
+base: paper-sine
+set:
+  duration: 10.0
+runs: 1000
+seed: 20261219
+vary:
+  nodes: {integer: [2, 8]}
+  nodes[*].impedance.m: {loguniform: [5, 40]}
+  nodes[*].impedance.b: {loguniform: [2.5, 20]}
+  nodes[*].impedance.k: {loguniform: [200, 1600]}
+  nodes[*].impedance.sign: {choice: [1, -1]}
+  nodes[*].delay.a: {uniform: [0.01, 0.30]}
+  nodes[*].delay.split: {uniform: [0.2, 0.8]}
+  controller.q[*]: {loguniform: [1.0e-3, 1.0e3]}
+require:
+  min_active_nodes: 1
