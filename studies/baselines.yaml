@@ -22,7 +22,7 @@ variants:
                   controller.bound_policy: redistribute}
   tdpa: {controller.kind: tdpa, controller.solver: exact}
   tdpa-hub-index: {controller.kind: tdpa, controller.solver: exact, controller.hub_index: share}
-  tdpn: {controller.kind: tdpn, controller.solver: exact}
+  tdpn: {controller.kind: tdpn, controller.solver: exact}     # tdpn_reserve: 0.01 J (default)
   wave: {controller.kind: wave, controller.solver: exact, controller.wave_impedance: 100}
   none: {controller.kind: none}
 report:

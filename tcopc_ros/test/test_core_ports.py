@@ -6,7 +6,8 @@
   (a late sample older than one already delivered is dropped, as the delay line does) —
   and random passive or active nodes, every ``tdpn`` and ``wave`` channel stays passive at
   every step: ΔT·Σ(u'_i·y − f_i·v_i) ≥ −tol, and each end's own observer ≥ −tol;
-* with one link ``tdpn`` equals a separate, straightforward two-port TDPA sample for sample;
+* with one link ``tdpn`` equals a separate, straightforward two-port TDPA sample for sample
+  (step by step from the library's state);
 * ``tdpa`` with ``hub_index: share`` credits each link ``w_i·ξ·yᵀy`` and still keeps every
   link observer ≥ 0.
 """
@@ -31,8 +32,6 @@ from tcopc_ros.core.ports import (
 from tcopc_ros.core.remote import RemoteNode, RemoteNodeModel
 from tcopc_ros.errors import ConfigError
 from tcopc_ros.scenario import load_scenario, parse_scenario
-from tcopc_ros.sim.simulator import simulate
-from tcopc_ros.sim.summary import summarize
 
 
 def seeded(name: str) -> np.random.Generator:
@@ -107,7 +106,7 @@ class Channel:
         return self.held
 
 
-def run_channels(kind: str, seed: str, steps: int = 400):
+def run_channels(kind: str, seed: str, steps: int = 400, reserve: float = 0.0):
     rng = seeded(seed)
     m = int(rng.integers(1, 4))
     dof = int(rng.integers(1, 3))
@@ -116,6 +115,8 @@ def run_channels(kind: str, seed: str, steps: int = 400):
                          float(rng.choice([0.0, 1.0, 30.0])))
     extra = {"wave_impedance": (10.0 ** rng.uniform(0, 2.5, m)).tolist()} if kind == "wave" \
         else {}
+    if kind == "tdpn":
+        extra["tdpn_reserve"] = reserve
     cfg = ControllerConfig.build(kind, "exact", [1.0] * m, m, 0.0, **extra)
     hub = HubCore(ImplicitEulerHub(hub_model, dt), cfg, dof)
     nodes = [random_node(rng, f"n{i}", dt, dof) for i in range(m)]
@@ -150,10 +151,12 @@ def run_channels(kind: str, seed: str, steps: int = 400):
 
 @pytest.mark.parametrize("case", range(24))
 def test_tdpn_channels_are_passive_for_any_delivery(case):
-    for state in run_channels("tdpn", f"tdpn-{case}"):
+    # with a reserve E_0 at each end the channel is passive w.r.t. that storage: >= -2 E_0
+    reserve = [0.0, 0.01, 1.0][case % 3]
+    for state in run_channels("tdpn", f"tdpn-{case}", reserve=reserve):
         hub, ports, tol = state["hub"], state["ports"], state["tol"]
-        assert np.all(state["channel"] >= -tol), (state["n"], state["channel"])
-        held_in = np.array([row[-1] for row in hub._held])
+        assert np.all(state["channel"] >= -2.0 * reserve - tol), (state["n"], state["channel"])
+        held_in = np.array([row[-1] for row in hub._held]) + reserve
         assert np.all(held_in - np.array(hub.port_energy_out) >= -tol)      # hub observer
         assert all(p.observer >= -t for p, t in zip(ports, tol))            # node observers
         assert np.all(state["step"].alpha >= 0.0)
@@ -192,96 +195,107 @@ def test_bad_baseline_settings_are_config_errors():
 
 
 # ------------------------------------------- one link: a straightforward two-port TDPA
-def two_port_tdpa(op, node_matrices, m, b, k, dt, k_fwd, k_bwd, steps):
-    """The two-port TDPA of one link written out plainly (1 DOF, integer delays).
+def plain_node_scale(g: float, feedthrough: float, r: float, budget: float) -> float:
+    """The node's PC written out: the largest λ ∈ [0, 1] such that every μ ∈ [0, λ] keeps
+    ``h(μ) = μ·g·r + μ²·D·r² − budget ≤ 0`` (np.roots, then the first interval between
+    consecutive roots where h turns positive)."""
+    def h(mu):
+        return mu * g * r + mu * mu * feedthrough * r * r - budget
 
-    Hub: implicit Euler, admittance-type PC ``F' = F + α·v`` with the least α ≥ 0 that keeps
-    ``E_in,node(received) − E_out,hub ≥ 0`` (solved with the hub's feedthrough: a quadratic
-    in α). Node: impedance-type PC ``v = λ·v_received``, the largest λ ∈ [0, 1] that keeps
-    ``E_in,hub(received) − E_out,node ≥ 0`` with the node's force ``f = g + D·v``.
-    """
-    a_n, b_n, c_n, d_n = (np.asarray(node_matrices[key], dtype=float) for key in "abcd")
-    state = np.zeros(a_n.shape[0])
-    D = float(d_n[0])
-    d = 1.0 / (m / dt + b + k * dt)
-    v = x = 0.0
-    hub_in = hub_out = node_in = node_out = 0.0
-    out_v, out_e = np.zeros(steps), np.zeros(steps)       # hub -> node messages
-    back_f, back_e = np.zeros(steps), np.zeros(steps)     # node -> hub messages
-    ys, alphas, commands = np.zeros(steps), np.zeros(steps), np.zeros(steps)
-    for n in range(steps):
-        j = n - k_fwd
-        r, e_hub = (out_v[j], out_e[j]) if j >= 0 else (0.0, 0.0)
-        g = float(c_n[0] @ state)
-        budget = (e_hub - node_out) / dt
-        lam = 1.0
-        if g * r + D * r * r > budget:                     # the largest feasible λ
-            roots = np.roots([D * r * r, g * r, -budget]) if D != 0.0 else \
-                np.array([budget / (g * r)])
-            real = [z.real for z in roots if abs(z.imag) < 1e-12 and -1e-12 <= z.real <= 1.0]
-            lam = max(0.0, min(real)) if real else 0.0
-        u = lam * r
-        f = g + D * u
-        state = a_n @ state + b_n * u
-        if f * u > 0.0:
-            node_out += dt * f * u
-        else:
-            node_in -= dt * f * u
-        back_f[n], back_e[n], commands[n] = f, node_in, u
-        j = n - k_bwd
-        force, e_node = (back_f[j], back_e[j]) if j >= 0 else (0.0, 0.0)
-        p = d * (m / dt * v - k * x + op[n] - force)
-        w = (e_node - hub_out) / dt
-        alpha = 0.0
-        if w + force * p < 0.0:     # w(1+dα)² + F·p(1+dα) + α p² = 0, the positive root
-            qa, qb, qc = w * d * d, 2 * w * d + force * p * d + p * p, w + force * p
-            alpha = (-qb + math.sqrt(qb * qb - 4 * qa * qc)) / (2 * qa) if qa > 0 else -qc / qb
-        y = p / (1.0 + d * alpha)
-        power = (force + alpha * y) * y
-        if power > 0.0:
-            hub_in += dt * power
-        else:
-            hub_out -= dt * power
-        out_v[n], out_e[n] = y, hub_in
-        ys[n], alphas[n] = y, alpha
-        x += dt * y
-        v = y
-    return ys, alphas, commands
+    if h(1.0) <= 0.0:
+        return 1.0
+    roots = np.roots([feedthrough * r * r, g * r, -budget])
+    points = sorted({0.0, 1.0, *[float(z.real) for z in roots
+                                 if abs(z.imag) <= 1e-9 * max(1.0, abs(z.real))
+                                 and 0.0 < z.real < 1.0]})
+    for left, right in zip(points, points[1:]):
+        if h(0.5 * (left + right)) > 0.0:
+            return left
+    return 1.0
+
+
+def plain_hub_damping(w: float, force: float, p: float, d: float) -> float:
+    """The hub's PC written out: the least α ≥ 0 with ``w + F·q + α·q² ≥ 0``,
+    ``q = p/(1 + dα)``: ``w(1+dα)² + F·p(1+dα) + α·p² = 0``, the root that does not
+    cancel."""
+    if w + force * p >= 0.0:
+        return 0.0
+    qa, qb, qc = w * d * d, 2 * w * d + force * p * d + p * p, w + force * p
+    return -2.0 * qc / (qb + math.sqrt(qb * qb - 4 * qa * qc))
 
 
 @pytest.mark.parametrize("impedance", ["10*s + 5 + 400/s", "-10*s - 5 - 400/s",
                                        "3*s + 40 + 100/s"])
-def test_single_link_tdpn_equals_a_plain_two_port_tdpa(impedance):
+def test_single_link_tdpn_steps_are_a_plain_two_port_tdpa(impedance):
+    """Step by step, from the library's own state (a held/free switch at round-off would
+    otherwise make two exact implementations' trajectories part: issue 16 §4): the node's
+    scale, the hub's damping and output and all four port energies of a straightforward
+    two-port TDPA (hub: admittance-type PC, ``F' = F + α·y``; node: impedance-type PC,
+    ``v = λ·y_received``; observers ``E_0 + E_in(received by the other end) − E_out``)."""
+    from tcopc_ros.sim.simulator import build_network, build_ports
+
+    reserve = 0.05
     raw = dict(load_scenario("paper-sine").source, duration=4.0)
-    raw["controller"] = {"kind": "tdpn"}
+    raw["controller"] = {"kind": "tdpn", "tdpn_reserve": reserve}
     raw["nodes"] = [{"name": "n", "impedance": impedance,
-                     "delay": {"type": "constant", "round_trip": 0.07, "split": 0.4}}]
+                     "delay": {"type": "sinusoid", "a": 0.07, "split": 0.4}}]
     sc = parse_scenario(raw)
-    result = simulate(sc)
-    node = RemoteNode(sc.nodes[0].model, sc.dt)
-    m, b, k = sc.hub.mass, sc.hub.damping, sc.hub.stiffness
-    steps = result.steps
-    op = sc.operator_input.forces(sc.steps, sc.dt)[:steps]
-    # the delay line's release rule for a constant delay: the newest step n' with
-    # n'·ΔT + T <= n·ΔT (the same floats as core.delay), as integer lags
-    lags = []
-    for profile in (sc.nodes[0].forward, sc.nodes[0].backward):
-        lag = 0
-        while not (100 - lag) * sc.dt + profile.delay(0.0) <= 100 * sc.dt:
-            lag += 1
-        lags.append(lag)
-    ys, alphas, commands = two_port_tdpa(op, node.discrete_model(), m, b, k, sc.dt, *lags,
-                                         steps)
-    scale = max(1.0, np.max(np.abs(ys)))
-    np.testing.assert_allclose(result.output[:, 0], ys, rtol=0, atol=1e-9 * scale)
-    np.testing.assert_allclose(result.node_command[:, 0, 0], commands, rtol=0,
-                               atol=1e-9 * scale)
-    held = np.isinf(result.alpha[:, 0])     # the library's held hub: d·α beyond HOLD_RATIO
-    d = 1.0 / (m / sc.dt + b + k * sc.dt)
-    assert np.all(d * alphas[held] > 1e11)
-    np.testing.assert_allclose(result.alpha[~held, 0], alphas[~held], rtol=1e-7,
-                               atol=1e-9 * max(1.0, np.max(alphas[~held], initial=0.0)))
-    assert summarize(result)["channel_passive"]
+    hub, nodes, forward, backward = build_network(sc)
+    port, node = build_ports(sc, nodes)[0], nodes[0]
+    dt, (m, b, k) = sc.dt, (sc.hub.mass, sc.hub.damping, sc.hub.stiffness)
+    d = 1.0 / (m / dt + b + k * dt)
+    f_op = sc.operator_input.forces(sc.steps, dt)
+    hub_in = hub_out = node_in = node_out = 0.0
+    moved = 0.0
+    for n in range(sc.steps):
+        t = n * dt
+        # the node end
+        y_rcv, e_hub = forward[0].receive(t).tolist()
+        g, feedthrough = node.free_force()[0], node.feedthrough
+        budget = (e_hub + reserve - node_out) / dt
+        lam = plain_node_scale(g, feedthrough, y_rcv, budget)
+        command = port.command([y_rcv, e_hub], [g], feedthrough)
+        tol = 1e-9 * max(1.0, abs(y_rcv))
+        # (at the boundary, where the full command just fits to round-off, either is right)
+        need = g * y_rcv + feedthrough * y_rcv * y_rcv
+        if abs(need - budget) > 1e-9 * (abs(g * y_rcv) + abs(need) + budget):
+            assert command[0] == pytest.approx(lam * y_rcv, rel=1e-9, abs=tol), n
+        node.step(np.array(command))
+        force = g + feedthrough * command[0]
+        power = force * command[0]
+        node_out += dt * max(power, 0.0)
+        node_in += dt * max(-power, 0.0)
+        reply = port.reply([force], command)
+        assert reply[1] == pytest.approx(node_in, rel=1e-9, abs=1e-12)
+        assert port.energy_out == pytest.approx(node_out, rel=1e-9, abs=1e-12)
+        node_out, node_in = port.energy_out, port.energy_in     # carried on from the library
+        moved = max(moved, abs(command[0]))
+        backward[0].send(t, np.array(reply))
+        # the hub end
+        f_rcv, e_node = backward[0].receive(t).tolist()
+        v, x = hub.velocity[0], hub.position[0]
+        p = d * (m / dt * v - k * x + f_op[n] - f_rcv)
+        w = (e_node + reserve - hub_out) / dt
+        alpha = plain_hub_damping(w, f_rcv, p, d)
+        step = hub.step([f_op[n]], [[f_rcv, e_node]])
+        y = float(step.output[0])
+        scale = max(1.0, abs(p), abs(f_rcv))
+        if abs(w + f_rcv * p) <= 1e-9 * (w + abs(f_rcv * p)):
+            pass                                # the boundary: damping or none are both right
+        elif step.braked:
+            assert d * alpha > 1e11 and y == 0.0, n
+        else:
+            assert y == pytest.approx(p / (1.0 + d * alpha), rel=1e-9, abs=1e-9 * scale), n
+            assert step.alpha[0] * y * y == pytest.approx(alpha * y * y, rel=1e-9,
+                                                         abs=1e-9 * scale), n
+        power = (f_rcv + (0.0 if step.braked else step.alpha[0] * y)) * y
+        hub_in += dt * max(power, 0.0)
+        hub_out += dt * max(-power, 0.0)
+        assert hub.port_energy_in[0] == pytest.approx(hub_in, rel=1e-9, abs=1e-12)
+        assert hub.port_energy_out[0] == pytest.approx(hub_out, rel=1e-9, abs=1e-12)
+        hub_in, hub_out = hub.port_energy_in[0], hub.port_energy_out[0]
+        forward[0].send(t, np.array(hub.outgoing()[0]))
+    assert moved > 1e-3                         # the node did move: the check is not vacuous
 
 
 # -------------------------------------------------------- tdpa with the hub's index

@@ -81,6 +81,10 @@ class ControllerConfig:
         ``tdpa`` only: ``"none"`` or ``"share"`` (:data:`HUB_INDEX_MODES`).
     wave_impedance : ndarray, shape (M,)
         ``wave`` only: wave impedance ``b_i`` per link, N·s/m (> 0).
+    tdpn_reserve : float
+        ``tdpn`` only: energy each end of a channel may spend before any has arrived, J
+        (≥ 0, default 0.01 J; docs/method.md §8: with none, a channel from rest to a
+        node with feedthrough never starts).
     """
 
     kind: str
@@ -93,6 +97,7 @@ class ControllerConfig:
     bounded_split: BoundedSplit | None = field(init=False, repr=False, compare=False)
     hub_index: str = "none"
     wave_impedance: np.ndarray | None = None
+    tdpn_reserve: float = 0.01
 
     def __post_init__(self) -> None:
         if self.kind not in CONTROLLERS:
@@ -111,6 +116,8 @@ class ControllerConfig:
             raise ConfigError("hub_index", "one of " + ", ".join(HUB_INDEX_MODES), self.hub_index)
         if self.hub_index != "none" and self.kind != "tdpa":
             raise ConfigError("hub_index", "'none' unless kind is tdpa", self.hub_index)
+        if not (math.isfinite(self.tdpn_reserve) and self.tdpn_reserve >= 0.0):
+            raise ConfigError("tdpn_reserve", "a finite energy >= 0 J", self.tdpn_reserve)
         m = self.q.shape[0]
         if self.wave_impedance is None:
             object.__setattr__(self, "wave_impedance", np.full(m, 10.0))
@@ -125,13 +132,17 @@ class ControllerConfig:
     @classmethod
     def build(cls, kind: str, solver: str, q, n_nodes: int, xi: float,
               alpha_max=None, bound_policy: str = "carry", hub_index: str = "none",
-              wave_impedance=None) -> ControllerConfig:
+              wave_impedance=None, tdpn_reserve=0.01) -> ControllerConfig:
         """Validate raw values (lists, numbers) and build the configuration."""
         q_matrix = validate_q(q, n_nodes)
         bounds = _per_link(alpha_max, n_nodes, "alpha_max", math.inf)
         impedance = _per_link(wave_impedance, n_nodes, "wave_impedance", 10.0)
+        try:
+            reserve = float(tdpn_reserve)
+        except (TypeError, ValueError):
+            raise ConfigError("tdpn_reserve", "a finite energy >= 0 J", tdpn_reserve) from None
         return cls(kind, solver, q_matrix, float(xi), bounds, bound_policy, str(hub_index),
-                   impedance)
+                   impedance, reserve)
 
     @property
     def ported(self) -> bool:

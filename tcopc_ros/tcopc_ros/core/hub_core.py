@@ -465,5 +465,7 @@ class HubCore:
         dt = self._dt
         if self._kind == "tdpn":
             dof = self.dof
-            return [(row[dof] - out) / dt for row, out in zip(self._held, self.port_energy_out)]
+            reserve = self.config.tdpn_reserve
+            return [((row[dof] + reserve) - out) / dt
+                    for row, out in zip(self._held, self.port_energy_out)]
         return [e / dt for e in self._link_energy]

@@ -173,9 +173,10 @@ class TdpnNodePort(PlainPort):
         Newest hub-port input energy received, J.
     """
 
-    def __init__(self, dof: int, dt: float) -> None:
+    def __init__(self, dof: int, dt: float, reserve: float = 0.0) -> None:
         super().__init__(dof)
         self.dt = dt
+        self.reserve = reserve
         self.energy_in = 0.0
         self.energy_out = 0.0
         self.received_hub_energy = 0.0
@@ -183,8 +184,8 @@ class TdpnNodePort(PlainPort):
 
     @property
     def observer(self) -> float:
-        """The node's observer ``E_in,hub(received) − E_out,node``, J (≥ 0)."""
-        return self.received_hub_energy - self.energy_out
+        """The node's observer ``E_0 + E_in,hub(received) − E_out,node``, J (≥ 0)."""
+        return (self.received_hub_energy + self.reserve) - self.energy_out
 
     def command(self, message, free_force, feedthrough):
         dof = self.dof
@@ -193,7 +194,8 @@ class TdpnNodePort(PlainPort):
         for k in range(dof):
             p1 = p1 + free_force[k] * message[k]
             p2 = p2 + message[k] * message[k]
-        lam = tdpn_node_scale(p1, feedthrough * p2, (self.received_hub_energy - self.energy_out)
+        lam = tdpn_node_scale(p1, feedthrough * p2,
+                              ((self.received_hub_energy + self.reserve) - self.energy_out)
                               / self.dt)
         self.scale = lam
         if lam < 1.0:   # the energy the node would have taken from the channel
@@ -265,7 +267,7 @@ def node_port(config: ControllerConfig, link: int, dof: int, dt: float,
     ``feedthrough`` is the node's ``D`` (N·s/m, :meth:`RemoteNode.feedthrough`).
     """
     if config.kind == "tdpn":
-        return TdpnNodePort(dof, dt)
+        return TdpnNodePort(dof, dt, config.tdpn_reserve)
     if config.kind == "wave":
         return WaveNodePort(dof, dt, float(config.wave_impedance[link]), feedthrough)
     return PlainPort(dof)

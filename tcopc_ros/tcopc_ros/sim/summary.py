@@ -253,7 +253,12 @@ def summary_from_stats(sc, stats: RunStats, unavailable: dict[str, str] | None =
     else:
         channel = [float(x) for x in stats.channel_energy_min]
         out["channel_energy_min"] = channel
-        out["channel_passive"] = bool(min(channel, default=0.0) >= -energy_tolerance(injected))
+        # passive with respect to the storage the controller may start with (tdpn's reserve
+        # at both ends of each channel)
+        storage = 2.0 * float(getattr(sc.controller, "tdpn_reserve", 0.0)) \
+            if sc.controller.kind == "tdpn" else 0.0
+        out["channel_passive"] = bool(min(channel, default=0.0)
+                                      >= -(storage + energy_tolerance(injected)))
     if stats.sum_sq_sync is None:
         unavailable.setdefault("sync_error_rms", "follower positions unknown")
     if stats.sum_sq_transparency is None:

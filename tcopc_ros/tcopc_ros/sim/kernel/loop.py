@@ -132,9 +132,10 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     ----------
     dt : float
         Step ΔT, s.
-    hub_params : ndarray, shape (7,)
+    hub_params : ndarray, shape (8,)
         ``d`` (m/(N·s)), ``m/ΔT`` (kg/s), ``k`` (N/m), ``m`` (kg), ``ξ`` (N·s/m), the
-        total damping cap ``c_max`` and the redistribute cap ``Σα_max`` (N·s/m).
+        total damping cap ``c_max`` and the redistribute cap ``Σα_max`` (N·s/m), the
+        tdpn reserve ``E_0`` (J).
     flags : ndarray of int64, shape (5,)
         Controller kind (``KIND_*``), exact solver (1) or explicit (0), bound policy
         redistribute (1) or carry (0), Q diagonal (1), tdpa's hub index shared (1).
@@ -188,6 +189,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     d, m_over_dt, k_hub, mass, xi, c_max, total_max = (
         hub_params[0], hub_params[1], hub_params[2], hub_params[3], hub_params[4],
         hub_params[5], hub_params[6])
+    reserve = hub_params[7]
     kind, exact, redistribute, diagonal = flags[0], flags[1] == 1, flags[2] == 1, flags[3] == 1
     share_xi = flags[4] == 1
     w, alpha_max, brake_gain, brake_alpha = (link_params[0], link_params[1], link_params[2],
@@ -339,7 +341,8 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                     for kd in range(dof):
                         p1 = p1 + free_force[kd] * recv_msg[kd]
                         p2 = p2 + recv_msg[kd] * recv_msg[kd]
-                    lam = _tdpn_scale(p1, force_d[i] * p2, (recv_msg[dof] - node_out[i]) / dt)
+                    lam = _tdpn_scale(p1, force_d[i] * p2,
+                                      ((recv_msg[dof] + reserve) - node_out[i]) / dt)
                     for kd in range(dof):
                         node_u[kd] = lam * recv_msg[kd]
                 else:
@@ -463,7 +466,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                 else:   # KIND_TDPA / KIND_TDPN: every link keeps its own observer >= 0
                     for i in range(m):
                         if tdpn:
-                            link_e[i] = (held_msg[i, dof] - hub_out[i]) / dt
+                            link_e[i] = ((held_msg[i, dof] + reserve) - hub_out[i]) / dt
                         else:
                             link_e[i] = link_energy[i] / dt
                         acc = 0.0
@@ -519,7 +522,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                     acc = 0.0
                     for kd in range(dof):
                         acc = acc + held[i, kd] * y[kd]
-                    budget = (held_msg[i, dof] - hub_out[i]) / dt if tdpn else \
+                    budget = ((held_msg[i, dof] + reserve) - hub_out[i]) / dt if tdpn else \
                         link_energy[i] / dt
                     alpha[i] = min(_solve_explicit(budget + acc, y2_prev, np.inf),
                                    alpha_max[i])
