@@ -20,10 +20,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
+from .faults import LOST, SILENCED
 from .traces import TraceFiles
 
 __all__ = ["DelayProfile", "ConstantDelay", "SinusoidDelay", "TraceDelay", "DelayLine",
-           "delay_profile_from_config"]
+           "FaultyDelayLine", "delay_profile_from_config"]
 
 
 class DelayProfile:
@@ -190,12 +191,15 @@ class DelayLine:
     def send(self, t_send: float, value: np.ndarray) -> float:
         """Queue ``value`` sent at ``t_send`` s; return its release time in s."""
         release = t_send + self.profile.delay(t_send)
+        self._queue(t_send, release, value)
+        return release
+
+    def _queue(self, t_send: float, release: float, value: np.ndarray) -> None:
         # The sequence number keeps samples with equal send times apart (and in order).
         self._sequence += 1
         key = (release, t_send, self._sequence)
         bisect.insort(self._sorted_keys, key)
         self._items[key] = (t_send, np.array(value, dtype=float))
-        return release
 
     def receive(self, t_now: float) -> np.ndarray:
         """Release everything due by ``t_now`` and return the held value (a copy)."""
@@ -215,3 +219,37 @@ class DelayLine:
     def in_flight(self) -> int:
         """Number of samples sent but not yet released."""
         return len(self._sorted_keys)
+
+
+class FaultyDelayLine(DelayLine):
+    """A :class:`DelayLine` whose samples meet injected faults (:mod:`.faults`).
+
+    Each sent sample gets the verdict of ``faults`` (a
+    :class:`~tcopc_ros.core.faults.StreamFaults`, the delay relay's own model and
+    call, once per sample in send order): lost or silenced samples are never
+    queued (counted in ``lost`` / ``silenced``); the others are released at
+    ``t_send + (delay + extra)`` (jitter, spikes), where the receiver's
+    newest-wins rule applies unchanged (a jittered sample overtaken by a newer one
+    is stale).
+    """
+
+    def __init__(self, profile: DelayProfile, initial: np.ndarray, faults) -> None:
+        super().__init__(profile, initial)
+        self.faults = faults
+        self.lost = 0
+        self.silenced = 0
+
+    def send(self, t_send: float, value: np.ndarray) -> float:
+        """Queue ``value`` sent at ``t_send`` s unless a fault drops it; its release time
+        in s (``inf``: never released)."""
+        delay = self.profile.delay(t_send)
+        verdict = self.faults.apply(t_send, delay)
+        if verdict.status == LOST:
+            self.lost += 1
+            return math.inf
+        if verdict.status == SILENCED:
+            self.silenced += 1
+            return math.inf
+        release = t_send + (delay + verdict.extra)
+        self._queue(t_send, release, value)
+        return release

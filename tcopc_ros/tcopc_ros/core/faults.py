@@ -53,7 +53,7 @@ __all__ = [
     "BernoulliLoss", "GilbertElliottLoss", "Jitter", "DelaySpike", "SilenceWindow",
     "FaultConfig", "StreamFaults", "Verdict", "stream_rng",
     "stream_faults_from_config", "link_faults_from_config", "stream_faults_from_params",
-    "ge_stationary_loss", "ge_mean_burst", "PARAM_KEYS",
+    "ge_stationary_loss", "ge_mean_burst", "PARAM_KEYS", "faulty_release",
 ]
 
 #: Directions of a link: forward = hub → node (velocity), backward = node → hub (force).
@@ -399,6 +399,85 @@ class StreamFaults:
         out = [self.apply(float(t), float(d)) for t, d in zip(t_send, delays)]
         return (np.array([v.status for v in out], dtype=np.int64),
                 np.array([v.extra for v in out], dtype=float))
+
+    def apply_array(self, t_send: np.ndarray, delays: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`apply` for a whole sequence of samples at once, vectorized.
+
+        The same verdicts, extra delays and generator draws as calling :meth:`apply`
+        once per sample in order (the relay's path) — a test holds the two equal to the
+        bit — so calls of both kinds may be mixed. Returns ``(status (int64), extra (s))``.
+        """
+        t = np.ascontiguousarray(t_send, dtype=float)
+        d = np.ascontiguousarray(delays, dtype=float)
+        n = t.shape[0]
+        cfg = self.config
+        if cfg.loss is None:
+            lost = np.zeros(n, dtype=bool)
+        elif isinstance(cfg.loss, BernoulliLoss):
+            lost = self._loss_rng.random(n) < cfg.loss.p
+        else:
+            lost = _ge_lost(cfg.loss, self._loss_rng.random(2 * n).reshape(n, 2),
+                            self._loss_state)
+        if cfg.jitter is None:
+            extra = np.zeros(n)
+        elif cfg.jitter.std <= 0.0:
+            extra = cfg.jitter.max * self._jitter_rng.random(n)
+        else:
+            extra = np.minimum(cfg.jitter.max,
+                               cfg.jitter.std * np.abs(self._jitter_rng.standard_normal(n)))
+        for spike in cfg.spikes:
+            extra = extra + np.where((spike.start <= t) & (t < spike.end), spike.extra, 0.0)
+        arrival = t + d + extra
+        silenced = np.zeros(n, dtype=bool)
+        for w in cfg.silence:
+            silenced |= (t < w.end) & (arrival >= w.start)
+        status = np.where(silenced, SILENCED, np.where(lost, LOST, FORWARDED)).astype(np.int64)
+        for code, name in VERDICT_NAMES.items():
+            self.counts[name] += int(np.count_nonzero(status == code))
+        return status, extra
+
+
+def _ge_lost(model: GilbertElliottLoss, u: np.ndarray, state: list) -> np.ndarray:
+    """:meth:`GilbertElliottLoss.lost` for ``u.shape[0]`` samples (``u[:, 0]`` the loss
+    draws, ``u[:, 1]`` the transition draws); updates ``state`` to the chain's last state.
+
+    The chain ``s[j+1] = (u_j >= p_bg) if s[j] else (u_j < p_gb)`` without a Python loop:
+    where both branches agree the next state is known (a reset); elsewhere it either
+    flips (``u_j < p_gb`` and ``u_j < p_bg``) or stays, so a state is the last reset's
+    value (or the start) XOR the parity of the flips since.
+    """
+    n = u.shape[0]
+    if n == 0:
+        return np.zeros(0, dtype=bool)
+    go_bad = u[:, 1] < model.p_gb          # next state from good
+    stay_bad = u[:, 1] >= model.p_bg       # next state from bad
+    reset = go_bad == stay_bad
+    flip = go_bad & ~stay_bad
+    flips = np.concatenate(([0], np.cumsum(flip)))                 # flips before index k
+    last = np.maximum.accumulate(np.where(reset, np.arange(n), -1))  # last reset <= j
+    has = last >= 0
+    at = np.where(has, last, 0)
+    base = np.where(has, go_bad[at], bool(state[0]))
+    since = np.where(has, flips[at], 0)
+    bad = np.empty(n + 1, dtype=bool)
+    bad[0] = bool(state[0])
+    bad[1:] = base ^ (((flips[1:] - since) & 1) == 1)
+    state[0] = bool(bad[n])
+    return u[:, 0] < np.where(bad[:n], model.loss_bad, model.loss_good)
+
+
+def faulty_release(faults: StreamFaults, t_send: np.ndarray, delays: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Release times of a line's samples under its faults, and their verdicts.
+
+    ``t_send + (delay + extra)`` (s; the relay's ``t_send + target``), ``inf`` for a
+    sample lost or silenced (never released); ``status`` as :meth:`StreamFaults.apply`.
+    """
+    status, extra = faults.apply_array(t_send, delays)
+    release = np.asarray(t_send, dtype=float) + (np.asarray(delays, dtype=float) + extra)
+    release[status != FORWARDED] = math.inf
+    return release, status
 
 
 # --------------------------------------------------------- config: mapping form

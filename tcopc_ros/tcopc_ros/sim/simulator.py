@@ -23,6 +23,7 @@ from ..core.hub import ImplicitEulerHub
 from ..core.hub_core import HubCore
 from ..core.remote import RemoteNode
 from ..scenario import Scenario
+from .faults import delay_line, line_counts
 
 __all__ = ["SimResult", "simulate", "build_network"]
 
@@ -55,6 +56,9 @@ class SimResult:
     #: summary keys this result cannot supply, with the reason (e.g. a network
     #: recording has no follower positions); :func:`~.summary.summarize` writes them as null
     unavailable: dict[str, str] = field(default_factory=dict)
+    #: injected-fault counts per line (order of ``stale_dropped``): ``{lost_injected,
+    #: silenced}`` (see :mod:`.faults`); None: unknown
+    fault_counts: dict[str, list[int]] | None = None
 
     @property
     def steps(self) -> int:
@@ -67,8 +71,11 @@ def build_network(scenario: Scenario) -> tuple[HubCore, list[RemoteNode], list[D
     dof = scenario.dof
     hub = HubCore(ImplicitEulerHub(scenario.hub, scenario.dt), scenario.controller, dof)
     nodes = [RemoteNode(spec.model, scenario.dt, dof) for spec in scenario.nodes]
-    forward = [DelayLine(spec.forward, np.zeros(dof)) for spec in scenario.nodes]
-    backward = [DelayLine(spec.backward, np.zeros(dof)) for spec in scenario.nodes]
+    # injected faults (nodes[i].faults): the relay's models, seeded as it does (.faults)
+    forward = [delay_line(scenario, i, 0, spec.forward, np.zeros(dof))
+               for i, spec in enumerate(scenario.nodes)]
+    backward = [delay_line(scenario, i, 1, spec.backward, np.zeros(dof))
+                for i, spec in enumerate(scenario.nodes)]
     return hub, nodes, forward, backward
 
 
@@ -147,4 +154,4 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
     op_force = np.repeat(f_op[:n_done, None], dof, axis=1)
     return SimResult(scenario=scenario, time=np.arange(n_done) * dt, operator_force=op_force,
                      diverged=diverged, stale_dropped=[b.stale_dropped for b in forward + backward],
-                     **trimmed)
+                     fault_counts=line_counts(forward + backward), **trimmed)

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from . import metrics
+from .faults import fault_summary
 from .simulator import SimResult
 
 __all__ = ["summarize", "write_json", "json_safe", "energy_tolerance", "RunStats",
@@ -67,6 +68,10 @@ class RunStats:
         ``Σ_n |Σu'_i − Σf_i|²`` and ``Σ_n |Σf_i|²``, N² (None: sent forces unknown).
     node_energy_final, node_energy_min, node_power_peak : ndarray, shape (M,)
         See :mod:`.metrics`, J, J, W.
+    stale_lines : list of int or None
+        Stale samples per line (forward lines, then backward lines); None: unknown.
+    fault_counts : dict or None
+        Injected-fault counts per line, same order (:mod:`.faults`); None: unknown.
     """
 
     steps: int
@@ -91,6 +96,8 @@ class RunStats:
     node_energy_final: np.ndarray
     node_energy_min: np.ndarray
     node_power_peak: np.ndarray
+    stale_lines: list[int] | None = None
+    fault_counts: dict[str, list[int]] | None = None
 
 
 def hub_speed(output: np.ndarray) -> np.ndarray:
@@ -139,7 +146,8 @@ def stats_from_result(result: SimResult) -> RunStats:
         sum_sq_received=metrics.square_sums(result.forces_received) if n else np.zeros(m),
         sum_sq_sync=sum_sq_sync, sum_sq_transparency=sum_sq_transp,
         sum_sq_exerted=sum_sq_exerted, node_energy_final=e_final, node_energy_min=e_min,
-        node_power_peak=p_peak)
+        node_power_peak=p_peak, stale_lines=list(result.stale_dropped),
+        fault_counts=result.fault_counts)
 
 
 def summarize(result: SimResult) -> dict[str, Any]:
@@ -173,6 +181,11 @@ def summarize(result: SimResult) -> dict[str, Any]:
     final_position : list of float
         Hub position at the end, m.
     force_distortion, sync_error_rms, sync_error_worst, sync_error_worst_node,
+    samples_lost_injected : int or None
+        Samples the injected faults dropped (loss model and silence windows), all lines.
+    faults : dict
+        ``injected``, ``seed`` and per direction the per-node ``lost_injected``,
+        ``silenced`` and ``stale`` counts (see :func:`.faults.fault_summary`).
     transparency_error_rms, transparency_error_relative, node_energy_final,
     node_energy_min, node_power_peak, metrics_unavailable
         See :mod:`.metrics` and docs/cli.md.
@@ -228,6 +241,7 @@ def summary_from_stats(sc, stats: RunStats, unavailable: dict[str, str] | None =
         "braked_fraction": metrics.braked_fraction(stats.braked_steps, n),
         "settling_time": stats.settling_time,
         "stale_samples_dropped": int(stats.stale_dropped),
+        **fault_summary(sc, stats.stale_lines, stats.fault_counts),
         "force_distortion": metrics.force_distortion_from_sums(
             stats.sum_sq_modification, stats.sum_sq_received).tolist(),
         "node_energy_final": [float(x) for x in stats.node_energy_final],

@@ -70,7 +70,8 @@ def simulate_compiled(scenario: Scenario,
         alpha=alpha, energy=energy, energy_uncontrolled=energy_unc, hub_energy=hub_energy,
         operator_work=operator_work, dissipated=dissipated, follower_velocity=follower_v,
         follower_position=follower_x, braked=braked, diverged=bool(stats[1]),
-        stale_dropped=inputs.stale_until(n_done), forces_sent=sent)
+        stale_dropped=inputs.stale_until(n_done), forces_sent=sent,
+        fault_counts=inputs.fault_counts_until(n_done))
 
 
 def stats_compiled(scenario: Scenario) -> RunStats:
@@ -80,9 +81,10 @@ def stats_compiled(scenario: Scenario) -> RunStats:
     stats, node_stats, position, _ = execute(inputs, record=False)
     s = stat_dict(stats, node_stats)
     settling = s["settling_time"]
+    stale = inputs.stale_until(int(s["steps"]))
     return RunStats(
         steps=int(s["steps"]), diverged=bool(s["diverged"]),
-        stale_dropped=int(sum(inputs.stale_until(int(s["steps"])))), min_energy=s["min_energy"],
+        stale_dropped=int(sum(stale)), min_energy=s["min_energy"],
         final_energy=s["final_energy"], hub_energy_max=s["hub_energy_max"],
         injected_energy=s["injected_energy"], speed_peak=s["speed_peak"],
         speed_final=s["speed_final"],
@@ -94,7 +96,8 @@ def stats_compiled(scenario: Scenario) -> RunStats:
         sum_sq_transparency=s["sum_sq_transparency"], sum_sq_exerted=s["sum_sq_exerted"],
         node_energy_final=s["node_energy_final"].copy(),
         node_energy_min=s["node_energy_min"].copy(),
-        node_power_peak=s["node_power_peak"].copy())
+        node_power_peak=s["node_power_peak"].copy(), stale_lines=stale,
+        fault_counts=inputs.fault_counts_until(int(s["steps"])))
 
 
 def summarize_compiled(scenarios: Sequence[Scenario],

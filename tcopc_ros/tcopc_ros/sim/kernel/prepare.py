@@ -21,6 +21,7 @@ from ...core.delay import SinusoidDelay
 from ...core.hub import ImplicitEulerHub
 from ...core.remote import RemoteNode
 from ...scenario import Scenario
+from ..faults import COUNT_KEYS, LineFaults
 from .loop import KIND_NONE, KIND_TCOPC, KIND_TDPA, NODE_STAT_NAMES, STAT_NAMES, network_loop
 from .schedule import schedule_from_release
 
@@ -68,6 +69,14 @@ class KernelInputs:
     stale: list[int]
     #: release times of every line (forward links, then backward links) and its poll order
     releases: list[tuple[np.ndarray, bool]]
+    #: the injected faults' verdicts per line (:class:`~tcopc_ros.sim.faults.LineFaults`)
+    faults: LineFaults | None = None
+
+    def fault_counts_until(self, steps: int) -> dict[str, list[int]]:
+        """Injected-fault counts per line over the first ``steps`` steps (see ``stale_until``)."""
+        if self.faults is None:
+            return {key: [0] * len(self.releases) for key in COUNT_KEYS}
+        return self.faults.counts_until(steps)
 
     def stale_until(self, steps: int) -> list[int]:
         """Stale counts of the lines over the first ``steps`` steps (a run cut at divergence
@@ -78,7 +87,8 @@ class KernelInputs:
                 for release, first in self.releases]
 
 
-def link_schedules(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, list[int], list]:
+def link_schedules(scenario: Scenario, faults: LineFaults | None = None
+                   ) -> tuple[np.ndarray, np.ndarray, list[int], list]:
     """Release schedules of every link: ``(forward (M, N), backward (M, N), stale counts,
     release times)``.
 
@@ -87,8 +97,10 @@ def link_schedules(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, list[int
     holds at step ``n`` (−1: nothing yet); see :mod:`.schedule`. Stale counts: forward
     links, then backward links; the release times ``[(times (N,), receiver first), ...]``
     in the same order. The sinusoidal profiles' ``sin(ω t)`` is computed once per ω (the
-    paper's links share one).
+    paper's links share one). Injected faults (``nodes[i].faults``) change the release
+    times (lost: never); ``faults`` (default: a fresh one) keeps their verdicts.
     """
+    faults = faults if faults is not None else LineFaults(scenario)
     total, dt = scenario.steps, scenario.dt
     m = len(scenario.nodes)
     send = np.arange(total) * dt
@@ -105,11 +117,17 @@ def link_schedules(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, list[int
     bwd = np.empty((m, total), dtype=np.int64)
     stale_fwd, stale_bwd, rel_fwd, rel_bwd = [], [], [], []
     for i, spec in enumerate(scenario.nodes):
-        release = send + delays(spec.forward)
+        delay = delays(spec.forward)
+        release = send + delay
+        if faults.active:
+            release = faults.apply(i, send, delay, release)
         fwd[i], st = schedule_from_release(release, dt, True)
         stale_fwd.append(st)
         rel_fwd.append((release, True))
-        release = send + delays(spec.backward)
+        delay = delays(spec.backward)
+        release = send + delay
+        if faults.active:
+            release = faults.apply(m + i, send, delay, release)
         bwd[i], st = schedule_from_release(release, dt, False)
         stale_bwd.append(st)
         rel_bwd.append((release, False))
@@ -199,12 +217,13 @@ def prepare(scenario: Scenario) -> KernelInputs:
     dt, total = scenario.dt, scenario.steps
     hub_params, flags, link_params, q = hub_arrays(ImplicitEulerHub(scenario.hub, dt),
                                                    scenario.controller)
-    fwd, bwd, stale, releases = link_schedules(scenario)
+    faults = LineFaults(scenario)
+    fwd, bwd, stale, releases = link_schedules(scenario, faults)
     nodes = _node_arrays(scenario)
     f_op = np.ascontiguousarray(scenario.operator_input.forces(total, dt), dtype=float)
     return KernelInputs(float(dt), hub_params, flags, link_params, q, f_op, fwd, bwd,
                         *nodes, int(scenario.dof), float(scenario.speed_limit), stale,
-                        releases)
+                        releases, faults if faults.active else None)
 
 
 def execute(inputs: KernelInputs, record: bool):
