@@ -66,7 +66,8 @@ class NodeSpec:
     forward: DelayProfile
     backward: DelayProfile
     #: injected faults per direction (``forward``/``backward``), applied by the network's
-    #: delay relay only (see docs/faults.md); all off unless the scenario sets ``faults:``
+    #: delay relay and by both offline engines alike (see docs/faults.md); all off unless
+    #: the scenario sets ``faults:``
     faults: dict[str, FaultConfig] = field(default_factory=dict)
 
     @property

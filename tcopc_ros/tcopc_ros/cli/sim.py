@@ -107,10 +107,6 @@ def main(argv: list[str] | None = None) -> int:
                               "<it exists>")
     except ConfigError as exc:
         fail(PROG, exc)
-    faulty = [n.name for n in scenario.nodes if any(f.active for f in n.faults.values())]
-    if faulty:
-        print(f"{PROG}: note: the faults of {', '.join(faulty)} are injected by the network's "
-              "delay relay only; the offline simulation runs without them", file=sys.stderr)
     try:
         return _run(args, scenario, out)
     except MemoryError:
@@ -124,6 +120,7 @@ def main(argv: list[str] | None = None) -> int:
 def _run(args, scenario, out: Path) -> int:
     # Imported late: the CLI answers --help and argument errors without numpy/matplotlib start-up.
     from ..sim.engine import run
+    from ..sim.faults import describe_faults
     from ..sim.summary import summarize, write_json
 
     scenario = save_scenario_folder(scenario, out)   # scenario.yaml and traces/: what runs
@@ -158,6 +155,9 @@ def _run(args, scenario, out: Path) -> int:
     print(f"{PROG}: {scenario.name} {summary['controller']}/{summary['solver']}: {verdict}, "
           f"min energy {summary['min_energy']:.3g} J, {summary['steps']} steps in {elapsed:.2f} s "
           f"-> {Path(out) / 'summary.json'}")
+    faults = describe_faults(summary)
+    if faults:
+        print(f"{PROG}: {faults}")
     return 0
 
 

@@ -36,7 +36,7 @@ from ..core.faults import (
 )
 
 __all__ = ["COUNT_KEYS", "stream_faults", "has_faults", "delay_line", "line_counts",
-           "LineFaults", "fault_summary"]
+           "LineFaults", "fault_summary", "describe_faults"]
 
 #: Per-line fault counts of a run (``SimResult.fault_counts``, ``RunStats.fault_counts``).
 COUNT_KEYS = ("lost_injected", "silenced")
@@ -129,3 +129,23 @@ def fault_summary(sc, stale_lines, fault_counts) -> dict:
     if fault_counts is not None:
         total = int(sum(fault_counts["lost_injected"]) + sum(fault_counts["silenced"]))
     return {"samples_lost_injected": total, "faults": out}
+
+
+def describe_faults(summary: dict) -> str | None:
+    """One line of a summary's injected-fault counts (None when no fault was injected), e.g.
+    ``faults (seed 7): 1603 samples lost; node1 forward 588 lost, 702 stale; ...``."""
+    faults = summary.get("faults") or {}
+    if not faults.get("injected"):
+        return None
+    parts = []
+    for direction in DIRECTIONS:
+        entry = faults.get(direction) or {}
+        for i, name in enumerate(summary.get("nodes") or []):
+            counts = [(entry.get(key) or [0] * (i + 1))[i] for key in
+                      ("lost_injected", "silenced", "stale")]
+            words = [f"{c} {w}" for c, w in zip(counts, ("lost", "silenced", "stale")) if c]
+            if words:
+                parts.append(f"{name} {direction} " + ", ".join(words))
+    total = summary.get("samples_lost_injected")
+    head = f"faults (seed {faults.get('seed')}): {total} samples lost or silenced"
+    return "; ".join([head] + parts)
