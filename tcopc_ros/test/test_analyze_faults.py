@@ -474,3 +474,18 @@ def test_docs_name_every_faults_key(faulted_run):
     for cause in ("relay_restart", "silence", "injected_loss", "delayed", "relay_late", "not_used",
                   "node_silent", "relay_silent", "unknown"):
         assert f"`{cause}`" in docs
+
+
+def test_recorded_summary_has_the_offline_fault_keys(faulted_run):
+    """The report's summary keys count the relay/log statuses as tcopc_sim counts offline."""
+    _code, r, truth = faulted_run
+    c = r["fault_counts"]
+    assert c["injected"] and c["seed"] == 3
+    for direction in ("forward", "backward"):
+        for i, name in enumerate(NAMES):
+            e = r["faults"]["streams"][name][direction]
+            assert c[direction]["lost_injected"][i] == e["lost_injected"]
+            assert c[direction]["silenced"][i] == e["silenced"]
+            assert c[direction]["stale"][i] == e["stale"]
+    assert r["samples_lost_injected"] == r["network"]["messages_lost_injected"] > 0
+    assert r["stale_samples_dropped"] == sum(c["forward"]["stale"] + c["backward"]["stale"])

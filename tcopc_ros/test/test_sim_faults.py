@@ -251,9 +251,9 @@ def test_engines_agree_with_faults(mix, dof, kind):
         assert not differing(reference, compiled), differing(reference, compiled)
         recorded = summarize(kernel.simulate_compiled(sc))
         assert not differing(reference, recorded), differing(reference, recorded)
-        assert reference["faults"] == compiled["faults"] == recorded["faults"]
+        assert reference["fault_counts"] == compiled["fault_counts"] == recorded["fault_counts"]
         assert reference["samples_lost_injected"] == compiled["samples_lost_injected"]
-        assert reference["faults"]["injected"] and reference["faults"]["seed"] == seed
+        assert reference["fault_counts"]["injected"] and reference["fault_counts"]["seed"] == seed
         if kind == "tcopc":
             assert reference["min_energy"] >= -energy_tolerance(reference["injected_energy"])
 
@@ -261,8 +261,8 @@ def test_engines_agree_with_faults(mix, dof, kind):
 def test_jitter_reorders_and_counts_stale_in_both_engines():
     sc = _fault_scenario(5, duration=1.5)
     ref, fast = summarize(simulate(sc)), summarize(kernel.simulate_compiled(sc))
-    assert ref["faults"] == fast["faults"]
-    f = ref["faults"]
+    assert ref["fault_counts"] == fast["fault_counts"]
+    f = ref["fault_counts"]
     assert f["forward"]["stale"][0] > 0 and f["backward"]["stale"][2] > 0     # jitter
     assert f["backward"]["silenced"][0] > 0 and f["forward"]["silenced"][2] > 0
     assert f["forward"]["lost_injected"][0] > 0 and f["backward"]["lost_injected"][0] > 0
@@ -293,8 +293,8 @@ def test_fault_seeds_are_reproducible_and_independent():
     a1 = summarize(kernel.simulate_compiled(_fault_scenario(11)))
     a2 = summary_from_stats(_fault_scenario(11), kernel.stats_compiled(_fault_scenario(11)))
     b = summarize(kernel.simulate_compiled(_fault_scenario(12)))
-    assert a1["faults"] == a2["faults"] and a1["min_energy"] == a2["min_energy"]
-    assert a1["faults"] != b["faults"]
+    assert a1["fault_counts"] == a2["fault_counts"] and a1["min_energy"] == a2["min_energy"]
+    assert a1["fault_counts"] != b["fault_counts"]
     # streams are independent of each other: a fault added on another link leaves a
     # stream's draws unchanged
     raw = copy.deepcopy(_fault_scenario(11).source)
@@ -302,8 +302,8 @@ def test_fault_seeds_are_reproducible_and_independent():
     c = summarize(kernel.simulate_compiled(parse_scenario(raw)))
     for direction in DIRECTIONS:
         for key in ("lost_injected", "silenced"):
-            assert c["faults"][direction][key][0] == a1["faults"][direction][key][0]
-    assert c["faults"]["backward"]["lost_injected"][1] > 0
+            assert c["fault_counts"][direction][key][0] == a1["fault_counts"][direction][key][0]
+    assert c["fault_counts"]["backward"]["lost_injected"][1] > 0
 
 
 def test_fault_free_runs_are_unchanged():
@@ -312,7 +312,7 @@ def test_fault_free_runs_are_unchanged():
     assert inputs.faults is None and not LineFaults(sc).active
     s = summarize(kernel.simulate_compiled(sc))
     assert s["samples_lost_injected"] == 0
-    assert s["faults"] == {"injected": False, "seed": 0, **{
+    assert s["fault_counts"] == {"injected": False, "seed": 0, **{
         d: {"lost_injected": [0] * 3, "silenced": [0] * 3, "stale": [0] * 3}
         for d in DIRECTIONS}}
     assert not differing(s, summarize(simulate(sc)))
@@ -327,7 +327,7 @@ def test_a_run_cut_at_divergence_counts_only_what_it_sent():
         if not ref["diverged"] or not has_faults(sc):
             continue
         fast = summary_from_stats(sc, kernel.stats_compiled(sc))
-        assert ref["steps"] < sc.steps and fast["faults"] == ref["faults"]
+        assert ref["steps"] < sc.steps and fast["fault_counts"] == ref["fault_counts"]
         return
     pytest.fail("no diverging run with faults drawn")
 
@@ -367,7 +367,7 @@ def test_tcopc_sim_prints_fault_counts(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "faults (seed 3)" in out and "lost" in out and "silenced" in out
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
-    assert summary["faults"]["injected"] and summary["samples_lost_injected"] > 0
+    assert summary["fault_counts"]["injected"] and summary["samples_lost_injected"] > 0
 
 
 def test_offline_heap_order_is_the_relays():

@@ -40,22 +40,41 @@ def _scenario_view(rec: Recording) -> SimpleNamespace:
     controller = SimpleNamespace(kind=rec.controller, solver=rec.solver, q=rec.q,
                                  weights=rec.weights)
     name = rec.info.get("scenario_name") or (rec.scenario_source or {}).get("name") or "custom"
+    seeds = [info.get("fault_seed") for _t, info in rec.relay_infos]
     return SimpleNamespace(name=name, controller=controller, dt=rec.dt, steps=rec.steps_planned,
                            node_names=rec.names, xi=rec.xi, speed_limit=rec.speed_limit,
-                           dof=rec.dof)
+                           dof=rec.dof, faults_injected=_faults_injected(rec),
+                           fault_seed=seeds[-1] if seeds else None)
+
+
+def _relay_count(rec: Recording, link: int, direction: int, status: float) -> int:
+    """relay/log rows of one link direction with ``status``."""
+    r = rec.relay
+    if not r.size:
+        return 0
+    return int(np.sum((r[:, 0] == link) & (r[:, 1] == direction) & (r[:, 6] == status)))
+
+
+def _faults_injected(rec: Recording) -> bool:
+    """Whether the relay injected faults (relay/info; without it, its relay/log statuses)."""
+    for _t, info in rec.relay_infos:
+        if isinstance(info.get("faults"), dict) and info["faults"]:
+            return True
+    r = rec.relay
+    return bool(r.size and np.any(np.isin(r[:, 6], list(T.RELAY_STATUS_FAULT.values()))))
 
 
 def as_sim_result(rec: Recording, rc: Recomputed) -> SimResult:
     """A SimResult view of a recording (see the module docstring)."""
     st = rec.state
     n, m, dof = rec.n, rec.m, rec.dof
-    stale = []
-    for i in range(m):
-        for direction in (0, 1):
-            r = rec.relay
-            sel = (r[:, 0] == i) & (r[:, 1] == direction) & (r[:, 6] == T.RELAY_STATUS["stale"]) \
-                if r.size else []
-            stale.append(int(np.sum(sel)))
+    # per line, in the simulator's order: every forward line, then every backward line
+    stale, lost, silenced = [], [], []
+    for direction in (0, 1):
+        for i in range(m):
+            stale.append(_relay_count(rec, i, direction, T.RELAY_STATUS["stale"]))
+            lost.append(_relay_count(rec, i, direction, T.RELAY_STATUS_FAULT["lost"]))
+            silenced.append(_relay_count(rec, i, direction, T.RELAY_STATUS_FAULT["silenced"]))
     follower_velocity, follower_position = rec.follower_on_hub_steps()
     unavailable = {} if rec.followers else {key: SYNC_UNAVAILABLE for key in SYNC_KEYS}
     forces_sent = _forces_sent(rec)
@@ -81,6 +100,7 @@ def as_sim_result(rec: Recording, rc: Recomputed) -> SimResult:
         braked=st["braked"][:, 0] != 0.0,
         diverged=bool(np.any(st["diverged"][:, 0] != 0.0)),
         stale_dropped=stale,
+        fault_counts={"lost_injected": lost, "silenced": silenced},
         forces_sent=forces_sent,
         unavailable=unavailable,
     )

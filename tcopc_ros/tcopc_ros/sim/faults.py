@@ -108,9 +108,10 @@ class LineFaults:
 
 
 def fault_summary(sc, stale_lines, fault_counts) -> dict:
-    """The summary's fault keys: ``samples_lost_injected`` and the ``faults`` mapping.
+    """The summary's fault keys: ``samples_lost_injected`` and the ``fault_counts`` mapping
+    (not ``faults``: ``tcopc_analyze``'s report has its own ``faults`` section).
 
-    ``faults``: ``injected`` (any fault configured), ``seed``, and per direction
+    ``fault_counts``: ``injected`` (any fault configured), ``seed``, and per direction
     (``forward``, ``backward``) the per-node lists ``lost_injected``, ``silenced`` and
     ``stale`` (dropped by newest-wins). Unknown counts (None) are written as null.
     """
@@ -128,13 +129,13 @@ def fault_summary(sc, stale_lines, fault_counts) -> dict:
     total = None
     if fault_counts is not None:
         total = int(sum(fault_counts["lost_injected"]) + sum(fault_counts["silenced"]))
-    return {"samples_lost_injected": total, "faults": out}
+    return {"samples_lost_injected": total, "fault_counts": out}
 
 
 def describe_faults(summary: dict) -> str | None:
     """One line of a summary's injected-fault counts (None when no fault was injected), e.g.
     ``faults (seed 7): 1603 samples lost; node1 forward 588 lost, 702 stale; ...``."""
-    faults = summary.get("faults") or {}
+    faults = summary.get("fault_counts") or {}
     if not faults.get("injected"):
         return None
     parts = []

@@ -183,7 +183,7 @@ def summarize(result: SimResult) -> dict[str, Any]:
     force_distortion, sync_error_rms, sync_error_worst, sync_error_worst_node,
     samples_lost_injected : int or None
         Samples the injected faults dropped (loss model and silence windows), all lines.
-    faults : dict
+    fault_counts : dict
         ``injected``, ``seed`` and per direction the per-node ``lost_injected``,
         ``silenced`` and ``stale`` counts (see :func:`.faults.fault_summary`).
     transparency_error_rms, transparency_error_relative, node_energy_final,
