@@ -379,3 +379,42 @@ def test_offline_heap_order_is_the_relays():
         heapq.heappush(heap, (r, j))
     relay_order = [heapq.heappop(heap)[1] for _ in rel]
     assert relay_order == sorted(range(4), key=lambda j: (rel[j], j * 0.001, j))
+
+
+def test_offline_bag_logs_the_faults_as_the_relay_does(tmp_path, capsys):
+    """``tcopc_sim --bag`` with faults: relay/log statuses 2/3, relay/info names the faults,
+    and tcopc_analyze's report agrees with summary.json on every shared key."""
+    from tcopc_ros.analysis import analyze
+    from tcopc_ros.cli.sim import main
+
+    sc = _fault_scenario(9, duration=1.0)
+    path = tmp_path / "faulty.yaml"
+    path.write_text(json.dumps(sc.source), encoding="utf-8")
+    out = tmp_path / "run"
+    assert main(["--scenario", str(path), "--no-figures", "--bag", "--out", str(out)]) == 0
+    capsys.readouterr()
+    code = analyze([out], out / "analysis", figures=False, quiet=True)
+    report = json.loads((out / "analysis" / "report.json").read_text())
+    assert code == 0, report["invariants"]["failed"]
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("samples_lost_injected", "min_energy", "steps", "dissipated_energy"):
+        assert report[key] == summary[key], key
+    # the bag's relay/log also holds what is released while the run winds down (as the
+    # relay's does): stale drops after the last step add to the report's counts
+    rc, sc_ = report["fault_counts"], summary["fault_counts"]
+    assert (rc["injected"], rc["seed"]) == (sc_["injected"], sc_["seed"])
+    for direction in DIRECTIONS:
+        for key in ("lost_injected", "silenced"):
+            assert rc[direction][key] == sc_[direction][key]
+        assert all(a >= b for a, b in zip(rc[direction]["stale"], sc_[direction]["stale"]))
+    streams = report["faults"]["streams"]
+    for direction in DIRECTIONS:
+        for i, name in enumerate(sc.node_names):
+            e = streams[name][direction]
+            c = summary["fault_counts"][direction]
+            assert (e["lost_injected"], e["silenced"]) == (c["lost_injected"][i],
+                                                           c["silenced"][i])
+    assert report["faults"]["injected"]["fault_seed"] == 9
+    assert set(report["faults"]["injected"]["faults"]) == {"node1/forward", "node1/backward",
+                                                           "node3/forward", "node3/backward"}
+    assert streams["node1"]["forward"]["extra_delay"]["max"] <= 0.004

@@ -20,8 +20,12 @@ reader open it like any other:
   one) are dropped and logged with status 0, and samples still in flight when the
   run ends are released after it, as the network's relay does while the run winds
   down. Messages are stamped at their publication times (no recorder latency);
-- ``relay/info`` — the delay profiles the relay would run (no injected faults:
-  the offline simulator does not model them).
+- ``relay/info`` — the delay profiles and injected faults the relay would run.
+
+Injected faults (``nodes[i].faults``) are the run's own (:mod:`.faults`, the relay's
+models and seeds): a lost or silenced sample is logged with status 2 or 3 and
+``t_release`` NaN, a jittered or spiked one with its ``target_delay`` (profile delay +
+extra) and later release, exactly as the relay logs them.
 """
 
 from __future__ import annotations
@@ -35,12 +39,14 @@ from typing import NamedTuple
 import numpy as np
 
 from ..core.delay import DelayProfile
+from ..core.faults import FORWARDED, LOST, SILENCED, StreamFaults
 from ..wire import topics as T
 from ..wire.bag.run_bag import write_bag
 from ..wire.hub_driver import HubDriver
 from ..wire.node_params import HUB, RELAY, scenario_to_params
 from ..wire.run_info import hub_run_info, relay_run_info
-from .kernel.schedule import release_schedule
+from .faults import stream_faults
+from .kernel.schedule import schedule_from_release
 from .simulator import SimResult
 
 __all__ = ["LinkSamples", "link_samples", "write_offline_bag"]
@@ -53,27 +59,42 @@ class LinkSamples(NamedTuple):
     target: np.ndarray      # (N,) the profile's delay of each sample
     t_release: np.ndarray   # (N,) when the delay line releases it
     stale: np.ndarray       # (N,) bool: released after a newer sample (dropped)
+    #: (N,) relay/log status of each sample (forwarded, stale, lost, silenced)
+    status: np.ndarray | None = None
 
 
 def link_samples(profile: DelayProfile, steps: int, dt: float,
-                 receiver_first: bool) -> LinkSamples:
+                 receiver_first: bool, faults: StreamFaults | None = None) -> LinkSamples:
     """Release time and fate of every sample of a delay line, as the relay would log them.
 
     The same rule as :class:`~tcopc_ros.core.delay.DelayLine` and
     :func:`~tcopc_ros.sim.kernel.schedule.release_schedule`: sample ``j`` (sent at ``j·ΔT``) is
     released at ``j·ΔT + delay``; with ``receiver_first`` (the hub's commands: the
     node polls before the hub sends) not before half a step later, i.e. the next poll;
-    a sample released after a newer one was released is stale.
+    a sample released after a newer one was released is stale. ``faults`` (a fresh
+    stream, :func:`.faults.stream_faults`): its verdicts, as the offline engines apply them.
     """
     send = np.arange(steps) * dt
     target = profile.delays(send)
+    verdict = None
+    if faults is not None:
+        verdict, extra = faults.apply_array(send, target)
+        target = target + extra
     release = send + target
+    if verdict is not None:
+        release[verdict != FORWARDED] = np.inf
     if receiver_first:
         release = np.maximum(release, send + 0.5 * dt)
     # stale: some later sample is released strictly earlier
     later_first = np.minimum.accumulate(release[::-1])[::-1]
     later_first = np.append(later_first[1:], np.inf)
-    return LinkSamples(send, target, release, later_first < release)
+    stale = (later_first < release) & np.isfinite(release)
+    status = np.where(stale, T.RELAY_STATUS["stale"], T.RELAY_STATUS["forwarded"])
+    if verdict is not None:
+        status = np.where(verdict == LOST, T.RELAY_STATUS_FAULT["lost"], status)
+        status = np.where(verdict == SILENCED, T.RELAY_STATUS_FAULT["silenced"], status)
+    return LinkSamples(send, target, np.where(np.isfinite(release), release, np.nan), stale,
+                       status)
 
 
 def _fresh(held: np.ndarray) -> np.ndarray:
@@ -124,10 +145,12 @@ def write_offline_bag(result: SimResult, path: str | Path, *, storage: str = "mc
     n, m, dt = result.steps, len(sc.nodes), sc.dt
     params = scenario_to_params(sc)
     t0 = float(int(time.time())) if t0_epoch is None else float(t0_epoch)
-    forward = [link_samples(spec.forward, n, dt, receiver_first=True) for spec in sc.nodes]
-    backward = [link_samples(spec.backward, n, dt, receiver_first=False) for spec in sc.nodes]
-    held = [release_schedule(spec.backward, n, dt, receiver_first=False)[0]
-            for spec in sc.nodes]
+    forward = [link_samples(spec.forward, n, dt, True, stream_faults(sc, i, 0))
+               for i, spec in enumerate(sc.nodes)]
+    backward = [link_samples(spec.backward, n, dt, False, stream_faults(sc, i, 1))
+                for i, spec in enumerate(sc.nodes)]
+    held = [schedule_from_release(np.where(np.isnan(b.t_release), np.inf, b.t_release), dt,
+                                  False)[0] for b in backward]
     fresh = np.stack([_fresh(h) for h in held], axis=1) if n else np.zeros((0, m), bool)
     states = _hub_states(result, params[HUB], fresh)
     sent = _forces_sent(result)
@@ -137,13 +160,12 @@ def write_offline_bag(result: SimResult, path: str | Path, *, storage: str = "mc
         for d, (samples, values, out_topic, in_topic) in enumerate((
                 (forward[i], result.output, T.cmd_out(name), T.cmd_in(name)),
                 (backward[i], sent[:, i, :], T.force_out(name), T.force_in(name)))):
-            delivered = ~samples.stale
+            delivered = samples.status == T.RELAY_STATUS["forwarded"]
             links[out_topic] = (samples.t_send, values)
             links[in_topic] = (samples.t_release[delivered], values[delivered])
             relay_rows.append(np.column_stack([
                 np.full(n, i), np.full(n, d), np.arange(n), samples.t_send, samples.target,
-                samples.t_release, np.where(delivered, T.RELAY_STATUS["forwarded"],
-                                            T.RELAY_STATUS["stale"]), values]))
+                samples.t_release, samples.status, values]))
     step_time = np.arange(n) * dt
     for i, name in enumerate(sc.node_names):
         # the node steps once a step with the newest command; its row is sent at that step
@@ -151,8 +173,10 @@ def write_offline_bag(result: SimResult, path: str | Path, *, storage: str = "mc
             step_time + t0, result.follower_velocity[:, i, :], result.follower_position[:, i, :]]))
     info = hub_run_info(params[HUB], steps=sc.steps, t0_monotonic=0.0, t0_epoch=t0,
                         host=f"{socket.gethostname()} (offline)", namespace=T.DEFAULT_NAMESPACE)
-    relay_info = relay_run_info(sc.node_names, sc.dof, params[RELAY]["delay"], {}, sc.fault_seed,
-                                t0, node="offline_delay_lines")
+    injected = {f"{spec.name}/{direction}": cfg.to_dict() for spec in sc.nodes
+                for direction, cfg in spec.faults.items() if cfg.active}
+    relay_info = relay_run_info(sc.node_names, sc.dof, params[RELAY]["delay"], injected,
+                                sc.fault_seed, t0, node="offline_delay_lines")
     return write_bag(path, info, states, relay_rows=np.vstack(relay_rows) if relay_rows else None,
                      links=links, storage=storage, namespace=T.DEFAULT_NAMESPACE,
                      recorder_latency=0.0, relay_info=[(0.0, relay_info)])
