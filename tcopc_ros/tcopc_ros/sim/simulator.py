@@ -29,6 +29,7 @@ from ..core.hub_core import HubCore
 from ..core.ports import PlainPort, node_port
 from ..core.remote import RemoteNode
 from ..scenario import Scenario
+from .faults import delay_line, line_counts
 
 __all__ = ["SimResult", "simulate", "build_network"]
 
@@ -64,6 +65,9 @@ class SimResult:
     #: (N, M, dof) m/s, the velocity each node's follower was commanded (after the node's
     #: port: the received y, or the tdpn/wave node end's output); None: not available
     node_command: np.ndarray | None = None
+    #: injected-fault counts per line (order of ``stale_dropped``): ``{lost_injected,
+    #: silenced}`` (see :mod:`.faults`); None: unknown
+    fault_counts: dict[str, list[int]] | None = None
 
     @property
     def steps(self) -> int:
@@ -76,9 +80,12 @@ def build_network(scenario: Scenario) -> tuple[HubCore, list[RemoteNode], list[D
     dof = scenario.dof
     hub = HubCore(ImplicitEulerHub(scenario.hub, scenario.dt), scenario.controller, dof)
     nodes = [RemoteNode(spec.model, scenario.dt, dof) for spec in scenario.nodes]
+    # injected faults (nodes[i].faults): the relay's models, seeded as it does (.faults)
     width = hub.message_width
-    forward = [DelayLine(spec.forward, np.zeros(width)) for spec in scenario.nodes]
-    backward = [DelayLine(spec.backward, np.zeros(width)) for spec in scenario.nodes]
+    forward = [delay_line(scenario, i, 0, spec.forward, np.zeros(width))
+               for i, spec in enumerate(scenario.nodes)]
+    backward = [delay_line(scenario, i, 1, spec.backward, np.zeros(width))
+                for i, spec in enumerate(scenario.nodes)]
     return hub, nodes, forward, backward
 
 
@@ -180,4 +187,4 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
     op_force = np.repeat(f_op[:n_done, None], dof, axis=1)
     return SimResult(scenario=scenario, time=np.arange(n_done) * dt, operator_force=op_force,
                      diverged=diverged, stale_dropped=[b.stale_dropped for b in forward + backward],
-                     **trimmed)
+                     fault_counts=line_counts(forward + backward), **trimmed)
