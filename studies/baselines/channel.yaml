@@ -17,3 +17,8 @@ vary:
   nodes[*].delay.omega: {loguniform: [2, 20]}
   nodes[*].delay.split: {uniform: [0.2, 0.8]}
   controller.q[*]: {loguniform: [1.0e-3, 1.0e3]}
+  nodes[*].faults.forward.loss: {uniform: [0.0, 0.2]}
+  nodes[*].faults.backward.loss: {uniform: [0.0, 0.2]}
+  nodes[*].faults.forward.jitter.max: {uniform: [0.0, 0.02]}
+  nodes[*].faults.backward.jitter.max: {uniform: [0.0, 0.02]}
+  fault_seed: {integer: [0, 2147483647]}

@@ -74,7 +74,7 @@ def config_of(kind: str, solver: str, q, m: int, xi: float, bounds, policy: str,
     if kind == "tdpa-share":
         kind, extra = "tdpa", {"hub_index": "share"}
     elif kind == "wave":
-        # explicit: b on the measured velocity is unstable once d·Σb > 2 (docs/method.md §8)
+        # explicit: b on the measured velocity is unstable once d·Σb > 2 (docs/method.md §6)
         top = 3.0 if solver == "exact" else 1.0
         extra = {"wave_impedance": (10.0 ** rng.uniform(0, top, m)).tolist()}
     return ControllerConfig.build(kind, solver, q, m, xi, bounds, policy, **extra)

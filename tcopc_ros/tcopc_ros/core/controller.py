@@ -15,7 +15,7 @@ Damping bounds ``alpha_max`` are applied by one of two policies
 Both apply to ``tcopc``; ``tdpa`` (each link corrects its own deficit, clipped
 at its own bound) and ``none`` ignore the policy.
 
-The baselines of docs/method.md §8:
+The baselines of docs/method.md §6:
 
 - ``tdpa`` with ``hub_index = "share"``: the one-port TDPA whose link observers
   are credited the hub's ``ξ·yᵀy`` split by the TCoPC weights ``w``;
@@ -83,7 +83,7 @@ class ControllerConfig:
         ``wave`` only: wave impedance ``b_i`` per link, N·s/m (> 0).
     tdpn_reserve : float
         ``tdpn`` only: energy each end of a channel may spend before any has arrived, J
-        (≥ 0, default 0.01 J; docs/method.md §8: with none, a channel from rest to a
+        (≥ 0, default 0.01 J; docs/method.md §6: with none, a channel from rest to a
         node with feedthrough never starts).
     """
 

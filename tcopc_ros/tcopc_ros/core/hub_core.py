@@ -130,7 +130,7 @@ class HubCore:
         self._xi = config.xi
         self._exact = config.solver == "exact"
         self._kind = config.kind
-        # the hub ends of the tdpn / wave channels (docs/method.md §8)
+        # the hub ends of the tdpn / wave channels (docs/method.md §6)
         self._ported = config.ported
         self.message_width = self.dof + 1 if self._ported else self.dof
         if self._ported:

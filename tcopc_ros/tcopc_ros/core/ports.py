@@ -2,7 +2,7 @@
 
 The hub end lives in :class:`~tcopc_ros.core.hub_core.HubCore`; this module holds
 what a remote node runs between the message it receives from the hub and the
-message it sends back (docs/method.md §8, docs/contract.md):
+message it sends back (docs/method.md §6, docs/contract.md):
 
 - ``tcopc``, ``tdpa``, ``none``: nothing (:class:`PlainPort`): the node is
   commanded the received flow ``y`` and sends its force.
