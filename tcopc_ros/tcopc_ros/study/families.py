@@ -34,7 +34,9 @@ from ..scenario import load_yaml_file
 from .spec import StudySpec, parse_study, with_runs
 
 __all__ = ["FamilyStudy", "is_family_study", "load_family_study", "parse_family_study",
-           "run_family_study", "family_table", "TABLE_COLUMNS"]
+           "run_family_study", "family_table", "markdown_table", "paired_table",
+           "paired_both_stable", "write_family_outputs",
+           "TABLE_COLUMNS"]
 
 _TOP_KEYS = {"name", "description", "families", "variants", "report"}
 #: Keys a family file may hold (the variants and the report are the family study's).
@@ -50,6 +52,11 @@ TABLE_COLUMNS = (
     ("transparency", "transparency (median)", "median relative RMS force error felt vs sent"),
     ("dissipation", "dissipated (median, J)", "median energy dissipated by the stabilizer"),
 )
+
+
+#: Metrics of the paired table: (summary column, what "lower" means).
+PAIRED_METRICS = (("sync_error_worst", "tracks better"), ("braked_fraction", "holds the hub less"),
+                  ("transparency_error_relative", "is more transparent"))
 
 
 @dataclass(frozen=True)
@@ -175,23 +182,35 @@ def run_family_study(fs: FamilyStudy, out: Path,
     """Run every family with ``run_one(spec, folder)`` (a :func:`~.run.run_study` call) and
     write the side-by-side outputs (module docstring); the content of ``families.json``."""
     start = time.perf_counter()
-    entries = {}
     for family, spec in fs.families:
         folder = out / family
         folder.mkdir(exist_ok=True)
-        study = run_one(spec, folder)
+        run_one(spec, folder)
+    return write_family_outputs(fs, out, time.perf_counter() - start, figures)
+
+
+def write_family_outputs(fs: FamilyStudy, out: Path, wall_time: float,
+                         figures: bool = True) -> dict[str, Any]:
+    """The side-by-side outputs from the families' finished study folders under ``out``."""
+    import pyarrow.parquet as pq
+
+    entries = {}
+    for family, spec in fs.families:
+        study = json.loads((out / family / "study.json").read_text(encoding="utf-8"))
+        family_rows = pq.read_table(out / family / "results.parquet").to_pylist()
         entries[family] = {
             "networks": study["networks"], "rows": study["rows"],
             "wall_time_s": study["run"]["wall_time_s"],
             "table": family_table(study),
             "paired": study.get("paired", {}),
+            "paired_stable": paired_both_stable(family_rows, fs.variants),
             "description": spec.source.get("description", ""),
         }
     rows = _combine_tables(out, [f for f, _ in fs.families])
     result = {
         "name": fs.name, "description": fs.description, "variants_order": fs.variants,
         "families_order": [f for f, _ in fs.families], "rows": rows,
-        "wall_time_s": time.perf_counter() - start, "families": entries,
+        "wall_time_s": wall_time, "families": entries,
         "columns": {key: text for key, _, text in TABLE_COLUMNS},
     }
     (out / "families.json").write_text(json.dumps(_json_safe(result), indent=2) + "\n",
@@ -235,12 +254,70 @@ def markdown_table(result: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def paired_both_stable(rows: list[dict], variants: list[str]) -> dict[str, dict[str, Any]]:
+    """Network by network, each variant against the first, on :data:`PAIRED_METRICS`,
+    over the networks where *both* runs stayed stable (a diverged run's metrics stop at
+    the divergence): ``networks``, ``variant_lower`` (share where the variant's value is
+    lower), ``ties``."""
+    reference = variants[0]
+    by_key = {(r["run"], r["variant"]): r for r in rows}
+    runs = sorted({r["run"] for r in rows})
+    out: dict[str, dict[str, Any]] = {}
+    for variant in variants[1:]:
+        entry = {}
+        for metric, _ in PAIRED_METRICS:
+            pairs = []
+            for run in runs:
+                a, b = by_key.get((run, reference)), by_key.get((run, variant))
+                if a is None or b is None or a.get("diverged") or b.get("diverged"):
+                    continue
+                x, y = a.get(metric), b.get(metric)
+                if isinstance(x, (int, float)) and isinstance(y, (int, float)) and \
+                        math.isfinite(x) and math.isfinite(y):
+                    pairs.append((x, y))
+            if pairs:
+                ref, var = (np.array(v, dtype=float) for v in zip(*pairs))
+                entry[metric] = {"networks": len(pairs),
+                                 "variant_lower": float(np.mean(var < ref)),
+                                 "ties": float(np.mean(var == ref))}
+        out[variant] = entry
+    return out
+
+
+def paired_table(result: dict[str, Any]) -> str:
+    """Network by network, each variant against the first (Markdown): who stays stable,
+    and, over the networks where both stayed stable, on what share the variant's metric
+    is lower than the first's."""
+    reference = result["variants_order"][0]
+    head = (f"| family | variant | stable: both / only {reference} / only variant / neither | "
+            + " | ".join(f"{what} than {reference} (`{m}` lower)" for m, what in PAIRED_METRICS)
+            + " |")
+    lines = [head, "|" + "---|" * (3 + len(PAIRED_METRICS))]
+    for family in result["families_order"]:
+        paired = result["families"][family].get("paired") or {}
+        for variant in result["variants_order"][1:]:
+            counts = paired.get("by_variant", {}).get(variant)
+            stable = "—" if not counts else (
+                f"{counts['both_stable']} / {counts['only_reference_stable']} / "
+                f"{counts['only_variant_stable']} / {counts['neither']}")
+            cells = []
+            for metric, _ in PAIRED_METRICS:
+                entry = result["families"][family].get("paired_stable", {}).get(
+                    variant, {}).get(metric)
+                cells.append("—" if not entry else
+                             f"{100 * entry['variant_lower']:.1f} % of {entry['networks']}")
+            lines.append(f"| {family} | {variant} | {stable} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def _report(result: dict[str, Any], figures: bool) -> str:
     parts = [f"# {result['name']}\n", f"{result['description']}\n" if result["description"]
              else "", f"{result['rows']} runs in {result['wall_time_s']:.1f} s.\n",
              "Per family and variant (each family's own report: `<family>/report.md`):\n",
              markdown_table(result), ""]
     parts += [f"- **{h}**: {text}" for _, h, text in TABLE_COLUMNS]
+    parts += ["", "Network by network against the first variant (metrics compared over the "
+              "networks where both runs stayed stable):\n", paired_table(result)]
     if figures:
         parts.append("\n![families](families.png)\n")
     return "\n".join(parts) + "\n"
