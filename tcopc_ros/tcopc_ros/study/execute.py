@@ -30,8 +30,10 @@ from ..errors import ConfigError, TcopcError
 __all__ = ["Task", "GroupResult", "evaluate_group", "ENGINE", "run_groups", "make_groups",
            "default_workers", "RunFailed", "DEFAULT_GROUP_SIZE"]
 
-#: ``(run id, variant name, concrete scenario mapping)``: plain data, cheap to send to a worker.
-Task = tuple[int, str, dict]
+#: ``(run id, variant name, concrete scenario mapping[, perturbation index])``: plain data,
+#: cheap to send to a worker. The perturbation index (default 0, the network as drawn) names
+#: a perturbed rerun (``perturb:`` of the study file).
+Task = tuple
 #: The engine every study run goes through (``study.json`` ``run.engine``).
 ENGINE = "compiled"
 #: Runs per group by default: large enough that a worker's dispatch costs nothing, small
@@ -39,23 +41,33 @@ ENGINE = "compiled"
 DEFAULT_GROUP_SIZE = 40
 
 
+def _label(variant: str, perturbation: int) -> str:
+    return f"{variant}, perturbation {perturbation}" if perturbation else variant
+
+
 class RunFailed(TcopcError):
     """A run of a study could not be evaluated (``config``: its scenario is invalid)."""
 
-    def __init__(self, run: int, variant: str, message: str, config: bool) -> None:
+    def __init__(self, run: int, variant: str, message: str, config: bool,
+                 perturbation: int = 0) -> None:
         self.run, self.variant, self.config = run, variant, config
-        super().__init__(f"run {run} ({variant}): {message}")
+        self.perturbation = perturbation
+        super().__init__(f"run {run} ({_label(variant, perturbation)}): {message}")
 
 
 @dataclass
 class GroupResult:
-    """What a worker returns for one group (``run_times_s``: one per summary, s)."""
+    """What a worker returns for one group (``run_times_s``: one per summary, s).
+
+    ``summaries``: ``(run, variant, summary, perturbation)`` per task; ``error``: ``(run,
+    variant, message, config, perturbation)``.
+    """
 
     index: int
-    summaries: list[tuple[int, str, dict]]
+    summaries: list[tuple[int, str, dict, int]]
     wall_time_s: float
     engine: str
-    error: tuple[int, str, str, bool] | None = None
+    error: tuple[int, str, str, bool, int] | None = None
     run_times_s: list[float] = field(default_factory=list)
 
 
@@ -65,7 +77,7 @@ def evaluate_group(tasks: Sequence[Task],
 
     Parameters
     ----------
-    tasks : sequence of (run, variant, scenario mapping)
+    tasks : sequence of (run, variant, scenario mapping[, perturbation index])
         Every scenario is validated by :func:`~tcopc_ros.scenario.parse_scenario`.
     times : list, optional
         Receives each run's time (parsing and running), s.
@@ -91,20 +103,27 @@ def evaluate_group(tasks: Sequence[Task],
 
 def _evaluate(tasks, times, parse_scenario, stats_compiled, summary_from_stats) -> list[dict]:
     out = []
-    for run, variant, raw in tasks:
+    for task in tasks:
+        run, variant, raw = task[:3]
+        perturbation = _perturbation(task)
         start = time.perf_counter()
         try:
             scenario = parse_scenario(raw)
             stats = stats_compiled(scenario)      # may still reject a model (ConfigError)
         except ConfigError as exc:
-            raise RunFailed(run, variant, str(exc), config=True) from None
+            raise RunFailed(run, variant, str(exc), config=True,
+                            perturbation=perturbation) from None
         except Exception as exc:  # a bug or a numerical failure, named by its own run
-            raise RunFailed(run, variant, f"{type(exc).__name__}: {exc}", config=False) \
-                from None
+            raise RunFailed(run, variant, f"{type(exc).__name__}: {exc}", config=False,
+                            perturbation=perturbation) from None
         out.append(summary_from_stats(scenario, stats))
         if times is not None:
             times.append(time.perf_counter() - start)
     return out
+
+
+def _perturbation(task: Task) -> int:
+    return task[3] if len(task) > 3 else 0
 
 
 def _evaluate_indexed(item: tuple[int, Sequence[Task]]) -> GroupResult:
@@ -116,12 +135,15 @@ def _evaluate_indexed(item: tuple[int, Sequence[Task]]) -> GroupResult:
         summaries = evaluate_group(tasks, times)
     except RunFailed as exc:
         return GroupResult(index, [], time.perf_counter() - start, ENGINE,
-                           (exc.run, exc.variant, str(exc).split(": ", 1)[1], exc.config))
+                           (exc.run, exc.variant, str(exc).split("): ", 1)[1], exc.config,
+                            exc.perturbation))
     except Exception as exc:  # a bug or a numerical failure: reported, not a traceback
-        run, variant, _ = tasks[0]
+        run, variant = tasks[0][:2]
         return GroupResult(index, [], time.perf_counter() - start, ENGINE,
-                           (run, variant, f"{type(exc).__name__}: {exc}", False))
-    rows = [(run, variant, summary) for (run, variant, _), summary in zip(tasks, summaries)]
+                           (run, variant, f"{type(exc).__name__}: {exc}", False,
+                            _perturbation(tasks[0])))
+    rows = [(task[0], task[1], summary, _perturbation(task))
+            for task, summary in zip(tasks, summaries)]
     return GroupResult(index, rows, time.perf_counter() - start, ENGINE, run_times_s=times)
 
 
@@ -246,8 +268,8 @@ def run_groups(groups: list[list[Task]], workers: int = 1, scheduler: str | None
     try:
         for result in source:
             if result.error is not None:
-                run, variant, message, config = result.error
-                raise RunFailed(run, variant, message, config)
+                run, variant, message, config, perturbation = result.error
+                raise RunFailed(run, variant, message, config, perturbation)
             results[result.index] = result
             if on_group is not None:
                 on_group(result)
@@ -262,7 +284,7 @@ def stats_by_variant(results: list[GroupResult]) -> dict[str, dict[str, Any]]:
     """Per variant: runs and the worker time spent on them (parsing and running), s."""
     stats: dict[str, dict[str, Any]] = {}
     for result in results:
-        for (_, variant, _), seconds in zip(result.summaries, result.run_times_s):
+        for (_, variant, _, _), seconds in zip(result.summaries, result.run_times_s):
             entry = stats.setdefault(variant, {"runs": 0, "compute_time_s": 0.0})
             entry["runs"] += 1
             entry["compute_time_s"] += seconds

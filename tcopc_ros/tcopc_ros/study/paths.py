@@ -24,9 +24,9 @@ from typing import Any
 
 from ..errors import ConfigError
 
-__all__ = ["FieldPath", "parse_path", "set_value", "resize_nodes", "impedance_coefficients",
-           "impedance_text", "node_is_active", "apply_overrides", "COEFFICIENTS",
-           "PER_NODE_LISTS"]
+__all__ = ["FieldPath", "parse_path", "set_value", "get_value", "MISSING", "resize_nodes",
+           "impedance_coefficients", "impedance_text", "node_is_active", "apply_overrides",
+           "COEFFICIENTS", "PER_NODE_LISTS"]
 
 #: Coefficient names of an impedance ``sign·(m·s + b + k/s)``.
 COEFFICIENTS = ("m", "b", "k", "sign")
@@ -161,6 +161,45 @@ def set_value(raw: dict, path: FieldPath, value: Any, node: int | None = None) -
         if not isinstance(items[position], dict):
             items[position] = {}
         target = items[position]
+
+
+#: What :func:`get_value` returns for a node index beyond the network's nodes.
+MISSING = object()
+
+
+def get_value(raw: dict, path: FieldPath, node: int | None = None) -> Any:
+    """The value at ``path`` in the scenario mapping ``raw`` (``node`` replaces a ``[*]``).
+
+    ``controller.q[i]`` / ``controller.alpha_max[i]`` read the per-node list as the study
+    sets it (an absent Q is all ones, an absent bound infinite). An index beyond a list (a
+    node the network does not have) gives :data:`MISSING`.
+
+    Raises
+    ------
+    ConfigError
+        Naming the path when the scenario has no such field.
+    """
+    list_name = path.per_node_list
+    if list_name is not None:
+        index = node if path.segments[1][1] == "*" else path.segments[1][1]
+        count = len(raw["nodes"])
+        if index >= count:
+            return MISSING
+        current = (raw.get("controller") or {}).get(list_name)
+        return _per_node_entries(current, count, list_name)[index]
+    target: Any = raw
+    for key, index in path.segments:
+        if not isinstance(target, dict) or key not in target:
+            raise ConfigError(path.text, "a field of the scenario", f"no '{key}' there")
+        target = target[key]
+        if index is not None:
+            position = node if index == "*" else index
+            if not isinstance(target, list):
+                raise ConfigError(path.text, f"a list at {key}", target)
+            if position >= len(target):
+                return MISSING
+            target = target[position]
+    return copy.deepcopy(target)
 
 
 def _per_node_entries(current: Any, count: int, name: str) -> list:

@@ -155,6 +155,116 @@ def _figure_distributions(rows, variants, metrics, path: Path) -> None:
     plt.close(fig)
 
 
+def _figure_sensitivity(rows, variants, metrics, repeats: int, path: Path) -> None:
+    """Per metric: the distribution over the networks of the reruns' relative spread."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .sensitivity import network_spreads
+
+    floor = 1e-17
+    cols = 2
+    nrows = max(1, math.ceil(len(metrics) / cols))
+    fig, axes = plt.subplots(nrows, cols, figsize=(10, 2.8 * nrows), squeeze=False)
+    for ax, metric in zip(axes.flat, metrics):
+        for variant in variants:
+            _, spread = network_spreads(rows, variant, metric, repeats)
+            if spread.size:
+                ordered = np.sort(np.maximum(spread, floor))
+                ax.step(ordered, np.arange(1, ordered.size + 1) / ordered.size, where="post",
+                        label=variant)
+        for x in (0.01, 0.1):
+            ax.axvline(x, color="grey", lw=0.8, ls="--")
+        ax.set_xscale("log")
+        ax.set_xlim(floor / 2, 3)
+        ax.set_xlabel(f"{metric}: (max - min) / max|x| over the reruns (0 at the left edge)",
+                      fontsize=8)
+        ax.set_ylabel("fraction of networks <= x", fontsize=8)
+        ax.grid(True, alpha=0.3)
+    for ax in list(axes.flat)[len(metrics):]:
+        ax.set_visible(False)
+    axes.flat[0].legend(fontsize=7)
+    fig.suptitle(f"Spread of each metric over {repeats + 1} reruns of a network (empirical CDF "
+                 "over the networks; dashed: 1 %, 10 %)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=_DPI)
+    plt.close(fig)
+
+
+def _sensitivity_lines(study: dict, variants: Sequence[str], metrics: Sequence[str]) -> list[str]:
+    info = study["perturb"]
+    paths = ", ".join(f"`{p}`" for p in info["paths"])
+    lines = ["", "## Sensitivity to round-off-size perturbations", "",
+             f"Every network ran {info['repeats'] + 1} times under every variant: as drawn "
+             f"(rerun 0, the tables above) and {info['repeats']} times with {paths} multiplied "
+             f"by 1 + {info['relative']:g}·u, u uniform on [-1, 1). Per network the spread is "
+             "(max - min) / max|x| over its reruns; cells: median over the networks [share of "
+             "networks above 1 %, above 10 %].", "",
+             "| variant | " + " | ".join(metrics) + " | flags flipped |",
+             "|---|" + "---|" * (len(metrics) + 1)]
+    for variant in variants:
+        entry = study["sensitivity"].get(variant, {})
+        cells = []
+        for metric in metrics:
+            m = entry.get("metrics", {}).get(metric)
+            cells.append("–" if m is None else
+                         f"{format_number(m['relative']['median'])} "
+                         f"[{_percent(m['above_1pct'])}, {_percent(m['above_10pct'])}]")
+        flags = ", ".join(f"{k} {_percent(v['flipped'])}"
+                          for k, v in entry.get("flags", {}).items()) or "–"
+        lines.append(f"| {variant} | " + " | ".join(cells) + f" | {flags} |")
+    return lines
+
+
+def _verdict_lines(study: dict) -> list[str]:
+    perturbed = "perturb" in study
+    lines = ["", "## Paired verdicts", ""]
+    if perturbed:
+        lines += ["Network by network: A below B in every rerun (share, exact 95 % interval), "
+                  "above in every rerun, neither (the verdict flips under round-off); by the "
+                  "median over the reruns; the share as drawn (rerun 0) and its range over "
+                  "single reruns; a two-sided sign test (flipping networks left out); the "
+                  "median over the networks of A / B with a bootstrap 95 % interval.", ""]
+    else:
+        lines += ["Network by network (no perturbed reruns: each verdict is that of the "
+                  "network as drawn): A below B (share, exact 95 % interval), above, a "
+                  "two-sided sign test, the median of A / B with a bootstrap 95 % interval.",
+                  ""]
+    for pair in study["paired_verdicts"]:
+        a, b = pair["a"], pair["b"]
+        lines += [f"### `{a}` vs `{b}`", ""]
+        if perturbed:
+            lines += [f"| metric | networks | {a} lower, every rerun | {a} higher, every rerun "
+                      f"| flips | lower by median | lower as drawn | lower, single reruns | "
+                      f"sign test p | median {a}/{b} |",
+                      "|---|---|---|---|---|---|---|---|---|---|"]
+        else:
+            lines += [f"| metric | networks | {a} lower | {a} higher | sign test p | "
+                      f"median {a}/{b} |", "|---|---|---|---|---|---|"]
+        for metric, m in pair["metrics"].items():
+            n = m["networks"]
+            share = (f"{m['all']['a_lower']} ({_percent(m['a_lower_fraction'])}, "
+                     f"[{_percent(m['ci95'][0])}, {_percent(m['ci95'][1])}])")
+            ratio = m["median_ratio"]
+            ratio_text = "–" if ratio["median"] is None else (
+                f"{format_number(ratio['median'])} [{format_number(ratio['ci95'][0])}, "
+                f"{format_number(ratio['ci95'][1])}]")
+            p_text = f"{m['sign_test_p']:.2g}"
+            if perturbed:
+                lo, hi = m["a_lower_fraction_per_rerun"]
+                lines.append(f"| {metric} | {n} | {share} | {m['all']['a_higher']} | "
+                             f"{m['all']['mixed']} | {m['median']['a_lower']} | "
+                             f"{m['drawn']['a_lower']} | {_percent(lo)} – {_percent(hi)} | "
+                             f"{p_text} | {ratio_text} |")
+            else:
+                lines.append(f"| {metric} | {n} | {share} | {m['all']['a_higher']} | "
+                             f"{p_text} | {ratio_text} |")
+        lines.append("")
+    return lines
+
+
 def _bins(values: np.ndarray) -> tuple[np.ndarray, list[str]]:
     """Bin index per value and bin labels: each value when few, else quantile bins."""
     unique = np.unique(values)
@@ -220,17 +330,22 @@ def write_report(out: Path, spec: StudySpec, rows: Sequence[dict], study: dict[s
     variants = [v.name for v in spec.variants]
     metrics, missing = available_metrics(spec, columns)
     written: list[Path] = []
+    # the figures and tables of the networks as drawn (rerun 0); the reruns have their own
+    drawn = [r for r in rows if not r.get("perturbation")] if spec.repeats else rows
     if figures:
         figures_dir = out / "figures"
         figures_dir.mkdir(exist_ok=True)
         if metrics:
             written.append(figures_dir / "distributions.png")
-            _figure_distributions(rows, variants, metrics, written[-1])
+            _figure_distributions(drawn, variants, metrics, written[-1])
         primary = next((m for m in metrics if m in study["variants"][variants[0]]["metrics"]),
                        None)
-        for label, slug, values in _parameter_series(spec, rows):
+        if spec.repeats and metrics:
+            written.append(figures_dir / "sensitivity.png")
+            _figure_sensitivity(rows, variants, metrics, spec.repeats, written[-1])
+        for label, slug, values in _parameter_series(spec, drawn):
             written.append(figures_dir / f"vs-{slug}.png")
-            _figure_parameter(rows, variants, label, values, primary, written[-1])
+            _figure_parameter(drawn, variants, label, values, primary, written[-1])
 
     run_info = study["run"]
     lines = [f"# Study `{spec.name}`", ""]
@@ -240,7 +355,9 @@ def write_report(out: Path, spec: StudySpec, rows: Sequence[dict], study: dict[s
     lines += [
         f"- base scenario: `{base}`; {spec.total_runs} networks ({spec.grid_points} grid "
         f"point(s) x {spec.runs} draws), "
-        f"seed {spec.seed}; {len(variants)} variant(s): {len(rows)} runs",
+        f"seed {spec.seed}; {len(variants)} variant(s)"
+        + (f"; {spec.repeats} perturbed rerun(s) of every network" if spec.repeats else "")
+        + f": {len(rows)} runs",
         f"- engine `{run_info['engine']}`, {run_info['where']}; wall time "
         f"{run_info['wall_time_s']:.1f} s, {run_info['runs_per_s']:.2f} runs/s",
         "",
@@ -255,7 +372,8 @@ def write_report(out: Path, spec: StudySpec, rows: Sequence[dict], study: dict[s
         lines.append(f"\nEach network has at least {spec.min_active_nodes} active (non-passive) "
                      "node(s): networks that fail this are redrawn.")
     lines += ["", "## Results per variant", "",
-              "Fractions of runs; metrics as median [5 %, 95 %] over the runs (finite values).",
+              "Fractions of runs; metrics as median [5 %, 95 %] over the runs (finite values)"
+              + ("; the networks as drawn (rerun 0)." if spec.repeats else "."),
               ""]
     header = ["variant", "runs", "passive", "stable"] + metrics
     lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
@@ -288,6 +406,10 @@ def write_report(out: Path, spec: StudySpec, rows: Sequence[dict], study: dict[s
                 cells.append("–" if m is None else f"{_percent(m['variant_lower'])} lower, "
                              f"x{format_number(m['median_ratio'])}")
             lines.append(f"| {variant} | " + " | ".join(cells) + " |")
+    if study.get("sensitivity"):
+        lines += _sensitivity_lines(study, variants, metrics)
+    if study.get("paired_verdicts"):
+        lines += _verdict_lines(study)
     if missing:
         lines += ["", "Requested metrics that are not result columns (left out): "
                   + ", ".join(f"`{m}`" for m in missing)]

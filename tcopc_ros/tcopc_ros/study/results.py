@@ -29,7 +29,8 @@ import numpy as np
 __all__ = ["flatten_summary", "build_rows", "write_tables", "variant_statistics",
            "paired_stability", "paired_metrics", "QUANTILES", "ID_COLUMNS"]
 
-ID_COLUMNS = ("run", "grid_point", "replicate", "variant", "attempts", "active_nodes")
+ID_COLUMNS = ("run", "grid_point", "replicate", "perturbation", "variant", "attempts",
+              "active_nodes")
 #: Lists of one entry per degree of freedom (not per node), even when DOF = node count.
 _DOF_KEYS = {"final_position"}
 #: Quantiles of every numeric metric in study.json.
@@ -70,24 +71,33 @@ def flatten_summary(summary: dict, max_nodes: int, prefix: str = "") -> dict[str
     return out
 
 
-def build_rows(networks: Sequence, variants: Sequence[str], summaries: dict[tuple[int, str], dict],
-               value_columns: Sequence[str], max_nodes: int) -> list[dict[str, Any]]:
-    """Rows in run order, variants in study order."""
+def build_rows(networks: Sequence, variants: Sequence[str],
+               summaries: dict[tuple[int, str, int], dict], value_columns: Sequence[str],
+               max_nodes: int, repeats: int = 0) -> list[dict[str, Any]]:
+    """Rows in run order, then perturbation (with ``repeats``), then variants in study order.
+
+    ``summaries`` is keyed by ``(run, variant, perturbation)``. With ``repeats > 0`` every
+    row has a ``perturbation`` column (0: the network as drawn, 1 … repeats: the perturbed
+    reruns); without, the rows are those of a study without ``perturb:``.
+    """
     rows = []
     sampled = set(value_columns)
     for network in networks:
-        for variant in variants:
-            row: dict[str, Any] = {"run": network.run, "grid_point": network.grid_point,
-                                   "replicate": network.replicate, "variant": variant,
-                                   "attempts": network.attempts}
-            if network.active_nodes is not None:
-                row["active_nodes"] = network.active_nodes
-            for column in value_columns:
-                row[column] = network.values.get(column)
-            for key, value in flatten_summary(summaries[(network.run, variant)],
-                                              max_nodes).items():
-                row[f"summary.{key}" if key in sampled or key in ID_COLUMNS else key] = value
-            rows.append(row)
+        for perturbation in range(repeats + 1):
+            for variant in variants:
+                row: dict[str, Any] = {"run": network.run, "grid_point": network.grid_point,
+                                       "replicate": network.replicate}
+                if repeats:
+                    row["perturbation"] = perturbation
+                row.update(variant=variant, attempts=network.attempts)
+                if network.active_nodes is not None:
+                    row["active_nodes"] = network.active_nodes
+                for column in value_columns:
+                    row[column] = network.values.get(column)
+                for key, value in flatten_summary(summaries[(network.run, variant, perturbation)],
+                                                  max_nodes).items():
+                    row[f"summary.{key}" if key in sampled or key in ID_COLUMNS else key] = value
+                rows.append(row)
     return rows
 
 

@@ -39,7 +39,14 @@ from .results import (
     variant_statistics,
     write_tables,
 )
-from .sampling import Network, sample_networks, value_columns, variant_scenario
+from .sampling import (
+    Network,
+    perturbed_scenario,
+    sample_networks,
+    value_columns,
+    variant_scenario,
+)
+from .sensitivity import paired_verdicts, spread_statistics
 from .spec import StudySpec
 
 __all__ = ["run_study", "replay", "default_group_size", "check_variants", "STUDY_FORMAT"]
@@ -54,13 +61,28 @@ def default_group_size() -> int:
 
 
 def check_variants(spec: StudySpec, network: Network) -> None:
-    """Validate the first network under every variant before anything runs (fast failure)."""
+    """Validate the first network under every variant (and its first perturbed rerun) before
+    anything runs (fast failure)."""
     for variant in spec.variants:
+        where = f"variants.{variant.name}" if variant.overrides else "base with vary:"
         try:
-            parse_scenario(variant_scenario(network.scenario, variant))
+            raw = variant_scenario(network.scenario, variant)
+            parse_scenario(raw)
         except ConfigError as exc:
-            where = f"variants.{variant.name}" if variant.overrides else "base with vary:"
             raise ConfigError(f"{where} (run {network.run}): {exc.field}", exc.expected,
+                              exc.actual) from None
+        if not spec.repeats:
+            continue
+        try:
+            raw = perturbed_scenario(raw, spec.perturb, spec.seed, network.run, 1)
+        except ConfigError as exc:   # names perturb.paths[i]
+            raise ConfigError(f"{exc.field} (run {network.run}, variant {variant.name})",
+                              exc.expected, exc.actual) from None
+        try:
+            parse_scenario(raw)
+        except ConfigError as exc:
+            raise ConfigError(f"perturb (run {network.run}, variant {variant.name}, "
+                              f"perturbation 1): {exc.field}", exc.expected,
                               exc.actual) from None
 
 
@@ -100,8 +122,11 @@ def run_study(spec: StudySpec, out: Path, workers: int | None = None,
     """
     networks = sample_networks(spec)
     check_variants(spec, networks[0])
-    tasks = [(n.run, v.name, variant_scenario(n.scenario, v))
-             for n in networks for v in spec.variants]
+    repeats = spec.repeats
+    tasks = [(n.run, v.name, perturbed_scenario(variant_scenario(n.scenario, v), spec.perturb,
+                                                spec.seed, n.run, p) if p else
+              variant_scenario(n.scenario, v), p)
+             for n in networks for p in range(repeats + 1) for v in spec.variants]
     groups = make_groups(tasks, group_size or default_group_size())
     workers = workers or default_workers()
 
@@ -113,19 +138,23 @@ def run_study(spec: StudySpec, out: Path, workers: int | None = None,
     results = run_groups(groups, workers=workers, scheduler=scheduler, on_group=progress)
     wall = time.perf_counter() - start
     engine = "+".join(sorted({r.engine for r in results})) or ENGINE
-    summaries = {(run, variant): summary for r in results for run, variant, summary in r.summaries}
+    summaries = {(run, variant, p): summary
+                 for r in results for run, variant, summary, p in r.summaries}
 
     variants = [v.name for v in spec.variants]
     columns_in = value_columns(spec)
-    rows = build_rows(networks, variants, summaries, columns_in, spec.max_nodes)
+    rows = build_rows(networks, variants, summaries, columns_in, spec.max_nodes, repeats)
     columns = write_tables(rows, out)
+    # the per-variant and network-by-network statistics are those of the networks as drawn
+    # (rerun 0): the same numbers a study without perturb: reports
+    drawn = [r for r in rows if not r.get("perturbation")] if repeats else rows
     with open(out / "scenarios.jsonl", "w", encoding="utf-8") as handle:
         for n in networks:
             handle.write(json.dumps({"run": n.run, "grid_point": n.grid_point,
                                      "replicate": n.replicate, "attempts": n.attempts,
                                      "active_nodes": n.active_nodes, "values": n.values,
                                      "scenario": n.scenario}) + "\n")
-    per_variant = variant_statistics(rows, variants, exclude=set(columns_in))
+    per_variant = variant_statistics(drawn, variants, exclude=set(columns_in))
     for name, entry in stats_by_variant(results).items():
         per_variant[name]["compute_time_s"] = entry["compute_time_s"]
         per_variant[name]["runs_per_compute_s"] = (
@@ -147,13 +176,20 @@ def run_study(spec: StudySpec, out: Path, workers: int | None = None,
                 f"{min(workers, len(groups))} local worker process(es)",
                 "wall_time_s": wall, "runs_per_s": len(rows) / wall if wall > 0 else None},
         "variants": per_variant,
-        "paired": paired_stability(rows, variants),
+        "paired": paired_stability(drawn, variants),
     }
     from .report import available_metrics, write_report
 
+    shown = available_metrics(spec, columns)[0]
     if study["paired"]:
-        study["paired"]["metrics"] = paired_metrics(rows, variants,
-                                                    available_metrics(spec, columns)[0])
+        study["paired"]["metrics"] = paired_metrics(drawn, variants, shown)
+    if repeats:
+        study["perturb"] = {"repeats": repeats, "relative": spec.perturb.relative,
+                            "paths": [p.text for p in spec.perturb.paths]}
+        study["sensitivity"] = spread_statistics(rows, variants, shown, repeats)
+    if spec.verdict_pairs:
+        study["paired_verdicts"] = paired_verdicts(rows, spec.verdict_pairs, shown, repeats,
+                                                   spec.seed)
     write_report(out, spec, rows, study, columns, figures=figures)
     tmp = out / ".study.json.tmp"
     _write_json(tmp, study)

@@ -26,10 +26,19 @@ import numpy as np
 
 from ..errors import ConfigError
 from .distributions import Grid
-from .paths import FieldPath, apply_overrides, node_is_active, set_value, strip_private
-from .spec import StudySpec, Variant
+from .paths import (
+    MISSING,
+    FieldPath,
+    apply_overrides,
+    get_value,
+    node_is_active,
+    set_value,
+    strip_private,
+)
+from .spec import Perturbation, StudySpec, Variant
 
-__all__ = ["Network", "sample_network", "sample_networks", "variant_scenario", "value_columns"]
+__all__ = ["Network", "sample_network", "sample_networks", "variant_scenario", "value_columns",
+           "perturbed_scenario"]
 
 #: Uniform numbers drawn per ``vary:`` entry and network (one per node, at most 64 nodes).
 _DRAWS = 64
@@ -157,3 +166,53 @@ def value_columns(spec: StudySpec) -> list[str]:
         else:
             columns.append(path.text)
     return columns
+
+
+def _perturbed_number(value: Any, u: float, relative: float, field: str) -> Any:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(field, "a number (or a list of numbers) to perturb", value)
+    if not np.isfinite(value):
+        return value                  # an infinite bound stays infinite
+    return float(value) * (1.0 + relative * u)
+
+
+def perturbed_scenario(raw: dict, perturb: Perturbation, seed: int, run: int,
+                       index: int) -> dict:
+    """Rerun ``index`` of network ``run``: ``raw`` with every number at ``perturb.paths``
+    multiplied by ``1 + relative·u``.
+
+    ``u`` is uniform on [-1, 1), from numpy's PCG64 seeded with ``(seed, run, index,
+    key("perturb:" + path))``: one per node on a ``[*]`` path, one per element when the
+    path holds a list. The same network and rerun get the same ``u`` under every variant
+    (a variant's paired comparison sees the same perturbed network). Rerun 0 is ``raw``
+    itself. Infinite values stay as they are.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``perturb.paths[i]`` when a path holds no number or list of numbers.
+    """
+    if index == 0:
+        return raw
+    out = copy.deepcopy(raw)
+    for i, path in enumerate(perturb.paths):
+        field = f"perturb.paths[{i}] ({path.text})"
+        rng = np.random.default_rng([seed, run, index, _path_key("perturb:" + path.text)])
+        u = rng.uniform(-1.0, 1.0, _DRAWS).tolist()
+        for k, node in enumerate(range(len(out["nodes"])) if path.expands else [None]):
+            try:
+                value = get_value(out, path, node)
+            except ConfigError as exc:
+                raise ConfigError(field, exc.expected, exc.actual) from None
+            if value is MISSING:
+                continue
+            if isinstance(value, list) and not path.expands:
+                if len(value) > _DRAWS:
+                    raise ConfigError(field, f"a list of at most {_DRAWS} numbers", value)
+                new = [_perturbed_number(x, u[j], perturb.relative, field)
+                       for j, x in enumerate(value)]
+            else:
+                new = _perturbed_number(value, u[k], perturb.relative, field)
+            if new != value:
+                set_value(out, path, new, node=node)
+    return out

@@ -33,14 +33,19 @@ from .paths import (
     strip_private,
 )
 
-__all__ = ["StudySpec", "Variant", "Variation", "load_study", "parse_study", "read_study_yaml",
-           "with_runs",
+__all__ = ["StudySpec", "Variant", "Variation", "Perturbation", "parse_perturb", "load_study",
+           "parse_study", "read_study_yaml", "with_runs",
            "MAX_RUNS", "MAX_ROWS", "VARIANT_NAME_RE"]
 
 _TOP_KEYS = {"name", "description", "base", "set", "runs", "seed", "variants", "vary", "require",
-             "report"}
+             "report", "perturb"}
 _REQUIRE_KEYS = {"min_active_nodes", "max_tries"}
-_REPORT_KEYS = {"metrics"}
+_REPORT_KEYS = {"metrics", "paired"}
+_PERTURB_KEYS = {"repeats", "relative", "paths"}
+#: Perturbed reruns per network at most, and the default size and paths of a perturbation.
+MAX_REPEATS = 100
+DEFAULT_PERTURB_RELATIVE = 1.0e-12
+DEFAULT_PERTURB_PATHS = ("controller.q[*]",)
 #: Most random draws (per grid point) and most result rows (runs x grid points x variants).
 MAX_RUNS = 1_000_000
 MAX_ROWS = 5_000_000
@@ -71,6 +76,21 @@ class Variation:
 
 
 @dataclass(frozen=True)
+class Perturbation:
+    """``perturb:``: every network rerun ``repeats`` times with tiny relative changes.
+
+    Rerun ``p`` (1 … repeats) multiplies each number at each path by ``1 + relative·u``,
+    ``u`` uniform on [-1, 1), drawn from PCG64 seeded with ``(seed, run, p, key(path))``
+    (one ``u`` per node on ``[*]`` paths, per element of a list). Rerun 0 is the network as
+    drawn. See :func:`~tcopc_ros.study.sampling.perturbed_scenario`.
+    """
+
+    repeats: int
+    relative: float
+    paths: tuple[FieldPath, ...]
+
+
+@dataclass(frozen=True)
 class StudySpec:
     """A validated study.
 
@@ -91,6 +111,11 @@ class StudySpec:
         Draws per network before the constraint is declared impossible.
     metrics : tuple of str
         Metric columns the report plots (empty: its default list).
+    perturb : Perturbation or None
+        Perturbed reruns of every network (None, or ``repeats == 0``: none).
+    paired : tuple of (str, str)
+        ``report.paired``: variant pairs whose verdicts the report computes (empty: the
+        first variant against each other one when the study perturbs, else none).
     source : dict
         The validated study mapping (written to ``study.json``).
     """
@@ -105,6 +130,23 @@ class StudySpec:
     max_tries: int
     metrics: tuple[str, ...]
     source: dict
+    perturb: Perturbation | None = None
+    paired: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def repeats(self) -> int:
+        """Perturbed reruns per network (0: the study does not perturb)."""
+        return self.perturb.repeats if self.perturb is not None else 0
+
+    @property
+    def verdict_pairs(self) -> tuple[tuple[str, str], ...]:
+        """The pairs the report's paired verdicts compare (see ``paired``)."""
+        if self.paired:
+            return self.paired
+        if self.repeats and len(self.variants) > 1:
+            first = self.variants[0].name
+            return tuple((first, v.name) for v in self.variants[1:])
+        return ()
 
     @property
     def base_public(self) -> dict:
@@ -308,6 +350,20 @@ def parse_study(raw: Any, base_dir: Path | None = None, default_name: str = "stu
                                                 for m in metrics) or len(metrics) > 32:
         raise ConfigError("report.metrics", "a list of at most 32 result column names", metrics)
 
+    names = [v.name for v in variants]
+    paired_raw = report.get("paired", [])
+    if not isinstance(paired_raw, list) or len(paired_raw) > 64:
+        raise ConfigError("report.paired", "a list of at most 64 pairs [A, B] of variant names",
+                          paired_raw)
+    paired = []
+    for i, pair in enumerate(paired_raw):
+        if (not isinstance(pair, list) or len(pair) != 2 or pair[0] == pair[1]
+                or any(p not in names for p in pair)):
+            raise ConfigError(f"report.paired[{i}]", "a pair [A, B] of two different variants "
+                              "(" + ", ".join(names) + ")", pair)
+        paired.append((pair[0], pair[1]))
+    perturb = parse_perturb(raw.get("perturb"))
+
     has_random = any(not v.is_grid for v in variations)
     runs = _integer(raw.get("runs", 1), "runs", 1, MAX_RUNS)
     if "runs" in raw and runs > 1 and not has_random:
@@ -316,14 +372,46 @@ def parse_study(raw: Any, base_dir: Path | None = None, default_name: str = "stu
     spec = StudySpec(name=name, runs=runs, seed=seed, base=base, variants=tuple(variants),
                      variations=tuple(variations), min_active_nodes=min_active,
                      max_tries=max_tries, metrics=tuple(metrics),
-                     source=copy.deepcopy(raw))
-    if spec.grid_points > MAX_ROWS or spec.total_runs * len(variants) > MAX_ROWS:
+                     source=copy.deepcopy(raw), perturb=perturb, paired=tuple(paired))
+    if spec.grid_points > MAX_ROWS or \
+            spec.total_runs * len(variants) * (spec.repeats + 1) > MAX_ROWS:
         raise ConfigError("runs", f"at most {MAX_ROWS} result rows (runs x grid points x "
-                          "variants)", f"{spec.total_runs} x {len(variants)}")
+                          "variants x (perturb.repeats + 1))",
+                          f"{spec.total_runs} x {len(variants)} x {spec.repeats + 1}")
     if min_active > spec.max_nodes:
         raise ConfigError("require.min_active_nodes", f"at most the largest node count "
                           f"{spec.max_nodes}", min_active)
     return spec
+
+
+def parse_perturb(value: Any, field: str = "perturb") -> Perturbation | None:
+    """Validate a ``perturb:`` mapping (None when absent).
+
+    Raises
+    ------
+    ConfigError
+        Naming the invalid field.
+    """
+    if value is None:
+        return None
+    value = _check_keys(value, _PERTURB_KEYS, field)
+    repeats = _integer(value.get("repeats", 0), f"{field}.repeats", 0, MAX_REPEATS)
+    relative = value.get("relative", DEFAULT_PERTURB_RELATIVE)
+    if isinstance(relative, bool) or not isinstance(relative, (int, float)) \
+            or not 0 < relative <= 0.1:
+        raise ConfigError(f"{field}.relative", "a number in (0, 0.1] (1e-12: round-off size)",
+                          relative)
+    texts = value.get("paths", list(DEFAULT_PERTURB_PATHS))
+    if not isinstance(texts, list) or not 1 <= len(texts) <= 16:
+        raise ConfigError(f"{field}.paths", "a list of 1 to 16 scenario field paths", texts)
+    paths = []
+    for i, text in enumerate(texts):
+        path = parse_path(text, f"{field}.paths[{i}]")
+        if path.is_node_count or path.is_coefficient:
+            raise ConfigError(f"{field}.paths[{i}]", "a path to a number or a list of numbers "
+                              "(not the node count or an impedance coefficient)", text)
+        paths.append(path)
+    return Perturbation(repeats, float(relative), tuple(paths))
 
 
 def with_runs(spec: StudySpec, runs: int, field: str = "--runs") -> StudySpec:
@@ -338,7 +426,7 @@ def with_runs(spec: StudySpec, runs: int, field: str = "--runs") -> StudySpec:
         raise ConfigError(field, "1 (nothing in vary: is random)", runs)
     source = dict(spec.source, runs=runs)
     changed = replace(spec, runs=runs, source=source)
-    if changed.total_runs * len(spec.variants) > MAX_ROWS:
+    if changed.total_runs * len(spec.variants) * (spec.repeats + 1) > MAX_ROWS:
         raise ConfigError(field, f"at most {MAX_ROWS} result rows (runs x grid points x "
                           "variants)", runs)
     return changed
