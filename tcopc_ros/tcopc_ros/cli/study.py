@@ -1,8 +1,9 @@
 """``tcopc_study``: Monte Carlo studies and sweeps of scenarios, and replaying one of their runs.
 
     tcopc_study --study FILE --out DIR [--workers N | --scheduler tcp://HOST:PORT]
-                [--set PATH=VALUE ...]
-    tcopc_study --replay DIR RUN_ID [--variant NAME] --out FILE.yaml
+                [--set PATH=VALUE ...] [--perturb R [--perturb-relative X]
+                [--perturb-path PATH ...]] [--paired A,B ...]
+    tcopc_study --replay DIR RUN_ID [--variant NAME] [--perturbation P] --out FILE.yaml
 
 Exit codes: 0 written; 2 bad arguments, study file or sampled scenario (one line,
 nothing written); 1 a run failed or the results could not be written (one line);
@@ -58,6 +59,20 @@ def build_parser() -> OneLineParser:
                              "(the first N networks of the full study: same seed, same draws)")
     parser.add_argument("--variant", help="variant to replay (needed when the study has several)")
     parser.add_argument("--no-figures", action="store_true", help="no report figures")
+    parser.add_argument("--perturb", type=int, metavar="R",
+                        help="rerun every network R more times with a round-off-size "
+                             "perturbation (the study file's perturb.repeats; 0: none)")
+    parser.add_argument("--perturb-relative", type=float, metavar="X",
+                        help="relative size of the perturbation (perturb.relative, "
+                             "default 1e-12)")
+    parser.add_argument("--perturb-path", action="append", metavar="PATH",
+                        help="a scenario field to perturb (repeatable; perturb.paths, "
+                             "default controller.q[*])")
+    parser.add_argument("--paired", action="append", metavar="A,B",
+                        help="a pair of variants the report compares network by network "
+                             "(repeatable; report.paired)")
+    parser.add_argument("--perturbation", type=int, metavar="P",
+                        help="with --replay: the perturbed rerun P of the run (0: as drawn)")
     add_scenario_set(parser)
     return parser
 
@@ -87,11 +102,12 @@ def _replay(args) -> int:
     if args.set:
         raise ConfigError("--set", "nothing with --replay (the study's own set: is replayed)",
                           args.set[0])
-    for option in ("workers", "scheduler", "group_size", "runs"):
+    for option in ("workers", "scheduler", "group_size", "runs", "perturb", "perturb_relative",
+                   "perturb_path", "paired"):
         if getattr(args, option) is not None:
             raise ConfigError(f"--{option.replace('_', '-')}", "nothing with --replay",
                               getattr(args, option))
-    _, text = replay(Path(folder), run, args.variant)
+    _, text = replay(Path(folder), run, args.variant, args.perturbation or 0)
     out = Path(args.out)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -103,20 +119,43 @@ def _replay(args) -> int:
     return 0
 
 
-def _study_with_set(path_text: str, items: list[str]):
-    """The study file with ``--set`` items added to its ``set:`` (they win over its own)."""
+def _command_line_study(args):
+    """The study file with the command line's additions: ``--set`` items in its ``set:``
+    (they win over its own), ``--perturb*`` in its ``perturb:``, ``--paired`` in its
+    ``report.paired`` (they replace the file's)."""
     from ..scenario import load_yaml_file
     from ..study.spec import load_study, parse_study
     from ..wire.set_items import parse_set_items
     from .scenario_set import FORM
 
+    items = args.set or []
     scenario_set_items(items)                    # one-line errors naming --set first
-    path = Path(path_text)
-    if not path.is_file():
+    perturb = {}
+    if args.perturb is not None:
+        if not 0 <= args.perturb <= 100:
+            raise ConfigError("--perturb", "an integer from 0 to 100", args.perturb)
+        perturb["repeats"] = args.perturb
+    if args.perturb_relative is not None:
+        perturb["relative"] = args.perturb_relative
+    if args.perturb_path:
+        perturb["paths"] = list(args.perturb_path)
+    pairs = []
+    for text in args.paired or []:
+        pair = [p.strip() for p in text.split(",")]
+        if len(pair) != 2 or not all(pair):
+            raise ConfigError("--paired", "two variant names A,B", text)
+        pairs.append(pair)
+    path = Path(args.study)
+    if not (items or perturb or pairs) or not path.is_file():
         return load_study(path)                  # its own error about the file
     raw = load_yaml_file(path, "--study")
-    if isinstance(raw, dict) and isinstance(raw.get("set") or {}, dict):
-        raw["set"] = {**(raw.get("set") or {}), **dict(parse_set_items(items, FORM))}
+    if isinstance(raw, dict):
+        if items and isinstance(raw.get("set") or {}, dict):
+            raw["set"] = {**(raw.get("set") or {}), **dict(parse_set_items(items, FORM))}
+        if perturb and isinstance(raw.get("perturb") or {}, dict):
+            raw["perturb"] = {**(raw.get("perturb") or {}), **perturb}
+        if pairs and isinstance(raw.get("report") or {}, dict):
+            raw["report"] = {**(raw.get("report") or {}), "paired": pairs}
     return parse_study(raw, base_dir=path.parent, default_name=path.stem)
 
 
@@ -130,17 +169,20 @@ def _study(args) -> int:
                           args.workers)
     if args.variant is not None:
         raise ConfigError("--variant", "nothing with --study (it is for --replay)", args.variant)
+    if args.perturbation is not None:
+        raise ConfigError("--perturbation", "nothing with --study (it is for --replay; "
+                          "--perturb R reruns a study's networks)", args.perturbation)
     from ..study.execute import RunFailed
     from ..study.progress import RunProgress
     from ..study.run import run_study
-    from ..study.spec import load_study, with_runs
+    from ..study.spec import with_runs
 
     signal.signal(signal.SIGTERM, _stop)  # a kill stops the workers like Ctrl-C does
-    spec = load_study(args.study) if not args.set else _study_with_set(args.study, args.set)
+    spec = _command_line_study(args)
     if args.runs is not None:
         spec = with_runs(spec, args.runs)
     out = make_output_dir(args.out)
-    rows = spec.total_runs * len(spec.variants)
+    rows = spec.total_runs * len(spec.variants) * (spec.repeats + 1)
     if not args.scheduler:
         # compile (or load) the kernel once here: the forked workers inherit it instead of
         # each compiling its own copy on a cold cache
@@ -159,8 +201,9 @@ def _study(args) -> int:
         fail(PROG, ConfigError("--out", "a folder the results can be written to",
                                f"{out} ({exc.strerror or exc})"), code=1)
     info = study["run"]
+    reruns = f" x {spec.repeats + 1} reruns" if spec.repeats else ""
     print(f"{PROG}: {spec.name}: {rows} runs ({spec.total_runs} networks x "
-          f"{len(spec.variants)} variants) in {info['wall_time_s']:.1f} s "
+          f"{len(spec.variants)} variants{reruns}) in {info['wall_time_s']:.1f} s "
           f"({info['runs_per_s']:.2f} runs/s, engine {info['engine']}) -> {out / 'report.md'}")
     for name, entry in study["variants"].items():
         stable = entry["stable_fraction"]

@@ -197,13 +197,17 @@ def run_study(spec: StudySpec, out: Path, workers: int | None = None,
     return study
 
 
-def replay(folder: Path, run: int, variant: str | None) -> tuple[dict, str]:
+def replay(folder: Path, run: int, variant: str | None,
+           perturbation: int = 0) -> tuple[dict, str]:
     """The concrete scenario mapping of one run of a finished study, and its YAML text.
+
+    ``perturbation`` picks a perturbed rerun of a study with ``perturb:`` (0: the network
+    as drawn); its perturbed numbers are written exactly (``repr`` round-trips).
 
     Raises
     ------
     ConfigError
-        No study in ``folder``, an unknown run id or variant.
+        No study in ``folder``, an unknown run id, variant or perturbation.
     """
     try:
         study = json.loads((folder / "study.json").read_text(encoding="utf-8"))
@@ -238,8 +242,20 @@ def replay(folder: Path, run: int, variant: str | None) -> tuple[dict, str]:
     chosen = Variant(variant, tuple((parse_path(p, f"variants.{variant}.{p}"), v)
                                     for p, v in overrides[variant].items()))
     scenario = variant_scenario(network, chosen)
+    if perturbation:
+        from .spec import parse_perturb
+
+        info = study.get("perturb") or {}
+        repeats = info.get("repeats", 0)
+        if not 0 <= perturbation <= repeats:
+            raise ConfigError("--perturbation", f"a rerun from 0 to {repeats} (the study's "
+                              "perturb.repeats)", perturbation)
+        spec = parse_perturb(info, "study.json perturb")
+        scenario = perturbed_scenario(scenario, spec, int(study["study"].get("seed", 0)), run,
+                                      perturbation)
     parse_scenario(scenario)
-    header = (f"# Run {run}, variant {variant}, of study {study.get('name')} "
+    rerun = f", perturbed rerun {perturbation}" if perturbation else ""
+    header = (f"# Run {run}, variant {variant}{rerun}, of study {study.get('name')} "
               f"(written by tcopc_study --replay).\n"
               f"# Run it: tcopc_sim --scenario THIS_FILE --out DIR\n")
     text = header + yaml.safe_dump(scenario, sort_keys=False, allow_unicode=True)
