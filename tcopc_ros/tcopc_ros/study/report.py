@@ -223,8 +223,8 @@ def _verdict_lines(study: dict) -> list[str]:
     lines = ["", "## Paired verdicts", ""]
     if perturbed:
         lines += ["Network by network: A below B in every rerun (share, exact 95 % interval), "
-                  "above in every rerun, neither (the verdict flips under round-off); by the "
-                  "median over the reruns; the share as drawn (rerun 0) and its range over "
+                  "above in every rerun, neither (the verdict flips under round-off, or a tie); "
+                  "by the median over the reruns; the share as drawn (rerun 0) and its range over "
                   "single reruns; a two-sided sign test (flipping networks left out); the "
                   "median over the networks of A / B with a bootstrap 95 % interval.", ""]
     else:
@@ -237,8 +237,8 @@ def _verdict_lines(study: dict) -> list[str]:
         lines += [f"### `{a}` vs `{b}`", ""]
         if perturbed:
             lines += [f"| metric | networks | {a} lower, every rerun | {a} higher, every rerun "
-                      f"| flips | lower by median | lower as drawn | lower, single reruns | "
-                      f"sign test p | median {a}/{b} |",
+                      f"| neither (flips, ties) | lower by median | lower as drawn | "
+                      f"lower, single reruns | sign test p | median {a}/{b} |",
                       "|---|---|---|---|---|---|---|---|---|---|"]
         else:
             lines += [f"| metric | networks | {a} lower | {a} higher | sign test p | "
