@@ -3,9 +3,10 @@
 A *family study* (``studies/baselines.yaml``) names its families, each a study
 file of its own that says which networks to draw (``base``, ``set``, ``runs``,
 ``seed``, ``vary``, ``require``); the family study holds what they share, the
-``variants`` and the ``report``. Each family is run as an ordinary study into
-``<out>/<family>/`` (its own ``results.*``, ``study.json`` and ``report.md``), and
-the families are then put side by side:
+``variants``, the ``report`` and the ``perturb`` reruns (docs/sensitivity.md).
+Each family is run as an ordinary study into ``<out>/<family>/`` (its own
+``results.*``, ``study.json`` and ``report.md``), and the families are then put side
+by side:
 
 - ``<out>/results.parquet`` / ``results.csv``: every family's rows, with a
   ``family`` column first;
@@ -38,7 +39,7 @@ __all__ = ["FamilyStudy", "is_family_study", "load_family_study", "parse_family_
            "paired_both_stable", "write_family_outputs",
            "TABLE_COLUMNS"]
 
-_TOP_KEYS = {"name", "description", "families", "variants", "report"}
+_TOP_KEYS = {"name", "description", "families", "variants", "report", "perturb"}
 #: Keys a family file may hold (the variants and the report are the family study's).
 _FAMILY_KEYS = {"description", "base", "set", "runs", "seed", "vary", "require"}
 
@@ -74,7 +75,8 @@ class FamilyStudy:
 
     @property
     def total_rows(self) -> int:
-        return sum(spec.total_runs * len(spec.variants) for _, spec in self.families)
+        return sum(spec.total_runs * len(spec.variants) * (spec.repeats + 1)
+                   for _, spec in self.families)
 
 
 def is_family_study(raw: Any) -> bool:
@@ -123,10 +125,10 @@ def parse_family_study(raw: Any, base_dir: Path, default_name: str = "study",
         extra = sorted(set(map(str, family_raw)) - _FAMILY_KEYS)
         if extra:
             raise ConfigError(f"{field}.{extra[0]}", "one of " + ", ".join(sorted(_FAMILY_KEYS))
-                              + " (variants and report are the family study's)",
+                              + " (variants, report and perturb are the family study's)",
                               "an unknown key")
         merged = dict(family_raw, name=f"{name}-{family}")
-        for key in ("variants", "report"):
+        for key in ("variants", "report", "perturb"):
             if key in raw:
                 merged[key] = raw[key]
         if set_items:
