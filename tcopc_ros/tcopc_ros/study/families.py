@@ -259,30 +259,19 @@ def markdown_table(result: dict[str, Any]) -> str:
 def paired_both_stable(rows: list[dict], variants: list[str]) -> dict[str, dict[str, Any]]:
     """Network by network, each variant against the first, on :data:`PAIRED_METRICS`,
     over the networks where *both* runs stayed stable (a diverged run's metrics stop at
-    the divergence): ``networks``, ``variant_lower`` (share where the variant's value is
-    lower), ``ties``."""
+    the divergence): :func:`~.results.paired_metrics` of those networks."""
+    from .results import paired_metrics
+
     reference = variants[0]
-    by_key = {(r["run"], r["variant"]): r for r in rows}
-    runs = sorted({r["run"] for r in rows})
+    rows = [r for r in rows if not r.get("perturbation")]     # the networks as drawn
+    diverged = {(r["run"], r["variant"]) for r in rows if r.get("diverged")}
+    metrics = [metric for metric, _ in PAIRED_METRICS]
     out: dict[str, dict[str, Any]] = {}
     for variant in variants[1:]:
-        entry = {}
-        for metric, _ in PAIRED_METRICS:
-            pairs = []
-            for run in runs:
-                a, b = by_key.get((run, reference)), by_key.get((run, variant))
-                if a is None or b is None or a.get("diverged") or b.get("diverged"):
-                    continue
-                x, y = a.get(metric), b.get(metric)
-                if isinstance(x, (int, float)) and isinstance(y, (int, float)) and \
-                        math.isfinite(x) and math.isfinite(y):
-                    pairs.append((x, y))
-            if pairs:
-                ref, var = (np.array(v, dtype=float) for v in zip(*pairs))
-                entry[metric] = {"networks": len(pairs),
-                                 "variant_lower": float(np.mean(var < ref)),
-                                 "ties": float(np.mean(var == ref))}
-        out[variant] = entry
+        both = [r for r in rows if r["variant"] in (reference, variant)
+                and (r["run"], reference) not in diverged and (r["run"], variant) not in diverged]
+        out[variant] = paired_metrics(both, [reference, variant], metrics).get(variant, {}) \
+            if both else {}
     return out
 
 
