@@ -4,7 +4,7 @@ base: paper-sine
 set:
   duration: 10.0
   hub.model: "s/(0.5*s^2 + 300*s + 1)"
-runs: 1000
+runs: 500
 seed: 20261221
 vary:
   nodes: {integer: [2, 8]}

@@ -2,7 +2,7 @@
 base: paper-sine
 set:
   duration: 10.0
-runs: 300
+runs: 200
 seed: 20261222
 vary:
   nodes: {integer: [8, 32]}

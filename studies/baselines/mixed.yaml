@@ -2,7 +2,7 @@
 base: paper-sine
 set:
   duration: 10.0
-runs: 1000
+runs: 500
 seed: 20261219
 vary:
   nodes: {integer: [2, 8]}
