@@ -339,8 +339,11 @@ def _figure(result: dict[str, Any], path: Path) -> None:
         if log:
             ax.set_yscale("log")
         ax.grid(axis="y", alpha=0.3)
-    axes[0].legend(fontsize=8, ncol=2)
-    fig.suptitle(f"{result['name']}: which stabilizer wins where", fontsize=11)
-    fig.tight_layout()
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(variants), fontsize=9,
+               frameon=False)
+    fig.suptitle(f"{result['name']}: which stabilizer wins where (medians over all networks, "
+                 "diverged runs included)", fontsize=11)
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
