@@ -96,7 +96,8 @@ def test_offline_bag_has_the_network_topics_types_and_layouts(sine):
     raw = read_bag(out / "bag")
     assert raw.namespace == "/tcopc" and not raw.warnings
     expected = {T.RUN_INFO, T.HUB_STATE, T.RELAY_LOG, T.RELAY_INFO}
-    expected |= {t for n in NODES for t in [*T.link_topics(n), T.follower_state(n)]}
+    expected |= {t for n in NODES
+                 for t in [*T.link_topics(n), T.follower_state(n), T.port_state(n)]}
     assert set(raw.topics) == expected
     for td in raw.topics.values():
         assert td.msgtype == (T.STRING if td.name in (T.RUN_INFO, T.RELAY_INFO)

@@ -137,6 +137,11 @@ def recompute(rec: Recording) -> Recomputed:
         energy_unc[lo:stop] = acc[len(base)::2]
         energy[lo:stop] = acc[len(base) + 1::2]
     dissipated = _accumulate(dt * dp, segs, st["dissipated"], rec.steps)
+    if rec.controller == "wave":
+        # wave: b·yᵀy is the wave transform, not dissipation; the hub's dissipation is its
+        # reconstruction's energy limiting, which the recording cannot recompute (the held
+        # wave is not recorded): the reported values
+        dissipated = np.array(st["dissipated"], dtype=float)
     power = np.diff(energy, prepend=0.0) / dt
 
     operator_work = hub_energy = None

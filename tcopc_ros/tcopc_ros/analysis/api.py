@@ -105,12 +105,12 @@ def export_trajectories(rec: Recording, result, out_dir: Path, fmt: str) -> Path
 def _analyze_one(rec: Recording, out_dir: Path, compare_sim: bool, figures: bool,
                  export: str | None = None, reference: Recording | None = None) -> RunAnalysis:
     from ..sim.summary import summarize
-    from .runsummary import as_sim_result
+    from .runsummary import as_sim_result, with_channel
 
     rc = recompute(rec)
     checks = check_all(rec, rc)
     result = as_sim_result(rec, rc)
-    summary = summarize(result)
+    summary = with_channel(summarize(result), rec)
     samples: dict = {}
     network = network_metrics(rec, samples)
     faults = fault_report(rec)
@@ -150,7 +150,7 @@ def _compare(rec, result, summary, series, out_dir: Path, figures: bool,
     scenario, or (``reference``) against another recorded run, e.g. its offline bag."""
     from ..sim.summary import summarize
     from .compare import compare_signals, compare_summaries, simulate_like
-    from .runsummary import as_sim_result
+    from .runsummary import as_sim_result, with_channel
 
     start = time.perf_counter()
     if reference is None:
@@ -163,7 +163,8 @@ def _compare(rec, result, summary, series, out_dir: Path, figures: bool,
         ref = {"kind": "bag", "label": reference.label, "path": str(reference.source)}
         label, title = reference.label, f"{reference.label} (recorded)"
         velocity, velocity_label = _node_velocity(reference), "command received (cmd_in)"
-    sim_summary = summarize(sim)
+    sim_summary = summarize(sim) if reference is None else \
+        with_channel(summarize(sim), reference)
     out = {"reference": ref, "summary": compare_summaries(summary, sim_summary),
            "signals": compare_signals(result, sim), "sim_summary": sim_summary,
            "sim_wall_time_s": time.perf_counter() - start, "figures": []}

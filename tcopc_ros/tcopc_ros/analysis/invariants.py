@@ -166,7 +166,11 @@ def check_accounting(rec: Recording, rc: Recomputed, tol: float) -> list[Check]:
                  rc.energy_uncontrolled, st["energy_uncontrolled"][:, 0], tol, skip_rows=anchors),
         _compare(rec, "dissipated_matches_report",
                  "cumulative dissipation per link, recomputed, equals the hub's report",
-                 rc.dissipated, st["dissipated"], tol, skip_rows=anchors),
+                 rc.dissipated, st["dissipated"], tol, skip_rows=anchors)
+        if rec.controller != "wave" else
+        Check("dissipated_matches_report", "cumulative dissipation per link equals the hub's "
+              "report", "skipped", "wave: the hub's dissipation is its reconstruction's energy "
+              "limiting (the held wave is not recorded), not α·yᵀy"),
     ]
     if rc.operator_work is not None:
         out.append(_compare(rec, "operator_work_matches_report",
@@ -221,6 +225,11 @@ def check_energy_nonnegative(rec: Recording, rc: Recomputed, tol: float) -> Chec
     if rec.controller == "none":
         return Check("energy_nonnegative", desc, "skipped",
                      f"no stabilizer (controller none): min energy {e_min:.4g} J "
+                     f"(reported {reported_min:.4g} J)")
+    if rec.controller in ("tdpn", "wave"):
+        return Check("energy_nonnegative", desc, "skipped",
+                     f"{rec.controller} makes each channel passive, not the centralized "
+                     f"energy (see channel_passive): min energy {e_min:.4g} J "
                      f"(reported {reported_min:.4g} J)")
     bad = ~(e >= -tol)
     count, step, when = _where(rec, bad)
@@ -326,6 +335,9 @@ def check_diverged(rec: Recording) -> Check:
 
 def check_commands(rec: Recording) -> Check:
     desc = "every recorded cmd_out message equals the hub/state output of its step"
+    if rec.controller == "wave":
+        return Check("commands_match_output", desc, "skipped",
+                     "wave: the links carry waves, not y (see wave_energy)")
     if not rec.links:
         return Check("commands_match_output", desc, "skipped", "link topics not recorded")
     y = rec.state["output"]
@@ -369,6 +381,10 @@ def check_commands(rec: Recording) -> Check:
 def check_forces(rec: Recording) -> Check:
     desc = ("forces the hub used are samples that arrived on force_in, in order; between fresh "
             "samples the previous value is held")
+    if rec.controller == "wave":
+        return Check("forces_used_were_received", desc, "skipped",
+                     "wave: the hub uses the energy-limited reconstruction of the received "
+                     "wave, not the sample (see wave_energy)")
     if not rec.links:
         return Check("forces_used_were_received", desc, "skipped", "link topics not recorded")
     st = rec.state
@@ -461,4 +477,11 @@ def check_all(rec: Recording, rc: Recomputed) -> list[Check]:
         check_diverged(rec),
         check_commands(rec),
         check_forces(rec),
+        *_port_checks(rec),
     ]
+
+
+def _port_checks(rec: Recording) -> list[Check]:
+    from .ports import port_checks
+
+    return port_checks(rec)

@@ -174,6 +174,20 @@ class Recording:
     run_dir: Path | None = None
     diagnostics: list[dict] = field(default_factory=list)
     followers: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
+    #: values per link message (``run/info`` ``messages.width``: dof, or dof + 1 with the
+    #: energy element of tdpn / wave)
+    width: int = 0
+    #: link name → ``(t, command, force, energy_received, energy_sent)`` from the node's
+    #: ``port_state`` (t: the command's release, s since the run start; (K, dof) arrays of
+    #: the follower's commanded velocity and the node's force; (K,) energy elements, J)
+    ports: dict[str, tuple] = field(default_factory=dict)
+    #: per link wave impedance, N*s/m (``run/info`` ``messages.wave_impedance``; wave only)
+    wave_impedance: np.ndarray | None = None
+
+    @property
+    def ported(self) -> bool:
+        """The run's messages carry an energy element (tdpn, wave)."""
+        return self.width > self.dof
 
     @property
     def n(self) -> int:
@@ -269,7 +283,9 @@ def full_scenario(rec: Recording):
     policy = rec.info.get("bound_policy") or getattr(sc.controller, "bound_policy", "carry")
     cfg = ControllerConfig.build(rec.controller, rec.solver, rec.q, rec.m, rec.xi,
                                  None if np.all(np.isinf(bounds)) else bounds,
-                                 bound_policy=policy)
+                                 bound_policy=policy,
+                                 hub_index=str(rec.info.get("hub_index") or "none"),
+                                 wave_impedance=rec.wave_impedance)
     return replace_scenario(sc, dt=rec.dt, duration=rec.n * rec.dt, xi=rec.xi, controller=cfg)
 
 
@@ -340,7 +356,9 @@ def reconstruct(raw: RawBag, source: str | Path, label: str | None = None) -> Re
         state=state, steps=steps, duplicates=duplicates, malformed_state=malformed,
         relay=relay, relay_malformed=relay_bad,
         counts={name: td.count for name, td in topics.items()},
-        relay_batch=relay_batch, run_dir=run_dir)
+        relay_batch=relay_batch, run_dir=run_dir, width=_message_width(info, dof))
+    if controller == "wave":
+        rec.wave_impedance = _wave_impedance(info, m)
     t0_ns = np.int64(round(t0_epoch * 1e9))
     relay_td = topics.get(_RELAY_INFO)
     if relay_td is not None and relay_td.count:
@@ -361,7 +379,8 @@ def reconstruct(raw: RawBag, source: str | Path, label: str | None = None) -> Re
             td = topics.get(_TOPIC_OF[kind](name))
             if td is None:
                 continue
-            values, ok = stack_f64(td.payloads, dof)
+            values, ok = stack_f64(td.payloads, rec.width)
+            values = values[:, :dof]     # without the energy element (tdpn, wave)
             t = (td.stamps[ok] - t0_ns) * 1e-9
             hub_step = np.searchsorted(wall, t, side="right") - 1
             rec.links.setdefault(name, {})[kind] = LinkStream(
@@ -373,6 +392,13 @@ def reconstruct(raw: RawBag, source: str | Path, label: str | None = None) -> Re
             rows, _msg, _bad = stack_rows(td.payloads, len(T.follower_state_fields(dof)))
             rows = rows[np.argsort(rows[:, 0], kind="stable")]
             rec.followers[name] = (rows[:, 0] - t0_epoch, rows[:, 1:1 + dof], rows[:, 1 + dof:])
+        td = topics.get(T.port_state(name))
+        if td is not None and td.count:
+            rows, _msg, _bad = stack_rows(td.payloads, len(T.port_state_fields(dof)))
+            rows = rows[np.argsort(rows[:, 0], kind="stable")]
+            rec.ports[name] = (rows[:, 0] - t0_epoch, rows[:, 1:1 + dof],
+                               rows[:, 1 + dof:1 + 2 * dof], rows[:, 1 + 2 * dof],
+                               rows[:, 2 + 2 * dof])
     rec.diagnostics = _tcopc_statuses(topics.get(T.DIAGNOSTICS), t0_ns, raw.namespace)
     return rec
 
@@ -402,6 +428,25 @@ def _tcopc_statuses(td: TopicData | None, t0_ns, namespace: str) -> list[dict]:
                         "message": st.message,
                         "values": {kv.key: kv.value for kv in st.values}})
     return out
+
+
+def _message_width(info: dict, dof: int) -> int:
+    """Values per link message (run/info's ``messages.width``; dof in older recordings)."""
+    try:
+        width = int((info.get("messages") or {}).get("width") or dof)
+    except (TypeError, ValueError, AttributeError):
+        return dof
+    return width if width in (dof, dof + 1) else dof
+
+
+def _wave_impedance(info: dict, m: int) -> np.ndarray:
+    """Per-link wave impedance of a wave run (run/info; the default 10 N*s/m)."""
+    try:
+        values = [float(b) for b in (info.get("messages") or {}).get("wave_impedance") or []]
+    except (TypeError, ValueError, AttributeError):
+        values = []
+    values = values or [10.0]
+    return np.asarray(values * m if len(values) == 1 else values[:m], dtype=float)
 
 
 def _relay_width(info: dict, dof: int) -> int:

@@ -91,6 +91,7 @@ def run_report(rec: Recording, rc: Recomputed, summary: dict, network: dict,
         "network": network,
         "faults": faults,
         "intrusions": intrusion_section(rec),
+        "ports": _ports(rec),
         "invariants": {"hold": not failed, "failed": failed,
                        "checks": [c.as_dict() for c in checks]},
         "figures": figures,
@@ -99,6 +100,12 @@ def run_report(rec: Recording, rc: Recomputed, summary: dict, network: dict,
     if compare is not None:
         report["compare_sim"] = compare
     return report
+
+
+def _ports(rec: Recording) -> dict:
+    from .ports import port_report
+
+    return port_report(rec)
 
 
 def multi_report(reports: list[dict], dirs: list[str], overlay: list[str]) -> dict:
@@ -329,6 +336,24 @@ def _compare_md(cmp: dict) -> list[str]:
     return lines
 
 
+def _ports_md(ports: dict) -> list[str]:
+    """The baselines' channel figures (any kind whose nodes published port_state)."""
+    if "channel_energy_min" not in ports and "tdpn_hub_observer_min" not in ports:
+        return []
+    lines = ["## Channels (two-port statements)", "",
+             f"Messages of {ports.get('message_width')} value(s) ({ports.get('controller')}).",
+             "", "| link | channel energy min (J) | channel energy final (J) | "
+             "tdpn hub observer min (J) | tdpn node observer min (J) |", "|---|---|---|---|---|"]
+    names = sorted(set(ports.get("channel_energy_min", {})) | set(
+        ports.get("tdpn_hub_observer_min", {})))
+    for name in names:
+        lines.append(f"| {name} | {_v(ports.get('channel_energy_min', {}).get(name))} | "
+                     f"{_v(ports.get('channel_energy_final', {}).get(name))} | "
+                     f"{_v(ports.get('tdpn_hub_observer_min', {}).get(name))} | "
+                     f"{_v(ports.get('tdpn_node_observer_min', {}).get(name))} |")
+    return lines + [""]
+
+
 def markdown_single(report: dict) -> str:
     """report.md of one run."""
     acc = report["accounting"]
@@ -348,6 +373,7 @@ def markdown_single(report: dict) -> str:
     for w in bag["warnings"][1 if bag["recovered"] else 0:]:
         lines += [f"> warning: {w}", ""]
     lines += _checks_md(report)
+    lines += _ports_md(report.get("ports") or {})
     lines += ["## Energy accounting", "",
               f"Recomputed from the recorded y, u_i and α: max |recomputed − reported| = "
               f"{acc['energy_max_abs_diff']:.3g} J (tolerance {acc['tolerance']:.3g} J); "

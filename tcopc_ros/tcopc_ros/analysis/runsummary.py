@@ -26,7 +26,8 @@ from ..wire import topics as T
 from .accounting import Recomputed
 from .recording import Recording
 
-__all__ = ["as_sim_result", "recorded_summary", "SYNC_UNAVAILABLE", "SENT_UNAVAILABLE"]
+__all__ = ["as_sim_result", "recorded_summary", "with_channel", "SYNC_UNAVAILABLE",
+           "SENT_UNAVAILABLE"]
 
 #: Why a recording has no synchronization metrics.
 SYNC_UNAVAILABLE = ("no link's follower_state was recorded (a follower we did not write, or a "
@@ -87,7 +88,16 @@ def as_sim_result(rec: Recording, rc: Recomputed) -> SimResult:
 
 
 def _forces_sent(rec: Recording) -> np.ndarray | None:
-    """Each node's ``force_out`` on the hub's steps, (N, M, dof); None if one is not recorded."""
+    """Each node's ``force_out`` on the hub's steps, (N, M, dof); None if one is not recorded.
+
+    ``wave``: the links carry waves, not forces; the nodes' forces come from their
+    ``port_state`` (None without it).
+    """
+    if rec.controller == "wave":
+        from .ports import node_on_hub_steps
+
+        held = node_on_hub_steps(rec)
+        return None if held is None else held[0]
     streams = [rec.stream(name, "force_out") for name in rec.names]
     if any(s is None for s in streams):
         return None
@@ -96,5 +106,27 @@ def _forces_sent(rec: Recording) -> np.ndarray | None:
 
 
 def recorded_summary(rec: Recording, rc: Recomputed) -> dict[str, Any]:
-    """``summary.json`` keys of a recording (same definitions as ``tcopc_sim``)."""
-    return summarize(as_sim_result(rec, rc))
+    """``summary.json`` keys of a recording (same definitions as ``tcopc_sim``).
+
+    ``channel_energy_min``/``channel_passive`` come from :func:`.ports.channel_energy` (the
+    node sums over the node's own steps, aligned by when their commands were released)
+    when every node's ``port_state`` is recorded; null otherwise.
+    """
+    return with_channel(summarize(as_sim_result(rec, rc)), rec)
+
+
+def with_channel(out: dict[str, Any], rec: Recording) -> dict[str, Any]:
+    """``out`` with ``channel_energy_min``/``channel_passive`` from the recording's
+    ``port_state`` (:func:`.ports.channel_energy`), when every node's is recorded."""
+    from .ports import channel_energy
+
+    channel = channel_energy(rec)
+    if channel is not None and "channel_energy_min" in out:
+        mins = [float(np.min(channel[name])) if channel[name].size else 0.0
+                for name in rec.names]
+        out["channel_energy_min"] = mins
+        out["channel_passive"] = bool(min(mins, default=0.0) >= -out["energy_tolerance"])
+        unavailable = out.get("metrics_unavailable")
+        if isinstance(unavailable, dict):
+            unavailable.pop("channel_energy_min", None)
+    return out

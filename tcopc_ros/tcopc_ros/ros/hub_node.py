@@ -27,9 +27,9 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64MultiArray, String
 
-from ..core.controller import BOUND_POLICIES, CONTROLLERS, SOLVERS
+from ..core.controller import BOUND_POLICIES, CONTROLLERS, HUB_INDEX_MODES, SOLVERS
 from ..wire import topics as T
-from ..wire.cdr import encode_f64, encode_rows
+from ..wire.cdr import encode_rows
 from ..wire.hub_driver import HubDriver
 from ..wire.run_info import hub_run_info
 from ..wire.samples import read_sample
@@ -76,6 +76,10 @@ def declare_hub_params(node) -> dict:
                            kind="double_array")
     p["bound_policy"] = P.get("bound_policy", "carry", "How damping bounds apply",
                               choices=BOUND_POLICIES)
+    p["hub_index"] = P.get("hub_index", "none", "tdpa: 'share' gives the link observers the hub "
+                           "index split by the weights w", choices=HUB_INDEX_MODES)
+    p["wave_impedance"] = P.get("wave_impedance", [], "wave: wave impedance per link, N*s/m "
+                                "(empty: 10 each)", kind="double_array")
     p["input_source"] = P.get("input_source", "scenario",
                               "Operator force: scenario input or the hub/operator_force topic",
                               choices=("scenario", "topic"))
@@ -312,7 +316,9 @@ class HubRun:
         names, readers, guard, throttle = self.names, self.readers, self.guard, self.throttle
         force_topics = [T.force_in(n) for n in names]
         period, steps = self.period, self.steps
-        no_sample = [math.nan] * dof       # a NaN row: no new sample, the core holds the last
+        # a NaN row: no new sample, the core holds the last (the width of the run's messages)
+        no_sample = [math.nan] * driver.width
+        read_force = driver.read_message
         rows = [no_sample] * m
         fresh = [0.0] * m
         self.received = [0] * m
@@ -379,7 +385,7 @@ class HubRun:
                                         + (f" (+{k} more)" if k else ""))
                         continue
                     received[i] += 1
-                    vals, why = read_sample(raw, dof, force_limit)
+                    vals, why = read_force(raw, force_limit)
                     if why is None:
                         got = vals
                     else:
@@ -406,8 +412,7 @@ class HubRun:
             state = driver.step_rows(n, rows, fresh, now - t_start,
                                      op_force if self.op_reader is not None else None)
             # 3. outputs
-            payload = encode_f64(driver.last.output)
-            for publish in publish_cmd:
+            for publish, payload in zip(publish_cmd, driver.payloads()):
                 publish(payload)
             state_rows.append(state)
             if len(state_rows) >= batch:
@@ -440,8 +445,8 @@ class HubRun:
         if state_rows:
             publish_state(encode_rows(state_rows))
         if status == "intrusion":
-            hold = encode_f64([0.0] * dof)   # the safe state: the followers are told y = 0
-            for publish in publish_cmd:
+            # the safe state: the followers are told y = 0
+            for publish, hold in zip(publish_cmd, driver.hold_payloads()):
                 publish(hold)
         self.n, self.lateness_window = n, lateness_window
         return status

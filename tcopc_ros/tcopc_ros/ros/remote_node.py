@@ -28,7 +28,7 @@ from ..core.remote import DEFAULT_FOLLOWER_BANDWIDTH, RemoteNode, RemoteNodeMode
 from ..errors import ConfigError
 from ..wire import topics as T
 from ..wire.cdr import encode_rows
-from ..wire.samples import remote_command
+from ..wire.node_port import NodeEnd
 from .diagnostics import LoopLogger, Throttle, cpu_s, diag_array, diag_status, write_summary
 from .graph_guard import SourceGuard
 from .lifecycle import run_node
@@ -92,6 +92,10 @@ def _body(node, stop) -> int:
                      "no relay)")
     diag_period = P.get("diagnostics_period", 1.0, "Diagnostics period, s", lower=0.01)
     summary_file = P.get("summary_file", "", "Write a JSON summary here at exit")
+    kind = P.get("controller", "tcopc", "The run's controller kind: tdpn and wave run the node "
+                 "end of the link's channel here (docs/contract.md)")
+    wave_b = P.get("wave_impedance", 10.0, "This link's wave impedance, N*s/m (controller wave)",
+                   lower=1e-12)
     expected = P.get("expected_subscribers", 1, "Announce readiness on run/ready once the force "
                      "publisher has this many matched subscribers (relay, recorder)", lower=1,
                      upper=100)
@@ -99,11 +103,13 @@ def _body(node, stop) -> int:
         raise ConfigError("parameter impedance", "impedance text such as '10*s + 5 + 400/s'",
                           impedance)
     core, source = model_from_params(link, impedance, wf, rate, dof, model_json)
+    end = NodeEnd(core, kind, wave_b)
 
     sub = node.create_subscription(Float64MultiArray, T.cmd_in(link), lambda _m: None,
                                    qos("stream_reader"), raw=True)
     pub = node.create_publisher(Float64MultiArray, T.force_out(link), qos("stream"))
     pub_state = node.create_publisher(Float64MultiArray, T.follower_state(link), qos("analysis"))
+    pub_port = node.create_publisher(Float64MultiArray, T.port_state(link), qos("analysis"))
     pub_diag = node.create_publisher(DiagnosticArray, T.DIAGNOSTICS, qos("diagnostics"))
     pub_ready = node.create_publisher(String, T.READY, qos("ready"))
     reader = RawReader(sub)
@@ -123,10 +129,11 @@ def _body(node, stop) -> int:
     received = rejected = foreign = published = 0
     diag_next = time.monotonic() + diag_period
     log.info(f"remote node '{link}': Z(s) = {impedance}, follower {wf:g} rad/s, {rate:g} Hz "
-             f"(model {source})")
+             f"(model {source}), {kind} messages of {end.width} value(s)")
     cmd_topic = T.cmd_in(link)
     publish = pub.publish
     state_rows: list[list[float]] = []   # follower_state: [t_command, v..., x...] per command
+    port_rows: list[list[float]] = []    # port_state: [t_command, command..., force..., E...]
     state_next = time.monotonic() + T.FOLLOWER_STATE_PERIOD
     enter_realtime(node)
     while not stop:
@@ -155,7 +162,7 @@ def _body(node, stop) -> int:
                     log.warning(f"command from {who} ignored" + (f" (+{k} more)" if k else ""))
                 continue
             received += 1
-            payload, why = remote_command(core, raw, dof, limit)
+            payload, why = end.handle(raw, limit)
             if payload is None:
                 rejected += 1
                 k = throttle("rej")
@@ -166,12 +173,16 @@ def _body(node, stop) -> int:
             published += 1
             state_rows.append([source_ns * 1e-9, *core.follower_velocity.tolist(),
                                *core.follower_position.tolist()])
+            port_rows.append([source_ns * 1e-9, *end.last_row])
         now = time.monotonic()
         if now >= state_next:
             state_next = now + T.FOLLOWER_STATE_PERIOD
             if state_rows:
                 pub_state.publish(encode_rows(state_rows))
                 state_rows = []
+            if port_rows:
+                pub_port.publish(encode_rows(port_rows))
+                port_rows = []
         guard.poll(now)
         if now >= diag_next:
             diag_next = now + diag_period
@@ -180,19 +191,22 @@ def _body(node, stop) -> int:
                 "INTRUSION: " + intrusions[-1] if intrusions else "running",
                 {"received": received, "rejected": rejected, "foreign": foreign,
                  "published": published, "intrusions": len(intrusions),
-                 "follower_velocity": core.follower_velocity.tolist()})]))
+                 "follower_velocity": core.follower_velocity.tolist(),
+                 **(end.status() if end.ported else {})})]))
     from rclpy.duration import Duration
 
     if state_rows:
         pub_state.publish(encode_rows(state_rows))
+    if port_rows:
+        pub_port.publish(encode_rows(port_rows))
     waiter.close()
     reader.close()
-    for publisher in (pub, pub_state):
+    for publisher in (pub, pub_state, pub_port):
         publisher.wait_for_all_acked(Duration(seconds=1.0))
     write_summary(summary_file, {"node": link, "status": "stopped", "received": received,
                                  "rejected": rejected, "foreign": foreign,
                                  "published": published, "model": source,
-                                 "cpu_at_ready_s": cpu_at_ready,
+                                 "cpu_at_ready_s": cpu_at_ready, "port": end.status(),
                                  "intrusions": guard.report()})
     log.info(f"stopped: received {received}, rejected {rejected}, foreign {foreign}, "
              f"published {published}")

@@ -121,6 +121,12 @@ def write_offline_bag(result: SimResult, path: str | Path, *, storage: str = "mc
         Run start on the wall clock, s since the epoch (default: now, whole seconds).
     """
     sc = result.scenario
+    if sc.controller.ported:
+        from ..errors import ConfigError
+
+        raise ConfigError("--bag", "a controller without an energy element (tcopc, tdpa, none): "
+                          "offline bags of tdpn and wave runs are not written yet",
+                          sc.controller.kind)
     n, m, dt = result.steps, len(sc.nodes), sc.dt
     params = scenario_to_params(sc)
     t0 = float(int(time.time())) if t0_epoch is None else float(t0_epoch)
@@ -149,6 +155,11 @@ def write_offline_bag(result: SimResult, path: str | Path, *, storage: str = "mc
         # the node steps once a step with the newest command; its row is sent at that step
         links[T.follower_state(name)] = (step_time, np.column_stack([
             step_time + t0, result.follower_velocity[:, i, :], result.follower_position[:, i, :]]))
+        if result.node_command is not None:
+            # the node's port after each command (its commanded velocity and force)
+            links[T.port_state(name)] = (step_time, np.column_stack([
+                step_time + t0, result.node_command[:, i, :], sent[:, i, :],
+                np.full(n, np.nan), np.full(n, np.nan)]))
     info = hub_run_info(params[HUB], steps=sc.steps, t0_monotonic=0.0, t0_epoch=t0,
                         host=f"{socket.gethostname()} (offline)", namespace=T.DEFAULT_NAMESPACE)
     relay_info = relay_run_info(sc.node_names, sc.dof, params[RELAY]["delay"], {}, sc.fault_seed,

@@ -19,6 +19,7 @@ from ..core.hub_core import HubCore
 from ..core.inputs import MAX_FORCE, OperatorInput, input_from_config
 from ..errors import ConfigError
 from ..scenario import validate_node_names
+from .cdr import encode_f64
 from .topics import state_size, state_slices
 
 __all__ = ["HubDriver", "LastStep", "hub_core_from_params", "operator_input_from_params",
@@ -63,9 +64,13 @@ def hub_core_from_params(p: dict) -> HubCore:
     alpha_max = [math.inf if a <= 0 else float(a) for a in p.get("alpha_max", [])] or None
     if alpha_max is not None and len(alpha_max) not in (1, m):
         raise ConfigError("parameter alpha_max", f"{m} bounds (0 = unbounded)", alpha_max)
+    wave = [float(b) for b in p.get("wave_impedance", [])] or None
+    if wave is not None and len(wave) not in (1, m):
+        raise ConfigError("parameter wave_impedance", f"{m} wave impedances (N*s/m)", wave)
     try:
         config = ControllerConfig.build(str(p["controller"]), str(p["solver"]), q_arg, m,
-                                        xi, alpha_max, str(p.get("bound_policy", "carry")))
+                                        xi, alpha_max, str(p.get("bound_policy", "carry")),
+                                        str(p.get("hub_index", "none")), wave)
     except ConfigError as exc:
         raise ConfigError(f"parameter {exc.field}", exc.expected, exc.actual) from None
     return HubCore(ImplicitEulerHub(model, 1.0 / rate), config, dof)
@@ -144,8 +149,16 @@ class HubDriver:
         self.dt = self.core.hub.dt
         self.operator_input = operator_input_from_params(p)
         self.speed_limit = float(p.get("speed_limit", 1000.0))
-        self.slices = state_slices(self.m, self.dof)
-        self.size = state_size(self.m, self.dof)
+        #: the controller's messages carry an energy element (tdpn, wave): hub/state has the
+        #: port fields, and every link gets its own message (:meth:`payloads`)
+        self.ported = self.core.config.ported
+        #: values per link message: dof, or dof + 1 with the energy element
+        self.width = self.core.message_width
+        self.slices = state_slices(self.m, self.dof, self.ported)
+        self.size = state_size(self.m, self.dof, self.ported)
+        #: the message each link's core holds (the same hold rule): values and energy (J)
+        self.port_held = [[0.0] * self.dof for _ in range(self.m)]
+        self.port_received = [0.0] * self.m
         self.rejected = [0.0] * self.m
         #: samples rejected because an unexpected publisher sent them, per link (hub/state)
         self.foreign = [0.0] * self.m
@@ -174,8 +187,9 @@ class HubDriver:
         ----------
         n : int
             Step index (the hub's own discrete time, t = n·dt).
-        rows : list of M lists of dof floats
-            Newest valid force per link, N; a row of NaN means no new sample (held).
+        rows : list of M lists of width floats
+            Newest valid message per link (the force, N; for ``tdpn``/``wave`` the whole
+            message, :attr:`width` values); a row of NaN means no new sample (held).
         fresh : list of M floats
             1.0 where a new valid sample arrived for this step.
         wall_time : float
@@ -217,12 +231,54 @@ class HubDriver:
         out += self.foreign
         out += self.intruders
         out.append(1.0 if bad else 0.0)
+        if self.ported:
+            width = self.width
+            for i, row in enumerate(rows):
+                if isfinite(sum(row)):     # the core's hold rule: a finite row is taken
+                    self.port_held[i] = row[:width - 1]
+                    self.port_received[i] = row[width - 1]
+            for row in self.port_held:
+                out += row
+            out += self.port_received
+            out += [message[width - 1] for message in core.outgoing()]
         return out
+
+    def read_message(self, raw: bytes, limit: float) -> tuple[list[float] | None, str | None]:
+        """Decode and validate one ``force_in`` message of this run's width (:attr:`width`).
+
+        ``(values, None)``, or ``(None, why)``: undecodable, a wrong width (e.g. a force of
+        ``dof`` values in a ``tdpn`` run), non-finite, or a force above ``limit``.
+        """
+        from .node_port import read_message
+
+        return read_message(raw, self.width, self.dof, limit)
+
+    def payloads(self) -> list[bytes]:
+        """CDR bytes of each link's message after the last step (one per link).
+
+        ``y`` for the broadcast kinds (one encoding, the same bytes on every link); each
+        link's own ``[y or wave, energy element]`` (:meth:`HubCore.outgoing`) for ``tdpn``
+        and ``wave``.
+        """
+        if not self.ported:
+            return [encode_f64(self.last.output)] * self.m
+        return [encode_f64(message) for message in self.core.outgoing()]
+
+    def hold_payloads(self) -> list[bytes]:
+        """What each link is sent to hold the followers (y = 0) after an intrusion stop.
+
+        The ported kinds keep their energy element (the cumulative energy already sent),
+        with zero flow: ``tdpn`` ``[0, E_in]``; ``wave`` ``[0, E_u]`` (a zero wave).
+        """
+        zero = [0.0] * self.dof
+        if not self.ported:
+            return [encode_f64(zero)] * self.m
+        return [encode_f64(zero + [message[-1]]) for message in self.core.outgoing()]
 
     def step(self, n: int, forces: np.ndarray, fresh: np.ndarray, wall_time: float,
              operator_force: np.ndarray | None = None) -> np.ndarray:
         """:meth:`step_rows` on arrays: ``forces`` (M, dof; NaN rows = no new valid sample)."""
-        rows = np.asarray(forces, dtype=float).reshape(self.m, self.dof).tolist()
+        rows = np.asarray(forces, dtype=float).reshape(self.m, self.width).tolist()
         f_op = None if operator_force is None else \
             np.asarray(operator_force, dtype=float).reshape(self.dof).tolist()
         fresh_list = [float(f) for f in np.asarray(fresh).reshape(self.m)]

@@ -124,6 +124,8 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
         "q": [float(x) for x in cfg.q.reshape(-1)],
         "alpha_max": alpha_max,
         "bound_policy": cfg.bound_policy,
+        "hub_index": cfg.hub_index,
+        "wave_impedance": [float(b) for b in cfg.wave_impedance],
         "input_source": "scenario",
         **_input_params(scenario),
         "speed_limit": float(scenario.speed_limit),
@@ -137,9 +139,12 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
         # with the traces' contents: run/info's scenario rebuilds without the run folder
         "scenario_json": json.dumps(scenario.self_contained_source(), sort_keys=True),
     }
+    # the relay's "dof" is the values per sample it logs: the whole link message, with the
+    # energy element of tdpn / wave (docs/contract.md)
+    width = int(scenario.dof) + (1 if cfg.ported else 0)
     relay: dict[str, Any] = {
         "node_names": list(names),
-        "dof": int(scenario.dof),
+        "dof": width,
         "expected_subscribers": 2 if record_links else 1,
         "summary_file": summary(RELAY),
         "delay": {spec.name: _resolve_delay(spec.delay_config, scenario.base_dir)
@@ -159,7 +164,7 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
         "summary_file": summary(RECORDER),
     }
     out = {HUB: hub, RELAY: relay, RECORDER: recorder}
-    for spec in scenario.nodes:
+    for i, spec in enumerate(scenario.nodes):
         model = {"impedance": spec.model.impedance,
                  "follower_bandwidth": float(spec.model.follower_bandwidth), "dt": 1.0 / rate,
                  **RemoteNode(spec.model, 1.0 / rate).discrete_model()}
@@ -169,6 +174,10 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
             "impedance": spec.model.impedance,
             "follower_bandwidth": float(spec.model.follower_bandwidth),
             "model_json": json.dumps(model),
+            # the node end of the link's channel (core/ports.py): the kind, and for wave
+            # the link's wave impedance
+            "controller": cfg.kind,
+            "wave_impedance": float(cfg.wave_impedance[i]),
             "expected_subscribers": 2 if record_links else 1,
             "summary_file": summary(spec.name),
         }
@@ -343,6 +352,9 @@ def _check_process(node: str, p: dict) -> None:
     except ConfigError as exc:
         raise ConfigError(f"parameter {exc.field.split('.')[-1]}", exc.expected,
                           exc.actual) from None
+    from .node_port import check_port_params
+
+    check_port_params(p)
 
 
 def build_params(scenario: Scenario, *, overrides: dict[str, dict[str, Any]] | None = None,

@@ -30,7 +30,8 @@ __all__ = [
     "FLOAT64_MULTI_ARRAY", "STRING", "DIAGNOSTIC_ARRAY", "STATUS_CODES",
     "RELAY_INFO", "RELAY_STATUS_FAULT", "RELAY_STATUS_ALL", "relay_log_fields",
     "STATE_BATCH_PERIOD", "state_batch_rows", "FINAL_HUB_STATUSES", "follower_state",
-    "follower_state_fields", "FOLLOWER_STATE_PERIOD",
+    "follower_state_fields", "FOLLOWER_STATE_PERIOD", "port_state", "port_state_fields",
+    "PORT_FIELDS",
 ]
 
 DEFAULT_NAMESPACE = "/tcopc"
@@ -77,6 +78,12 @@ def follower_state(name: str) -> str:
     return f"link/{name}/follower_state"
 
 
+def port_state(name: str) -> str:
+    """Node → recorder: what the node's port did with every command (batched, see
+    :func:`port_state_fields`): the data of the channel-energy statement at the node."""
+    return f"link/{name}/port_state"
+
+
 def link_topics(name: str) -> list[str]:
     return [cmd_out(name), cmd_in(name), force_out(name), force_in(name)]
 
@@ -94,11 +101,28 @@ def follower_state_fields(dof: int) -> tuple[str, ...]:
             *(f"position_{k}" for k in range(dof)))
 
 
+def port_state_fields(dof: int) -> tuple[str, ...]:
+    """Columns of a ``link/<n>/port_state`` row, one row per command the node handled.
+
+    ``t_command`` (the command's source timestamp, s since the epoch), ``command_k`` (the
+    velocity the follower was commanded after the node's port, m/s: the received ``y``, or
+    ``λ·y`` for ``tdpn``, or the wave equations' velocity for ``wave``), ``force_k`` (the
+    node's force at that command, N), ``energy_received`` (the energy element of the
+    command message, J; NaN for the kinds without one) and ``energy_sent`` (the energy
+    element of the reply, J; NaN without one). Optional for followers we did not write: the
+    analysis then reports no channel energy for the link. Published every
+    :data:`FOLLOWER_STATE_PERIOD`.
+    """
+    return ("t_command", *(f"command_{k}" for k in range(dof)),
+            *(f"force_{k}" for k in range(dof)), "energy_received", "energy_sent")
+
+
 def network_topics(names: list[str], links: bool = True) -> list[tuple[str, str]]:
     """(topic, type) of everything a run publishes, in recording order."""
     topics = [(RUN_INFO, STRING), (HUB_STATE, FLOAT64_MULTI_ARRAY),
               (RELAY_LOG, FLOAT64_MULTI_ARRAY), (DIAGNOSTICS, DIAGNOSTIC_ARRAY)]
     topics += [(follower_state(name), FLOAT64_MULTI_ARRAY) for name in names]
+    topics += [(port_state(name), FLOAT64_MULTI_ARRAY) for name in names]
     if links:
         for name in names:
             topics += [(t, FLOAT64_MULTI_ARRAY) for t in link_topics(name)]
@@ -106,11 +130,28 @@ def network_topics(names: list[str], links: bool = True) -> list[tuple[str, str]
 
 
 # ----------------------------------------------------------------- hub/state
-def state_fields(m: int, dof: int) -> list[tuple[str, int]]:
+#: ``hub/state`` fields of the kinds with an energy element (``tdpn``, ``wave``), appended
+#: after the common ones: per link the signal values of the message the hub held this step
+#: (``port_held``, M·dof: tdpn, the force; wave, the returned wave before the hub's
+#: reconstruction), its energy element (``port_received``: tdpn, the node port's input
+#: energy; wave, the wave energy the node sent; J) and the energy element of the message the
+#: hub sent (``port_sent``: tdpn, the hub port's input energy; wave, the wave energy the hub
+#: sent; J). ``port_held`` and ``port_received`` are the whole held message: the hub's step
+#: can be replayed from them.
+PORT_FIELDS = ("port_held", "port_received", "port_sent")
+
+
+def state_fields(m: int, dof: int, ports: bool = False) -> list[tuple[str, int]]:
     """Fields of one ``hub/state`` message, in order, with their sizes.
 
-    Arrays indexed by node are node-major: ``forces_received[i*dof + k]``.
+    Arrays indexed by node are node-major: ``forces_received[i*dof + k]``. ``ports``: the
+    run's controller has an energy element (``tdpn``, ``wave``): :data:`PORT_FIELDS` follow.
     """
+    port = [("port_held", m * dof), ("port_received", m), ("port_sent", m)] if ports else []
+    return [*_common_state_fields(m, dof), *port]
+
+
+def _common_state_fields(m: int, dof: int) -> list[tuple[str, int]]:
     return [
         ("step", 1),                 # n, the hub's discrete time index
         ("time", 1),                 # n*dt, s (the hub's own time base)
@@ -147,13 +188,13 @@ def state_batch_rows(rate: float, period: float = STATE_BATCH_PERIOD) -> int:
     return max(1, int(round(rate * period)))
 
 
-def state_size(m: int, dof: int) -> int:
-    return sum(size for _, size in state_fields(m, dof))
+def state_size(m: int, dof: int, ports: bool = False) -> int:
+    return sum(size for _, size in state_fields(m, dof, ports))
 
 
-def state_slices(m: int, dof: int) -> dict[str, slice]:
+def state_slices(m: int, dof: int, ports: bool = False) -> dict[str, slice]:
     out, offset = {}, 0
-    for name, size in state_fields(m, dof):
+    for name, size in state_fields(m, dof, ports):
         out[name] = slice(offset, offset + size)
         offset += size
     return out

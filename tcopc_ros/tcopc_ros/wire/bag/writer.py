@@ -38,7 +38,8 @@ def qos_kind(topic: str) -> str:
         return "latched"
     if topic == T.DIAGNOSTICS:
         return "diagnostics"
-    if topic in (T.HUB_STATE, T.RELAY_LOG) or topic.endswith("/follower_state"):
+    if topic in (T.HUB_STATE, T.RELAY_LOG) or topic.endswith("/follower_state") \
+            or topic.endswith("/port_state"):
         return "analysis"
     return "stream"
 
