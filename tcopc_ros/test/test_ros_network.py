@@ -76,7 +76,8 @@ def test_tcopc_impulse_energy_nonnegative_and_settles(tcopc_run):
     # the recording loses nothing: every command the hub sent is in relay/log (the lean
     # default recording: no link topics), with its value = the hub's output of that step
     ns = rec.info["namespace"].rstrip("/")
-    assert not any(t.startswith(f"{ns}/link/") and not t.endswith("/follower_state")
+    assert not any(t.startswith(f"{ns}/link/") and not t.endswith(("/follower_state",
+                                                                   "/port_state"))
                    for t in rec.counts)
     for i, _name in enumerate(rec.info["node_names"]):
         fwd = rec.relay[(rec.relay[:, 0] == i) & (rec.relay[:, 1] == 0)]

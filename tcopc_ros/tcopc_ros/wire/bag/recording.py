@@ -59,8 +59,11 @@ def read_recording(bag: str | Path, with_links: bool = False) -> RecordingArrays
     state: dict = {}
     if T.HUB_STATE in topics and info:
         m, dof = len(info["node_names"]), int(info["dof"])
-        stack = stack_rows(topics[T.HUB_STATE].payloads, T.state_size(m, dof))[0]
-        state = T.decode_state(stack[np.argsort(stack[:, 0], kind="stable")], m, dof)
+        # the run's own layout (run/info; tdpn/wave runs have the port fields)
+        fields = info.get("state_fields") or T.state_fields(m, dof)
+        size = sum(int(s) for _, s in fields)
+        stack = stack_rows(topics[T.HUB_STATE].payloads, size)[0]
+        state = T.decode_state(stack[np.argsort(stack[:, 0], kind="stable")], m, dof, fields)
     ncols = len(info.get("relay_log_fields") or T.RELAY_LOG_FIELDS)
     relay = stack_rows(topics[T.RELAY_LOG].payloads, ncols)[0] if T.RELAY_LOG in topics \
         else np.zeros((0, ncols))
