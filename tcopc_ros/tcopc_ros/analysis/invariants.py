@@ -335,7 +335,7 @@ def check_diverged(rec: Recording) -> Check:
 
 def check_commands(rec: Recording) -> Check:
     desc = "every recorded cmd_out message equals the hub/state output of its step"
-    if rec.controller == "wave":
+    if getattr(rec, "controller", None) == "wave":
         return Check("commands_match_output", desc, "skipped",
                      "wave: the links carry waves, not y (see wave_energy)")
     if not rec.links:
@@ -381,7 +381,7 @@ def check_commands(rec: Recording) -> Check:
 def check_forces(rec: Recording) -> Check:
     desc = ("forces the hub used are samples that arrived on force_in, in order; between fresh "
             "samples the previous value is held")
-    if rec.controller == "wave":
+    if getattr(rec, "controller", None) == "wave":
         return Check("forces_used_were_received", desc, "skipped",
                      "wave: the hub uses the energy-limited reconstruction of the received "
                      "wave, not the sample (see wave_energy)")
