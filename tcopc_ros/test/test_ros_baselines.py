@@ -121,6 +121,11 @@ def test_tdpn_network_run_channel_and_observers(tdpn_run):
     tol = checks["tdpn_hub_observer"]["tolerance"]
     assert min(report["ports"]["tdpn_hub_observer_min"].values()) >= -tol
     assert min(report["ports"]["tdpn_node_observer_min"].values()) >= -tol
+    # the channels started from their reserve (E_0 = 0.01 J at each end, the default): energy
+    # flowed, and no channel went below the -2 E_0 it may start with
+    assert any(e != 0.0 for e in report["ports"]["channel_energy_final"].values())
+    assert min(report["ports"]["channel_energy_min"].values()) >= -0.02 - tol
+    assert report["ports"]["messages"]["tdpn_reserve"] == 0.01
     # the link messages are y / force with the energy element: the plain checks apply
     assert checks["commands_match_output"]["status"] in ("pass", "skipped")
     assert checks["forces_used_were_received"]["status"] in ("pass", "skipped")

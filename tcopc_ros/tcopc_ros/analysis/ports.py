@@ -11,10 +11,10 @@ that from the bag, with the hub's side from ``hub/state`` (its port fields,
   energy elements and newest-wins delivery this is what the two observers guarantee:
   the node has taken at most what the hub's port had let in when it sent the command the
   node used, and the hub at most what the node's port had let in by the reply it holds.
-- ``tdpn_hub_observer``: per link ``E_in,node(received) − E_out,hub ≥ 0`` at every hub step
+- ``tdpn_hub_observer``: per link ``E_0 + E_in,node(received) − E_out,hub ≥ 0`` at every hub step
   (``E_out,hub`` recomputed from ``u'_i·y``), and the hub's reported energy element
   ``port_sent`` (its port's input energy) equal to the recomputed one.
-- ``tdpn_node_observer``: per node ``E_in,hub(received) − E_out,node ≥ 0`` after every
+- ``tdpn_node_observer``: per node ``E_0 + E_in,hub(received) − E_out,node ≥ 0`` after every
   command (``E_out,node`` recomputed from ``f·v``).
 - ``wave_energy``: per direction, the wave energy a receiver output ≤ what the sender had
   sent: forward, the node's reconstructed wave ``u = (b·v + f)/√(2b)`` against the
@@ -155,7 +155,9 @@ def _channel_check(rec: Recording, channel: dict[str, np.ndarray] | None) -> Che
                else "hub/state has gaps")
         return Check("channel_passive", desc, "skipped", why)
     tol = _tol(*[np.add.accumulate(np.abs(rec.dt * _hub_power(rec)), axis=0)])
-    check = _min_check(rec, "channel_passive", desc, channel, tol)
+    # tdpn: passive with respect to the reserve E_0 each end may start with (>= -2 E_0)
+    storage = 2.0 * rec.tdpn_reserve if rec.controller == "tdpn" else 0.0
+    check = _min_check(rec, "channel_passive", desc, channel, tol + storage)
     if rec.controller not in ("tdpn", "wave"):
         # no channel guarantee for the broadcast kinds: reported, not claimed
         return Check(check.name, desc, "skipped",
@@ -179,7 +181,9 @@ def _tdpn_checks(rec: Recording) -> list[Check]:
         e_out = np.add.accumulate(np.where(power < 0.0, -power, 0.0), axis=0)
         e_in = np.add.accumulate(np.where(power > 0.0, power, 0.0), axis=0)
         received = rec.state["port_received"]
-        observer = {name: received[:, i] - e_out[:, i] for i, name in enumerate(rec.names)}
+        reserve = rec.tdpn_reserve
+        observer = {name: (received[:, i] + reserve) - e_out[:, i]
+                    for i, name in enumerate(rec.names)}
         tol = _tol(received, e_out, e_in)
         check = _min_check(rec, "tdpn_hub_observer", desc_hub, observer, tol)
         dev = np.abs(e_in - rec.state["port_sent"])
@@ -204,7 +208,7 @@ def _tdpn_checks(rec: Recording) -> list[Check]:
             _t, v, f, received, _sent = rec.ports[name]
             p = rec.dt * _dot(f, v)
             e_out = np.add.accumulate(np.where(p > 0.0, p, 0.0)) if p.size else p
-            values[name] = received - e_out
+            values[name] = (received + rec.tdpn_reserve) - e_out
             scale += [received, e_out]
         out.append(_node_min_check("tdpn_node_observer", desc_node, values, _tol(*scale)))
     return out
@@ -285,7 +289,7 @@ def port_report(rec: Recording) -> dict:
     if rec.controller == "tdpn" and _has_port_fields(rec) and _contiguous(rec):
         power = rec.dt * _hub_power(rec)
         e_out = np.add.accumulate(np.where(power < 0.0, -power, 0.0), axis=0)
-        obs = rec.state["port_received"] - e_out
+        obs = (rec.state["port_received"] + rec.tdpn_reserve) - e_out
         out["tdpn_hub_observer_min"] = {n: float(np.min(obs[:, i]))
                                         for i, n in enumerate(rec.names)}
     if rec.controller == "tdpn" and all(n in rec.ports for n in rec.names):
@@ -294,6 +298,6 @@ def port_report(rec: Recording) -> dict:
             _t, v, f, received, _sent = rec.ports[name]
             p = rec.dt * _dot(f, v)
             e_out = np.add.accumulate(np.where(p > 0.0, p, 0.0)) if p.size else p
-            mins[name] = float(np.min(received - e_out)) if p.size else 0.0
+            mins[name] = float(np.min((received + rec.tdpn_reserve) - e_out)) if p.size else 0.0
         out["tdpn_node_observer_min"] = mins
     return out

@@ -183,6 +183,8 @@ class Recording:
     ports: dict[str, tuple] = field(default_factory=dict)
     #: per link wave impedance, N*s/m (``run/info`` ``messages.wave_impedance``; wave only)
     wave_impedance: np.ndarray | None = None
+    #: tdpn's reserve E_0 at each end of a channel, J (``run/info`` ``messages.tdpn_reserve``)
+    tdpn_reserve: float = 0.0
 
     @property
     def ported(self) -> bool:
@@ -285,7 +287,8 @@ def full_scenario(rec: Recording):
                                  None if np.all(np.isinf(bounds)) else bounds,
                                  bound_policy=policy,
                                  hub_index=str(rec.info.get("hub_index") or "none"),
-                                 wave_impedance=rec.wave_impedance)
+                                 wave_impedance=rec.wave_impedance,
+                                 tdpn_reserve=rec.tdpn_reserve)
     return replace_scenario(sc, dt=rec.dt, duration=rec.n * rec.dt, xi=rec.xi, controller=cfg)
 
 
@@ -359,6 +362,11 @@ def reconstruct(raw: RawBag, source: str | Path, label: str | None = None) -> Re
         relay_batch=relay_batch, run_dir=run_dir, width=_message_width(info, dof))
     if controller == "wave":
         rec.wave_impedance = _wave_impedance(info, m)
+    if controller == "tdpn":
+        try:
+            rec.tdpn_reserve = float((info.get("messages") or {}).get("tdpn_reserve", 0.0))
+        except (TypeError, ValueError, AttributeError):
+            rec.tdpn_reserve = 0.0
     t0_ns = np.int64(round(t0_epoch * 1e9))
     relay_td = topics.get(_RELAY_INFO)
     if relay_td is not None and relay_td.count:

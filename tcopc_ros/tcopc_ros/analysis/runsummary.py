@@ -145,7 +145,10 @@ def with_channel(out: dict[str, Any], rec: Recording) -> dict[str, Any]:
         mins = [float(np.min(channel[name])) if channel[name].size else 0.0
                 for name in rec.names]
         out["channel_energy_min"] = mins
-        out["channel_passive"] = bool(min(mins, default=0.0) >= -out["energy_tolerance"])
+        # tdpn: passive with respect to the reserve E_0 each end may start with
+        storage = 2.0 * rec.tdpn_reserve if rec.controller == "tdpn" else 0.0
+        out["channel_passive"] = bool(min(mins, default=0.0)
+                                      >= -(storage + out["energy_tolerance"]))
         unavailable = out.get("metrics_unavailable")
         if isinstance(unavailable, dict):
             unavailable.pop("channel_energy_min", None)

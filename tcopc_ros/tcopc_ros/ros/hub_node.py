@@ -80,6 +80,8 @@ def declare_hub_params(node) -> dict:
                            "index split by the weights w", choices=HUB_INDEX_MODES)
     p["wave_impedance"] = P.get("wave_impedance", [], "wave: wave impedance per link, N*s/m "
                                 "(empty: 10 each)", kind="double_array")
+    p["tdpn_reserve"] = P.get("tdpn_reserve", 0.01, "tdpn: energy each end of a channel may "
+                              "spend before any has arrived, J", lower=0.0)
     p["input_source"] = P.get("input_source", "scenario",
                               "Operator force: scenario input or the hub/operator_force topic",
                               choices=("scenario", "topic"))

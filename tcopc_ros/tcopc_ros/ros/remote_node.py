@@ -96,6 +96,8 @@ def _body(node, stop) -> int:
                  "end of the link's channel here (docs/contract.md)")
     wave_b = P.get("wave_impedance", 10.0, "This link's wave impedance, N*s/m (controller wave)",
                    lower=1e-12)
+    reserve = P.get("tdpn_reserve", 0.01, "tdpn: energy this end of the channel may spend "
+                    "before any has arrived, J (the hub's value)", lower=0.0)
     expected = P.get("expected_subscribers", 1, "Announce readiness on run/ready once the force "
                      "publisher has this many matched subscribers (relay, recorder)", lower=1,
                      upper=100)
@@ -103,7 +105,7 @@ def _body(node, stop) -> int:
         raise ConfigError("parameter impedance", "impedance text such as '10*s + 5 + 400/s'",
                           impedance)
     core, source = model_from_params(link, impedance, wf, rate, dof, model_json)
-    end = NodeEnd(core, kind, wave_b)
+    end = NodeEnd(core, kind, wave_b, reserve)
 
     sub = node.create_subscription(Float64MultiArray, T.cmd_in(link), lambda _m: None,
                                    qos("stream_reader"), raw=True)

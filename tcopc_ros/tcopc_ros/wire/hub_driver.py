@@ -70,7 +70,8 @@ def hub_core_from_params(p: dict) -> HubCore:
     try:
         config = ControllerConfig.build(str(p["controller"]), str(p["solver"]), q_arg, m,
                                         xi, alpha_max, str(p.get("bound_policy", "carry")),
-                                        str(p.get("hub_index", "none")), wave)
+                                        str(p.get("hub_index", "none")), wave,
+                                        float(p.get("tdpn_reserve", 0.01)))
     except ConfigError as exc:
         raise ConfigError(f"parameter {exc.field}", exc.expected, exc.actual) from None
     return HubCore(ImplicitEulerHub(model, 1.0 / rate), config, dof)

@@ -43,11 +43,13 @@ def check_port_params(p: dict) -> None:
         raise ConfigError("parameter wave_impedance", "a finite wave impedance > 0 N*s/m", b)
 
 
-def port_for(kind: str, wave_impedance: float, core: RemoteNode) -> PlainPort:
-    """The node end of the link's channel for a controller kind (core/ports.py)."""
+def port_for(kind: str, wave_impedance: float, core: RemoteNode,
+             reserve: float = 0.01) -> PlainPort:
+    """The node end of the link's channel for a controller kind (core/ports.py);
+    ``reserve``: tdpn's ``E_0``, J."""
     check_port_params({"controller": kind, "wave_impedance": wave_impedance})
     if kind == "tdpn":
-        return TdpnNodePort(core.dof, core.dt)
+        return TdpnNodePort(core.dof, core.dt, float(reserve))
     if kind == "wave":
         return WaveNodePort(core.dof, core.dt, float(wave_impedance), core.feedthrough)
     return PlainPort(core.dof)
@@ -94,13 +96,14 @@ class NodeEnd:
         The link's wave impedance, N·s/m (``wave`` only).
     """
 
-    def __init__(self, core: RemoteNode, kind: str = "tcopc", wave_impedance: float = 10.0):
+    def __init__(self, core: RemoteNode, kind: str = "tcopc", wave_impedance: float = 10.0,
+                 reserve: float = 0.01):
         self.core = core
         self.kind = kind
         self.dof = core.dof
         self.ported = kind in PORTED_KINDS
         self.width = self.dof + 1 if self.ported else self.dof
-        self.port = port_for(kind, wave_impedance, core)
+        self.port = port_for(kind, wave_impedance, core, reserve)
         #: the last handled command's ``port_state`` row without ``t_command``:
         #: command (dof), force (dof), energy received, energy sent
         self.last_row: list[float] = []

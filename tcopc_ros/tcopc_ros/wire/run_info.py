@@ -42,7 +42,8 @@ ENERGY_ELEMENT = {
 }
 
 
-def message_description(kind: str, dof: int, wave_impedance: list[float] | None = None) -> dict:
+def message_description(kind: str, dof: int, wave_impedance: list[float] | None = None,
+                        tdpn_reserve: float = 0.01) -> dict:
     """``run/info``'s ``messages``: the layout of the link messages of a controller kind.
 
     ``width`` values per message; ``forward``/``backward`` name each value; for ``tdpn``
@@ -60,6 +61,8 @@ def message_description(kind: str, dof: int, wave_impedance: list[float] | None 
            "energy_element": {"index": dof, **ENERGY_ELEMENT[kind]}}
     if kind == "wave":
         out["wave_impedance"] = [float(b) for b in (wave_impedance or [])]
+    if kind == "tdpn":   # the energy each end of a channel may spend before any arrived, J
+        out["tdpn_reserve"] = float(tdpn_reserve)
     return out
 
 
@@ -93,7 +96,8 @@ def hub_run_info(p: dict, *, steps: int, t0_monotonic: float, t0_epoch: float, h
     dof = int(p["dof"])
     rate = float(p["rate"])
     kind = str(p["controller"])
-    messages = message_description(kind, dof, _wave_impedances(p, len(names)))
+    messages = message_description(kind, dof, _wave_impedances(p, len(names)),
+                                   float(p.get("tdpn_reserve", 0.01)))
     ports = messages["energy_element"] is not None
     info = {
         "kind": "tcopc_ros.run", "scenario_name": p.get("scenario_name", ""),
