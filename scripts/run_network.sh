@@ -102,11 +102,13 @@ PARAM_ARGS=(--prog run_network.sh --scenario "$SCENARIO" --out "$OUT")
 [[ -n "$RATE" ]] && PARAM_ARGS+=(--rate "$RATE")
 [[ -n "$RECORD_LINKS" ]] && PARAM_ARGS+=(--record-links)
 [[ ${#SETS[@]} -gt 0 ]] && PARAM_ARGS+=("${SETS[@]}")
+[[ -n "$EXTERNAL" ]] && PARAM_ARGS+=(--external "$EXTERNAL")
 PLAN="$("$PY" -m tcopc_ros.ros.params "${PARAM_ARGS[@]}")" || exit 2
 OUT="$(cd "$OUT" && pwd)"
 
 if [[ -z "${FASTDDS_DEFAULT_PROFILES_FILE:-}${FASTRTPS_DEFAULT_PROFILES_FILE:-}" && "${TCOPC_FASTDDS_PROFILE:-1}" != 0 ]]; then
-  PROFILE="$("$PY" -c 'import sys; from tcopc_ros.ros.runner import TRANSPORT_PROFILES as t, fastdds_profile as f; print(f(t[sys.argv[1]]) or "")' "$TRANSPORT")"
+  # the reception threads' priority follows --rt-priority (runner.rx_priority_for)
+  PROFILE="$("$PY" -c 'import sys; from tcopc_ros.ros.runner import TRANSPORT_PROFILES as t, fastdds_profile as f; print(f(t[sys.argv[1]], int(sys.argv[2])) or "")' "$TRANSPORT" "$RT")"
   # Fast DDS 2.x (Jazzy) reads FASTRTPS_..., Fast DDS 3.x FASTDDS_...
   [[ -n "$PROFILE" ]] && export FASTRTPS_DEFAULT_PROFILES_FILE="$PROFILE" FASTDDS_DEFAULT_PROFILES_FILE="$PROFILE"
 fi
@@ -152,7 +154,7 @@ if [[ "$HOSTS" == netns ]]; then
   done <<< "$HOSTS_OUT"
   export ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET
   if [[ "${TCOPC_FASTDDS_PROFILE:-1}" != 0 ]]; then
-    PROFILE="$("$PY" -c 'from tcopc_ros.ros.runner import fastdds_profile as f; print(f("fastdds_udp.xml") or "")')"
+    PROFILE="$("$PY" -c 'import sys; from tcopc_ros.ros.runner import fastdds_profile as f; print(f("fastdds_udp.xml", int(sys.argv[1])) or "")' "$RT")"
     [[ -n "$PROFILE" ]] && export FASTRTPS_DEFAULT_PROFILES_FILE="$PROFILE" FASTDDS_DEFAULT_PROFILES_FILE="$PROFILE"
   fi
   NETNS_RUN=(ip netns exec "${HOSTNS[runner]}")

@@ -8,6 +8,11 @@
        (default and discovery unicast), so no shared-memory port is ever opened: a killed
        process leaves no port for its writers to block on, a restarted one none to fail on.
      - The UDP transport is whitelisted to 127.0.0.1: no traffic on any other interface.
+     - The transport's reception threads run at SCHED_FIFO priority (default_reception_threads):
+       at normal priority a CPU burner next to the network starved the relay's receive thread
+       for up to a second and its socket (4 MB asked, the machine's rmem_max: 8 MB of kernel
+       accounting, ~6 000 datagrams) overflowed: 3 700-4 600 samples lost in 2 of 6 runs of
+       10 s; at priority 8 the socket queue stays below a few datagrams.
      - 4 MB socket buffers (a descheduled reader must not lose a burst); writer heartbeats every
        10 ms and immediate NACK responses, as in fastdds_tcopc.xml.
      fastdds_tcopc.xml is the shared-memory profile (transport "shm"). -->
@@ -21,6 +26,14 @@
       <interfaceWhiteList>
         <address>127.0.0.1</address>
       </interfaceWhiteList>
+      <!-- reception threads: SCHED_FIFO 8, below every loop of the default rt priorities
+           (hub 12, relay 11, nodes 10, recorder 9), above every normal process (see
+           docs/ros.md, "Timing and performance"; the runners rewrite it for other
+           rt priority values) -->
+      <default_reception_threads>
+        <scheduling_policy>1</scheduling_policy>
+        <priority>8</priority>
+      </default_reception_threads>
     </transport_descriptor>
   </transport_descriptors>
   <participant profile_name="tcopc_participant_localhost_udp" is_default_profile="true">

@@ -14,6 +14,14 @@
       <type>SHM</type>
       <segment_size>8388608</segment_size>
       <port_queue_capacity>16384</port_queue_capacity>
+      <!-- reception threads: SCHED_FIFO 8, below every loop of the default rt priorities
+           (hub 12, relay 11, nodes 10, recorder 9), above every normal process (see
+           docs/ros.md, "Timing and performance"; the runners rewrite it for other
+           rt priority values) -->
+      <default_reception_threads>
+        <scheduling_policy>1</scheduling_policy>
+        <priority>8</priority>
+      </default_reception_threads>
     </transport_descriptor>
     <transport_descriptor>
       <transport_id>tcopc_udp</transport_id>
@@ -21,6 +29,14 @@
       <interfaceWhiteList>
         <address>127.0.0.1</address>
       </interfaceWhiteList>
+      <!-- reception threads: SCHED_FIFO 8, below every loop of the default rt priorities
+           (hub 12, relay 11, nodes 10, recorder 9), above every normal process (see
+           docs/ros.md, "Timing and performance"; the runners rewrite it for other
+           rt priority values) -->
+      <default_reception_threads>
+        <scheduling_policy>1</scheduling_policy>
+        <priority>8</priority>
+      </default_reception_threads>
     </transport_descriptor>
   </transport_descriptors>
   <participant profile_name="tcopc_participant" is_default_profile="true">

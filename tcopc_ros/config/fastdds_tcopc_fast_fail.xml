@@ -22,6 +22,14 @@
       <segment_size>8388608</segment_size>
       <port_queue_capacity>16384</port_queue_capacity>
       <healthy_check_timeout_ms>100</healthy_check_timeout_ms>
+      <!-- reception threads: SCHED_FIFO 8, below every loop of the default rt priorities
+           (hub 12, relay 11, nodes 10, recorder 9), above every normal process (see
+           docs/ros.md, "Timing and performance"; the runners rewrite it for other
+           rt priority values) -->
+      <default_reception_threads>
+        <scheduling_policy>1</scheduling_policy>
+        <priority>8</priority>
+      </default_reception_threads>
     </transport_descriptor>
     <transport_descriptor>
       <transport_id>tcopc_udp</transport_id>
@@ -29,6 +37,14 @@
       <interfaceWhiteList>
         <address>127.0.0.1</address>
       </interfaceWhiteList>
+      <!-- reception threads: SCHED_FIFO 8, below every loop of the default rt priorities
+           (hub 12, relay 11, nodes 10, recorder 9), above every normal process (see
+           docs/ros.md, "Timing and performance"; the runners rewrite it for other
+           rt priority values) -->
+      <default_reception_threads>
+        <scheduling_policy>1</scheduling_policy>
+        <priority>8</priority>
+      </default_reception_threads>
     </transport_descriptor>
   </transport_descriptors>
   <participant profile_name="tcopc_participant" is_default_profile="true">

@@ -11,6 +11,14 @@
       <type>UDPv4</type>
       <sendBufferSize>4194304</sendBufferSize>
       <receiveBufferSize>4194304</receiveBufferSize>
+      <!-- reception threads: SCHED_FIFO 8, below every loop of the default rt priorities
+           (hub 12, relay 11, nodes 10, recorder 9), above every normal process (see
+           docs/ros.md, "Timing and performance"; the runners rewrite it for other
+           rt priority values) -->
+      <default_reception_threads>
+        <scheduling_policy>1</scheduling_policy>
+        <priority>8</priority>
+      </default_reception_threads>
     </transport_descriptor>
   </transport_descriptors>
   <participant profile_name="tcopc_participant_udp" is_default_profile="true">

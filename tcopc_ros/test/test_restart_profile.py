@@ -38,3 +38,41 @@ def test_a_profile_without_a_participant_is_refused(tmp_path):
     bad.write_text("<profiles><data_writer profile_name='w'/></profiles>")
     with pytest.raises(ValueError, match="<participant> profile"):
         restart_profile(bad, tmp_path / "out.xml")
+
+
+# ------------------------------------------------- reception threads at real-time priority
+def _rx(path):
+    """(scheduling_policy, priority) of every transport's reception threads in a profile."""
+    root = ET.parse(path).getroot()
+    out = []
+    for t in root.iter(f"{NS}transport_descriptor"):
+        rx = t.find(f"{NS}default_reception_threads")
+        out.append(None if rx is None else (int(rx.findtext(f"{NS}scheduling_policy")),
+                                            int(rx.findtext(f"{NS}priority"))))
+    return out
+
+
+@pytest.mark.parametrize("name", ["fastdds_localhost_udp.xml", "fastdds_tcopc.xml",
+                                  "fastdds_tcopc_fast_fail.xml", "fastdds_udp.xml"])
+def test_every_transport_receives_at_fifo_below_the_loops(name, monkeypatch):
+    """A CPU burner starved normal-priority reception threads until the relay's UDP socket
+    overflowed (issue 18): the profiles give them SCHED_FIFO 8, below every loop of the
+    default --rt-priority 10 (recorder 9), and other priorities get a rewritten copy."""
+    from tcopc_ros.ros import runner
+
+    monkeypatch.setattr(runner, "realtime_permitted", lambda: True)
+    base = fastdds_profile(name)
+    assert _rx(base) and set(_rx(base)) == {(1, runner.PROFILE_RX_PRIORITY)}
+    assert runner.rx_priority_for(runner.DEFAULT_RT_PRIORITY) == runner.PROFILE_RX_PRIORITY
+    assert runner.PROFILE_RX_PRIORITY < min(runner.rt_priority_for(n, 10) for n in
+                                            ("hub", "delay_relay", "node1", "recorder"))
+    for rt, want in ((5, (1, 3)), (2, (1, 1)), (0, None)):
+        copy = fastdds_profile(name, rt)
+        assert copy != base and set(_rx(copy)) == {want}, (rt, _rx(copy))
+        # the rest of the profile is the package's
+        strip = [ET.tostring(t.find(f"{NS}type")) for t in
+                 ET.parse(copy).getroot().iter(f"{NS}transport_descriptor")]
+        assert strip == [ET.tostring(t.find(f"{NS}type")) for t in
+                         ET.parse(base).getroot().iter(f"{NS}transport_descriptor")]
+    monkeypatch.setattr(runner, "realtime_permitted", lambda: False)
+    assert set(_rx(fastdds_profile(name))) == {None}   # not permitted: no error per thread

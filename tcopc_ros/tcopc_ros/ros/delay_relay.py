@@ -459,6 +459,7 @@ class RelayRun:
                     self.pub_ready.publish(String(data=json.dumps(
                         {"role": "relay", "node": self.node.get_name()})))
                     self.cpu_at_ready = cpu_s()
+                    self.log.info("ready: every link topic matched on both sides")
             if now >= log_next:
                 log_next = now + p["log_period"]
                 self.publish_log()

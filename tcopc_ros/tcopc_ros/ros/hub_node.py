@@ -115,6 +115,18 @@ def declare_hub_params(node) -> dict:
                                 "ready_grace s once its endpoints are in the graph)")
     p["ready_grace"] = P.get("ready_grace", 1.0, "Wait this long for a process's run/ready "
                              "once its endpoints are in the graph, s", lower=0.0, upper=60.0)
+    p["ready_required"] = P.get("ready_required", [], "Processes that announce run/ready "
+                                "(relay and/or link names): the hub waits for their "
+                                "announcement without ready_grace, up to graph_timeout (the "
+                                "runners list every process of theirs: over UDP under load a "
+                                "reader can match its writer seconds after its endpoints "
+                                "appear)", kind="string_array")
+    unknown = sorted(set(p["ready_required"]) - {"relay", *p["node_names"]})
+    if unknown:
+        from ..errors import ConfigError
+
+        raise ConfigError("parameter ready_required", "'relay' and link names of node_names",
+                          unknown)
     p["graph_timeout"] = P.get("graph_timeout", 60.0, "Give up waiting for the graph after, s",
                                lower=0.0)
     p["start_delay"] = P.get("start_delay", 0.3, "Delay between graph complete and step 0, s",
@@ -220,8 +232,10 @@ class HubRun:
                 waiting = [w for w in ["relay", *self.names] if w not in ready]
                 if p["relay_name"] == "" and "relay" in waiting:
                     waiting.remove("relay")
-                if waiting and now - present_since < p["ready_grace"]:
-                    missing = [f"{T.READY} from {w}" for w in waiting]
+                # a process known to announce run/ready is waited for without grace
+                missing = [f"{T.READY} from {w}" for w in waiting
+                           if w in p["ready_required"]
+                           or now - present_since < p["ready_grace"]]
                 if p["wait_for_recorder"]:
                     # no grace for our recorders: a bag must hold the run from step 0
                     heard = sum(1 for w in ready if w.startswith("recorder:"))
@@ -236,7 +250,13 @@ class HubRun:
             time.sleep(0.02)
         if self.stop:
             return 0
-        log.info("network connected")
+        unready = [w for w in ["relay", *self.names] if w not in ready
+                   and not (w == "relay" and p["relay_name"] == "")] \
+            if p["wait_for_ready"] else []
+        log.info("network connected" + (f" (no {T.READY} from {', '.join(unready)} after "
+                                         f"{p['ready_grace']:g} s: started without it)"
+                                         if unready else ""))
+        self.unready = unready
         return None
 
     def _take_ready(self, ready: set[str]) -> None:

@@ -122,6 +122,9 @@ def build_parser(prog: str = "python -m tcopc_ros.ros.params") -> argparse.Argum
                         help="also record the four link topics of every link")
     parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                         help="override one parameter of one process (repeatable)")
+    parser.add_argument("--external", default="", metavar="NAME[,NAME...]",
+                        help="remote nodes not started by the runner (the hub does not insist "
+                        "on their run/ready)")
     return parser
 
 
@@ -134,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         sc = prepare_scenario(args.scenario, args.controller, args.q, args.duration, args.rate)
         paths = prepare_run(args.out, sc, record_links=args.record_links,
-                            overrides=parse_param_overrides(args.set))
+                            overrides=parse_param_overrides(args.set),
+                            external=[n for n in args.external.split(",") if n])
     except TcopcError as exc:
         print(f"{prog}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2

@@ -142,6 +142,7 @@ def _body(node, stop) -> int:
             pub_ready.publish(String(data=json.dumps({"role": "remote", "link": link,
                                                       "node": node.get_name()})))
             cpu_at_ready = cpu_s()
+            log.info(f"ready: {T.cmd_in(link)} and {T.force_out(link)} matched on both sides")
         while True:
             got = reader.take()
             if got is None:

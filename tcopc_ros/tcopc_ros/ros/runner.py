@@ -21,10 +21,12 @@ import argparse
 import json
 import os
 import random
+import re
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -65,7 +67,8 @@ def build_parser(prog: str = "run_network") -> argparse.ArgumentParser:
                     "every sample's values without them)")
     ap.add_argument("--connect-timeout", type=positive_float("--connect-timeout"), default=60.0)
     ap.add_argument("--stop-timeout", type=positive_float("--stop-timeout"), default=5.0)
-    ap.add_argument("--rt-priority", type=int_range("--rt-priority", 0, 99), default=10,
+    ap.add_argument("--rt-priority", type=int_range("--rt-priority", 0, 99),
+                    default=DEFAULT_RT_PRIORITY,
                     help="SCHED_FIFO priority for hub, relay and remote nodes (default 10; "
                     "0: normal scheduling; falls back to normal when not permitted)")
     ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
@@ -152,22 +155,74 @@ TRANSPORT_PROFILES = {"udp": "fastdds_localhost_udp.xml", "shm": "fastdds_tcopc.
 DEFAULT_TRANSPORT = "udp"
 
 
-def fastdds_profile(name: str = TRANSPORT_PROFILES[DEFAULT_TRANSPORT]) -> Path | None:
+#: ``--rt-priority`` default: hub 12, relay 11, remote nodes 10, recorder 9, and the Fast DDS
+#: reception threads of every process 8 (:func:`rx_priority_for`, the profiles' value).
+DEFAULT_RT_PRIORITY = 10
+#: The SCHED_FIFO priority the package's profiles give Fast DDS reception threads.
+PROFILE_RX_PRIORITY = 8
+_RX_BLOCK = re.compile(r"<default_reception_threads>\s*<scheduling_policy>1</scheduling_policy>"
+                       r"\s*<priority>(\d+)</priority>\s*</default_reception_threads>")
+
+
+def rx_priority_for(base: int) -> int:
+    """SCHED_FIFO priority of the Fast DDS reception threads for ``--rt-priority base``
+    (0: normal scheduling): base-2, below every loop (the recorder's base-1) and above every
+    normal-priority process, so a CPU burner cannot starve the receive path (a starved
+    receive thread overflows its UDP socket) and a flood of datagrams cannot starve a loop."""
+    return 0 if base <= 0 else max(1, min(99, base - 2))
+
+
+def fastdds_profile(name: str = TRANSPORT_PROFILES[DEFAULT_TRANSPORT],
+                    rt_priority: int = DEFAULT_RT_PRIORITY) -> Path | None:
     """A Fast DDS profile of the package (``config/<name>``), source tree or installed.
 
-    The default is the profile of the default one-host transport (UDP on 127.0.0.1)."""
+    The default is the profile of the default one-host transport (UDP on 127.0.0.1). The
+    package's files give the reception threads :data:`PROFILE_RX_PRIORITY`; for another
+    ``rt_priority`` a copy with :func:`rx_priority_for` (normal scheduling for 0) is written
+    to a folder of the user's in the temporary directory and returned."""
     here = Path(__file__).resolve()
     for cand in (here.parents[2] / "config" / name,
                  here.parents[5] / "share" / "tcopc_ros" / "config" / name
                  if len(here.parents) > 5 else None):
         if cand is not None and cand.is_file():
-            return cand
+            rx = rx_priority_for(rt_priority) if realtime_permitted() else 0
+            return cand if rx == PROFILE_RX_PRIORITY else _profile_copy(cand, rx)
     return None
 
 
-def ros_env(domain_id: int | None = None, transport: str = DEFAULT_TRANSPORT) -> dict:
+def realtime_permitted() -> bool:
+    """Whether this process may use SCHED_FIFO (tried on the calling thread and undone): where
+    it may not, the profiles ask for normal reception threads (Fast DDS would log an error
+    for each thread it cannot raise)."""
+    try:
+        old = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, old[0], old[1])
+        return True
+    except (OSError, AttributeError):
+        return False
+
+
+def _profile_copy(base: Path, rx: int) -> Path:
+    text = base.read_text(encoding="utf-8")
+    text = _RX_BLOCK.sub("<default_reception_threads>\n        <scheduling_policy>1"
+                         f"</scheduling_policy>\n        <priority>{rx}</priority>\n"
+                         "      </default_reception_threads>" if rx else "", text)
+    folder = Path(tempfile.gettempdir()) / f"tcopc_fastdds-{os.getuid()}"
+    folder.mkdir(mode=0o700, exist_ok=True)
+    dest = folder / f"{base.stem}-rx{rx}.xml"
+    if not dest.is_file() or dest.read_text(encoding="utf-8") != text:
+        tmp = folder / f".{dest.name}.{os.getpid()}"
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, dest)       # concurrent runners never read a half-written file
+    return dest
+
+
+def ros_env(domain_id: int | None = None, transport: str = DEFAULT_TRANSPORT,
+            rt_priority: int = DEFAULT_RT_PRIORITY) -> dict:
     """The environment of a run's processes on this host (``transport``: ``udp`` or ``shm``,
-    the Fast DDS profile of :data:`TRANSPORT_PROFILES` unless the user set one)."""
+    the Fast DDS profile of :data:`TRANSPORT_PROFILES` unless the user set one; its
+    reception threads at :func:`rx_priority_for` ``rt_priority``)."""
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.pop("ROS_LOCALHOST_ONLY", None)
@@ -180,7 +235,7 @@ def ros_env(domain_id: int | None = None, transport: str = DEFAULT_TRANSPORT) ->
         env["ROS_DOMAIN_ID"] = str(fresh_domain_id())
     if "FASTDDS_DEFAULT_PROFILES_FILE" not in env and "FASTRTPS_DEFAULT_PROFILES_FILE" not in env \
             and env.get("TCOPC_FASTDDS_PROFILE", "1") != "0":
-        profile = fastdds_profile(TRANSPORT_PROFILES[transport])
+        profile = fastdds_profile(TRANSPORT_PROFILES[transport], rt_priority)
         if profile is not None:
             # Fast DDS 2.x (Jazzy) reads FASTRTPS_…, Fast DDS 3.x FASTDDS_…
             env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
@@ -353,12 +408,12 @@ def _process_env(env: dict, node: str, rt_priority: int) -> dict:
     return penv
 
 
-def _udp_env(env: dict) -> dict:
+def _udp_env(env: dict, rt_priority: int = DEFAULT_RT_PRIORITY) -> dict:
     """The environment of a run over a network (emulated hosts, or several machines):
     subnet discovery, UDP only."""
     env = dict(env)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
-    profile = fastdds_profile("fastdds_udp.xml")
+    profile = fastdds_profile("fastdds_udp.xml", rt_priority)
     if profile is not None and env.get("TCOPC_FASTDDS_PROFILE", "1") != "0":
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = env["FASTDDS_DEFAULT_PROFILES_FILE"] = \
             str(profile)
@@ -389,7 +444,8 @@ def run(args, argv0: str = "run_network") -> int:
             from .hosts import EmulatedHosts, check_supported, clean_stale
 
             check_supported()      # before anything is written
-        paths = prepare_run(out, sc, record_links=args.record_links, overrides=overrides)
+        paths = prepare_run(out, sc, record_links=args.record_links, overrides=overrides,
+                            external=external)
         if args.hosts == "netns":
             stale = clean_stale()
             if stale:
@@ -408,9 +464,9 @@ def run(args, argv0: str = "run_network") -> int:
 
 
 def _run(args, argv0, out, sc, paths, here, external, hosts) -> int:
-    env = ros_env(transport=args.transport)
+    env = ros_env(transport=args.transport, rt_priority=args.rt_priority)
     if hosts is not None or args.discovery == "subnet":
-        env = _udp_env(env)
+        env = _udp_env(env, args.rt_priority)
     for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "RMW_FASTRTPS_PUBLICATION_MODE",
                 "FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
         if key in env:

@@ -73,7 +73,8 @@ def _input_params(scenario: Scenario) -> dict:
 
 def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
                        wait_for_recorder: bool = True, record_links: bool = False,
-                       graph_timeout: float = 60.0) -> dict[str, dict]:
+                       graph_timeout: float = 60.0,
+                       external: list[str] | tuple[str, ...] = ()) -> dict[str, dict]:
     """Parameters of every process of a run: ``{node_name: {param: value}}``.
 
     Parameters
@@ -90,6 +91,9 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
         holds every sample's values without them).
     graph_timeout : float
         How long the hub waits for the network, s.
+    external : list of str
+        Remote nodes the runner does not start (``--external``): the hub does not insist on
+        their ``run/ready`` (``ready_required`` lists the relay and every other node).
 
     Notes
     -----
@@ -131,6 +135,9 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
         "wait_for_recorder": bool(wait_for_recorder),
         "wait_for_link_recorder": bool(record_links),
         "graph_timeout": float(graph_timeout),
+        # the relay and our remote nodes announce run/ready: the hub waits for each (no
+        # grace); an external node need not (the contract)
+        "ready_required": ["relay", *(n for n in names if n not in set(external))],
         "summary_file": summary(HUB),
         "drain_time": float(1.0 + max(_max_round_trip(spec) for spec in scenario.nodes)),
         "scenario_name": scenario.name,
