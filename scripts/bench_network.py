@@ -2,14 +2,15 @@
 """Benchmark the ROS 2 node network: hub rate, jitter, relay accuracy, loss, and how far M scales.
 
     scripts/bench_network.py [--duration 10] [--ms 3,4,6,8,10,12] [--rt-priority 10] [--out DIR]
-                             [--repeat N] [--no-sweep] [--no-probe]
+                             [--repeat N] [--no-sweep] [--no-probe] [--no-fanout]
 
 1. M = 3 (the paper's nodes) at 1 kHz, everything running (recorder included): prints hub
    ticks/s, hub period p99 and max, relay release lateness p99 and max, message loss %, CPU
    per process, GC pauses per process, and what a bare real-time sleeper
    (scripts/platform_probe.py, run next to the network) saw in the same window — the
    machine's own stalls, a floor under the maxima — with the VM's steal time and the load
-   average. ``--repeat N`` runs it N times and prints the median and range.
+   average. ``--repeat N`` runs it N times and prints the median and range. ``--no-fanout``:
+   the hub publishes y on every link's cmd_out instead of once (the relay's fan-out).
 2. For 1000 Hz and 500 Hz: runs M = 3, 4, 6, ... (nodes cycle through the paper's three
    impedances and delays) and reports the largest M that *holds* the rate, i.e.
    ticks >= 99 % of the rate, period p99 <= 1.5 periods, relay lateness p99 <= 1 ms and 0 % loss.
@@ -110,11 +111,11 @@ def run_folder(folder: Path, m: int, rate: float) -> Path:
 
 
 def one(m: int, rate: float, duration: float, folder: Path, rt: int,
-        probe: bool = True, transport: str = "udp") -> dict:
+        probe: bool = True, transport: str = "udp", fanout: bool = True) -> dict:
     out = run_folder(folder, m, rate)
     cli = ["--scenario", str(scenario_file(m, folder)), "--rate", str(rate), "--duration",
            str(duration), "--out", str(out), "--rt-priority", str(rt), "--quiet",
-           "--transport", transport]
+           "--transport", transport, *([] if fanout else ["--no-fanout"])]
     prober = start_probe(rt) if probe else None
     try:
         code = run(build_parser().parse_args(cli), argv0=f"bench[M={m},{rate:g}Hz]")
@@ -135,6 +136,7 @@ def one(m: int, rate: float, duration: float, folder: Path, rt: int,
     hub = summaries.get("hub", {})
     window = info.get("cpu_window") or {}
     res = {"m": m, "rate": rate, "out": str(out), "exit_code": code, "status": info["status"],
+           "fanout": fanout,
            "platform_probe": platform, "loadavg": window.get("loadavg"),
            "steal_s": (window.get("machine_s") or {}).get("steal"),
            "connect_s": info.get("connect_s"), "cpu_at_ready_s": ready_cpu,
@@ -194,17 +196,20 @@ def main(argv=None) -> int:
                     "and range of its maxima")
     ap.add_argument("--transport", choices=("udp", "shm"), default="udp",
                     help="the runners' --transport (one host)")
+    ap.add_argument("--no-fanout", action="store_true",
+                    help="the runners' --no-fanout: one cmd_out per link")
     ap.add_argument("--no-probe", action="store_true",
                     help="do not run scripts/platform_probe.py next to each run")
     args = ap.parse_args(argv)
     folder = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="tcopc-bench-"))
     folder.mkdir(parents=True, exist_ok=True)
     print(f"bench: M = 3 at 1000 Hz for {args.duration:g} s (recorder included, rt priority "
-          f"{args.rt_priority}, transport {args.transport})", flush=True)
+          f"{args.rt_priority}, transport {args.transport}, "
+          f"{'one cmd_out per link' if args.no_fanout else 'command fan-out'})", flush=True)
     repeats = []
     for _ in range(max(1, args.repeat)):
         repeats.append(one(3, 1000.0, args.duration, folder, args.rt_priority,
-                           not args.no_probe, args.transport))
+                           not args.no_probe, args.transport, not args.no_fanout))
         show(repeats[-1])
     base = repeats[0]
     print(f"  hub ticks/s          {base.get('ticks_per_s', 0):.1f}")
@@ -245,7 +250,7 @@ def main(argv=None) -> int:
             for m in [3] + [int(x) for x in args.ms.split(",")]:
                 r = base if (m == 3 and rate == 1000.0) else one(
                     m, rate, args.sweep_duration, folder, args.rt_priority, not args.no_probe,
-                    args.transport)
+                    args.transport, not args.no_fanout)
                 show(r)
                 rows.append(r)
                 if not r["ok"]:

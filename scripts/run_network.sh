@@ -10,16 +10,16 @@
 #          --out DIR [--namespace /tcopc] [--rt-priority N] [--record-links] [--connect-timeout S]
 #          [--stop-timeout S] [--set NODE.PARAM=VALUE ...] [--hosts single|netns]
 #          [--only ROLE,...] [--external NAME,...] [--strict-graph] [--transport udp|shm]
-#          [--quiet]
+#          [--no-fanout] [--quiet]
 # Exit: 0 completed or diverged (reported), 1 a process failed / no connection, 2 bad
 # configuration, 3 stopped for an intrusion (--strict-graph), 130 interrupted.
 set -uo pipefail
 
-usage() { sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; }
 
 SCENARIO=paper-impulse CONTROLLER="" Q="" DURATION="" RATE="" OUT="" NS=/tcopc RT=10
 RECORD_LINKS="" CONNECT_TIMEOUT=60 STOP_TIMEOUT=5 QUIET="" SETS=() HOSTS=single ONLY="" EXTERNAL=""
-TRANSPORT=udp
+TRANSPORT=udp NO_FANOUT=""
 # One-line errors in the package's form: "run_network.sh: error: FIELD: expected X, got Y".
 die() { echo "run_network.sh: error: $1: expected $2, got $3" >&2; exit 2; }
 need() { [[ $# -ge 2 && -n "$2" && "$2" != --* ]] || die "$1" "a value" "nothing"; }
@@ -46,6 +46,7 @@ while [[ $# -gt 0 ]]; do
     --external) EXTERNAL="$2"; shift 2 ;;
     --transport) TRANSPORT="$2"; shift 2 ;;
     --strict-graph) SETS+=(--set hub.strict_graph=true); shift ;;
+    --no-fanout) NO_FANOUT=1; shift ;;
     --quiet) QUIET=1; shift ;;
     -h|--help) usage; exit 0 ;;
     *) die "arguments" "the options listed by --help" "'$1'" ;;
@@ -103,6 +104,7 @@ PARAM_ARGS=(--prog run_network.sh --scenario "$SCENARIO" --out "$OUT")
 [[ -n "$RECORD_LINKS" ]] && PARAM_ARGS+=(--record-links)
 [[ ${#SETS[@]} -gt 0 ]] && PARAM_ARGS+=("${SETS[@]}")
 [[ -n "$EXTERNAL" ]] && PARAM_ARGS+=(--external "$EXTERNAL")
+[[ -n "$NO_FANOUT" ]] && PARAM_ARGS+=(--no-fanout)
 PLAN="$("$PY" -m tcopc_ros.ros.params "${PARAM_ARGS[@]}")" || exit 2
 OUT="$(cd "$OUT" && pwd)"
 

@@ -359,6 +359,9 @@ def reconstruct(raw: RawBag, source: str | Path, label: str | None = None) -> Re
     for name in names:
         for kind in LINK_KINDS:
             td = topics.get(_TOPIC_OF[kind](name))
+            if td is None and kind == "cmd_out":
+                # command fan-out: the hub sent one hub/cmd_out for every link
+                td = topics.get(T.HUB_CMD)
             if td is None:
                 continue
             values, ok = stack_f64(td.payloads, dof)

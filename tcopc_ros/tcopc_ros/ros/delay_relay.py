@@ -150,6 +150,9 @@ def declare_relay_params(node) -> tuple[dict, dict]:
         "follower_names": P.get("follower_names", [], "Node names of the followers, per link: "
                                 "the trusted publishers of force_out (default: the link names)",
                                 kind="string_array"),
+        "command_fanout": P.get("command_fanout", False, "Take the hub's commands once from "
+                                "hub/cmd_out and relay each on every link (the hub's "
+                                "command_fanout); false: one link/<n>/cmd_out per link"),
         "expected_subscribers": P.get("expected_subscribers", 1,
                                       "Announce readiness on run/ready once every cmd_in/force_in "
                                       "publisher has this many matched subscribers (node or hub, "
@@ -196,16 +199,25 @@ class RelayRun:
         self.reception = p["time_base"] == "reception"
         self.hw = f"{node.get_namespace().rstrip('/')}/{node.get_name()}"
         pub_q, sub_q = qos("stream"), qos("stream_reader")
-        self.subs, self.pubs, self.profs, self.in_topics = [], [], [], []
-        for name in names:
+        self.fanout = p["command_fanout"]
+        # one publisher and profile per stream k; one subscription per input topic, with the
+        # streams its samples go to (with fan-out hub/cmd_out feeds every forward stream)
+        self.pubs, self.profs = [], []
+        inputs: list[tuple[str, list[int]]] = []
+        for i, name in enumerate(names):
             fwd, bwd, _cfg = profiles[name]
-            for topic_in, topic_out, prof in ((T.cmd_out(name), T.cmd_in(name), fwd),
-                                              (T.force_out(name), T.force_in(name), bwd)):
-                self.subs.append(node.create_subscription(Float64MultiArray, topic_in,
-                                                          lambda _m: None, sub_q, raw=True))
-                self.pubs.append(node.create_publisher(Float64MultiArray, topic_out, pub_q))
-                self.profs.append(prof)
-                self.in_topics.append(topic_in)
+            self.pubs += [node.create_publisher(Float64MultiArray, T.cmd_in(name), pub_q),
+                          node.create_publisher(Float64MultiArray, T.force_in(name), pub_q)]
+            self.profs += [fwd, bwd]
+            if not self.fanout:
+                inputs.append((T.cmd_out(name), [2 * i]))
+            inputs.append((T.force_out(name), [2 * i + 1]))
+        if self.fanout:
+            inputs.append((T.HUB_CMD, [2 * i for i in range(m)]))
+        self.in_topics = [topic for topic, _ in inputs]
+        self.targets = [targets for _, targets in inputs]
+        self.subs = [node.create_subscription(Float64MultiArray, topic, lambda _m: None, sub_q,
+                                              raw=True) for topic in self.in_topics]
         self.readers = [RawReader(sub) for sub in self.subs]
         self.waiter = Waiter(node, self.subs)
         self.sub_info = self._subscribe_info()
@@ -256,10 +268,13 @@ class RelayRun:
     def _watched_topics(self):
         me, hub, followers = self.node.get_name(), self.p["hub_name"], self.p["follower_names"]
         for i, name in enumerate(self.names):
-            yield T.cmd_out(name), i, [("", hub)]
+            if not self.fanout:
+                yield T.cmd_out(name), i, [("", hub)]
             yield T.force_out(name), i, [("", followers[i])]
             yield T.cmd_in(name), i, [("", me)]
             yield T.force_in(name), i, [("", me)]
+        if self.fanout:
+            yield T.HUB_CMD, -1, [("", hub)]
 
     def _on_intrusion(self, event) -> None:
         self.log.error(f"INTRUSION: {event.describe()}")
@@ -285,11 +300,13 @@ class RelayRun:
             return self.nan_values
         return tuple(values) if len(values) == self.dof else self.nan_values
 
-    def enqueue(self, source_ns: int, k: int, payload: bytes) -> None:
-        """Schedule one received sample (or log its injected loss)."""
+    def enqueue(self, source_ns: int, k: int, payload: bytes, values: tuple | None = None) -> None:
+        """Schedule one received sample on stream ``k`` (or log its injected loss);
+        ``values``: the payload's, when already decoded."""
         t_send = source_ns * 1e-9 - self.t0_epoch
         target = self.profs[k].delay(t_send)
-        values = self._values(payload)
+        if values is None:
+            values = self._values(payload)
         fk = self.faults[k]
         seq = self.seq[k]
         self.seq[k] = seq + 1
@@ -328,12 +345,13 @@ class RelayRun:
             now = clock()
         return now
 
-    def take(self, streams) -> None:
-        """Take everything queued on the given streams (samples of unexpected publishers
-        are counted and dropped)."""
-        guard, readers, topics = self.guard, self.readers, self.in_topics
-        for k in streams:
-            reader = readers[k]
+    def take(self, inputs) -> None:
+        """Take everything queued on the given inputs (indices of :attr:`subs`), each sample
+        onto every stream of its input (samples of unexpected publishers are counted and
+        dropped)."""
+        guard, readers, topics, targets = self.guard, self.readers, self.in_topics, self.targets
+        for j in inputs:
+            reader, streams = readers[j], targets[j]
             while True:
                 got = reader.take()
                 if got is None:
@@ -341,19 +359,24 @@ class RelayRun:
                 payload, source_ns, gid = got
                 if self.reception:
                     source_ns = reader.last_received_ns
-                who = guard.refusal(topics[k], gid, reader.last_received_ns)
+                who = guard.refusal(topics[j], gid, reader.last_received_ns)
                 if who is not None:
-                    self.foreign[k] += 1
-                    n = self.throttle(f"foreign{k}{who[:4]}")
+                    for k in streams:
+                        self.foreign[k] += 1
+                    n = self.throttle(f"foreign{j}{who[:4]}")
                     if n is not None:
-                        self.log.warning(f"{topics[k]}: sample from {who} not relayed"
+                        self.log.warning(f"{topics[j]}: sample from {who} not relayed"
                                          + (f" (+{n} more)" if n else ""))
                     continue
                 source_ns = source_ns or time.time_ns()
                 if self.t0 is None:
-                    self.pending_no_t0.append((source_ns, k, payload))
+                    self.pending_no_t0 += [(source_ns, k, payload) for k in streams]
+                elif len(streams) == 1:
+                    self.enqueue(source_ns, streams[0], payload)
                 else:
-                    self.enqueue(source_ns, k, payload)
+                    values = self._values(payload)   # decoded once for every link
+                    for k in streams:
+                        self.enqueue(source_ns, k, payload, values)
 
     # ------------------------------------------------------------ housekeeping
     def check_info(self, clock, epoch_minus_mono: float) -> None:
@@ -439,7 +462,7 @@ class RelayRun:
         margin, poll, window = p["spin_margin"], p["poll_period"], p["release_window"]
         take_period = self.take_period
         waiter, heap = self.waiter, self.heap
-        all_streams = range(self.n_streams)
+        all_inputs = range(len(self.subs))
         enter_realtime(self.node)
         while not stop:
             now = self.release_due(clock(), clock)
@@ -485,7 +508,7 @@ class RelayRun:
                 wake = math.ceil((wake - self.t0) / window) * window + self.t0
             sleep_until(min(wake, clock() + take_period), margin)
         if self.t0 is None:
-            self.take(all_streams)
+            self.take(all_inputs)
 
     def finish(self) -> int:
         """Flush the log, wait for acknowledgements, write the summary."""

@@ -7,7 +7,8 @@ Each tick ``n`` (deadline ``t0 + n/rate`` on the monotonic clock):
    per link is this step's sample, otherwise NaN (the core holds the previous value); bad
    samples are counted and logged (throttled);
 2. :meth:`HubDriver.step_rows` with the operator force of step ``n``;
-3. publish ``y`` on every ``link/<name>/cmd_out``; the step's state goes into the next
+3. publish ``y`` on every ``link/<name>/cmd_out`` (with ``command_fanout``: once on
+   ``hub/cmd_out``, the relay fans it out); the step's state goes into the next
    ``hub/state`` message (one message per ~10 ms of steps).
 
 The accounting uses the step index only, never the wall clock. The run is four named
@@ -96,6 +97,12 @@ def declare_hub_params(node) -> dict:
                             "publish force_in themselves)")
     p["follower_names"] = P.get("follower_names", [], "Node names of the followers, per link "
                                 "(default: the link names)", kind="string_array")
+    p["command_fanout"] = P.get("command_fanout", False, "Publish y once on hub/cmd_out for "
+                                "the relay to fan out to every link (only for controllers "
+                                "whose command is the same on every link: "
+                                + ", ".join(T.FANOUT_CONTROLLERS) + "; needs a relay that "
+                                "fans out, command_fanout there too); false: one cmd_out per "
+                                "link")
     p["strict_graph"] = P.get("strict_graph", False, "On an intrusion (an unexpected publisher "
                               "on a link topic) hold the hub (y = 0) and stop the run")
     p["wait_for_graph"] = P.get("wait_for_graph", True,
@@ -121,6 +128,17 @@ def declare_hub_params(node) -> dict:
                                 "runners list every process of theirs: over UDP under load a "
                                 "reader can match its writer seconds after its endpoints "
                                 "appear)", kind="string_array")
+    if p["command_fanout"] and not T.command_fanout_possible(p["controller"]):
+        from ..errors import ConfigError
+
+        raise ConfigError("parameter command_fanout", "false with controller "
+                          f"{p['controller']} (its command differs per link; fan-out only "
+                          f"for {', '.join(T.FANOUT_CONTROLLERS)})", True)
+    if p["command_fanout"] and not p["relay_name"]:
+        from ..errors import ConfigError
+
+        raise ConfigError("parameter command_fanout", "false without a relay (relay_name "
+                          "empty: nobody fans the command out)", True)
     unknown = sorted(set(p["ready_required"]) - {"relay", *p["node_names"]})
     if unknown:
         from ..errors import ConfigError
@@ -177,8 +195,11 @@ class HubRun:
     # ----------------------------------------------------------------- set-up
     def _make_endpoints(self) -> None:
         node, names = self.node, self.names
-        self.pub_cmd = [node.create_publisher(Float64MultiArray, T.cmd_out(n), qos("stream"))
-                        for n in names]
+        # the same y for every link: one publication for the relay to fan out, or one per link
+        self.cmd_topics = [T.HUB_CMD] if self.p["command_fanout"] else \
+            [T.cmd_out(n) for n in names]
+        self.pub_cmd = [node.create_publisher(Float64MultiArray, t, qos("stream"))
+                        for t in self.cmd_topics]
         self.sub_force = [node.create_subscription(Float64MultiArray, T.force_in(n),
                                                    lambda _m: None, qos("stream_reader"),
                                                    raw=True) for n in names]
@@ -195,12 +216,17 @@ class HubRun:
                                                   qos("ready_reader"))
 
     def _watched_topics(self):
-        """force_in: the relay (or, without one, the follower); cmd_out: this hub only."""
+        """force_in: the relay (or, without one, the follower); cmd_out (or hub/cmd_out):
+        this hub only."""
         me = self.node.get_name()
         relay = self.p["relay_name"]
+        fanout = self.p["command_fanout"]
         for i, name in enumerate(self.names):
             yield T.force_in(name), i, [("", relay or self.followers[i])]
-            yield T.cmd_out(name), i, [("", me)]
+            if not fanout:
+                yield T.cmd_out(name), i, [("", me)]
+        if fanout:
+            yield T.HUB_CMD, -1, [("", me)]
 
     def _on_intrusion(self, event: Intrusion) -> None:
         self.log.error(f"INTRUSION: {event.describe()}"
@@ -282,9 +308,10 @@ class HubRun:
         p, node = self.p, self.node
         need = 2 if (p["wait_for_recorder"] and p["wait_for_link_recorder"]) else 1
         miss = []
+        for pub, topic in zip(self.pub_cmd, self.cmd_topics):
+            if pub.get_subscription_count() < need:
+                miss.append(f"{topic} (relay)")
         for i, n in enumerate(self.names):
-            if self.pub_cmd[i].get_subscription_count() < need:
-                miss.append(f"{T.cmd_out(n)} (relay)")
             if self.sub_force[i].handle.get_publisher_count() < 1:
                 miss.append(f"{T.force_in(n)} (relay)")
         want = max(1, p["recorders"])

@@ -122,6 +122,9 @@ def build_parser(prog: str = "python -m tcopc_ros.ros.params") -> argparse.Argum
                         help="also record the four link topics of every link")
     parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                         help="override one parameter of one process (repeatable)")
+    parser.add_argument("--no-fanout", action="store_true",
+                        help="one cmd_out per link instead of hub/cmd_out fanned out by the "
+                        "relay")
     parser.add_argument("--external", default="", metavar="NAME[,NAME...]",
                         help="remote nodes not started by the runner (the hub does not insist "
                         "on their run/ready)")
@@ -138,7 +141,8 @@ def main(argv: list[str] | None = None) -> int:
         sc = prepare_scenario(args.scenario, args.controller, args.q, args.duration, args.rate)
         paths = prepare_run(args.out, sc, record_links=args.record_links,
                             overrides=parse_param_overrides(args.set),
-                            external=[n for n in args.external.split(",") if n])
+                            external=[n for n in args.external.split(",") if n],
+                            fanout=not args.no_fanout)
     except TcopcError as exc:
         print(f"{prog}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2

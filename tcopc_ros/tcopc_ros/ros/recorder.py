@@ -71,7 +71,10 @@ def _body(node, stop) -> int:
                          "(0: only when rosbags' 1 MiB chunk is full)", lower=0.0, upper=3600.0)
     with_relay = P.get("with_relay", True, "Announce run/ready only once relay/log is matched "
                        "too (false: a network without a relay)")
-    topics = recorded_topics(names, links=record_links)
+    fanout = P.get("command_fanout", False, "With record_links: the hub publishes its commands "
+                   "once on hub/cmd_out (command fan-out), record that instead of every link's "
+                   "cmd_out")
+    topics = recorded_topics(names, links=record_links, fanout=fanout)
     for item in extra:
         topic, _, typ = item.partition(":")
         if not topic or typ not in _ROS_TYPES:

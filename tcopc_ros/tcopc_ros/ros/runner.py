@@ -71,6 +71,11 @@ def build_parser(prog: str = "run_network") -> argparse.ArgumentParser:
                     default=DEFAULT_RT_PRIORITY,
                     help="SCHED_FIFO priority for hub, relay and remote nodes (default 10; "
                     "0: normal scheduling; falls back to normal when not permitted)")
+    ap.add_argument("--no-fanout", action="store_true",
+                    help="the hub publishes y on every link's cmd_out instead of once on "
+                    "hub/cmd_out for the relay to fan out (fan-out is used for the "
+                    "controllers whose command is the same on every link: "
+                    + ", ".join(T.FANOUT_CONTROLLERS) + ")")
     ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                     help="override one parameter of one process, e.g. hub.force_limit=1e3 "
                     "(repeatable; the value is read as YAML)")
@@ -445,7 +450,7 @@ def run(args, argv0: str = "run_network") -> int:
 
             check_supported()      # before anything is written
         paths = prepare_run(out, sc, record_links=args.record_links, overrides=overrides,
-                            external=external)
+                            external=external, fanout=not args.no_fanout)
         if args.hosts == "netns":
             stale = clean_stale()
             if stale:

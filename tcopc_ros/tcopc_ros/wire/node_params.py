@@ -21,6 +21,7 @@ import yaml
 
 from ..errors import ConfigError
 from ..scenario import Scenario
+from . import topics as T
 from .param_names import check_parameter_name
 from .set_items import parse_set_items
 
@@ -74,7 +75,8 @@ def _input_params(scenario: Scenario) -> dict:
 def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
                        wait_for_recorder: bool = True, record_links: bool = False,
                        graph_timeout: float = 60.0,
-                       external: list[str] | tuple[str, ...] = ()) -> dict[str, dict]:
+                       external: list[str] | tuple[str, ...] = (),
+                       fanout: bool = True) -> dict[str, dict]:
     """Parameters of every process of a run: ``{node_name: {param: value}}``.
 
     Parameters
@@ -94,6 +96,11 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
     external : list of str
         Remote nodes the runner does not start (``--external``): the hub does not insist on
         their ``run/ready`` (``ready_required`` lists the relay and every other node).
+    fanout : bool
+        Command fan-out where the controller allows it
+        (:func:`~tcopc_ros.wire.topics.command_fanout_possible`): the hub publishes ``y`` once
+        on ``hub/cmd_out`` and the relay relays it on every link (``command_fanout`` of the
+        hub, the relay and the recorder); False: one ``cmd_out`` per link.
 
     Notes
     -----
@@ -114,6 +121,7 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
         return str(run / "logs" / f"{node}.summary.json") if run is not None else ""
 
     alpha_max = [0.0 if not math.isfinite(a) else float(a) for a in cfg.alpha_max]
+    fan = bool(fanout) and T.command_fanout_possible(cfg.kind)
     hub = {
         "node_names": list(names),
         "dof": int(scenario.dof),
@@ -138,6 +146,7 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
         # the relay and our remote nodes announce run/ready: the hub waits for each (no
         # grace); an external node need not (the contract)
         "ready_required": ["relay", *(n for n in names if n not in set(external))],
+        "command_fanout": fan,
         "summary_file": summary(HUB),
         "drain_time": float(1.0 + max(_max_round_trip(spec) for spec in scenario.nodes)),
         "scenario_name": scenario.name,
@@ -148,6 +157,7 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
         "node_names": list(names),
         "dof": int(scenario.dof),
         "expected_subscribers": 2 if record_links else 1,
+        "command_fanout": fan,
         "summary_file": summary(RELAY),
         "delay": {spec.name: _resolve_delay(spec.delay_config, scenario.base_dir)
                   for spec in scenario.nodes},
@@ -162,6 +172,7 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
         "node_names": list(names),
         "bag_path": str(run / "bag") if run is not None else "bag",
         "record_links": bool(record_links),
+        "command_fanout": fan,
         "storage": "mcap",
         "summary_file": summary(RECORDER),
     }
@@ -355,7 +366,14 @@ def _check_process(node: str, p: dict) -> None:
 def build_params(scenario: Scenario, *, overrides: dict[str, dict[str, Any]] | None = None,
                  out: str | Path | None = None, **kwargs) -> dict[str, dict]:
     """:func:`scenario_to_params` with the ``overrides`` applied and everything validated."""
-    return apply_overrides(scenario_to_params(scenario, **kwargs), overrides, out)
+    params = apply_overrides(scenario_to_params(scenario, **kwargs), overrides, out)
+    fan = {node: params[node].get("command_fanout", False) for node in (HUB, RELAY, RECORDER)
+           if node in params}
+    if len(set(fan.values())) > 1:
+        # a hub on hub/cmd_out with a relay on link/<n>/cmd_out would never connect
+        raise ConfigError("--set ...command_fanout", "the same value for hub, delay_relay and "
+                          "recorder", ", ".join(f"{k}={v}" for k, v in fan.items()))
+    return params
 
 
 def write_param_files(scenario: Scenario, params_dir: str | Path, *,

@@ -21,10 +21,11 @@ __all__ = ["hub_run_info", "relay_run_info", "HUB_INFO_OPTIONAL", "HUB_LIMIT_DEF
 HUB_INFO_OPTIONAL = ("hub_mass", "hub_damping", "hub_stiffness", "alpha_max")
 #: Hub parameters always in ``run/info``, with the hub node's defaults: ``force_limit`` (N),
 #: ``speed_limit`` (m/s), ``max_lag`` (s), the trusted relay's node name, ``strict_graph``,
-#: the damping bounds' ``bound_policy``.
+#: the damping bounds' ``bound_policy``, ``command_fanout`` (the hub's commands on
+#: ``hub/cmd_out`` once, fanned out by the relay, instead of one ``cmd_out`` per link).
 HUB_LIMIT_DEFAULTS = {"force_limit": 1e9, "speed_limit": 1000.0, "max_lag": 0.02,
                       "relay_name": "delay_relay", "strict_graph": False,
-                      "bound_policy": "carry"}
+                      "bound_policy": "carry", "command_fanout": False}
 
 
 def hub_run_info(p: dict, *, steps: int, t0_monotonic: float, t0_epoch: float, host: str,

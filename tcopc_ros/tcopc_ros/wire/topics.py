@@ -10,6 +10,10 @@ Data flow for link ``<name>`` (see docs/ros.md)::
     hub_node --link/<name>/cmd_out--> delay_relay --link/<name>/cmd_in--> remote_node
     hub_node <--link/<name>/force_in-- delay_relay <--link/<name>/force_out-- remote_node
 
+With command fan-out (:func:`command_fanout_possible`: the hub sends the same ``y`` on every
+link) the hub publishes ``y`` once on ``hub/cmd_out`` instead of ``link/<name>/cmd_out``, and
+the relay fans it out to every ``link/<name>/cmd_in``; the node-facing topics are the same.
+
 Velocity and force messages are ``std_msgs/msg/Float64MultiArray`` with one
 element per DOF and an empty layout. The analysis streams (``hub/state``,
 ``relay/log``) are ``Float64MultiArray`` too, with the fixed layouts below;
@@ -23,7 +27,7 @@ from dataclasses import dataclass
 
 __all__ = [
     "DEFAULT_NAMESPACE", "DIAGNOSTICS", "RUN_INFO", "READY", "HUB_STATE", "RELAY_LOG",
-    "OPERATOR_FORCE",
+    "OPERATOR_FORCE", "HUB_CMD", "FANOUT_CONTROLLERS", "command_fanout_possible",
     "cmd_out", "cmd_in", "force_out", "force_in", "link_topics", "network_topics",
     "state_fields", "state_size", "state_slices", "decode_state", "RELAY_LOG_FIELDS",
     "RELAY_FORWARD", "RELAY_BACKWARD", "RELAY_STATUS", "QosSpec", "QOS",
@@ -50,6 +54,23 @@ OPERATOR_FORCE = "hub/operator_force"
 #: the relay's delay profiles, injected faults and seed, published once at start-up (again
 #: by a restarted relay), so a recording says which faults were injected.
 RELAY_INFO = "relay/info"
+
+
+#: Hub → relay with command fan-out: the one ``y`` of a step for every link (the relay
+#: schedules it on every link with the link's forward delay and publishes it on
+#: ``link/<name>/cmd_in``).
+HUB_CMD = "hub/cmd_out"
+#: Controller kinds whose hub sends the *same* message to every link (``y``, one value per
+#: DOF): only these may use command fan-out. A kind whose messages differ per link (e.g. one
+#: carrying a per-link energy or wave variable) is not listed and keeps one ``cmd_out`` per
+#: link.
+FANOUT_CONTROLLERS = ("tcopc", "tdpa", "none")
+
+
+def command_fanout_possible(controller: str) -> bool:
+    """Whether the hub's command is the same for every link under ``controller``, so it can be
+    published once on :data:`HUB_CMD` and fanned out by the relay."""
+    return controller in FANOUT_CONTROLLERS
 
 
 def cmd_out(name: str) -> str:
@@ -94,14 +115,19 @@ def follower_state_fields(dof: int) -> tuple[str, ...]:
             *(f"position_{k}" for k in range(dof)))
 
 
-def network_topics(names: list[str], links: bool = True) -> list[tuple[str, str]]:
-    """(topic, type) of everything a run publishes, in recording order."""
+def network_topics(names: list[str], links: bool = True,
+                   fanout: bool = False) -> list[tuple[str, str]]:
+    """(topic, type) of everything a run publishes, in recording order (``fanout``: the hub's
+    commands on :data:`HUB_CMD` instead of every link's ``cmd_out``)."""
     topics = [(RUN_INFO, STRING), (HUB_STATE, FLOAT64_MULTI_ARRAY),
               (RELAY_LOG, FLOAT64_MULTI_ARRAY), (DIAGNOSTICS, DIAGNOSTIC_ARRAY)]
     topics += [(follower_state(name), FLOAT64_MULTI_ARRAY) for name in names]
     if links:
+        if fanout:
+            topics.append((HUB_CMD, FLOAT64_MULTI_ARRAY))
         for name in names:
-            topics += [(t, FLOAT64_MULTI_ARRAY) for t in link_topics(name)]
+            topics += [(t, FLOAT64_MULTI_ARRAY) for t in link_topics(name)
+                       if not (fanout and t == cmd_out(name))]
     return topics
 
 

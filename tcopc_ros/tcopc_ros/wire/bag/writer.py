@@ -64,9 +64,11 @@ def bag_qos(kind: str):
                zero, zero, QosLiveliness.AUTOMATIC, zero, False)
 
 
-def recorded_topics(names: list[str], links: bool = True) -> list[tuple[str, str]]:
-    """(topic, type) the recorder records: the run's topics and the relay's ``relay/info``."""
-    return [*T.network_topics(names, links=links), (T.RELAY_INFO, T.STRING)]
+def recorded_topics(names: list[str], links: bool = True,
+                    fanout: bool = False) -> list[tuple[str, str]]:
+    """(topic, type) the recorder records: the run's topics and the relay's ``relay/info``
+    (``fanout``: the hub's commands on ``hub/cmd_out``, see :data:`topics.HUB_CMD`)."""
+    return [*T.network_topics(names, links=links, fanout=fanout), (T.RELAY_INFO, T.STRING)]
 
 
 class ChunkFlusher:
