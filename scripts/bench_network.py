@@ -147,6 +147,9 @@ def one(m: int, rate: float, duration: float, folder: Path, rt: int,
            "relay_lateness_p99_ms": _ms(net["relay_lateness_p99"]),
            "relay_lateness_max_ms": _ms(net["relay_lateness_max"]),
            "loss_percent": net["loss_percent"], "hub_overruns": net["hub_overruns"],
+           # datagrams the kernel dropped from a full UDP receive queue, per process
+           "udp_drops": {n: r["drops"] for n, r in (info.get("udp_sockets") or {}).items()
+                         if r.get("drops")},
            "hub_slips": hub.get("slips"), "hub_work_p99_ms": _ms(hub.get("work_p99")),
            "cpu_s": cpu,
            # per process: collections per generation and the longest pause, ms
@@ -222,7 +225,8 @@ def main(argv=None) -> int:
     print(f"  platform probe       max {pp.get('max_ms')} ms (at {pp.get('at_s')} s), "
           f"{pp.get('over_2ms')} stalls > 2 ms (a real-time sleeper above the nodes, run "
           f"window); VM steal {base.get('steal_s')} s; load average {base.get('loadavg')}")
-    print(f"  message loss         {base.get('loss_percent')} %")
+    print(f"  message loss         {base.get('loss_percent')} % (UDP receive-queue drops: "
+          f"{base.get('udp_drops') or 'none'})")
     print(f"  hub work p99         {base.get('hub_work_p99_ms')} ms, overruns "
           f"{base.get('hub_overruns')}, slips {base.get('hub_slips')}")
     print(f"  CPU s per process    {base.get('cpu_s')} (whole processes)")

@@ -82,7 +82,10 @@ def test_tcopc_impulse_energy_nonnegative_and_settles(tcopc_run):
         fwd = rec.relay[(rec.relay[:, 0] == i) & (rec.relay[:, 1] == 0)]
         assert fwd.shape[0] == 2000
         np.testing.assert_array_equal(fwd[np.argsort(fwd[:, 2]), 7], st["output"][:, 0])
-    assert run["network"]["messages_lost"] == 0
+    # no loss on one host (issue 18): if this fails, run.json says where (per link and
+    # direction) and which process's UDP socket overflowed
+    assert run["network"]["messages_lost"] == 0, (run["network"]["links"],
+                                                  run.get("udp_sockets"))
     # relay log: every forwarded sample has a target and an actual release time
     relay = rec.relay
     assert relay.shape[0] > 0

@@ -35,6 +35,7 @@ from ..wire import topics as T
 from .cpuwatch import CpuWindow
 from .params import HUB, RECORDER, RELAY, parse_param_overrides, prepare_run, prepare_scenario
 from .shmclean import ShmTracker
+from .udpstats import UdpWatch
 
 __all__ = ["main", "build_parser", "run", "stop_process", "network_figures", "fresh_domain_id",
            "domain_id_range"]
@@ -496,6 +497,7 @@ def _run(args, argv0, out, sc, paths, here, external, hosts) -> int:
     own_netns = None
     hub_status = None
     shm = ShmTracker()
+    udp = UdpWatch()
     t_start = time.monotonic()
     try:
         for node in here:
@@ -564,12 +566,13 @@ def _run(args, argv0, out, sc, paths, here, external, hosts) -> int:
             t0 = float((monitor.info or {}).get("t0_monotonic") or time.monotonic())
             cpu_window = CpuWindow({n: p.pid for n, p in procs.items()})
             cpu_window.schedule(t0, t0 + sc.duration)
-            reason = _follow(args, sc, procs, monitor, interrupted, shm)
+            reason = _follow(args, sc, procs, monitor, interrupted, shm, udp)
             hub_status = monitor.hub.get("status")
     finally:
         # the files of every process still running: a process that must be killed below
         # leaves them behind
         shm.track(p.pid for p in procs.values() if p.poll() is None)
+        udp.track({n: p.pid for n, p in procs.items() if p.poll() is None})
         for node in [HUB, *names, RELAY, RECORDER]:
             if node in procs:
                 codes[node], stopped_how[node] = stop_process(procs[node], args.stop_timeout)
@@ -592,7 +595,7 @@ def _run(args, argv0, out, sc, paths, here, external, hosts) -> int:
              "hosts": hosts_report(hosts, args.transport),
              "intrusions": intrusion_report(out), "hub_status": hub_status,
              "shm_files_owned": len(shm.seen), "shm_files_removed": shm_removed,
-             "shm_files_left": shm.leftovers()}
+             "shm_files_left": shm.leftovers(), "udp_sockets": udp.report()}
     return finish(out, sc, codes, stopped_how, reason, bool(interrupted["sig"]),
                   int(env["ROS_DOMAIN_ID"]), args.namespace, argv0, extra)
 
@@ -607,7 +610,8 @@ def hosts_report(hosts, transport: str = DEFAULT_TRANSPORT) -> dict:
     return hosts.describe()
 
 
-def _follow(args, sc, procs, monitor, interrupted, shm: ShmTracker) -> str:
+def _follow(args, sc, procs, monitor, interrupted, shm: ShmTracker,
+            udp: UdpWatch | None = None) -> str:
     """Show progress until the run ends; the reason it ended early ('' if it did not)."""
     deadline = time.monotonic() + sc.duration + 30.0 + args.connect_timeout
     last_print = last_track = 0.0
@@ -635,6 +639,8 @@ def _follow(args, sc, procs, monitor, interrupted, shm: ShmTracker) -> str:
         if now - last_track >= 1.0:
             last_track = now
             shm.track(p.pid for p in procs.values() if p.poll() is None)
+            if udp is not None:
+                udp.track({n: p.pid for n, p in procs.items() if p.poll() is None})
         if not args.quiet and now - last_print >= (0.5 if tty else 2.0):
             last_print = now
             h = monitor.hub
@@ -703,6 +709,13 @@ def finish(out: Path, sc, codes: dict, stopped_how: dict, reason: str, interrupt
               "held (y = 0)", file=sys.stderr)
     else:
         print(f"{argv0}: run {status}: {reason}", file=sys.stderr)
+    dropped = {n: r["drops"] for n, r in (extra.get("udp_sockets") or {}).items()
+               if r.get("drops")}
+    if dropped:
+        print(f"{argv0}: WARNING: UDP receive queues overflowed (datagrams dropped by the "
+              "kernel: " + ", ".join(f"{n} {d}" for n, d in dropped.items()) + "): a "
+              "receive thread got no CPU for too long (see run.json 'udp_sockets')",
+              file=sys.stderr)
     intrusions = (extra.get("intrusions") or {}).get("total")
     if intrusions:
         print(f"{argv0}: WARNING: {intrusions} unexpected publisher(s) on link topics "
