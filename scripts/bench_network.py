@@ -13,7 +13,10 @@
    the hub publishes y on every link's cmd_out instead of once (the relay's fan-out).
 2. For 1000 Hz and 500 Hz: runs M = 3, 4, 6, ... (nodes cycle through the paper's three
    impedances and delays) and reports the largest M that *holds* the rate, i.e.
-   ticks >= 99 % of the rate, period p99 <= 1.5 periods, relay lateness p99 <= 1 ms and 0 % loss.
+   ticks >= 99 % of the rate, period p99 <= 1.5 periods, relay lateness p99 <= 1 ms and 0 % loss
+   — with the platform probe running, these bounds apply outside the probe's stalls (> 2 ms,
+   any CPU: the host stopping the VM), and the ticks lost must not exceed the stalled time
+   by more than 1 % of the run; the strict whole-run verdict is printed next to it.
 Figures are measured on whatever else the machine is doing; run it on a quiet machine.
 """
 
@@ -28,6 +31,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from tcopc_ros.ros.runner import build_parser, run
@@ -156,10 +160,78 @@ def one(m: int, rate: float, duration: float, folder: Path, rt: int,
            "gc": {name: {"collections": g["collections"], "max_ms": _ms(max(g["max_s"]))}
                   for name, d in summaries.items() if (g := d.get("gc"))}}
     res["platform_window"] = probe_window(platform, window)
-    res["ok"] = bool(info["status"] == "completed" and res["ticks_per_s"] >= 0.99 * rate
-                     and res["period_p99_ms"] <= 1.5 * 1000.0 / rate
-                     and res["relay_lateness_p99_ms"] <= 1.0 and res["loss_percent"] == 0.0)
+    res["strict_ok"] = bool(info["status"] == "completed" and res["ticks_per_s"] >= 0.99 * rate
+                            and res["period_p99_ms"] <= 1.5 * 1000.0 / rate
+                            and res["relay_lateness_p99_ms"] <= 1.0
+                            and res["loss_percent"] == 0.0)
+    o = res["outside_stalls"] = outside_stalls(out, platform, rate) if platform else {}
+    if o and o.get("lateness_p99_ms") is not None and o.get("period_p99_ms") is not None:
+        # holds between the platform's stops: the same bounds on what they did not touch
+        res["ok"] = bool(info["status"] == "completed" and res["loss_percent"] == 0.0
+                         and o["ticks_lost_beyond_stalls_s"] <= 0.01 * duration
+                         and o["period_p99_ms"] <= 1.5 * 1000.0 / rate
+                         and o["lateness_p99_ms"] <= 1.0)
+    else:
+        res["ok"] = res["strict_ok"]
     return res
+
+
+def outside_stalls(out: Path, platform: dict | None, rate: float, guard: float = 0.01) -> dict:
+    """Hub period and relay lateness with the platform probe's stalls (> 2 ms, any CPU) cut
+    out: a release due, or a hub period that overlaps, a stall window (from 2 ms before it to
+    ``guard`` s after it, to catch up) is left out; ``stalled_s`` is the union of those windows in the run. On this VM
+    the host stops a vCPU for ~100 ms several times a minute, and p99 over a whole run then
+    measures the host, not the network (one such stop makes ~1 % of a 10 s run's releases
+    late): the figures here say whether the *network* keeps up between the host's stops."""
+    from tcopc_ros.wire.bag.recording import read_recording
+
+    try:
+        rec = read_recording(out / "bag")
+    except Exception:  # noqa: BLE001 - no bag, no figures
+        return {}
+    return figures_outside(rec.relay, rec.state["wall_time"][:, 0],
+                           float(rec.info.get("t0_monotonic") or 0.0),
+                           (platform or {}).get("stalls", []), rate, guard)
+
+
+def figures_outside(relay: np.ndarray, wall: np.ndarray, t0: float, stalls, rate: float,
+                    guard: float = 0.01) -> dict:
+    """:func:`outside_stalls` on arrays: ``relay/log`` rows, the hub's ``wall_time`` per step
+    (s since the run start at monotonic ``t0``), the probe's ``(deadline, ms late)``."""
+    wins = sorted((d - t0 - 0.002, d - t0 + ms / 1000.0 + guard)
+                  for d, ms in stalls if ms > 2.0)
+    merged: list[list[float]] = []
+    for a, b in wins:
+        if merged and a <= merged[-1][1]:
+            merged[-1][1] = max(merged[-1][1], b)
+        else:
+            merged.append([a, b])
+    starts = np.array([a for a, _ in merged]) if merged else np.zeros(0)
+    ends = np.array([b for _, b in merged]) if merged else np.zeros(0)
+
+    def hit(a, b):
+        """Whether [a, b] overlaps a window (arrays)."""
+        if not merged:
+            return np.zeros(np.shape(a), bool)
+        k = np.searchsorted(starts, b, side="right") - 1
+        return (k >= 0) & (ends[np.clip(k, 0, None)] >= a)
+
+    fwd = relay[relay[:, 6] == 1.0]
+    due = fwd[:, 3] + fwd[:, 4]
+    late = fwd[:, 5] - due
+    keep = ~hit(due, due)
+    per = np.diff(wall)
+    keep_p = ~hit(wall[:-1], wall[1:])
+    elapsed = float(wall[-1] - wall[0]) if wall.size > 1 else 0.0
+    in_run = sum(max(0.0, min(b, elapsed) - max(a, 0.0)) for a, b in merged)
+    lost_s = elapsed - (wall.size - 1) / rate
+    return {"stalled_s": round(in_run, 3), "stall_windows": len(merged),
+            "lateness_p99_ms": _ms(np.percentile(late[keep], 99)) if keep.any() else None,
+            "lateness_max_ms": _ms(late[keep].max()) if keep.any() else None,
+            "period_p99_ms": _ms(np.percentile(per[keep_p], 99)) if keep_p.any() else None,
+            "period_max_ms": _ms(per[keep_p].max()) if keep_p.any() else None,
+            # ticks the hub lost beyond the host's stops (s of schedule)
+            "ticks_lost_beyond_stalls_s": round(lost_s - in_run, 3)}
 
 
 def _ms(x):
@@ -173,8 +245,13 @@ def show(r: dict) -> None:
           f"loss {r.get('loss_percent')} %  cpu/link-step "
           f"{r.get('cpu_us_per_link_step') or 0:.0f} us  probe max "
           f"{(r.get('platform_window') or {}).get('max_ms')} ms  load "
-          f"{(r.get('loadavg') or ['-'])[0]}  -> {'holds' if r['ok'] else 'does not hold'}",
-          flush=True)
+          f"{(r.get('loadavg') or ['-'])[0]}  -> {'holds' if r['ok'] else 'does not hold'}"
+          + ("" if not (o := r.get("outside_stalls")) else
+             f" (outside {o['stall_windows']} probe stalls, {o['stalled_s']} s: period p99 "
+             f"{o['period_p99_ms']} ms, lateness p99 {o['lateness_p99_ms']} ms (max "
+             f"{o['lateness_max_ms']}), ticks lost beyond them "
+             f"{o['ticks_lost_beyond_stalls_s']} s; strict: "
+             f"{'holds' if r['strict_ok'] else 'no'})"), flush=True)
 
 
 def spread(runs: list[dict], key: str) -> str:

@@ -65,3 +65,30 @@ def test_machine_cpu_and_the_window_report():
     rep = w.report(1000.0, 3)
     assert rep["machine_s"]["steal"] == 0.5 and rep["t_start_monotonic"] == 10.0
     assert rep["loadavg"] is not None and len(rep["loadavg"]) == 3
+
+
+def test_figures_outside_the_platforms_stalls():
+    """A 100 ms stop of the VM makes ~1 % of a 10 s run late: the sweep judges the network
+    on what the probe's stalls did not touch (issue 18)."""
+    import numpy as np
+
+    bench = _load("bench_network")
+    rate, t0 = 1000.0, 50.0
+    wall = np.arange(0.0, 2.0, 1e-3)
+    wall[1000:] += 0.1                      # the hub stood still 100 ms at t = 1 s
+    send = np.arange(0.0, 2.0, 1e-3)
+    target = np.full_like(send, 0.05)
+    release = send + target + 0.0002
+    stalled = (send + target >= 1.0) & (send + target < 1.1)
+    release[stalled] = 1.1                  # released when the VM ran again
+    relay = np.column_stack([np.zeros_like(send), np.zeros_like(send), np.arange(send.size),
+                             send, target, release, np.ones_like(send), np.zeros_like(send)])
+    whole = np.percentile(release - send - target, 99) * 1e3
+    assert whole > 50.0                                           # p99 is the host's stop
+    got = bench.figures_outside(relay, wall, t0, [(t0 + 1.0, 100.0), (t0 + 1.5, 1.0)], rate)
+    assert got["stall_windows"] == 1 and got["stalled_s"] == 0.112   # 2 ms + 100 + 10 ms
+    assert got["lateness_p99_ms"] == 0.2 and got["lateness_max_ms"] == 0.2
+    assert got["period_p99_ms"] == 1.0 and got["period_max_ms"] == 1.0
+    assert abs(got["ticks_lost_beyond_stalls_s"] - (0.1 - 0.112)) < 1e-9
+    none = bench.figures_outside(relay, wall, t0, [], rate)
+    assert none["stall_windows"] == 0 and none["lateness_max_ms"] > 50.0
