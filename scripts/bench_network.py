@@ -180,9 +180,10 @@ def outside_stalls(out: Path, platform: dict | None, rate: float, guard: float =
     """Hub period and relay lateness with the platform probe's stalls (> 2 ms, any CPU) cut
     out: a release due, or a hub period that overlaps, a stall window (from 2 ms before it to
     ``guard`` s after it, to catch up) is left out; ``stalled_s`` is the union of those
-    windows in the run. On this VM the host stops a vCPU for ~100 ms several times a minute, and p99 over a whole run then
-    measures the host, not the network (one such stop makes ~1 % of a 10 s run's releases
-    late): the figures here say whether the *network* keeps up between the host's stops."""
+    windows in the run. On this VM the host stops a vCPU for ~100 ms several times a
+    minute, and p99 over a whole run then measures the host, not the network (one such stop
+    makes ~1 % of a 10 s run's releases late): the figures here say whether the *network*
+    keeps up between the host's stops."""
     from tcopc_ros.wire.bag.recording import read_recording
 
     try:
