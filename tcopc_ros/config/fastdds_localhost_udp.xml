@@ -23,6 +23,9 @@
       <type>UDPv4</type>
       <sendBufferSize>4194304</sendBufferSize>
       <receiveBufferSize>4194304</receiveBufferSize>
+      <!-- initial announcements to the ports of participant ids 0..31 (as the UDP
+           transport rmw_fastrtps adds in LOCALHOST mode): a run has 7 or more -->
+      <maxInitialPeersRange>32</maxInitialPeersRange>
       <interfaceWhiteList>
         <address>127.0.0.1</address>
       </interfaceWhiteList>
@@ -42,10 +45,30 @@
         <transport_id>tcopc_udp_lo</transport_id>
       </userTransports>
       <useBuiltinTransports>false</useBuiltinTransports>
+      <!-- discovery and protocol timing (heartbeats, announcements) and the sender of the
+           builtin (discovery) writers: SCHED_FIFO 8 like the reception threads, so a
+           CPU burner cannot delay the discovery of a restarted process -->
+      <timed_events_thread>
+        <scheduling_policy>1</scheduling_policy>
+        <priority>8</priority>
+      </timed_events_thread>
+      <builtin_controllers_sender_thread>
+        <scheduling_policy>1</scheduling_policy>
+        <priority>8</priority>
+      </builtin_controllers_sender_thread>
       <defaultUnicastLocatorList>
         <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
       </defaultUnicastLocatorList>
       <builtin>
+        <!-- participant announcements every 250 ms instead of 3 s: a participant learns
+             of another that started after it only from that one's announcements, so a
+             restarted follower waited up to 3 s to hear the relay (8 of 20 kills > 1 s) -->
+        <discovery_config>
+          <leaseAnnouncement>
+            <sec>0</sec>
+            <nanosec>250000000</nanosec>
+          </leaseAnnouncement>
+        </discovery_config>
         <metatrafficUnicastLocatorList>
           <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
         </metatrafficUnicastLocatorList>

@@ -54,6 +54,28 @@
         <transport_id>tcopc_udp</transport_id>
       </userTransports>
       <useBuiltinTransports>false</useBuiltinTransports>
+      <builtin>
+        <!-- participant announcements every 250 ms instead of 3 s: a participant learns
+             of another that started after it only from that one's announcements, so a
+             restarted follower waited up to 3 s to hear the relay (8 of 20 kills > 1 s) -->
+        <discovery_config>
+          <leaseAnnouncement>
+            <sec>0</sec>
+            <nanosec>250000000</nanosec>
+          </leaseAnnouncement>
+        </discovery_config>
+      </builtin>
+      <!-- discovery and protocol timing (heartbeats, announcements) and the sender of the
+           builtin (discovery) writers: SCHED_FIFO 8 like the reception threads, so a
+           CPU burner cannot delay the discovery of a restarted process -->
+      <timed_events_thread>
+        <scheduling_policy>1</scheduling_policy>
+        <priority>8</priority>
+      </timed_events_thread>
+      <builtin_controllers_sender_thread>
+        <scheduling_policy>1</scheduling_policy>
+        <priority>8</priority>
+      </builtin_controllers_sender_thread>
     </rtps>
   </participant>
   <data_writer profile_name="tcopc_writer" is_default_profile="true">

@@ -42,27 +42,30 @@ def test_a_profile_without_a_participant_is_refused(tmp_path):
 
 # ------------------------------------------------- reception threads at real-time priority
 def _rx(path):
-    """(scheduling_policy, priority) of every transport's reception threads in a profile."""
+    """(scheduling_policy, priority) of every transport's reception threads and of the
+    participant's timed-events and builtin-sender threads in a profile."""
     root = ET.parse(path).getroot()
-    out = []
-    for t in root.iter(f"{NS}transport_descriptor"):
-        rx = t.find(f"{NS}default_reception_threads")
-        out.append(None if rx is None else (int(rx.findtext(f"{NS}scheduling_policy")),
-                                            int(rx.findtext(f"{NS}priority"))))
-    return out
+    blocks = [t.find(f"{NS}default_reception_threads")
+              for t in root.iter(f"{NS}transport_descriptor")]
+    rtps = root.find(f"{NS}participant/{NS}rtps")
+    blocks += [rtps.find(f"{NS}{name}") for name in ("timed_events_thread",
+                                                       "builtin_controllers_sender_thread")]
+    return [None if b is None else (int(b.findtext(f"{NS}scheduling_policy")),
+                                    int(b.findtext(f"{NS}priority"))) for b in blocks]
 
 
 @pytest.mark.parametrize("name", ["fastdds_localhost_udp.xml", "fastdds_tcopc.xml",
                                   "fastdds_tcopc_fast_fail.xml", "fastdds_udp.xml"])
 def test_every_transport_receives_at_fifo_below_the_loops(name, monkeypatch):
     """A CPU burner starved normal-priority reception threads until the relay's UDP socket
-    overflowed (issue 18): the profiles give them SCHED_FIFO 8, below every loop of the
-    default --rt-priority 10 (recorder 9), and other priorities get a rewritten copy."""
+    overflowed, and slowed the discovery of restarted processes (issue 18): the profiles give
+    the reception, timed-event and builtin-sender threads SCHED_FIFO 8, below every loop of
+    the default --rt-priority 10 (recorder 9), and other priorities get a rewritten copy."""
     from tcopc_ros.ros import runner
 
     monkeypatch.setattr(runner, "realtime_permitted", lambda: True)
     base = fastdds_profile(name)
-    assert _rx(base) and set(_rx(base)) == {(1, runner.PROFILE_RX_PRIORITY)}
+    assert len(_rx(base)) >= 3 and set(_rx(base)) == {(1, runner.PROFILE_RX_PRIORITY)}
     assert runner.rx_priority_for(runner.DEFAULT_RT_PRIORITY) == runner.PROFILE_RX_PRIORITY
     assert runner.PROFILE_RX_PRIORITY < min(runner.rt_priority_for(n, 10) for n in
                                             ("hub", "delay_relay", "node1", "recorder"))

@@ -166,15 +166,17 @@ DEFAULT_TRANSPORT = "udp"
 DEFAULT_RT_PRIORITY = 10
 #: The SCHED_FIFO priority the package's profiles give Fast DDS reception threads.
 PROFILE_RX_PRIORITY = 8
-_RX_BLOCK = re.compile(r"<default_reception_threads>\s*<scheduling_policy>1</scheduling_policy>"
-                       r"\s*<priority>(\d+)</priority>\s*</default_reception_threads>")
+#: A thread-settings block of the profiles (reception, timed events, builtin sender threads).
+_RT_BLOCK = re.compile(r"[ \t]*<(\w+)>\s*<scheduling_policy>1</scheduling_policy>\s*"
+                       r"<priority>(\d+)</priority>\s*</\1>\n?")
 
 
 def rx_priority_for(base: int) -> int:
-    """SCHED_FIFO priority of the Fast DDS reception threads for ``--rt-priority base``
-    (0: normal scheduling): base-2, below every loop (the recorder's base-1) and above every
-    normal-priority process, so a CPU burner cannot starve the receive path (a starved
-    receive thread overflows its UDP socket) and a flood of datagrams cannot starve a loop."""
+    """SCHED_FIFO priority of the Fast DDS reception, timed-event and builtin-sender threads
+    for ``--rt-priority base`` (0: normal scheduling): base-2, below every loop (the
+    recorder's base-1) and above every normal-priority process, so a CPU burner cannot starve
+    the receive path (a starved receive thread overflows its UDP socket) or discovery (a
+    restarted process is heard late), and a flood of datagrams cannot starve a loop."""
     return 0 if base <= 0 else max(1, min(99, base - 2))
 
 
@@ -211,9 +213,12 @@ def realtime_permitted() -> bool:
 
 def _profile_copy(base: Path, rx: int) -> Path:
     text = base.read_text(encoding="utf-8")
-    text = _RX_BLOCK.sub("<default_reception_threads>\n        <scheduling_policy>1"
-                         f"</scheduling_policy>\n        <priority>{rx}</priority>\n"
-                         "      </default_reception_threads>" if rx else "", text)
+
+    def block(m: re.Match) -> str:
+        return "" if rx == 0 else m.group(0).replace(f"<priority>{m.group(2)}</priority>",
+                                                     f"<priority>{rx}</priority>")
+
+    text = _RT_BLOCK.sub(block, text)
     folder = Path(tempfile.gettempdir()) / f"tcopc_fastdds-{os.getuid()}"
     folder.mkdir(mode=0o700, exist_ok=True)
     dest = folder / f"{base.stem}-rx{rx}.xml"
