@@ -310,8 +310,10 @@ class RunView:
                 "rejected": int(row["rejected"][i]) if row is not None and "rejected" in row
                 else (int(hub_rejected[i]) if isinstance(hub_rejected, list)
                       and i < len(hub_rejected) else None),
+                # with command fan-out the hub's commands for every link are on hub/cmd_out
                 "publishers": {kind: self.publishers.get(topic(name))
-                               for kind, topic in (("cmd_out", T.cmd_out), ("cmd_in", T.cmd_in),
+                               for kind, topic in (("cmd_out", self._cmd_topic),
+                                                   ("cmd_in", T.cmd_in),
                                                    ("force_out", T.force_out),
                                                    ("force_in", T.force_in))},
             }
@@ -319,6 +321,9 @@ class RunView:
                 entry[direction] = self._relay_stream(i, d)
             out[name] = entry
         return out
+
+    def _cmd_topic(self, name: str) -> str:
+        return T.HUB_CMD if (self.info or {}).get("command_fanout") else T.cmd_out(name)
 
     def _relay_stream(self, i: int, d: int) -> dict:
         tot = dict(self.relay_totals.get((i, d), {"logged": 0, "forwarded": 0, "stale": 0,
@@ -568,6 +573,8 @@ def _graph(tap: Tap, view: RunView, state: dict) -> None:
     for name in view.names:
         for topic in T.link_topics(name):
             view.publishers[topic] = tap.publishers(topic)
+    if (view.info or {}).get("command_fanout"):
+        view.publishers[T.HUB_CMD] = tap.publishers(T.HUB_CMD)
     hub_pubs = tap.publishers(T.HUB_STATE)
     now = time.monotonic()
     if hub_pubs:
