@@ -126,6 +126,12 @@ def _read(bag: Path):
     return _RECORDINGS[key]
 
 
+def _commands_recorded(rec, name: str) -> int:
+    """Commands of link ``name`` in the bag: its cmd_out, or hub/cmd_out (command fan-out:
+    one message for every link)."""
+    return rec.counts.get(f"{NS}/link/{name}/cmd_out", rec.counts.get(f"{NS}/hub/cmd_out", 0))
+
+
 def _check_runner_run(out: Path, res: subprocess.CompletedProcess):
     """A runner run: completed, every exit code 0, no traceback, the bag complete."""
     assert res.returncode == 0, res.stdout + res.stderr
@@ -137,7 +143,7 @@ def _check_runner_run(out: Path, res: subprocess.CompletedProcess):
     _check_guarantee(rec.state, run["steps"])
     # the recorder was stopped with SIGINT: it lost nothing
     for name in rec.info["node_names"]:
-        assert rec.counts[f"{NS}/link/{name}/cmd_out"] == run["steps"]
+        assert _commands_recorded(rec, name) == run["steps"]
     return run, rec
 
 
@@ -672,7 +678,7 @@ def test_remote_node_sigkill_and_restart(tmp_path):
     _check_guarantee(st, hub["steps"])
     # the recorder was stopped with SIGTERM: every hub step and every command is in the bag
     for name in net.names:
-        assert rec.counts[f"{NS}/link/{name}/cmd_out"] == hub["steps"]
+        assert _commands_recorded(rec, name) == hub["steps"]
     t0 = _t0(rec)
     wall, fresh, f2 = st["wall_time"][:, 0], st["fresh"], st["forces_received"][:, 1]
     # from the kill (+ the node's last samples still in the relay) until the new node is
@@ -757,7 +763,7 @@ def test_relay_and_recorder_sigkill(tmp_path):
     st = rec.state
     _check_guarantee(st, hub["steps"])
     for name in net.names:
-        assert rec.counts[f"{NS}/link/{name}/cmd_out"] == hub["steps"]
+        assert _commands_recorded(rec, name) == hub["steps"]
     t0 = _t0(rec)
     wall, fresh = st["wall_time"][:, 0], st["fresh"]
     # ---- relay gone: no fresh force from any link, all held; the hub kept stepping
