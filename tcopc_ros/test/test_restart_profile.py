@@ -79,3 +79,26 @@ def test_every_transport_receives_at_fifo_below_the_loops(name, monkeypatch):
                          ET.parse(base).getroot().iter(f"{NS}transport_descriptor")]
     monkeypatch.setattr(runner, "realtime_permitted", lambda: False)
     assert set(_rx(fastdds_profile(name))) == {None}   # not permitted: no error per thread
+
+
+def test_a_package_profile_in_the_environment_follows_the_rt_priority(monkeypatch):
+    """The test harness points Fast DDS at the package's profile (real-time DDS threads); a
+    run with --rt-priority 0 (the fault tests) must not get real-time DDS threads above its
+    normal-priority loops: the runners swap in the copy for their priority. A profile of the
+    user's own is left alone."""
+    from tcopc_ros.ros import runner
+
+    monkeypatch.setattr(runner, "realtime_permitted", lambda: True)
+    base = str(fastdds_profile())
+    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", base)
+    monkeypatch.setenv("FASTDDS_DEFAULT_PROFILES_FILE", base)
+    assert runner.ros_env(5)["FASTRTPS_DEFAULT_PROFILES_FILE"] == base
+    env = runner.ros_env(5, rt_priority=0)
+    assert env["FASTRTPS_DEFAULT_PROFILES_FILE"] == env["FASTDDS_DEFAULT_PROFILES_FILE"] == \
+        str(fastdds_profile(rt_priority=0)) != base
+    assert set(_rx(env["FASTRTPS_DEFAULT_PROFILES_FILE"])) == {None}
+    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", env["FASTRTPS_DEFAULT_PROFILES_FILE"])
+    assert runner.ros_env(5)["FASTRTPS_DEFAULT_PROFILES_FILE"] == base    # and back
+    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", "/somewhere/mine.xml")
+    assert runner.ros_env(5, rt_priority=0)["FASTRTPS_DEFAULT_PROFILES_FILE"] == \
+        "/somewhere/mine.xml"

@@ -264,7 +264,7 @@ class Network:
                                  record_links=True)
         # the runners' default transport (UDP on 127.0.0.1): killed and restarted processes
         # need no special profile (no shared-memory port to block on or to fail to open)
-        self.env = ros_env(next_domain_id())
+        self.env = ros_env(next_domain_id(), rt_priority=RT_PRIORITY)
         self.env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"
         self.procs: dict[str, list[subprocess.Popen]] = {}
         self.logs: list = []

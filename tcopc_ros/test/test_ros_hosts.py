@@ -52,7 +52,9 @@ def test_multihost_run_crosses_the_virtual_wire_and_cleans_up(tmp_path):
     for node in ("node1", "node2", "node3"):
         traffic = hosts["traffic"][node]
         assert traffic["rx_packets"] > 2500 and traffic["tx_packets"] > 2500, traffic
-    assert hosts["traffic"]["delay_relay"]["rx_packets"] > 15000, hosts["traffic"]
+    # the relay: every node's force and (command fan-out) one hub/cmd_out per step,
+    # ~3000 each at 1 kHz, besides discovery and acknowledgements
+    assert hosts["traffic"]["delay_relay"]["rx_packets"] > 4 * 2500, hosts["traffic"]
     assert run["shm_files_owned"] == 0          # UDP only: no shared-memory transport
     assert _namespaces() == before              # nothing left behind
     code = analyze([out], tmp_path / "analysis", figures=False, quiet=True)

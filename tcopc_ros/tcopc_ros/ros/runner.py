@@ -211,6 +211,21 @@ def realtime_permitted() -> bool:
         return False
 
 
+def _package_profile(path: str) -> str | None:
+    """The package profile's name (``fastdds_localhost_udp.xml``) when ``path`` is one of the
+    package's profiles or a copy :func:`fastdds_profile` wrote; else None."""
+    if not path:
+        return None
+    p = Path(path)
+    own = fastdds_profile(p.name, PROFILE_RX_PRIORITY + 2) if p.suffix == ".xml" else None
+    if own is not None and own.resolve() == p.resolve():
+        return p.name
+    m = re.fullmatch(r"(fastdds_\w+)-rx\d+\.xml", p.name)
+    if m and p.parent.name == f"tcopc_fastdds-{os.getuid()}":
+        return f"{m.group(1)}.xml"
+    return None
+
+
 def _profile_copy(base: Path, rx: int) -> Path:
     text = base.read_text(encoding="utf-8")
 
@@ -244,6 +259,12 @@ def ros_env(domain_id: int | None = None, transport: str = DEFAULT_TRANSPORT,
             env["ROS_DOMAIN_ID"].isdigit() and lo <= int(env["ROS_DOMAIN_ID"]) <= hi):
         # none given, or one outside TCOPC_DOMAIN_IDS (e.g. set before the range was)
         env["ROS_DOMAIN_ID"] = str(fresh_domain_id())
+    for key in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
+        # one of the package's own profiles (e.g. set by a test harness) follows rt_priority:
+        # its Fast DDS threads must not run at real-time priority above normal-priority loops
+        name = _package_profile(env.get(key, ""))
+        if name is not None:
+            env[key] = str(fastdds_profile(name, rt_priority) or env[key])
     if "FASTDDS_DEFAULT_PROFILES_FILE" not in env and "FASTRTPS_DEFAULT_PROFILES_FILE" not in env \
             and env.get("TCOPC_FASTDDS_PROFILE", "1") != "0":
         profile = fastdds_profile(TRANSPORT_PROFILES[transport], rt_priority)
