@@ -14,6 +14,14 @@
       <type>SHM</type>
       <segment_size>8388608</segment_size>
       <port_queue_capacity>16384</port_queue_capacity>
+      <!-- reception threads: SCHED_FIFO 8, below every loop of the default rt priorities
+           (hub 12, relay 11, nodes 10, recorder 9), above every normal process (see
+           docs/ros.md, "Timing and performance"; the runners rewrite it for other
+           rt priority values) -->
+      <default_reception_threads>
+        <scheduling_policy>1</scheduling_policy>
+        <priority>8</priority>
+      </default_reception_threads>
     </transport_descriptor>
     <transport_descriptor>
       <transport_id>tcopc_udp</transport_id>
@@ -21,6 +29,14 @@
       <interfaceWhiteList>
         <address>127.0.0.1</address>
       </interfaceWhiteList>
+      <!-- reception threads: SCHED_FIFO 8, below every loop of the default rt priorities
+           (hub 12, relay 11, nodes 10, recorder 9), above every normal process (see
+           docs/ros.md, "Timing and performance"; the runners rewrite it for other
+           rt priority values) -->
+      <default_reception_threads>
+        <scheduling_policy>1</scheduling_policy>
+        <priority>8</priority>
+      </default_reception_threads>
     </transport_descriptor>
   </transport_descriptors>
   <participant profile_name="tcopc_participant" is_default_profile="true">
@@ -30,6 +46,28 @@
         <transport_id>tcopc_udp</transport_id>
       </userTransports>
       <useBuiltinTransports>false</useBuiltinTransports>
+      <builtin>
+        <!-- participant announcements every 250 ms instead of 3 s: a participant learns
+             of another that started after it only from that one's announcements, so a
+             restarted follower waited up to 3 s to hear the relay (8 of 20 kills > 1 s) -->
+        <discovery_config>
+          <leaseAnnouncement>
+            <sec>0</sec>
+            <nanosec>250000000</nanosec>
+          </leaseAnnouncement>
+        </discovery_config>
+      </builtin>
+      <!-- discovery and protocol timing (heartbeats, announcements) and the sender of the
+           builtin (discovery) writers: SCHED_FIFO 8 like the reception threads, so a
+           CPU burner cannot delay the discovery of a restarted process -->
+      <timed_events_thread>
+        <scheduling_policy>1</scheduling_policy>
+        <priority>8</priority>
+      </timed_events_thread>
+      <builtin_controllers_sender_thread>
+        <scheduling_policy>1</scheduling_policy>
+        <priority>8</priority>
+      </builtin_controllers_sender_thread>
     </rtps>
   </participant>
   <data_writer profile_name="tcopc_writer" is_default_profile="true">

@@ -7,7 +7,8 @@ Each tick ``n`` (deadline ``t0 + n/rate`` on the monotonic clock):
    per link is this step's sample, otherwise NaN (the core holds the previous value); bad
    samples are counted and logged (throttled);
 2. :meth:`HubDriver.step_rows` with the operator force of step ``n``;
-3. publish ``y`` on every ``link/<name>/cmd_out``; the step's state goes into the next
+3. publish ``y`` on every ``link/<name>/cmd_out`` (with ``command_fanout``: once on
+   ``hub/cmd_out``, the relay fans it out); the step's state goes into the next
    ``hub/state`` message (one message per ~10 ms of steps).
 
 The accounting uses the step index only, never the wall clock. The run is four named
@@ -102,6 +103,12 @@ def declare_hub_params(node) -> dict:
                             "publish force_in themselves)")
     p["follower_names"] = P.get("follower_names", [], "Node names of the followers, per link "
                                 "(default: the link names)", kind="string_array")
+    p["command_fanout"] = P.get("command_fanout", False, "Publish y once on hub/cmd_out for "
+                                "the relay to fan out to every link (only for controllers "
+                                "whose command is the same on every link: "
+                                + ", ".join(T.FANOUT_CONTROLLERS) + "; needs a relay that "
+                                "fans out, command_fanout there too); false: one cmd_out per "
+                                "link")
     p["strict_graph"] = P.get("strict_graph", False, "On an intrusion (an unexpected publisher "
                               "on a link topic) hold the hub (y = 0) and stop the run")
     p["wait_for_graph"] = P.get("wait_for_graph", True,
@@ -121,6 +128,29 @@ def declare_hub_params(node) -> dict:
                                 "ready_grace s once its endpoints are in the graph)")
     p["ready_grace"] = P.get("ready_grace", 1.0, "Wait this long for a process's run/ready "
                              "once its endpoints are in the graph, s", lower=0.0, upper=60.0)
+    p["ready_required"] = P.get("ready_required", [], "Processes that announce run/ready "
+                                "(relay and/or link names): the hub waits for their "
+                                "announcement without ready_grace, up to graph_timeout (the "
+                                "runners list every process of theirs: over UDP under load a "
+                                "reader can match its writer seconds after its endpoints "
+                                "appear)", kind="string_array")
+    if p["command_fanout"] and not T.command_fanout_possible(p["controller"]):
+        from ..errors import ConfigError
+
+        raise ConfigError("parameter command_fanout", "false with controller "
+                          f"{p['controller']} (its command differs per link; fan-out only "
+                          f"for {', '.join(T.FANOUT_CONTROLLERS)})", True)
+    if p["command_fanout"] and not p["relay_name"]:
+        from ..errors import ConfigError
+
+        raise ConfigError("parameter command_fanout", "false without a relay (relay_name "
+                          "empty: nobody fans the command out)", True)
+    unknown = sorted(set(p["ready_required"]) - {"relay", *p["node_names"]})
+    if unknown:
+        from ..errors import ConfigError
+
+        raise ConfigError("parameter ready_required", "'relay' and link names of node_names",
+                          unknown)
     p["graph_timeout"] = P.get("graph_timeout", 60.0, "Give up waiting for the graph after, s",
                                lower=0.0)
     p["start_delay"] = P.get("start_delay", 0.3, "Delay between graph complete and step 0, s",
@@ -171,8 +201,11 @@ class HubRun:
     # ----------------------------------------------------------------- set-up
     def _make_endpoints(self) -> None:
         node, names = self.node, self.names
-        self.pub_cmd = [node.create_publisher(Float64MultiArray, T.cmd_out(n), qos("stream"))
-                        for n in names]
+        # the same y for every link: one publication for the relay to fan out, or one per link
+        self.cmd_topics = [T.HUB_CMD] if self.p["command_fanout"] else \
+            [T.cmd_out(n) for n in names]
+        self.pub_cmd = [node.create_publisher(Float64MultiArray, t, qos("stream"))
+                        for t in self.cmd_topics]
         self.sub_force = [node.create_subscription(Float64MultiArray, T.force_in(n),
                                                    lambda _m: None, qos("stream_reader"),
                                                    raw=True) for n in names]
@@ -189,12 +222,17 @@ class HubRun:
                                                   qos("ready_reader"))
 
     def _watched_topics(self):
-        """force_in: the relay (or, without one, the follower); cmd_out: this hub only."""
+        """force_in: the relay (or, without one, the follower); cmd_out (or hub/cmd_out):
+        this hub only."""
         me = self.node.get_name()
         relay = self.p["relay_name"]
+        fanout = self.p["command_fanout"]
         for i, name in enumerate(self.names):
             yield T.force_in(name), i, [("", relay or self.followers[i])]
-            yield T.cmd_out(name), i, [("", me)]
+            if not fanout:
+                yield T.cmd_out(name), i, [("", me)]
+        if fanout:
+            yield T.HUB_CMD, -1, [("", me)]
 
     def _on_intrusion(self, event: Intrusion) -> None:
         self.log.error(f"INTRUSION: {event.describe()}"
@@ -226,8 +264,10 @@ class HubRun:
                 waiting = [w for w in ["relay", *self.names] if w not in ready]
                 if p["relay_name"] == "" and "relay" in waiting:
                     waiting.remove("relay")
-                if waiting and now - present_since < p["ready_grace"]:
-                    missing = [f"{T.READY} from {w}" for w in waiting]
+                # a process known to announce run/ready is waited for without grace
+                missing = [f"{T.READY} from {w}" for w in waiting
+                           if w in p["ready_required"]
+                           or now - present_since < p["ready_grace"]]
                 if p["wait_for_recorder"]:
                     # no grace for our recorders: a bag must hold the run from step 0
                     heard = sum(1 for w in ready if w.startswith("recorder:"))
@@ -242,7 +282,13 @@ class HubRun:
             time.sleep(0.02)
         if self.stop:
             return 0
-        log.info("network connected")
+        unready = [w for w in ["relay", *self.names] if w not in ready
+                   and not (w == "relay" and p["relay_name"] == "")] \
+            if p["wait_for_ready"] else []
+        log.info("network connected" + (f" (no {T.READY} from {', '.join(unready)} after "
+                                         f"{p['ready_grace']:g} s: started without it)"
+                                         if unready else ""))
+        self.unready = unready
         return None
 
     def _take_ready(self, ready: set[str]) -> None:
@@ -268,9 +314,10 @@ class HubRun:
         p, node = self.p, self.node
         need = 2 if (p["wait_for_recorder"] and p["wait_for_link_recorder"]) else 1
         miss = []
+        for pub, topic in zip(self.pub_cmd, self.cmd_topics):
+            if pub.get_subscription_count() < need:
+                miss.append(f"{topic} (relay)")
         for i, n in enumerate(self.names):
-            if self.pub_cmd[i].get_subscription_count() < need:
-                miss.append(f"{T.cmd_out(n)} (relay)")
             if self.sub_force[i].handle.get_publisher_count() < 1:
                 miss.append(f"{T.force_in(n)} (relay)")
         want = max(1, p["recorders"])

@@ -21,10 +21,12 @@ import argparse
 import json
 import os
 import random
+import re
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -33,6 +35,7 @@ from ..wire import topics as T
 from .cpuwatch import CpuWindow
 from .params import HUB, RECORDER, RELAY, parse_param_overrides, prepare_run, prepare_scenario
 from .shmclean import ShmTracker
+from .udpstats import UdpWatch
 
 __all__ = ["main", "build_parser", "run", "stop_process", "network_figures", "fresh_domain_id",
            "domain_id_range"]
@@ -65,9 +68,15 @@ def build_parser(prog: str = "run_network") -> argparse.ArgumentParser:
                     "every sample's values without them)")
     ap.add_argument("--connect-timeout", type=positive_float("--connect-timeout"), default=60.0)
     ap.add_argument("--stop-timeout", type=positive_float("--stop-timeout"), default=5.0)
-    ap.add_argument("--rt-priority", type=int_range("--rt-priority", 0, 99), default=10,
+    ap.add_argument("--rt-priority", type=int_range("--rt-priority", 0, 99),
+                    default=DEFAULT_RT_PRIORITY,
                     help="SCHED_FIFO priority for hub, relay and remote nodes (default 10; "
                     "0: normal scheduling; falls back to normal when not permitted)")
+    ap.add_argument("--no-fanout", action="store_true",
+                    help="the hub publishes y on every link's cmd_out instead of once on "
+                    "hub/cmd_out for the relay to fan out (fan-out is used for the "
+                    "controllers whose command is the same on every link: "
+                    + ", ".join(T.FANOUT_CONTROLLERS) + ")")
     ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                     help="override one parameter of one process, e.g. hub.force_limit=1e3 "
                     "(repeatable; the value is read as YAML)")
@@ -152,22 +161,94 @@ TRANSPORT_PROFILES = {"udp": "fastdds_localhost_udp.xml", "shm": "fastdds_tcopc.
 DEFAULT_TRANSPORT = "udp"
 
 
-def fastdds_profile(name: str = TRANSPORT_PROFILES[DEFAULT_TRANSPORT]) -> Path | None:
+#: ``--rt-priority`` default: hub 12, relay 11, remote nodes 10, recorder 9, and the Fast DDS
+#: reception threads of every process 8 (:func:`rx_priority_for`, the profiles' value).
+DEFAULT_RT_PRIORITY = 10
+#: The SCHED_FIFO priority the package's profiles give Fast DDS reception threads.
+PROFILE_RX_PRIORITY = 8
+#: A thread-settings block of the profiles (reception, timed events, builtin sender threads).
+_RT_BLOCK = re.compile(r"[ \t]*<(\w+)>\s*<scheduling_policy>1</scheduling_policy>\s*"
+                       r"<priority>(\d+)</priority>\s*</\1>\n?")
+
+
+def rx_priority_for(base: int) -> int:
+    """SCHED_FIFO priority of the Fast DDS reception, timed-event and builtin-sender threads
+    for ``--rt-priority base`` (0: normal scheduling): base-2, below every loop (the
+    recorder's base-1) and above every normal-priority process, so a CPU burner cannot starve
+    the receive path (a starved receive thread overflows its UDP socket) or discovery (a
+    restarted process is heard late), and a flood of datagrams cannot starve a loop."""
+    return 0 if base <= 0 else max(1, min(99, base - 2))
+
+
+def fastdds_profile(name: str = TRANSPORT_PROFILES[DEFAULT_TRANSPORT],
+                    rt_priority: int = DEFAULT_RT_PRIORITY) -> Path | None:
     """A Fast DDS profile of the package (``config/<name>``), source tree or installed.
 
-    The default is the profile of the default one-host transport (UDP on 127.0.0.1)."""
+    The default is the profile of the default one-host transport (UDP on 127.0.0.1). The
+    package's files give the reception threads :data:`PROFILE_RX_PRIORITY`; for another
+    ``rt_priority`` a copy with :func:`rx_priority_for` (normal scheduling for 0) is written
+    to a folder of the user's in the temporary directory and returned."""
     here = Path(__file__).resolve()
     for cand in (here.parents[2] / "config" / name,
                  here.parents[5] / "share" / "tcopc_ros" / "config" / name
                  if len(here.parents) > 5 else None):
         if cand is not None and cand.is_file():
-            return cand
+            rx = rx_priority_for(rt_priority) if realtime_permitted() else 0
+            return cand if rx == PROFILE_RX_PRIORITY else _profile_copy(cand, rx)
     return None
 
 
-def ros_env(domain_id: int | None = None, transport: str = DEFAULT_TRANSPORT) -> dict:
+def realtime_permitted() -> bool:
+    """Whether this process may use SCHED_FIFO (tried on the calling thread and undone): where
+    it may not, the profiles ask for normal reception threads (Fast DDS would log an error
+    for each thread it cannot raise)."""
+    try:
+        old = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, old[0], old[1])
+        return True
+    except (OSError, AttributeError):
+        return False
+
+
+def _package_profile(path: str) -> str | None:
+    """The package profile's name (``fastdds_localhost_udp.xml``) when ``path`` is one of the
+    package's profiles or a copy :func:`fastdds_profile` wrote; else None."""
+    if not path:
+        return None
+    p = Path(path)
+    own = fastdds_profile(p.name, PROFILE_RX_PRIORITY + 2) if p.suffix == ".xml" else None
+    if own is not None and own.resolve() == p.resolve():
+        return p.name
+    m = re.fullmatch(r"(fastdds_\w+)-rx\d+\.xml", p.name)
+    if m and p.parent.name == f"tcopc_fastdds-{os.getuid()}":
+        return f"{m.group(1)}.xml"
+    return None
+
+
+def _profile_copy(base: Path, rx: int) -> Path:
+    text = base.read_text(encoding="utf-8")
+
+    def block(m: re.Match) -> str:
+        return "" if rx == 0 else m.group(0).replace(f"<priority>{m.group(2)}</priority>",
+                                                     f"<priority>{rx}</priority>")
+
+    text = _RT_BLOCK.sub(block, text)
+    folder = Path(tempfile.gettempdir()) / f"tcopc_fastdds-{os.getuid()}"
+    folder.mkdir(mode=0o700, exist_ok=True)
+    dest = folder / f"{base.stem}-rx{rx}.xml"
+    if not dest.is_file() or dest.read_text(encoding="utf-8") != text:
+        tmp = folder / f".{dest.name}.{os.getpid()}"
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, dest)       # concurrent runners never read a half-written file
+    return dest
+
+
+def ros_env(domain_id: int | None = None, transport: str = DEFAULT_TRANSPORT,
+            rt_priority: int = DEFAULT_RT_PRIORITY) -> dict:
     """The environment of a run's processes on this host (``transport``: ``udp`` or ``shm``,
-    the Fast DDS profile of :data:`TRANSPORT_PROFILES` unless the user set one)."""
+    the Fast DDS profile of :data:`TRANSPORT_PROFILES` unless the user set one; its
+    reception threads at :func:`rx_priority_for` ``rt_priority``)."""
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.pop("ROS_LOCALHOST_ONLY", None)
@@ -178,9 +259,15 @@ def ros_env(domain_id: int | None = None, transport: str = DEFAULT_TRANSPORT) ->
             env["ROS_DOMAIN_ID"].isdigit() and lo <= int(env["ROS_DOMAIN_ID"]) <= hi):
         # none given, or one outside TCOPC_DOMAIN_IDS (e.g. set before the range was)
         env["ROS_DOMAIN_ID"] = str(fresh_domain_id())
+    for key in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
+        # one of the package's own profiles (e.g. set by a test harness) follows rt_priority:
+        # its Fast DDS threads must not run at real-time priority above normal-priority loops
+        name = _package_profile(env.get(key, ""))
+        if name is not None:
+            env[key] = str(fastdds_profile(name, rt_priority) or env[key])
     if "FASTDDS_DEFAULT_PROFILES_FILE" not in env and "FASTRTPS_DEFAULT_PROFILES_FILE" not in env \
             and env.get("TCOPC_FASTDDS_PROFILE", "1") != "0":
-        profile = fastdds_profile(TRANSPORT_PROFILES[transport])
+        profile = fastdds_profile(TRANSPORT_PROFILES[transport], rt_priority)
         if profile is not None:
             # Fast DDS 2.x (Jazzy) reads FASTRTPS_…, Fast DDS 3.x FASTDDS_…
             env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
@@ -353,12 +440,12 @@ def _process_env(env: dict, node: str, rt_priority: int) -> dict:
     return penv
 
 
-def _udp_env(env: dict) -> dict:
+def _udp_env(env: dict, rt_priority: int = DEFAULT_RT_PRIORITY) -> dict:
     """The environment of a run over a network (emulated hosts, or several machines):
     subnet discovery, UDP only."""
     env = dict(env)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
-    profile = fastdds_profile("fastdds_udp.xml")
+    profile = fastdds_profile("fastdds_udp.xml", rt_priority)
     if profile is not None and env.get("TCOPC_FASTDDS_PROFILE", "1") != "0":
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = env["FASTDDS_DEFAULT_PROFILES_FILE"] = \
             str(profile)
@@ -389,7 +476,8 @@ def run(args, argv0: str = "run_network") -> int:
             from .hosts import EmulatedHosts, check_supported, clean_stale
 
             check_supported()      # before anything is written
-        paths = prepare_run(out, sc, record_links=args.record_links, overrides=overrides)
+        paths = prepare_run(out, sc, record_links=args.record_links, overrides=overrides,
+                            external=external, fanout=not args.no_fanout)
         if args.hosts == "netns":
             stale = clean_stale()
             if stale:
@@ -408,9 +496,9 @@ def run(args, argv0: str = "run_network") -> int:
 
 
 def _run(args, argv0, out, sc, paths, here, external, hosts) -> int:
-    env = ros_env(transport=args.transport)
+    env = ros_env(transport=args.transport, rt_priority=args.rt_priority)
     if hosts is not None or args.discovery == "subnet":
-        env = _udp_env(env)
+        env = _udp_env(env, args.rt_priority)
     for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "RMW_FASTRTPS_PUBLICATION_MODE",
                 "FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
         if key in env:
@@ -435,6 +523,7 @@ def _run(args, argv0, out, sc, paths, here, external, hosts) -> int:
     own_netns = None
     hub_status = None
     shm = ShmTracker()
+    udp = UdpWatch()
     t_start = time.monotonic()
     try:
         for node in here:
@@ -503,12 +592,13 @@ def _run(args, argv0, out, sc, paths, here, external, hosts) -> int:
             t0 = float((monitor.info or {}).get("t0_monotonic") or time.monotonic())
             cpu_window = CpuWindow({n: p.pid for n, p in procs.items()})
             cpu_window.schedule(t0, t0 + sc.duration)
-            reason = _follow(args, sc, procs, monitor, interrupted, shm)
+            reason = _follow(args, sc, procs, monitor, interrupted, shm, udp)
             hub_status = monitor.hub.get("status")
     finally:
         # the files of every process still running: a process that must be killed below
         # leaves them behind
         shm.track(p.pid for p in procs.values() if p.poll() is None)
+        udp.track({n: p.pid for n, p in procs.items() if p.poll() is None})
         for node in [HUB, *names, RELAY, RECORDER]:
             if node in procs:
                 codes[node], stopped_how[node] = stop_process(procs[node], args.stop_timeout)
@@ -531,7 +621,7 @@ def _run(args, argv0, out, sc, paths, here, external, hosts) -> int:
              "hosts": hosts_report(hosts, args.transport),
              "intrusions": intrusion_report(out), "hub_status": hub_status,
              "shm_files_owned": len(shm.seen), "shm_files_removed": shm_removed,
-             "shm_files_left": shm.leftovers()}
+             "shm_files_left": shm.leftovers(), "udp_sockets": udp.report()}
     return finish(out, sc, codes, stopped_how, reason, bool(interrupted["sig"]),
                   int(env["ROS_DOMAIN_ID"]), args.namespace, argv0, extra)
 
@@ -546,7 +636,8 @@ def hosts_report(hosts, transport: str = DEFAULT_TRANSPORT) -> dict:
     return hosts.describe()
 
 
-def _follow(args, sc, procs, monitor, interrupted, shm: ShmTracker) -> str:
+def _follow(args, sc, procs, monitor, interrupted, shm: ShmTracker,
+            udp: UdpWatch | None = None) -> str:
     """Show progress until the run ends; the reason it ended early ('' if it did not)."""
     deadline = time.monotonic() + sc.duration + 30.0 + args.connect_timeout
     last_print = last_track = 0.0
@@ -574,6 +665,8 @@ def _follow(args, sc, procs, monitor, interrupted, shm: ShmTracker) -> str:
         if now - last_track >= 1.0:
             last_track = now
             shm.track(p.pid for p in procs.values() if p.poll() is None)
+            if udp is not None:
+                udp.track({n: p.pid for n, p in procs.items() if p.poll() is None})
         if not args.quiet and now - last_print >= (0.5 if tty else 2.0):
             last_print = now
             h = monitor.hub
@@ -642,6 +735,13 @@ def finish(out: Path, sc, codes: dict, stopped_how: dict, reason: str, interrupt
               "held (y = 0)", file=sys.stderr)
     else:
         print(f"{argv0}: run {status}: {reason}", file=sys.stderr)
+    dropped = {n: r["drops"] for n, r in (extra.get("udp_sockets") or {}).items()
+               if r.get("drops")}
+    if dropped:
+        print(f"{argv0}: WARNING: UDP receive queues overflowed (datagrams dropped by the "
+              "kernel: " + ", ".join(f"{n} {d}" for n, d in dropped.items()) + "): a "
+              "receive thread got no CPU for too long (see run.json 'udp_sockets')",
+              file=sys.stderr)
     intrusions = (extra.get("intrusions") or {}).get("total")
     if intrusions:
         print(f"{argv0}: WARNING: {intrusions} unexpected publisher(s) on link topics "
