@@ -6,7 +6,7 @@
 #
 #   scripts/run_network.sh --scenario paper-impulse --controller tcopc --duration 5 --out out/run1
 #
-# Options: --scenario NAME|FILE --controller tcopc|tdpa|none --q 1,1e-4,1 --duration S --rate HZ
+# Options: --scenario NAME|FILE --controller tcopc|tdpa|tdpn|wave|none --q 1,1e-4,1 --duration S --rate HZ
 #          --out DIR [--namespace /tcopc] [--rt-priority N] [--record-links] [--connect-timeout S]
 #          [--stop-timeout S] [--set NODE.PARAM=VALUE ...] [--hosts single|netns]
 #          [--only ROLE,...] [--external NAME,...] [--strict-graph] [--transport udp|shm]
@@ -53,8 +53,8 @@ while [[ $# -gt 0 ]]; do
   esac
 done
 [[ -n "$OUT" ]] || die --out "an output folder (required)" "nothing"
-case "$CONTROLLER" in ""|tcopc|tdpa|none) ;; *)
-  die --controller "one of tcopc, tdpa, none" "'$CONTROLLER'" ;;
+case "$CONTROLLER" in ""|tcopc|tdpa|tdpn|wave|none) ;; *)
+  die --controller "one of tcopc, tdpa, tdpn, wave, none" "'$CONTROLLER'" ;;
 esac
 [[ "$RT" =~ ^[0-9]{1,2}$ ]] || die --rt-priority "an integer 0..99" "'$RT'"
 [[ "$CONNECT_TIMEOUT" =~ ^[0-9]+(\.[0-9]+)?$ && ! "$CONNECT_TIMEOUT" =~ ^0+(\.0+)?$ ]] ||

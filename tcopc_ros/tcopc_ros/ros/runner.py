@@ -56,7 +56,7 @@ def build_parser(prog: str = "run_network") -> argparse.ArgumentParser:
 
     ap = OneLineParser(prog=prog, description="Run the TCoPC ROS 2 node network.")
     ap.add_argument("--scenario", default="paper-impulse", help="built-in name or YAML file")
-    ap.add_argument("--controller", choices=("tcopc", "tdpa", "none"))
+    ap.add_argument("--controller", choices=("tcopc", "tdpa", "tdpn", "wave", "none"))
     ap.add_argument("--q", help="diagonal of Q, e.g. 1,1e-4,1")
     ap.add_argument("--duration", help="run length, s")
     ap.add_argument("--rate", help="hub rate, Hz (dt = 1/rate)")
