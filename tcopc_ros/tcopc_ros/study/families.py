@@ -32,6 +32,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..scenario import load_yaml_file
+from ..sim.summary import json_safe
 from .spec import StudySpec, parse_study, with_runs
 
 __all__ = ["FamilyStudy", "is_family_study", "load_family_study", "parse_family_study",
@@ -215,22 +216,12 @@ def write_family_outputs(fs: FamilyStudy, out: Path, wall_time: float,
         "wall_time_s": wall_time, "families": entries,
         "columns": {key: text for key, _, text in TABLE_COLUMNS},
     }
-    (out / "families.json").write_text(json.dumps(_json_safe(result), indent=2) + "\n",
+    (out / "families.json").write_text(json.dumps(json_safe(result), indent=2) + "\n",
                                        encoding="utf-8")
     if figures:
         _figure(result, out / "families.png")
     (out / "report.md").write_text(_report(result, figures), encoding="utf-8")
     return result
-
-
-def _json_safe(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def _cell(key: str, value: float | None) -> str:
