@@ -114,6 +114,18 @@ def _split(alpha, c, w, alpha_max, total_max, diagonal, q, redistribute, clip) -
 
 
 @register_jitable
+def _advance(force_x, force_a, force_b, force_new, i, kd, nf, u) -> None:
+    """Node ``i``'s force part, DOF ``kd``: ``x ← A·x + B·u`` (the states that reach the force)."""
+    for r in range(nf):
+        acc = 0.0
+        for st in range(nf):
+            acc = acc + force_a[i, r, st] * force_x[i, kd, st]
+        force_new[r] = acc + force_b[i, r] * u
+    for r in range(nf):
+        force_x[i, kd, r] = force_new[r]
+
+
+@register_jitable
 def _dot(a, b) -> float:
     """``sum(map(mul, a, b))``: from 0, left to right."""
     out = 0.0
@@ -301,7 +313,24 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                     for kd in range(dof + 1):
                         back_msg[n, i, kd] = forces_given[n, i, kd]
                 node_power[i] = 0.0
+        elif not ported:
+            for i in range(m):
+                j = fwd[i, n]
+                nf = force_n[i]
+                power = 0.0
+                for kd in range(dof):
+                    u = ys[j, kd] if j >= 0 else 0.0
+                    acc = 0.0
+                    for st in range(nf):
+                        acc = acc + force_c[i, st] * force_x[i, kd, st]
+                    sent[n, i, kd] = acc + force_d[i] * u
+                    power = power + sent[n, i, kd] * u
+                    if record:
+                        t_cmd[n, i, kd] = u
+                    _advance(force_x, force_a, force_b, force_new, i, kd, nf, u)
+                node_power[i] = power
         else:
+            # the node ends of the tdpn / wave channels (core.ports, compiled)
             for i in range(m):
                 j = fwd[i, n]
                 nf = force_n[i]
@@ -310,12 +339,9 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                     for st in range(nf):
                         acc = acc + force_c[i, st] * force_x[i, kd, st]
                     free_force[kd] = acc
-                if not ported:
-                    for kd in range(dof):
-                        node_u[kd] = ys[j, kd] if j >= 0 else 0.0
-                elif tdpn:      # the node ends of the tdpn / wave channels (core.ports)
-                    for kd in range(dof + 1):
-                        recv_msg[kd] = out_msg[j, i, kd] if j >= 0 else 0.0
+                for kd in range(dof + 1):
+                    recv_msg[kd] = out_msg[j, i, kd] if j >= 0 else 0.0
+                if tdpn:
                     p1 = 0.0
                     p2 = 0.0
                     for kd in range(dof):
@@ -326,8 +352,6 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                     for kd in range(dof):
                         node_u[kd] = lam * recv_msg[kd]
                 else:
-                    for kd in range(dof + 1):
-                        recv_msg[kd] = out_msg[j, i, kd] if j >= 0 else 0.0
                     demand = 0.0
                     for kd in range(dof):
                         demand = demand + recv_msg[kd] * recv_msg[kd]
@@ -342,17 +366,10 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                     u = node_u[kd]
                     sent[n, i, kd] = free_force[kd] + force_d[i] * u
                     power = power + sent[n, i, kd] * u
-                    if ported:
-                        cmd[n, i, kd] = u
+                    cmd[n, i, kd] = u
                     if record:
                         t_cmd[n, i, kd] = u
-                    for r in range(nf):
-                        acc = 0.0
-                        for st in range(nf):
-                            acc = acc + force_a[i, r, st] * force_x[i, kd, st]
-                        force_new[r] = acc + force_b[i, r] * u
-                    for r in range(nf):
-                        force_x[i, kd, r] = force_new[r]
+                    _advance(force_x, force_a, force_b, force_new, i, kd, nf, u)
                 node_power[i] = power
                 if tdpn:
                     if power > 0.0:
