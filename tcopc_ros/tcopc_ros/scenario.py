@@ -38,7 +38,7 @@ _TOP_KEYS = {"name", "dt", "duration", "dof", "hub", "input", "controller", "nod
              "fault_seed", "files"}
 _HUB_KEYS = {"model", "mass", "damping", "stiffness", "xi"}
 _CONTROLLER_KEYS = {"kind", "solver", "q", "alpha_max", "bound_policy", "hub_index",
-                    "wave_impedance", "tdpn_reserve"}
+                    "wave_impedance", "tdpn_reserve", "force_max"}
 _NODE_KEYS = {"name", "impedance", "follower_bandwidth", "delay", "faults"}
 _DIVERGENCE_KEYS = {"speed_limit"}
 
@@ -526,9 +526,11 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
                                             ctrl_raw.get("alpha_max"), bound_policy,
                                             ctrl_raw.get("hub_index", "none"),
                                             ctrl_raw.get("wave_impedance"),
-                                            ctrl_raw.get("tdpn_reserve", 0.01))
+                                            ctrl_raw.get("tdpn_reserve", 0.01),
+                                            ctrl_raw.get("force_max"))
     except ConfigError as exc:
-        if exc.field in ("q", "alpha_max", "hub_index", "wave_impedance", "tdpn_reserve"):
+        if exc.field in ("q", "alpha_max", "hub_index", "wave_impedance", "tdpn_reserve",
+                         "force_max"):
             raise ConfigError(f"controller.{exc.field}", exc.expected, exc.actual) from None
         raise
 

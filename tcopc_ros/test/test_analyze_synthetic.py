@@ -353,3 +353,33 @@ def test_docs_name_every_report_key_and_check(sine_run):
     assert not missing, missing
     for option in ("--out", "--compare-sim", "--no-figures", "--no-recover", "--quiet"):
         assert f"`{option}" in docs
+
+
+def test_damping_force_limit_is_checked_from_the_bag(tmp_path):
+    """A run with ``controller.force_max``: the bag's damping forces are within the limit
+    (``damping_force_within_limit``) and the carried deficit is named as the limit's."""
+    import yaml
+
+    from tcopc_ros.scenario import load_scenario
+
+    raw = load_scenario("paper-sine").source
+    raw["controller"] = dict(raw["controller"], force_max=2.0)
+    path = tmp_path / "limited.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    synthesize(tmp_path / "bag", path, duration=1.5)
+    code = analyze([tmp_path / "bag"], tmp_path / "out", quiet=True)
+    r = _read(tmp_path / "out")
+    limit = _check(r, "damping_force_within_limit")
+    assert limit["status"] == "pass", limit
+    assert "at the limit on 0 steps" not in limit["detail"]      # the limit bound
+    energy = _check(r, "energy_nonnegative")
+    assert energy["status"] == "fail" and "force_max" in energy["detail"], energy
+    assert code == 1
+    # without the limit the check does not apply
+    assert _check(_read_sine(tmp_path), "damping_force_within_limit")["status"] == "skipped"
+
+
+def _read_sine(tmp_path: Path) -> dict:
+    synthesize(tmp_path / "free", "paper-sine", duration=0.3)
+    analyze([tmp_path / "free"], tmp_path / "free-out", quiet=True)
+    return _read(tmp_path / "free-out")

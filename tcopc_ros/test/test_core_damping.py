@@ -107,7 +107,12 @@ def test_exact_solution_keeps_energy_nonnegative_and_is_minimal(e, p2, r, d, xi)
     lower = c * (1.0 - 1e-6)
     tiny = c * p2 <= 1e-9 * (e + xi * p2 + abs(g))
     held = c * d > 1e9  # y reduced by > 1e9: effectively braked, overflow territory
-    assert energy_after(e, p2, g, d, xi, lower) < 0.0 or tiny or held
+    # (a positive energy at ``lower`` below the round-off of its terms is no room: it
+    # happens at the bottom of the float range, e.g. 5e-300 J with e ~ 1e-300)
+    room = energy_after(e, p2, g, d, xi, lower) > 1e-15 * scale
+    # terms near the subnormal range (|g| ~ 1e-300) have lost their relative precision
+    subnormal = scale < 1e-280
+    assert not room or tiny or held or subnormal
     # ... and agrees with the root computed in 60-digit arithmetic.
     assert c_star is not None
     if not tiny:

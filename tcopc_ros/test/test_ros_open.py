@@ -79,8 +79,12 @@ def open_run(tmp_path_factory):
     out = base / "run"
     env = ros_env()
     ros = ["--ros-args", "-r", f"__ns:={NS}"]
+    # 250 Hz: the project's own processes run at SCHED_FIFO priority (hub, relay, node1,
+    # recorder and their DDS threads), at 1 kHz about 1.5 of this machine's 2 cores; the
+    # external follower, the bridge, its robot and the intruder are plain normal-priority
+    # rclpy processes and would get the rest only (docs/contract.md says so)
     runner, runner_log = _runner(out, env, "--scenario", "paper-sine", "--duration", "5",
-                                 "--external", "node2,node3")
+                                 "--rate", "250", "--external", "node2,node3")
     follower = _popen([sys.executable, ROOT / "examples" / "plain_follower.py", *ros,
                        "-r", "__node:=node3"], env, base / "follower.log")
     bridge = _popen([sys.executable, "-m", "tcopc_ros.ros.std_bridge", *ros, "-r",

@@ -65,12 +65,20 @@ CASES = [
     ("tdpn", "exact", "carry", "diag", 1), ("tdpn", "exact", "carry", "diag", 2),
     ("tdpn", "explicit", "carry", "diag", 1), ("wave", "exact", "carry", "diag", 1),
     ("wave", "exact", "carry", "diag", 2), ("wave", "explicit", "carry", "diag", 1),
+    ("tcopc-force", "exact", "carry", "diag", 1), ("tcopc-force", "exact", "carry", "full", 2),
+    ("tdpa-force", "exact", "carry", "diag", 1), ("tdpa-force", "exact", "carry", "diag", 2),
+    ("tdpn-force", "exact", "carry", "diag", 1), ("none-force", "exact", "carry", "diag", 1),
 ]
 
 
 def config_of(kind: str, solver: str, q, m: int, xi: float, bounds, policy: str, rng):
     """A ControllerConfig for a CASES kind (``tdpa-share``: tdpa with the hub index shared)."""
     extra = {}
+    if kind.endswith("-force"):     # damping force limits, one link unlimited
+        kind = kind[:-len("-force")]
+        limits = 10.0 ** rng.uniform(-1, 2, m)
+        limits[rng.integers(m)] = math.inf
+        extra = {"force_max": limits.tolist()}
     if kind == "tdpa-share":
         kind, extra = "tdpa", {"hub_index": "share"}
     elif kind == "wave":
@@ -264,6 +272,10 @@ RUNS = [
     ("paper-sine", {"dof": 3, "trace": True}, dict(kind="wave")),
     ("paper-sine", {"dof": 2, "reorder": True}, dict(kind="wave", wave_impedance=40.0)),
     ("paper-impulse", {}, dict(kind="wave", solver="explicit", wave_impedance=30.0)),
+    ("paper-sine", {}, dict(kind="tcopc", force_max=[5.0, 40.0, 400.0], mixed=True)),
+    ("paper-impulse", {"dof": 2}, dict(kind="tcopc", force_max=20.0, alpha_max=500.0)),
+    ("paper-sine", {}, dict(kind="tdpa", force_max=[5.0, 40.0, 400.0], mixed=True)),
+    ("paper-sine", {"dof": 2}, dict(kind="tdpn", force_max=10.0)),
 ]
 
 

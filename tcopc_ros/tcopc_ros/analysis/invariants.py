@@ -10,7 +10,8 @@ Accounting (the hub's reports against the recomputation of
 ``dissipated_matches_report``, ``operator_work_matches_report``,
 ``hub_energy_matches_report``, ``forces_modified_consistent``.
 Control claims: ``energy_nonnegative``, ``alpha_nonnegative``,
-``dissipation_split``, ``not_diverged``. Data: ``hub_state_complete``,
+``damping_force_within_limit``, ``dissipation_split``,
+``not_diverged``. Data: ``hub_state_complete``,
 ``commands_match_output``, ``forces_used_were_received``.
 """
 
@@ -217,6 +218,36 @@ def _check_modified(rec: Recording) -> Check:
                  f"max relative deviation {worst:.3g}", RATIO_TOLERANCE, worst, count, step, when)
 
 
+def check_force_limit(rec: Recording) -> Check:
+    """The damping force ``|u'_i − u_i|`` within the hub's ``damping_force_max`` (run/info)."""
+    desc = "damping force |u'_i - u_i| <= damping_force_max_i on every link at every step"
+    limits = np.asarray([f if f and f > 0 else np.inf
+                         for f in rec.info.get("damping_force_max") or []] or [np.inf] * rec.m,
+                        dtype=float)
+    limits = np.broadcast_to(limits, (rec.m,))
+    if not np.any(np.isfinite(limits)):
+        return Check("damping_force_within_limit", desc, "skipped",
+                     "no damping force limit in run/info (damping_force_max unset)")
+    st = rec.state
+    n, m, dof = rec.n, rec.m, rec.dof
+    force = np.linalg.norm(st["forces_modified"].reshape(n, m, dof)
+                           - st["forces_received"].reshape(n, m, dof), axis=2)
+    tol = 1e-9 * np.maximum(1.0, limits)
+    bad = np.any(~(force <= limits[None, :] + tol[None, :]), axis=1)
+    count, step, when = _where(rec, bad)
+    ratio = np.where(np.isfinite(limits)[None, :], force / limits[None, :], 0.0)
+    worst = float(ratio.max()) if ratio.size else 0.0
+    at_limit = int(np.sum(np.any(ratio >= 1.0 - 1e-6, axis=1)))
+    if count == 0:
+        return Check("damping_force_within_limit", desc, "pass",
+                     f"largest damping force {worst:.4g} of its limit; at the limit on "
+                     f"{at_limit} steps", 1e-9, max(0.0, worst - 1.0))
+    return Check("damping_force_within_limit", desc, "fail",
+                 f"damping force above its limit at {count} steps, first at step {step} "
+                 f"(t = {when:.3f} s); largest {worst:.4g} of the limit", 1e-9, worst - 1.0,
+                 count, step, when)
+
+
 def check_energy_nonnegative(rec: Recording, rc: Recomputed, tol: float) -> Check:
     desc = "closed-loop energy (recomputed) >= 0 at every step"
     reported_min = float(np.nanmin(rec.state["energy"][:, 0]))
@@ -237,10 +268,10 @@ def check_energy_nonnegative(rec: Recording, rc: Recomputed, tol: float) -> Chec
         return Check("energy_nonnegative", desc, "pass",
                      f"min energy {e_min:.4g} J (reported {reported_min:.4g} J; tolerance "
                      f"-{tol:.3g} J)", tol, max(0.0, -e_min))
-    bounded = rec.scenario_source is not None and \
-        (rec.scenario_source.get("controller") or {}).get("alpha_max") is not None
-    note = " (damping bound alpha_max in effect: the deficit was carried forward)" \
-        if bounded else ""
+    ctrl = (rec.scenario_source or {}).get("controller") or {}
+    bounded = [key for key in ("alpha_max", "force_max") if ctrl.get(key) is not None]
+    note = f" (damping bound {' and '.join(bounded)} in effect: the deficit was carried " \
+        "forward)" if bounded else ""
     return Check("energy_nonnegative", desc, "fail",
                  f"energy < 0 at {count} steps, first at step {step} (t = {when:.3f} s, "
                  f"E = {float(e[np.nonzero(bad)[0][0]]):.4g} J); min {e_min:.4g} J{note}",
@@ -473,6 +504,7 @@ def check_all(rec: Recording, rc: Recomputed) -> list[Check]:
         *check_accounting(rec, rc, tol),
         check_energy_nonnegative(rec, rc, tol),
         check_alpha(rec),
+        check_force_limit(rec),
         check_split(rec, rc, tol),
         check_diverged(rec),
         check_commands(rec),

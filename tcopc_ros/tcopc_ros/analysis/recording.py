@@ -288,7 +288,8 @@ def full_scenario(rec: Recording):
                                  bound_policy=policy,
                                  hub_index=str(rec.info.get("hub_index") or "none"),
                                  wave_impedance=rec.wave_impedance,
-                                 tdpn_reserve=rec.tdpn_reserve)
+                                 tdpn_reserve=rec.tdpn_reserve,
+                                 force_max=sc.controller.force_max)
     return replace_scenario(sc, dt=rec.dt, duration=rec.n * rec.dt, xi=rec.xi, controller=cfg)
 
 

@@ -85,6 +85,11 @@ class ControllerConfig:
         ``tdpn`` only: energy each end of a channel may spend before any has arrived, J
         (≥ 0, default 0.01 J; docs/method.md §6: with none, a channel from rest to a
         node with feedthrough never starts).
+    force_max : ndarray, shape (M,)
+        Largest damping force ``|α_i·y|`` the controller may add on each link, N
+        (``inf``: unlimited; docs/method.md §7). With the exact solver and the ``carry``
+        policy, for ``tcopc``, ``tdpa`` and ``tdpn`` (``none`` adds no force; ``wave``'s
+        ``b·y`` is its transform, not a controller's force).
     """
 
     kind: str
@@ -98,6 +103,7 @@ class ControllerConfig:
     hub_index: str = "none"
     wave_impedance: np.ndarray | None = None
     tdpn_reserve: float = 0.01
+    force_max: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in CONTROLLERS:
@@ -124,15 +130,39 @@ class ControllerConfig:
         b = self.wave_impedance
         if b.shape != (m,) or np.any(~(b > 0.0)) or np.any(~np.isfinite(b)):
             raise ConfigError("wave_impedance", f"{m} finite impedances > 0 N*s/m", b.tolist())
+        if self.force_max is None:
+            object.__setattr__(self, "force_max", np.full(m, math.inf))
+        self._check_force_max()
         object.__setattr__(self, "weights", distribution_weights(self.q))
         split = BoundedSplit(self.q, self.weights, self.alpha_max) \
             if self.bound_policy == "redistribute" else None
         object.__setattr__(self, "bounded_split", split)
 
+    def _check_force_max(self) -> None:
+        """``force_max``: M limits > 0 N (``inf``), finite only where they are honoured."""
+        f = self.force_max
+        m = self.q.shape[0]
+        if f.shape != (m,) or np.any(~(f > 0.0)):
+            raise ConfigError("force_max", f"{m} force limits > 0 N (or inf)", f.tolist())
+        if not np.any(np.isfinite(f)):
+            return
+        if self.kind == "wave":
+            raise ConfigError("force_max", "no limit with kind wave (b*y is the wave transform, "
+                              "not a controller's force)", f.tolist())
+        if self.solver != "exact":
+            raise ConfigError("force_max", "no limit unless solver is exact", f.tolist())
+        if self.bound_policy != "carry":
+            raise ConfigError("force_max", "no limit unless bound_policy is carry", f.tolist())
+
+    @property
+    def force_limited(self) -> bool:
+        """Whether some link's damping force is limited (``force_max`` finite)."""
+        return bool(np.any(np.isfinite(self.force_max)))
+
     @classmethod
     def build(cls, kind: str, solver: str, q, n_nodes: int, xi: float,
               alpha_max=None, bound_policy: str = "carry", hub_index: str = "none",
-              wave_impedance=None, tdpn_reserve=0.01) -> ControllerConfig:
+              wave_impedance=None, tdpn_reserve=0.01, force_max=None) -> ControllerConfig:
         """Validate raw values (lists, numbers) and build the configuration."""
         q_matrix = validate_q(q, n_nodes)
         bounds = _per_link(alpha_max, n_nodes, "alpha_max", math.inf)
@@ -141,8 +171,9 @@ class ControllerConfig:
             reserve = float(tdpn_reserve)
         except (TypeError, ValueError):
             raise ConfigError("tdpn_reserve", "a finite energy >= 0 J", tdpn_reserve) from None
+        limits = _per_link(force_max, n_nodes, "force_max", math.inf)
         return cls(kind, solver, q_matrix, float(xi), bounds, bound_policy, str(hub_index),
-                   impedance, reserve)
+                   impedance, reserve, limits)
 
     @property
     def ported(self) -> bool:

@@ -22,9 +22,10 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["BRAKE", "HOLD_RATIO", "LINK_SCALE_MIN", "solve_exact_total_damping", "energy_after",
-           "solve_explicit_total_damping", "solve_link_damping_exact", "link_scale_exact",
-           "link_needs", "link_feasible"]
+__all__ = ["BRAKE", "HOLD_RATIO", "LINK_SCALE_MIN", "FORCE_MARGIN", "solve_exact_total_damping",
+           "energy_after", "solve_explicit_total_damping", "solve_link_damping_exact",
+           "link_scale_exact", "link_needs", "link_feasible", "force_bound_total",
+           "force_bound_link", "force_limited_links"]
 
 #: Sentinel total damping meaning "infinite damping": the hub is held (y = 0).
 BRAKE = math.inf
@@ -33,6 +34,102 @@ BRAKE = math.inf
 #: holds the hub for every practical purpose; it is reported as :data:`BRAKE`, so
 #: that whether a step "held the hub" does not depend on round-off in ``E ≈ 0``.
 HOLD_RATIO = 1e12
+
+
+#: Relative margin by which a force-derived damping bound is lowered, so that the force the
+#: bound gives, ``α·|p|/(1 + d·c)``, stays at or below the limit in floating point.
+FORCE_MARGIN = 1e-12
+
+
+def force_bound_total(c_max: float, p_norm: float, d: float, weights, force_max) -> float:
+    """Largest total damping whose split ``c·w`` keeps every damping force within its limit.
+
+    With the exact solve the output is ``y = p_F/(1 + d c)``, so link ``i``'s damping
+    force is ``|α_i y| = c·w_i·|p_F|/(1 + d c)``: increasing in ``c`` and tending to
+    ``w_i|p_F|/d`` (the link's share of the force that holds the hub). Where
+    ``w_i|p_F| > d·F_i`` the limit ``F_i`` binds at ``c = F_i/(w_i|p_F| − d F_i)``;
+    elsewhere even a held hub stays within it.
+
+    Parameters
+    ----------
+    c_max : float
+        The bound the damping bounds already set, N·s/m (``inf``: none).
+    p_norm : float
+        ``|p_F|``, norm of the hub's free response this step, m/s.
+    d : float
+        Hub feedthrough, m/(N·s).
+    weights : sequence of float
+        The split ``w`` (sums to 1).
+    force_max : sequence of float
+        Largest damping force per link, N (``inf``: unlimited).
+
+    Returns
+    -------
+    float
+        The total damping bound for this step, N·s/m (``inf`` when no limit binds).
+    """
+    out = c_max
+    for i in range(len(weights)):
+        excess = weights[i] * p_norm - d * force_max[i]
+        if excess > 0.0:
+            bound = force_max[i] / excess * (1.0 - FORCE_MARGIN)
+            if bound < out:
+                out = bound
+    return out
+
+
+def force_bound_link(alpha_max: float, p_norm: float, d: float, force_max: float) -> float:
+    """Largest damping of one link whose force stays within ``force_max`` (N·s/m).
+
+    The other links' damping only lowers ``|y| = |p_F|/(1 + d Σα)``, so
+    ``α_i|p_F|/(1 + d α_i) ≤ F_i``, i.e. ``α_i ≤ F_i/(|p_F| − d F_i)``, suffices
+    whatever they do (``inf`` when ``|p_F| ≤ d F_i``: even holding the hub alone is
+    within the limit). The smaller of that and ``alpha_max``.
+    """
+    excess = p_norm - d * force_max
+    if excess > 0.0:
+        bound = force_max / excess * (1.0 - FORCE_MARGIN)
+        if bound < alpha_max:
+            return bound
+    return alpha_max
+
+
+def force_limited_links(alphas, c: float, bounds):
+    """The per-link decentralized solve's result within this step's force bounds.
+
+    Parameters
+    ----------
+    alphas : list of float
+        :func:`solve_link_damping_exact`'s damping per link (solved with ``bounds``).
+    c : float
+        Its total (:data:`BRAKE`: hold the hub).
+    bounds : list of float
+        Each link's :func:`force_bound_link`, N·s/m.
+
+    Returns
+    -------
+    (alphas, c, shares) : (list of float, float, list of float)
+        When the solve holds the hub but some link may not take its share of the holding
+        force: the links whose bound is finite at it (``α_i = bound_i``, no share of the
+        holding force: the hub is then held by the others, or, when every link is bounded,
+        not held: ``c = Σ bound_i``); else the input unchanged. ``shares``: each link's
+        share of the holding force (``1/M`` for every link when nothing is bounded).
+    """
+    m = len(bounds)
+    bounded = 0
+    for i in range(m):
+        if bounds[i] < math.inf:
+            bounded += 1
+    if c != BRAKE:
+        return alphas, c, [1.0 / m] * m
+    if bounded == 0:
+        return [math.inf] * m, c, [1.0 / m] * m
+    if bounded == m:
+        out = [bounds[i] for i in range(m)]
+        return out, _total(out), [1.0 / m] * m
+    shares = [0.0 if bounds[i] < math.inf else 1.0 / (m - bounded) for i in range(m)]
+    out = [bounds[i] if bounds[i] < math.inf else math.inf for i in range(m)]
+    return out, BRAKE, shares
 
 
 def energy_after(e: float, p2: float, g: float, d: float, xi: float, c: float) -> float:
@@ -113,6 +210,16 @@ def solve_exact_total_damping(e: float, p2: float, g: float, d: float, xi: float
             guarded = True
             break
         c = c * (1.0 + 1e-12) + 1e-300
+    if not guarded:
+        # the root sits within the round-off of the terms (a0 ≈ 0 by cancellation): add
+        # damping of that size, growing, before holding the hub
+        extra = 1e-15 * (abs(e) + xi * p2 + abs(g)) / p2
+        for _ in range(8):
+            c = c + extra
+            if energy_after(e, p2, g, d, xi, c) >= 0.0:
+                guarded = True
+                break
+            extra = extra * 16.0
     if not guarded:
         c = BRAKE
     if d * c > HOLD_RATIO:

@@ -23,6 +23,9 @@ import numpy as np
 from .controller import ControllerConfig
 from .damping import (
     BRAKE,
+    force_bound_link,
+    force_bound_total,
+    force_limited_links,
     solve_exact_total_damping,
     solve_explicit_total_damping,
     solve_link_damping_exact,
@@ -112,6 +115,9 @@ class HubCore:
         self._weights = [float(w) for w in config.weights]
         self._alpha_max = [float(a) for a in config.alpha_max]
         self._c_max = config.total_damping_max
+        # controller.force_max: this step's damping bound from each link's force limit
+        self._force_max = [float(f) for f in config.force_max]
+        self._force_limited = config.force_limited
         # bound_policy "redistribute": the bounded Q-optimal split (None: "carry", c·w)
         splitter = config.bounded_split
         self._split = splitter.split if splitter is not None else None
@@ -362,8 +368,12 @@ class HubCore:
             gain = alpha = [0.0] * self._m
             y = direction = free
         else:
-            c = solve_exact_total_damping(energy / dt, 0 + free * free, 0 + f_sum * free, d,
-                                          self._xi, self._c_max)
+            p2 = 0 + free * free
+            c_max = self._c_max
+            if self._force_limited:
+                c_max = force_bound_total(c_max, math.sqrt(p2), d, self._weights,
+                                          self._force_max)
+            c = solve_exact_total_damping(energy / dt, p2, 0 + f_sum * free, d, self._xi, c_max)
             if c == BRAKE:
                 gain = self._brake_gain
                 alpha = self._brake_alpha[:]
@@ -400,8 +410,12 @@ class HubCore:
             return [0.0] * m, free, [0.0] * m, free, False
         p2 = sum(map(mul, free, free))
         if kind == "tcopc":
+            c_max = self._c_max
+            if self._force_limited:
+                c_max = force_bound_total(c_max, math.sqrt(p2), d, self._weights,
+                                          self._force_max)
             c = solve_exact_total_damping(self.energy / dt, p2, sum(map(mul, f_sum, free)), d,
-                                          self._xi, self._c_max)
+                                          self._xi, c_max)
             if self._split is not None:
                 # bound_policy "redistribute": the bounded Q-optimal split of c
                 return self._exact_output(c, free, self._brake_gain, self._brake_alpha,
@@ -414,9 +428,16 @@ class HubCore:
             return self._exact_output(c, free, weights, [math.inf] * m, lambda total: list(b))
         else:
             link_g = [sum(map(mul, h, free)) for h in held]
-            alphas, c = solve_link_damping_exact(self._link_budgets(), link_g, p2,
-                                                 d, self._alpha_max)
-            weights = [a / c for a in alphas] if c not in (0.0, BRAKE) else [1.0 / m] * m
+            bounds = self._alpha_max
+            if self._force_limited:
+                p_norm = math.sqrt(p2)
+                bounds = [force_bound_link(a, p_norm, d, f)
+                          for a, f in zip(bounds, self._force_max)]
+            alphas, c = solve_link_damping_exact(self._link_budgets(), link_g, p2, d, bounds)
+            alphas, c, shares = force_limited_links(alphas, c, bounds)
+            weights = [a / c for a in alphas] if c not in (0.0, BRAKE) else shares
+            return self._exact_output(c, free, weights, alphas,
+                                      lambda total: [total * w for w in weights])
         return self._exact_output(c, free, weights, [math.inf] * m,
                                   lambda total: [total * w for w in weights])
 

@@ -75,6 +75,9 @@ def declare_hub_params(node) -> dict:
                    kind="double_array")
     p["alpha_max"] = P.get("alpha_max", [], "Damping bound per link, N*s/m (0 = unbounded)",
                            kind="double_array")
+    p["damping_force_max"] = P.get("damping_force_max", [], "Largest damping force the "
+                                   "controller adds per link, N (0 = unlimited)",
+                                   kind="double_array")
     p["bound_policy"] = P.get("bound_policy", "carry", "How damping bounds apply",
                               choices=BOUND_POLICIES)
     p["hub_index"] = P.get("hub_index", "none", "tdpa: 'share' gives the link observers the hub "

@@ -180,7 +180,10 @@ def summarize(result: SimResult) -> dict[str, Any]:
         ``min_energy >= -energy_tolerance``: the observed closed loop stayed passive.
     uncompensated_deficit : float
         ``max(0, -min_energy)``, J: energy the controller could not compensate
-        (non-zero when a damping bound binds, or without a stabilizer).
+        (non-zero when a damping bound or force limit binds, or without a stabilizer).
+    deficit_relative : float or None
+        ``uncompensated_deficit`` over the operator's work ``injected_energy`` (0 for a
+        ``passive`` run, None when the operator did no positive work).
     braked_steps, braked_fraction : int, float
         Steps at which the controller held the hub (infinite damping), and their share.
     settling_time : float or None
@@ -238,6 +241,9 @@ def summary_from_stats(sc, stats: RunStats, unavailable: dict[str, str] | None =
         "min_energy": min_energy,
         "passive": bool(min_energy >= -energy_tolerance(injected)),
         "uncompensated_deficit": max(0.0, -min_energy),
+        # round-off (a passive run) is no deficit
+        "deficit_relative": (0.0 if min_energy >= -energy_tolerance(injected)
+                             else -min_energy / injected) if injected > 0.0 else None,
         "final_energy": stats.final_energy,
         "hub_energy_max": stats.hub_energy_max,
         "injected_energy": injected,

@@ -53,6 +53,8 @@ TABLE_COLUMNS = (
     ("sync_error", "sync error (median, m)", "median of the worst node's RMS position error"),
     ("transparency", "transparency (median)", "median relative RMS force error felt vs sent"),
     ("dissipation", "dissipated (median, J)", "median energy dissipated by the stabilizer"),
+    ("deficit", "deficit (median, % of work)", "median carried deficit over the operator's "
+     "work (deficit_relative; — where the study does not report it)"),
 )
 
 
@@ -159,6 +161,7 @@ def family_table(study: dict[str, Any]) -> dict[str, dict[str, float | None]]:
             "sync_error": _median(stats, "sync_error_worst"),
             "transparency": _median(stats, "transparency_error_relative"),
             "dissipation": _median(stats, "dissipated_total"),
+            "deficit": _median(stats, "deficit_relative"),
         }
     return out
 
@@ -231,6 +234,8 @@ def _cell(key: str, value: float | None) -> str:
         return f"{100 * value:.1f}"
     if key == "braked":
         return f"{100 * value:.1f} %"
+    if key == "deficit":
+        return f"{100 * value:.3g} %"
     return f"{value:.3g}"
 
 

@@ -67,13 +67,19 @@ def hub_core_from_params(p: dict) -> HubCore:
     wave = [float(b) for b in p.get("wave_impedance", [])] or None
     if wave is not None and len(wave) not in (1, m):
         raise ConfigError("parameter wave_impedance", f"{m} wave impedances (N*s/m)", wave)
+    force_max = [math.inf if f <= 0 else float(f)
+                 for f in p.get("damping_force_max", [])] or None
+    if force_max is not None and len(force_max) not in (1, m):
+        raise ConfigError("parameter damping_force_max", f"{m} limits (N, 0 = unlimited)",
+                          force_max)
     try:
         config = ControllerConfig.build(str(p["controller"]), str(p["solver"]), q_arg, m,
                                         xi, alpha_max, str(p.get("bound_policy", "carry")),
                                         str(p.get("hub_index", "none")), wave,
-                                        float(p.get("tdpn_reserve", 0.01)))
+                                        float(p.get("tdpn_reserve", 0.01)), force_max)
     except ConfigError as exc:
-        raise ConfigError(f"parameter {exc.field}", exc.expected, exc.actual) from None
+        name = "damping_force_max" if exc.field == "force_max" else exc.field
+        raise ConfigError(f"parameter {name}", exc.expected, exc.actual) from None
     return HubCore(ImplicitEulerHub(model, 1.0 / rate), config, dof)
 
 

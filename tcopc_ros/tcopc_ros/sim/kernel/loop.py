@@ -66,7 +66,8 @@ def _register_core() -> None:
                weights.water_fill, weights.split_bounded, weights.active_set_split,
                weights._vertex_multiplier, weights._free_indices, weights._sub_matrix,
                weights._eqp_step, weights._polish, ports.tdpn_node_scale,
-               ports.energy_limited_scale):
+               ports.energy_limited_scale, damping.force_bound_total, damping.force_bound_link,
+               damping.force_limited_links):
         register_jitable(error_model="numpy")(fn)
 
 
@@ -76,6 +77,9 @@ _BRAKE = damping.BRAKE
 _solve_exact = damping.solve_exact_total_damping
 _solve_explicit = damping.solve_explicit_total_damping
 _solve_links = damping.solve_link_damping_exact
+_force_total = damping.force_bound_total
+_force_link = damping.force_bound_link
+_force_links = damping.force_limited_links
 _split_bounded = weights.split_bounded
 _tdpn_scale = ports.tdpn_node_scale
 _wave_scale = ports.energy_limited_scale
@@ -151,9 +155,9 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     flags : ndarray of int64, shape (5,)
         Controller kind (``KIND_*``), exact solver (1) or explicit (0), bound policy
         redistribute (1) or carry (0), Q diagonal (1), tdpa's hub index shared (1).
-    link_params : ndarray, shape (5, M)
+    link_params : ndarray, shape (6, M)
         Rows: weights ``w``, bounds ``α_max`` (N·s/m), shares and α of a held hub,
-        wave impedances ``b`` (N·s/m).
+        wave impedances ``b`` (N·s/m), damping force limits ``force_max`` (N).
     q : ndarray, shape (M, M)
         Q (C-contiguous).
     f_op : ndarray, shape (N,)
@@ -207,6 +211,13 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     w, alpha_max, brake_gain, brake_alpha = (link_params[0], link_params[1], link_params[2],
                                              link_params[3])
     wave_b = link_params[4]
+    force_max = link_params[5]
+    force_limited = False
+    for i in range(m):
+        if force_max[i] < np.inf:
+            force_limited = True
+    link_bounds = np.empty(m)
+    link_hold = np.empty(m)     # tdpa/tdpn: the α a held hub reports per link
     given = forces_given.shape[0] > 0
     tdpn = kind == KIND_TDPN
     wave = kind == KIND_WAVE
@@ -453,7 +464,10 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
             else:
                 p2 = _dot(free, free)
                 if kind == KIND_TCOPC:
-                    c = _solve_exact(energy / dt, p2, _dot(f_sum, free), d, xi, c_max)
+                    c_step = c_max
+                    if force_limited:
+                        c_step = _force_total(c_max, math.sqrt(p2), d, w, force_max)
+                    c = _solve_exact(energy / dt, p2, _dot(f_sum, free), d, xi, c_step)
                     if c != _BRAKE:     # c ≤ c_max already: the carry split fits the bounds
                         _split(alpha, c, w, alpha_max, total_max, diagonal, q, redistribute,
                                False)
@@ -473,12 +487,21 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                         for kd in range(dof):
                             acc = acc + held[i, kd] * free[kd]
                         link_g[i] = acc
-                    link_alphas, c = _solve_links(link_e, link_g, p2, d, alpha_max)
+                    if force_limited:
+                        p_norm = math.sqrt(p2)
+                        for i in range(m):
+                            link_bounds[i] = _force_link(alpha_max[i], p_norm, d, force_max[i])
+                    else:
+                        for i in range(m):
+                            link_bounds[i] = alpha_max[i]
+                    link_alphas, c = _solve_links(link_e, link_g, p2, d, link_bounds)
+                    link_alphas, c, hold_split = _force_links(link_alphas, c, link_bounds)
                     for i in range(m):
+                        link_hold[i] = link_alphas[i]
                         if c != 0.0 and c != _BRAKE:
                             tdpa_shares[i] = link_alphas[i] / c
                         else:
-                            tdpa_shares[i] = 1.0 / m
+                            tdpa_shares[i] = hold_split[i]
                     if c != _BRAKE:
                         for i in range(m):
                             alpha[i] = c * tdpa_shares[i]
@@ -487,7 +510,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                     braked = True
                     for i in range(m):
                         if kind == KIND_TDPA or tdpn:
-                            alpha[i] = np.inf
+                            alpha[i] = link_hold[i]
                             gain[i] = tdpa_shares[i]
                         else:
                             alpha[i] = hold_alpha[i]

@@ -223,7 +223,8 @@ def hub_arrays(hub: ImplicitEulerHub, config: ControllerConfig
         brake_gain, brake_alpha = weights, np.full(m, math.inf)
     link_params = np.ascontiguousarray(np.stack([
         weights, alpha_max, brake_gain, brake_alpha,
-        np.asarray(config.wave_impedance, dtype=float)]))
+        np.asarray(config.wave_impedance, dtype=float),
+        np.asarray(config.force_max, dtype=float)]))
     return hub_params, flags, link_params, np.ascontiguousarray(config.q, dtype=float)
 
 

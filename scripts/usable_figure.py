@@ -1,0 +1,147 @@
+#!/usr/bin/env python3
+"""The device-limits study's Pareto figure and the issue's moonshot figures.
+
+    python scripts/usable_figure.py --results out/usable [--png docs/figures/usable.png]
+
+Reads ``results.parquet`` of ``tcopc_study --study studies/usable.yaml`` and prints, per
+variant over every network of every family: the share that stayed stable, the median held
+fraction, the median worst sync error, the share whose carried deficit is at most 1 % of the
+operator's work, and the share of networks on which it tracks better than the reference (the
+study's first variant, ``tdpa``; a diverged run tracks worse than a stable one). Then the
+moonshot: a variant with deficit <= 1 % on every network, hub held <= 10 % of the steps
+(median) and better tracking than the reference on >= 50 % of the networks. The PNG plots
+median held fraction against median sync error per family and variant, coloured by the median
+deficit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+
+def _rows(results: Path) -> list[dict]:
+    import pyarrow.parquet as pq
+
+    columns = ["family", "run", "variant", "diverged", "braked_fraction", "sync_error_worst",
+               "deficit_relative"]
+    return pq.read_table(results / "results.parquet", columns=columns).to_pylist()
+
+
+def _median(values: list[float]) -> float:
+    values = sorted(v for v in values if v is not None and not math.isnan(v))
+    if not values:
+        return math.nan
+    mid = len(values) // 2
+    return values[mid] if len(values) % 2 else 0.5 * (values[mid - 1] + values[mid])
+
+
+def _sync(row: dict) -> float:
+    """A diverged run tracks worse than any stable one."""
+    return math.inf if row["diverged"] else float(row["sync_error_worst"])
+
+
+def figures(rows: list[dict]) -> tuple[list[str], dict[str, dict[str, float]]]:
+    """Per variant (in the study's order) the printed figures."""
+    order: list[str] = []
+    by_variant: dict[str, list[dict]] = defaultdict(list)
+    by_key: dict[tuple, dict] = {}
+    for row in rows:
+        if row["variant"] not in by_variant:
+            order.append(row["variant"])
+        by_variant[row["variant"]].append(row)
+        by_key[(row["family"], row["run"], row["variant"])] = row
+    reference = order[0]
+    out = {}
+    for variant in order:
+        vrows = by_variant[variant]
+        n = len(vrows)
+        better = 0
+        for row in vrows:
+            ref = by_key.get((row["family"], row["run"], reference))
+            better += ref is not None and _sync(row) < _sync(ref)
+        deficit = [r["deficit_relative"] for r in vrows]
+        out[variant] = {
+            "networks": n,
+            "stable": sum(not r["diverged"] for r in vrows) / n,
+            "braked": _median([r["braked_fraction"] for r in vrows]),
+            "sync_error": _median([r["sync_error_worst"] for r in vrows]),
+            "deficit_ok": sum(d is not None and d <= 0.01 for d in deficit) / n,
+            "deficit": _median([d for d in deficit if d is not None]),
+            "better_than_reference": better / n,
+        }
+    return order, out
+
+
+def pareto_png(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import LogNorm
+
+    cells: dict[tuple, list[dict]] = defaultdict(list)
+    for row in rows:
+        cells[(row["family"], row["variant"])].append(row)
+    fig, ax = plt.subplots(figsize=(9.5, 6.2))
+    xs, ys, cs, labels = [], [], [], []
+    for (family, variant), group in cells.items():
+        xs.append(100 * _median([r["braked_fraction"] for r in group]))
+        ys.append(_median([r["sync_error_worst"] for r in group]))
+        cs.append(max(1e-6, _median([r["deficit_relative"] for r in group
+                                     if r["deficit_relative"] is not None])))
+        labels.append(f"{variant}\n{family}")
+    sc = ax.scatter(xs, ys, c=cs, cmap="viridis", norm=LogNorm(vmin=1e-6, vmax=max(cs)),
+                    s=46, edgecolors="k", linewidths=0.4)
+    for x, y, text in zip(xs, ys, labels):
+        ax.annotate(text.split("\n")[0], (x, y), fontsize=6, xytext=(3, 2),
+                    textcoords="offset points")
+    ax.set_yscale("log")
+    ax.set_xlabel("hub held, median % of the steps")
+    ax.set_ylabel("worst sync error, median (m)")
+    ax.axvline(10, color="0.5", lw=0.8, ls="--")
+    fig.colorbar(sc, ax=ax, label="carried deficit / operator's work, median (1e-6: none)")
+    ax.set_title("Device limits (studies/usable.yaml): one point per family and variant; "
+                 "lower left is better", fontsize=10)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--results", required=True, type=Path, help="the study's --out folder")
+    ap.add_argument("--png", type=Path, help="write the Pareto figure here")
+    args = ap.parse_args(argv)
+    if not (args.results / "results.parquet").is_file():
+        print(f"usable_figure: error: --results: expected a study folder with results.parquet, "
+              f"got {str(args.results)!r}", file=sys.stderr)
+        return 2
+    rows = _rows(args.results)
+    order, table = figures(rows)
+    reference = order[0]
+    print(f"| variant | networks | stable % | held (median) | sync error (median, m) | "
+          f"deficit <= 1 % of work | deficit (median) | tracks better than {reference} |")
+    print("|---|---|---|---|---|---|---|---|")
+    for variant in order:
+        f = table[variant]
+        print(f"| {variant} | {f['networks']} | {100 * f['stable']:.1f} | "
+              f"{100 * f['braked']:.1f} % | {f['sync_error']:.3g} | "
+              f"{100 * f['deficit_ok']:.1f} % | {100 * f['deficit']:.3g} % | "
+              f"{100 * f['better_than_reference']:.1f} % |")
+    hits = [v for v in order if table[v]["deficit_ok"] == 1.0 and table[v]["braked"] <= 0.10
+            and table[v]["better_than_reference"] >= 0.5]
+    print("moonshot (deficit <= 1 % everywhere, held <= 10 %, better than "
+          f"{reference} on >= 50 %): " + (", ".join(hits) if hits else "no variant"))
+    if args.png:
+        pareto_png(rows, args.png)
+        print(f"figure: {args.png}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

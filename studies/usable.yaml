@@ -1,0 +1,37 @@
+# TCoPC a real device can run (issue 17): the families of studies/baselines.yaml under a damping
+# force limit per link. Run:  tcopc_study --study studies/usable.yaml --out out/usable
+# Results and discussion: docs/usable.md. Schema: docs/study.md ("Families").
+#
+# The limits: 40 N per link is the operator's own peak force in these networks
+# (|20 (sin(pi t) + sin(pi t / 2))| <= 38 N): a link may push back on the operator's hand as hard
+# as the operator pushes, which a desktop haptic device of tens of newtons can render. 1e3, 1e4
+# and 1e5 N (no device) find the force each scheme needs.
+name: usable
+description: >
+  The five families of the baselines study (mixed nodes, all passive, an active channel only, a
+  strong hub index, many nodes) with the controller's damping force limited per link
+  (controller.force_max): the one-port TDPA unlimited (the reference: first variant) and at 40,
+  1e3 and 1e4 N; TCoPC unlimited and at 40, 1e3, 1e4 and 1e5 N; the two-port TDPA at 40 N; no
+  stabilizer.
+families:
+  mixed: baselines/mixed.yaml
+  passive: baselines/passive.yaml
+  channel: baselines/channel.yaml
+  hub-index: baselines/hub_index.yaml
+  many: baselines/many.yaml
+variants:
+  tdpa: {controller.kind: tdpa, controller.solver: exact}
+  tdpa-40N: {controller.kind: tdpa, controller.solver: exact, controller.force_max: 40}
+  tdpa-1kN: {controller.kind: tdpa, controller.solver: exact, controller.force_max: 1000}
+  tdpa-10kN: {controller.kind: tdpa, controller.solver: exact, controller.force_max: 10000}
+  tcopc: {controller.kind: tcopc, controller.solver: exact}
+  tcopc-40N: {controller.kind: tcopc, controller.solver: exact, controller.force_max: 40}
+  tcopc-1kN: {controller.kind: tcopc, controller.solver: exact, controller.force_max: 1000}
+  tcopc-10kN: {controller.kind: tcopc, controller.solver: exact, controller.force_max: 10000}
+  tcopc-100kN: {controller.kind: tcopc, controller.solver: exact, controller.force_max: 100000}
+  tdpn-40N: {controller.kind: tdpn, controller.solver: exact, controller.force_max: 40}
+  none: {controller.kind: none}
+report:
+  metrics: [braked_fraction, sync_error_worst, transparency_error_rms, dissipated_total,
+            deficit_relative, peak_force_modification, channel_energy_min.max, hub_speed_peak,
+            min_energy]
