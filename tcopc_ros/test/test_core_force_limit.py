@@ -121,9 +121,12 @@ def test_a_limit_that_never_binds_changes_nothing(kind):
 
 
 def test_tdpa_with_every_link_limited_never_holds_the_hub_beyond_the_limits():
+    held = 0
     for core, step in drive("tdpa", "tdpa-hold", [1.0, 1.0, 1.0]):
         if step[7]:     # held: only where every link's share of the holding force fits
+            held += 1
             assert np.all(damping_forces(core, step) <= 1.0 * (1.0 + 1e-12))
+    assert held > 0     # the sequence has held steps: the test can fail
 
 
 # ---------------------------------------------------------------- the step bounds

@@ -218,13 +218,16 @@ def _check_modified(rec: Recording) -> Check:
                  f"max relative deviation {worst:.3g}", RATIO_TOLERANCE, worst, count, step, when)
 
 
+def _info_bounds(rec: Recording, key: str) -> np.ndarray:
+    """A per-link bound of ``run/info`` (one value or M; 0 or missing: none) as M floats."""
+    values = [b if b and b > 0 else np.inf for b in rec.info.get(key) or []] or [np.inf]
+    return np.broadcast_to(np.asarray(values, dtype=float), (rec.m,))
+
+
 def check_force_limit(rec: Recording) -> Check:
     """The damping force ``|u'_i − u_i|`` within the hub's ``damping_force_max`` (run/info)."""
     desc = "damping force |u'_i - u_i| <= damping_force_max_i on every link at every step"
-    limits = np.asarray([f if f and f > 0 else np.inf
-                         for f in rec.info.get("damping_force_max") or []] or [np.inf] * rec.m,
-                        dtype=float)
-    limits = np.broadcast_to(limits, (rec.m,))
+    limits = _info_bounds(rec, "damping_force_max")
     if not np.any(np.isfinite(limits)):
         return Check("damping_force_within_limit", desc, "skipped",
                      "no damping force limit in run/info (damping_force_max unset)")
@@ -312,8 +315,7 @@ def check_split(rec: Recording, rc: Recomputed, tol: float) -> Check:
     # bound_policy redistribute: a saturated link's excess goes to the others, so the split
     # is Q's only at steps where no link is at its bound (and the shares follow it only if
     # no step saturated); carry keeps α = c·w at every step
-    bounds = np.asarray([b if b and b > 0 else np.inf for b in rec.info.get("alpha_max") or []]
-                        or [np.inf] * rec.m, dtype=float)
+    bounds = _info_bounds(rec, "alpha_max")
     saturated = np.zeros(alpha.shape[0], dtype=bool)
     if rec.info.get("bound_policy") == "redistribute" and np.any(np.isfinite(bounds)):
         saturated = np.any(alpha >= bounds[None, :] * (1 - 1e-12), axis=1) & finite

@@ -124,11 +124,10 @@ def force_limited_links(alphas, c: float, bounds):
         return alphas, c, [1.0 / m] * m
     if bounded == 0:
         return [math.inf] * m, c, [1.0 / m] * m
+    out = [bounds[i] for i in range(m)]     # inf where unbounded: the links holding the hub
     if bounded == m:
-        out = [bounds[i] for i in range(m)]
         return out, _total(out), [1.0 / m] * m
     shares = [0.0 if bounds[i] < math.inf else 1.0 / (m - bounded) for i in range(m)]
-    out = [bounds[i] if bounds[i] < math.inf else math.inf for i in range(m)]
     return out, BRAKE, shares
 
 

@@ -369,11 +369,8 @@ class HubCore:
             y = direction = free
         else:
             p2 = 0 + free * free
-            c_max = self._c_max
-            if self._force_limited:
-                c_max = force_bound_total(c_max, math.sqrt(p2), d, self._weights,
-                                          self._force_max)
-            c = solve_exact_total_damping(energy / dt, p2, 0 + f_sum * free, d, self._xi, c_max)
+            c = solve_exact_total_damping(energy / dt, p2, 0 + f_sum * free, d, self._xi,
+                                          self._total_cap(p2))
             if c == BRAKE:
                 gain = self._brake_gain
                 alpha = self._brake_alpha[:]
@@ -410,12 +407,8 @@ class HubCore:
             return [0.0] * m, free, [0.0] * m, free, False
         p2 = sum(map(mul, free, free))
         if kind == "tcopc":
-            c_max = self._c_max
-            if self._force_limited:
-                c_max = force_bound_total(c_max, math.sqrt(p2), d, self._weights,
-                                          self._force_max)
             c = solve_exact_total_damping(self.energy / dt, p2, sum(map(mul, f_sum, free)), d,
-                                          self._xi, c_max)
+                                          self._xi, self._total_cap(p2))
             if self._split is not None:
                 # bound_policy "redistribute": the bounded Q-optimal split of c
                 return self._exact_output(c, free, self._brake_gain, self._brake_alpha,
@@ -440,6 +433,14 @@ class HubCore:
                                       lambda total: [total * w for w in weights])
         return self._exact_output(c, free, weights, [math.inf] * m,
                                   lambda total: [total * w for w in weights])
+
+    def _total_cap(self, p2: float) -> float:
+        """This step's cap on tcopc's total damping, N·s/m: the bounds' ``c_max`` and, with
+        ``force_max``, the largest total whose split keeps every damping force within it."""
+        if not self._force_limited:
+            return self._c_max
+        return force_bound_total(self._c_max, math.sqrt(p2), self._d, self._weights,
+                                 self._force_max)
 
     def _exact_output(self, c, free, brake_gain, brake_alpha, split):
         """``(alpha, y, gain, direction, braked)`` of an exact step with total damping ``c``."""

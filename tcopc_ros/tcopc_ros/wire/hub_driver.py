@@ -61,17 +61,11 @@ def hub_core_from_params(p: dict) -> HubCore:
         q_arg = np.asarray(q, dtype=float).reshape(m, m)
     else:
         q_arg = q  # a diagonal (M values) or wrong: validate_q names the problem
-    alpha_max = [math.inf if a <= 0 else float(a) for a in p.get("alpha_max", [])] or None
-    if alpha_max is not None and len(alpha_max) not in (1, m):
-        raise ConfigError("parameter alpha_max", f"{m} bounds (0 = unbounded)", alpha_max)
+    alpha_max = _per_link_bound(p, "alpha_max", m, "bounds (0 = unbounded)")
     wave = [float(b) for b in p.get("wave_impedance", [])] or None
     if wave is not None and len(wave) not in (1, m):
         raise ConfigError("parameter wave_impedance", f"{m} wave impedances (N*s/m)", wave)
-    force_max = [math.inf if f <= 0 else float(f)
-                 for f in p.get("damping_force_max", [])] or None
-    if force_max is not None and len(force_max) not in (1, m):
-        raise ConfigError("parameter damping_force_max", f"{m} limits (N, 0 = unlimited)",
-                          force_max)
+    force_max = _per_link_bound(p, "damping_force_max", m, "limits (N, 0 = unlimited)")
     try:
         config = ControllerConfig.build(str(p["controller"]), str(p["solver"]), q_arg, m,
                                         xi, alpha_max, str(p.get("bound_policy", "carry")),
@@ -81,6 +75,15 @@ def hub_core_from_params(p: dict) -> HubCore:
         name = "damping_force_max" if exc.field == "force_max" else exc.field
         raise ConfigError(f"parameter {name}", exc.expected, exc.actual) from None
     return HubCore(ImplicitEulerHub(model, 1.0 / rate), config, dof)
+
+
+def _per_link_bound(p: dict, name: str, m: int, what: str) -> list[float] | None:
+    """A per-link bound parameter (one value or ``m``; 0 or less: none) as floats with
+    ``inf`` for none; None when the parameter is empty."""
+    values = [math.inf if v <= 0 else float(v) for v in p.get(name, [])] or None
+    if values is not None and len(values) not in (1, m):
+        raise ConfigError(f"parameter {name}", f"{m} {what}", values)
+    return values
 
 
 def operator_input_from_params(p: dict) -> OperatorInput:
