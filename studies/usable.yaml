@@ -11,8 +11,9 @@ description: >
   The five families of the baselines study (mixed nodes, all passive, an active channel only, a
   strong hub index, many nodes) with the controller's damping force limited per link
   (controller.force_max): the one-port TDPA unlimited (the reference: first variant) and at 40,
-  1e3 and 1e4 N; TCoPC unlimited and at 40, 1e3, 1e4 and 1e5 N; the two-port TDPA at 40 N; no
-  stabilizer.
+  1e3 and 1e4 N; TCoPC unlimited and at 40, 1e3, 1e4 and 1e5 N; TCoPC with an energy reserve
+  (dissipation ahead of a deficit) unlimited and at 40, 1e3 and 1e4 N; the two-port TDPA at
+  40 N; no stabilizer.
 families:
   mixed: baselines/mixed.yaml
   passive: baselines/passive.yaml
@@ -29,6 +30,20 @@ variants:
   tcopc-1kN: {controller.kind: tcopc, controller.solver: exact, controller.force_max: 1000}
   tcopc-10kN: {controller.kind: tcopc, controller.solver: exact, controller.force_max: 10000}
   tcopc-100kN: {controller.kind: tcopc, controller.solver: exact, controller.force_max: 100000}
+  # dissipation ahead of a deficit (docs/method.md 7.1): a 1 J reserve rebuilt at up to 10 W,
+  # chosen from 10 settings (0.05-50 J, 1-5000 W) on the first 100 mixed and passive networks
+  # (the best median sync error; docs/usable.md)
+  tcopc-reserve: {controller.kind: tcopc, controller.solver: exact, controller.energy_reserve: 1,
+                  controller.reserve_power: 10}
+  tcopc-reserve-40N: {controller.kind: tcopc, controller.solver: exact,
+                      controller.energy_reserve: 1, controller.reserve_power: 10,
+                      controller.force_max: 40}
+  tcopc-reserve-1kN: {controller.kind: tcopc, controller.solver: exact,
+                      controller.energy_reserve: 1, controller.reserve_power: 10,
+                      controller.force_max: 1000}
+  tcopc-reserve-10kN: {controller.kind: tcopc, controller.solver: exact,
+                       controller.energy_reserve: 1, controller.reserve_power: 10,
+                       controller.force_max: 10000}
   tdpn-40N: {controller.kind: tdpn, controller.solver: exact, controller.force_max: 40}
   none: {controller.kind: none}
 report:

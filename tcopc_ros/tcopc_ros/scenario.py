@@ -38,7 +38,8 @@ _TOP_KEYS = {"name", "dt", "duration", "dof", "hub", "input", "controller", "nod
              "fault_seed", "files"}
 _HUB_KEYS = {"model", "mass", "damping", "stiffness", "xi"}
 _CONTROLLER_KEYS = {"kind", "solver", "q", "alpha_max", "bound_policy", "hub_index",
-                    "wave_impedance", "tdpn_reserve", "force_max"}
+                    "wave_impedance", "tdpn_reserve", "force_max", "energy_reserve",
+                    "reserve_power"}
 _NODE_KEYS = {"name", "impedance", "follower_bandwidth", "delay", "faults"}
 _DIVERGENCE_KEYS = {"speed_limit"}
 
@@ -527,10 +528,12 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
                                             ctrl_raw.get("hub_index", "none"),
                                             ctrl_raw.get("wave_impedance"),
                                             ctrl_raw.get("tdpn_reserve", 0.01),
-                                            ctrl_raw.get("force_max"))
+                                            ctrl_raw.get("force_max"),
+                                            ctrl_raw.get("energy_reserve", 0.0),
+                                            ctrl_raw.get("reserve_power", 1.0))
     except ConfigError as exc:
         if exc.field in ("q", "alpha_max", "hub_index", "wave_impedance", "tdpn_reserve",
-                         "force_max"):
+                         "force_max", "energy_reserve", "reserve_power"):
             raise ConfigError(f"controller.{exc.field}", exc.expected, exc.actual) from None
         raise
 

@@ -1,4 +1,6 @@
-"""Damping force limits (issue 17): ``controller.force_max``, N per link.
+"""Damping force limits and the energy reserve (issue 17).
+
+``controller.force_max``, N per link:
 
 * on random signal sequences, every damping force the controller adds stays within its
   link's limit at every step — ``|α_i·y|`` on a free step, the link's share of the holding
@@ -10,6 +12,14 @@
   ≥ 0); a deficit a limit forces shows in the energy and in ``uncompensated_deficit``;
 * the step bounds are the largest that keep the force within the limit;
 * configurations that cannot honour a limit are refused with a one-line error.
+
+``controller.energy_reserve`` (tcopc's dissipation ahead of a deficit):
+
+* never less damping than the plain solve (energy ≥ 0 at every step), never a held hub
+  the plain solve would not hold, and the target energy reached where it can be;
+* on the paper's sine it keeps the guarantee and dissipates less, with a smaller peak
+  damping force, than the plain solve; under a force limit it stays within it;
+* a reserve of 0 is the plain solve, bit for bit.
 """
 
 from __future__ import annotations
@@ -24,9 +34,13 @@ from tcopc_ros.core.controller import ControllerConfig
 from tcopc_ros.core.damping import (
     BRAKE,
     FORCE_MARGIN,
+    energy_after,
     force_bound_link,
     force_bound_total,
     force_limited_links,
+    reserve_target,
+    solve_exact_total_damping,
+    solve_reserve_damping,
 )
 from tcopc_ros.core.hub import HubModel, ImplicitEulerHub
 from tcopc_ros.core.hub_core import HubCore
@@ -53,7 +67,7 @@ def carries_deficit(core: HubCore) -> bool:
     return min(core._link_budgets()) < 0.0
 
 
-def drive(kind: str, seed: str, force_max, steps: int = 1500, dof: int = 1):
+def drive(kind: str, seed: str, force_max, steps: int = 1500, dof: int = 1, **options):
     """Run a HubCore on random forces; yields ``(core, step)`` per step."""
     rng = seeded(seed)
     m = 3
@@ -61,7 +75,7 @@ def drive(kind: str, seed: str, force_max, steps: int = 1500, dof: int = 1):
                      float(rng.choice([0.0, 30.0])))
     q = (10.0 ** rng.uniform(-2, 2, m)).tolist()
     config = ControllerConfig.build(kind, "exact", q, m, model.damping * rng.random(),
-                                    force_max=force_max)
+                                    force_max=force_max, **options)
     core = HubCore(ImplicitEulerHub(model, 1e-3), config, dof)
     width = core.message_width
     energy_element = np.zeros(m)
@@ -192,4 +206,77 @@ def test_limits_that_cannot_be_honoured_are_refused(controller, expected):
     with pytest.raises(ConfigError) as info:
         scenario(**controller)
     assert info.value.field == "controller.force_max"
+    assert expected in str(info.value)
+
+
+# ---------------------------------------------------------------- the energy reserve
+def test_reserve_solve_is_at_least_the_plain_one_and_reaches_its_target():
+    rng = seeded("reserve-solve")
+    reached = 0
+    for _ in range(20000):
+        e = float(rng.choice([0.0, 1.0]) * 10 ** rng.uniform(-6, 2))
+        p2 = float(10 ** rng.uniform(-6, 1))
+        g = float(rng.normal(0, 1) * 10 ** rng.uniform(-4, 2))
+        d, xi = float(10 ** rng.uniform(-3, 0)), float(10 ** rng.uniform(-2, 1))
+        cap = float(rng.choice([math.inf, 10 ** rng.uniform(0, 4)]))
+        target = float(rng.choice([0.0, 1.0]) * 10 ** rng.uniform(-3, 2))
+        plain = solve_exact_total_damping(e, p2, g, d, xi, cap)
+        c = solve_reserve_damping(e, p2, g, d, xi, cap, target)
+        assert c >= plain and c <= cap
+        assert c != BRAKE or plain == BRAKE            # never held for the reserve's sake
+        if c > plain:                                   # the target set the damping: reached
+            reached += 1
+            assert energy_after(e - target, p2, g, d, xi, c) >= 0.0
+    assert reached > 1000
+
+
+def test_reserve_target():
+    assert reserve_target(5.0, 0.0, 1.0, 1e-3) == 0.0
+    assert reserve_target(0.0, 2.0, 100.0, 1e-3) == pytest.approx(0.1)
+    assert reserve_target(1.99, 2.0, 100.0, 1e-3) == 2.0
+    assert reserve_target(5.0, 2.0, 100.0, 1e-3) == 2.0
+    assert reserve_target(-1.0, 2.0, 100.0, 1e-3) == 0.0      # a carried deficit: aim at 0
+
+
+def test_reserve_keeps_the_guarantee_and_dissipates_ahead_of_the_deficits():
+    """Paper-sine, 3 s: passive as the plain solve, with less energy dissipated and a smaller
+    peak damping force (the deficits are paid ahead, not all in the step they arrive)."""
+    plain = summarize(run(scenario(kind="tcopc")))
+    ahead = summarize(run(scenario(kind="tcopc", energy_reserve=5.0, reserve_power=50.0)))
+    assert plain["passive"] and ahead["passive"]
+    assert ahead["dissipated_total"] < 0.5 * plain["dissipated_total"]
+    assert ahead["peak_force_modification"] < 0.9 * plain["peak_force_modification"]
+    # the reference engine agrees (both engines run the same solve)
+    reference = summarize(run(scenario(kind="tcopc", energy_reserve=5.0, reserve_power=50.0),
+                              engine="reference"))
+    assert reference["dissipated_total"] == pytest.approx(ahead["dissipated_total"], rel=1e-9)
+
+
+def test_reserve_under_a_force_limit_stays_within_it():
+    limited = summarize(run(scenario(kind="tcopc", force_max=300.0, energy_reserve=5.0,
+                                     reserve_power=50.0)))
+    assert limited["peak_force_modification"] <= 300.0
+
+
+def test_a_zero_reserve_is_the_plain_solve():
+    a = list(drive("tcopc", "reserve-zero", [5.0] * 3, steps=600))
+    b = list(drive("tcopc", "reserve-zero", [5.0] * 3, steps=600, energy_reserve=0.0,
+                   reserve_power=7.0))
+    for (_, x), (_, y) in zip(a, b):
+        assert x[0] == y[0] and x[4] == y[4] and x[5] == y[5]
+
+
+@pytest.mark.parametrize("controller, field, expected", [
+    (dict(kind="tdpa", energy_reserve=1.0), "energy_reserve", "0 unless kind is tcopc"),
+    (dict(kind="tcopc", solver="explicit", energy_reserve=1.0), "energy_reserve",
+     "0 unless kind is tcopc with solver exact"),
+    (dict(kind="tcopc", energy_reserve=-1.0), "energy_reserve", "a finite energy >= 0 J"),
+    (dict(kind="tcopc", energy_reserve="big"), "energy_reserve", "a finite energy >= 0 J"),
+    (dict(kind="tcopc", energy_reserve=1.0, reserve_power=0.0), "reserve_power",
+     "a finite power > 0 W"),
+])
+def test_bad_reserves_are_refused(controller, field, expected):
+    with pytest.raises(ConfigError) as info:
+        scenario(**controller)
+    assert info.value.field == f"controller.{field}"
     assert expected in str(info.value)

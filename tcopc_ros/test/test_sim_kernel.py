@@ -68,6 +68,9 @@ CASES = [
     ("tcopc-force", "exact", "carry", "diag", 1), ("tcopc-force", "exact", "carry", "full", 2),
     ("tdpa-force", "exact", "carry", "diag", 1), ("tdpa-force", "exact", "carry", "diag", 2),
     ("tdpn-force", "exact", "carry", "diag", 1), ("none-force", "exact", "carry", "diag", 1),
+    ("tcopc-reserve", "exact", "carry", "diag", 1), ("tcopc-reserve", "exact", "carry", "full", 2),
+    ("tcopc-reserve", "exact", "redistribute", "diag", 1),
+    ("tcopc-reserve-force", "exact", "carry", "diag", 1),
 ]
 
 
@@ -79,6 +82,10 @@ def config_of(kind: str, solver: str, q, m: int, xi: float, bounds, policy: str,
         limits = 10.0 ** rng.uniform(-1, 2, m)
         limits[rng.integers(m)] = math.inf
         extra = {"force_max": limits.tolist()}
+    if kind.endswith("-reserve"):   # an energy reserve (J) and its rebuild power (W)
+        kind = kind[:-len("-reserve")]
+        extra.update(energy_reserve=float(10 ** rng.uniform(-3, 0)),
+                     reserve_power=float(10 ** rng.uniform(-2, 1)))
     if kind == "tdpa-share":
         kind, extra = "tdpa", {"hub_index": "share"}
     elif kind == "wave":
@@ -276,6 +283,8 @@ RUNS = [
     ("paper-impulse", {"dof": 2}, dict(kind="tcopc", force_max=20.0, alpha_max=500.0)),
     ("paper-sine", {}, dict(kind="tdpa", force_max=[5.0, 40.0, 400.0], mixed=True)),
     ("paper-sine", {"dof": 2}, dict(kind="tdpn", force_max=10.0)),
+    ("paper-sine", {}, dict(kind="tcopc", energy_reserve=0.5, reserve_power=2.0, mixed=True)),
+    ("paper-sine", {"dof": 2}, dict(kind="tcopc", energy_reserve=0.2, force_max=40.0)),
 ]
 
 

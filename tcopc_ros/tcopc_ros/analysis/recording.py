@@ -289,7 +289,9 @@ def full_scenario(rec: Recording):
                                  hub_index=str(rec.info.get("hub_index") or "none"),
                                  wave_impedance=rec.wave_impedance,
                                  tdpn_reserve=rec.tdpn_reserve,
-                                 force_max=sc.controller.force_max)
+                                 force_max=sc.controller.force_max,
+                                 energy_reserve=sc.controller.energy_reserve,
+                                 reserve_power=sc.controller.reserve_power)
     return replace_scenario(sc, dt=rec.dt, duration=rec.n * rec.dt, xi=rec.xi, controller=cfg)
 
 

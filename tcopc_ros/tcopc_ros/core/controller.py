@@ -85,6 +85,12 @@ class ControllerConfig:
         ``tdpn`` only: energy each end of a channel may spend before any has arrived, J
         (≥ 0, default 0.01 J; docs/method.md §6: with none, a channel from rest to a
         node with feedthrough never starts).
+    energy_reserve : float
+        ``tcopc`` with the exact solver: energy the observer keeps in reserve, J (0: none;
+        docs/method.md §7): damping ahead of a deficit so that the energy stays near
+        ``energy_reserve`` and a sudden deficit is first paid from it.
+    reserve_power : float
+        The largest rate at which the reserve is rebuilt, W (> 0).
     force_max : ndarray, shape (M,)
         Largest damping force ``|α_i·y|`` the controller may add on each link, N
         (``inf``: unlimited; docs/method.md §7). With the exact solver and the ``carry``
@@ -104,6 +110,8 @@ class ControllerConfig:
     wave_impedance: np.ndarray | None = None
     tdpn_reserve: float = 0.01
     force_max: np.ndarray | None = None
+    energy_reserve: float = 0.0
+    reserve_power: float = 1.0
 
     def __post_init__(self) -> None:
         if self.kind not in CONTROLLERS:
@@ -133,6 +141,7 @@ class ControllerConfig:
         if self.force_max is None:
             object.__setattr__(self, "force_max", np.full(m, math.inf))
         self._check_force_max()
+        self._check_reserve()
         object.__setattr__(self, "weights", distribution_weights(self.q))
         split = BoundedSplit(self.q, self.weights, self.alpha_max) \
             if self.bound_policy == "redistribute" else None
@@ -154,6 +163,17 @@ class ControllerConfig:
         if self.bound_policy != "carry":
             raise ConfigError("force_max", "no limit unless bound_policy is carry", f.tolist())
 
+    def _check_reserve(self) -> None:
+        """``energy_reserve`` ≥ 0 J (only for tcopc/exact), ``reserve_power`` > 0 W."""
+        reserve, power = self.energy_reserve, self.reserve_power
+        if not (math.isfinite(reserve) and reserve >= 0.0):
+            raise ConfigError("energy_reserve", "a finite energy >= 0 J", reserve)
+        if not (math.isfinite(power) and power > 0.0):
+            raise ConfigError("reserve_power", "a finite power > 0 W", power)
+        if reserve > 0.0 and (self.kind != "tcopc" or self.solver != "exact"):
+            raise ConfigError("energy_reserve", "0 unless kind is tcopc with solver exact",
+                              reserve)
+
     @property
     def force_limited(self) -> bool:
         """Whether some link's damping force is limited (``force_max`` finite)."""
@@ -162,18 +182,18 @@ class ControllerConfig:
     @classmethod
     def build(cls, kind: str, solver: str, q, n_nodes: int, xi: float,
               alpha_max=None, bound_policy: str = "carry", hub_index: str = "none",
-              wave_impedance=None, tdpn_reserve=0.01, force_max=None) -> ControllerConfig:
+              wave_impedance=None, tdpn_reserve=0.01, force_max=None, energy_reserve=0.0,
+              reserve_power=1.0) -> ControllerConfig:
         """Validate raw values (lists, numbers) and build the configuration."""
         q_matrix = validate_q(q, n_nodes)
         bounds = _per_link(alpha_max, n_nodes, "alpha_max", math.inf)
         impedance = _per_link(wave_impedance, n_nodes, "wave_impedance", 10.0)
-        try:
-            reserve = float(tdpn_reserve)
-        except (TypeError, ValueError):
-            raise ConfigError("tdpn_reserve", "a finite energy >= 0 J", tdpn_reserve) from None
+        reserve = _number(tdpn_reserve, "tdpn_reserve", "a finite energy >= 0 J")
         limits = _per_link(force_max, n_nodes, "force_max", math.inf)
+        energy = _number(energy_reserve, "energy_reserve", "a finite energy >= 0 J")
+        power = _number(reserve_power, "reserve_power", "a finite power > 0 W")
         return cls(kind, solver, q_matrix, float(xi), bounds, bound_policy, str(hub_index),
-                   impedance, reserve, limits)
+                   impedance, reserve, limits, energy, power)
 
     @property
     def ported(self) -> bool:
@@ -205,3 +225,13 @@ def _per_link(value, n_nodes: int, name: str, default: float) -> np.ndarray:
         return np.broadcast_to(np.asarray(value, dtype=float), (n_nodes,)).copy()
     except (TypeError, ValueError):
         raise ConfigError(name, f"a number or {n_nodes} numbers", value) from None
+
+
+def _number(value, name: str, expected: str) -> float:
+    """``value`` as a float, or a ConfigError naming ``name``."""
+    if isinstance(value, bool):
+        raise ConfigError(name, expected, value)
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(name, expected, value) from None

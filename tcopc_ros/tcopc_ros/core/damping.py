@@ -25,7 +25,7 @@ import math
 __all__ = ["BRAKE", "HOLD_RATIO", "LINK_SCALE_MIN", "FORCE_MARGIN", "solve_exact_total_damping",
            "energy_after", "solve_explicit_total_damping", "solve_link_damping_exact",
            "link_scale_exact", "link_needs", "link_feasible", "force_bound_total",
-           "force_bound_link", "force_limited_links"]
+           "force_bound_link", "force_limited_links", "reserve_target", "solve_reserve_damping"]
 
 #: Sentinel total damping meaning "infinite damping": the hub is held (y = 0).
 BRAKE = math.inf
@@ -224,6 +224,44 @@ def solve_exact_total_damping(e: float, p2: float, g: float, d: float, xi: float
     if d * c > HOLD_RATIO:
         c = BRAKE
     return min(c, c_max)
+
+
+def reserve_target(energy: float, reserve: float, power: float, dt: float) -> float:
+    """The energy a step with an energy reserve aims to end at, J.
+
+    ``min(E_r, E + ρ·ΔT)``: the reserve ``E_r`` once it is reached, else the current energy
+    raised at the rebuild power ``ρ`` (W) at most; never below 0 (``reserve = 0``: 0).
+    """
+    if reserve <= 0.0:
+        return 0.0
+    return max(0.0, min(reserve, energy + power * dt))
+
+
+def solve_reserve_damping(e: float, p2: float, g: float, d: float, xi: float, c_max: float,
+                          target: float) -> float:
+    """Total damping with an energy reserve: dissipation ahead of a deficit (W, N·s/m).
+
+    The least damping that keeps the energy after the step at or above ``target·ΔT``
+    (:func:`reserve_target`), but never less than :func:`solve_exact_total_damping`'s
+    (energy ≥ 0), and only where it reaches the target without holding the hub: where no
+    damping within ``c_max`` short of holding the hub reaches it, the plain solve's damping
+    is used (no best effort for the reserve's sake).
+
+    Parameters
+    ----------
+    e, p2, g, d, xi, c_max : float
+        As in :func:`solve_exact_total_damping`.
+    target : float
+        The energy to end the step at, divided by ΔT, W (≤ 0: the plain solve).
+    """
+    c_safe = solve_exact_total_damping(e, p2, g, d, xi, c_max)
+    if target <= 0.0 or c_safe == BRAKE:
+        return c_safe
+    c_reserve = solve_exact_total_damping(e - target, p2, g, d, xi, c_max)
+    if c_reserve == BRAKE or c_reserve <= c_safe or \
+            energy_after(e - target, p2, g, d, xi, c_reserve) < 0.0:
+        return c_safe
+    return c_reserve
 
 
 def _best_effort_damping(e: float, p2: float, g: float, d: float, xi: float,

@@ -26,9 +26,11 @@ from .damping import (
     force_bound_link,
     force_bound_total,
     force_limited_links,
+    reserve_target,
     solve_exact_total_damping,
     solve_explicit_total_damping,
     solve_link_damping_exact,
+    solve_reserve_damping,
 )
 from .hub import ImplicitEulerHub
 from .ports import energy_limited_scale
@@ -118,6 +120,8 @@ class HubCore:
         # controller.force_max: this step's damping bound from each link's force limit
         self._force_max = [float(f) for f in config.force_max]
         self._force_limited = config.force_limited
+        # controller.energy_reserve: tcopc's dissipation ahead of a deficit
+        self._reserve, self._reserve_power = config.energy_reserve, config.reserve_power
         # bound_policy "redistribute": the bounded Q-optimal split (None: "carry", c·w)
         splitter = config.bounded_split
         self._split = splitter.split if splitter is not None else None
@@ -368,9 +372,7 @@ class HubCore:
             gain = alpha = [0.0] * self._m
             y = direction = free
         else:
-            p2 = 0 + free * free
-            c = solve_exact_total_damping(energy / dt, p2, 0 + f_sum * free, d, self._xi,
-                                          self._total_cap(p2))
+            c = self._solve_total(0 + free * free, 0 + f_sum * free)
             if c == BRAKE:
                 gain = self._brake_gain
                 alpha = self._brake_alpha[:]
@@ -401,14 +403,13 @@ class HubCore:
 
     # ---------------------------------------------------------------- solvers
     def _solve_exact(self, free, f_sum, held):
-        m, d, dt = self._m, self._d, self._dt
+        m, d = self._m, self._d
         kind = self._kind
         if kind == "none":
             return [0.0] * m, free, [0.0] * m, free, False
         p2 = sum(map(mul, free, free))
         if kind == "tcopc":
-            c = solve_exact_total_damping(self.energy / dt, p2, sum(map(mul, f_sum, free)), d,
-                                          self._xi, self._total_cap(p2))
+            c = self._solve_total(p2, sum(map(mul, f_sum, free)))
             if self._split is not None:
                 # bound_policy "redistribute": the bounded Q-optimal split of c
                 return self._exact_output(c, free, self._brake_gain, self._brake_alpha,
@@ -434,13 +435,21 @@ class HubCore:
         return self._exact_output(c, free, weights, [math.inf] * m,
                                   lambda total: [total * w for w in weights])
 
-    def _total_cap(self, p2: float) -> float:
-        """This step's cap on tcopc's total damping, N·s/m: the bounds' ``c_max`` and, with
-        ``force_max``, the largest total whose split keeps every damping force within it."""
-        if not self._force_limited:
-            return self._c_max
-        return force_bound_total(self._c_max, math.sqrt(p2), self._d, self._weights,
-                                 self._force_max)
+    def _solve_total(self, p2: float, g: float) -> float:
+        """tcopc's total damping this step (exact solve), N·s/m.
+
+        Capped by the bounds' ``c_max`` and, with ``force_max``, by the largest total whose
+        split keeps every damping force within it; with ``energy_reserve``, the reserve's
+        solve (:func:`~tcopc_ros.core.damping.solve_reserve_damping`).
+        """
+        d, dt = self._d, self._dt
+        cap = self._c_max
+        if self._force_limited:
+            cap = force_bound_total(cap, math.sqrt(p2), d, self._weights, self._force_max)
+        if self._reserve <= 0.0:
+            return solve_exact_total_damping(self.energy / dt, p2, g, d, self._xi, cap)
+        target = reserve_target(self.energy, self._reserve, self._reserve_power, dt) / dt
+        return solve_reserve_damping(self.energy / dt, p2, g, d, self._xi, cap, target)
 
     def _exact_output(self, c, free, brake_gain, brake_alpha, split):
         """``(alpha, y, gain, direction, braked)`` of an exact step with total damping ``c``."""

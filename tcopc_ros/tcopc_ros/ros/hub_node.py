@@ -78,6 +78,10 @@ def declare_hub_params(node) -> dict:
     p["damping_force_max"] = P.get("damping_force_max", [], "Largest damping force the "
                                    "controller adds per link, N (0 = unlimited)",
                                    kind="double_array")
+    p["energy_reserve"] = P.get("energy_reserve", 0.0, "tcopc: energy the observer keeps in "
+                                "reserve by damping ahead of a deficit, J (0 = none)", lower=0.0)
+    p["reserve_power"] = P.get("reserve_power", 1.0, "tcopc: largest rebuild rate of the "
+                               "energy reserve, W", lower=0.0)
     p["bound_policy"] = P.get("bound_policy", "carry", "How damping bounds apply",
                               choices=BOUND_POLICIES)
     p["hub_index"] = P.get("hub_index", "none", "tdpa: 'share' gives the link observers the hub "

@@ -70,7 +70,9 @@ def hub_core_from_params(p: dict) -> HubCore:
         config = ControllerConfig.build(str(p["controller"]), str(p["solver"]), q_arg, m,
                                         xi, alpha_max, str(p.get("bound_policy", "carry")),
                                         str(p.get("hub_index", "none")), wave,
-                                        float(p.get("tdpn_reserve", 0.01)), force_max)
+                                        float(p.get("tdpn_reserve", 0.01)), force_max,
+                                        float(p.get("energy_reserve", 0.0)),
+                                        float(p.get("reserve_power", 1.0)))
     except ConfigError as exc:
         name = "damping_force_max" if exc.field == "force_max" else exc.field
         raise ConfigError(f"parameter {name}", exc.expected, exc.actual) from None

@@ -67,7 +67,8 @@ def _register_core() -> None:
                weights._vertex_multiplier, weights._free_indices, weights._sub_matrix,
                weights._eqp_step, weights._polish, ports.tdpn_node_scale,
                ports.energy_limited_scale, damping.force_bound_total, damping.force_bound_link,
-               damping.force_limited_links):
+               damping.force_limited_links, damping.reserve_target,
+               damping.solve_reserve_damping):
         register_jitable(error_model="numpy")(fn)
 
 
@@ -80,6 +81,8 @@ _solve_links = damping.solve_link_damping_exact
 _force_total = damping.force_bound_total
 _force_link = damping.force_bound_link
 _force_links = damping.force_limited_links
+_reserve_target = damping.reserve_target
+_solve_reserve = damping.solve_reserve_damping
 _split_bounded = weights.split_bounded
 _tdpn_scale = ports.tdpn_node_scale
 _wave_scale = ports.energy_limited_scale
@@ -148,10 +151,11 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     ----------
     dt : float
         Step ΔT, s.
-    hub_params : ndarray, shape (8,)
+    hub_params : ndarray, shape (10,)
         ``d`` (m/(N·s)), ``m/ΔT`` (kg/s), ``k`` (N/m), ``m`` (kg), ``ξ`` (N·s/m), the
         total damping cap ``c_max`` and the redistribute cap ``Σα_max`` (N·s/m), the
-        tdpn reserve ``E_0`` (J).
+        tdpn reserve ``E_0`` (J), tcopc's energy reserve ``E_r`` (J) and its rebuild
+        power ``ρ`` (W).
     flags : ndarray of int64, shape (5,)
         Controller kind (``KIND_*``), exact solver (1) or explicit (0), bound policy
         redistribute (1) or carry (0), Q diagonal (1), tdpa's hub index shared (1).
@@ -206,6 +210,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
         hub_params[0], hub_params[1], hub_params[2], hub_params[3], hub_params[4],
         hub_params[5], hub_params[6])
     reserve = hub_params[7]
+    energy_reserve, reserve_power = hub_params[8], hub_params[9]
     kind, exact, redistribute, diagonal = flags[0], flags[1] == 1, flags[2] == 1, flags[3] == 1
     share_xi = flags[4] == 1
     w, alpha_max, brake_gain, brake_alpha = (link_params[0], link_params[1], link_params[2],
@@ -467,7 +472,12 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                     c_step = c_max
                     if force_limited:
                         c_step = _force_total(c_max, math.sqrt(p2), d, w, force_max)
-                    c = _solve_exact(energy / dt, p2, _dot(f_sum, free), d, xi, c_step)
+                    if energy_reserve <= 0.0:
+                        c = _solve_exact(energy / dt, p2, _dot(f_sum, free), d, xi, c_step)
+                    else:
+                        target = _reserve_target(energy, energy_reserve, reserve_power, dt) / dt
+                        c = _solve_reserve(energy / dt, p2, _dot(f_sum, free), d, xi, c_step,
+                                           target)
                     if c != _BRAKE:     # c ≤ c_max already: the carry split fits the bounds
                         _split(alpha, c, w, alpha_max, total_max, diagonal, q, redistribute,
                                False)

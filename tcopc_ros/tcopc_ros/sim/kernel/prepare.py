@@ -210,7 +210,7 @@ def hub_arrays(hub: ImplicitEulerHub, config: ControllerConfig
     hub_params = np.array([hub.feedthrough, model.mass / hub.dt, model.stiffness, model.mass,
                            config.xi, config.total_damping_max,
                            split.total_max if split is not None else math.inf,
-                           config.tdpn_reserve])
+                           config.tdpn_reserve, config.energy_reserve, config.reserve_power])
     flags = np.array([_KINDS[config.kind], config.solver == "exact", split is not None,
                       split is not None and split.diagonal, config.hub_index == "share"],
                      dtype=np.int64)
