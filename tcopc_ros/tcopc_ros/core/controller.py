@@ -87,8 +87,8 @@ class ControllerConfig:
         node with feedthrough never starts).
     energy_reserve : float
         ``tcopc`` with the exact solver: energy the observer keeps in reserve, J (0: none;
-        docs/method.md §7): damping ahead of a deficit so that the energy stays near
-        ``energy_reserve`` and a sudden deficit is first paid from it.
+        docs/method.md §7.1): damping ahead of a deficit that aims the observed energy at
+        ``energy_reserve``, so that a sudden deficit is first paid from what is there.
     reserve_power : float
         The largest rate at which the reserve is rebuilt, W (> 0).
     force_max : ndarray, shape (M,)

@@ -239,7 +239,7 @@ def reserve_target(energy: float, reserve: float, power: float, dt: float) -> fl
 
 def solve_reserve_damping(e: float, p2: float, g: float, d: float, xi: float, c_max: float,
                           target: float) -> float:
-    """Total damping with an energy reserve: dissipation ahead of a deficit (W, N·s/m).
+    """Total damping with an energy reserve, N·s/m: dissipation ahead of a deficit.
 
     The least damping that keeps the energy after the step at or above ``target·ΔT``
     (:func:`reserve_target`), but never less than :func:`solve_exact_total_damping`'s
