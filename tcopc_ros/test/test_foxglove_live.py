@@ -13,6 +13,7 @@ subscribes to every advertised channel and the values it receives must be the re
 from __future__ import annotations
 
 import json
+import re
 import socket
 import struct
 import subprocess
@@ -21,6 +22,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from rosenv import ros_env
 from test_viewer_export import TOPICS, read_viewer
@@ -194,6 +196,69 @@ def test_live_channels_equal_the_export(bags, which, tmp_path):
         {t: _schemas[t].name for t in TOPICS}
 
 
+def _steps(walls, dof: int = 1, m: int = 1) -> dict[str, np.ndarray]:
+    """``hub/state`` rows with the given wall times (1 s steps)."""
+    n = len(walls)
+    rows = {name: np.zeros((n, m)) for name in ("forces_received", "forces_modified", "alpha",
+                                                 "dissipated")}
+    rows.update(step=np.arange(n, dtype=float)[:, None], wall_time=np.array(walls)[:, None],
+                output=np.zeros((n, dof)), position=np.zeros((n, dof)), energy=np.zeros((n, 1)),
+                operator_force=np.zeros((n, dof)), braked=np.zeros((n, 1)))
+    return rows
+
+
+def _relay(live: LiveViewer, t: float, delay: float) -> None:
+    """One forwarded sample per direction of link 0, released at ``t`` after ``delay``."""
+    live.on_relay(np.array([0, 0]), np.array([0, 1]), np.array([t - delay] * 2),
+                  np.array([delay] * 2), np.array([t, t]))
+
+
+def test_steps_wait_for_every_source_and_late_ones_are_counted():
+    live = LiveViewer(port=0, hold=2.5)
+    try:
+        live.on_info({"node_names": ["a"], "dof": 1, "dt": 1.0, "t0_epoch": 0.0})
+        # nothing from the follower yet: no step is covered, none goes out before the hold
+        _relay(live, 0.5, 0.1)
+        live.on_state(_steps([0.0, 1.0, 2.0]))
+        assert (live.sent, live.pending) == (0, 3)
+        live.on_follower(0, np.array([0.2]), np.array([[1.5]]))
+        live.flush()
+        assert (live.sent, live.sent_uncovered, live.pending) == (1, 0, 2)   # step 0 only
+        # the hold sends steps 1 and 2 without the rows covering them (step 4 at 4.6 s)
+        state = _steps([0.0, 1.0, 2.0, 3.0, 4.6])
+        live.on_state({k: v[3:] for k, v in state.items()})
+        assert (live.sent, live.sent_uncovered) == (3, 2)
+        # rows for 3 s arrive late: steps 1-2 showed the stale 0.1 s delay; step 3 is covered
+        _relay(live, 2.9, 0.3)
+        live.on_follower(0, np.array([3.5]), np.array([[2.0]]))
+        _relay(live, 4.7, 0.4)
+        live.flush()
+        assert (live.sent, live.sent_uncovered, live.pending) == (4, 2, 1)
+        live.flush(everything=True)               # step 4: after the follower's last row
+        assert (live.sent, live.sent_uncovered, live.pending) == (5, 3, 0)
+    finally:
+        live.close()
+
+
+def test_a_source_that_never_sends_stops_holding_steps_after_the_hold():
+    live = LiveViewer(port=0, hold=0.25)
+    try:
+        live.on_info({"node_names": ["a"], "dof": 1, "dt": 0.1, "t0_epoch": 0.0})
+        walls = np.arange(10) * 0.1
+        sent = []
+        for k, t in enumerate(walls):            # the relay keeps up; the follower is silent
+            _relay(live, t + 0.05, 0.02)
+            live.on_state({name: v[k:k + 1] for name, v in _steps(walls).items()})
+            sent.append(live.sent)
+        # the first steps wait for the follower; once the hub is the hold past its first
+        # step, the follower counts as one that does not publish: the relay's rows alone
+        # cover a step from then on
+        assert sent == [0, 0, 0, 4, 5, 6, 7, 8, 9, 10]
+        assert live.sent_uncovered == 0
+    finally:
+        live.close()
+
+
 def test_a_busy_port_is_a_one_line_error():
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -246,7 +311,7 @@ def test_live_view_of_a_network_run(tmp_path):
     rows = [by_step[m["step"]] for _t, m in hub]
     for _t, m in hub:
         assert (_t, m) == exported["/tcopc/hub"][by_step[m["step"]]]   # log time and values
-    delays_equal = followers_equal = total = 0
+    differ: set[int] = set()            # steps whose delays or follower positions differ
     for topic in TOPICS[1:]:
         got = client.messages.get(topic, [])
         assert len(got) == len(hub), topic
@@ -257,17 +322,19 @@ def test_live_view_of_a_network_run(tmp_path):
                 for key in ("time", "force_received", "force_used", "alpha",
                             "dissipated_share"):
                     assert m[key] == ref[key], (topic, key, k)
-                total += 1
-                delays_equal += all(m[key] == ref[key] for key in m if "delay" in key
-                                    or "lateness" in key)
             else:
                 assert m["time"] == ref["time"]
-                followers_equal += m == ref
-    # delays and follower positions: equal on a quiet machine (100 % measured); under a full
-    # suite's load 64-68 % of the steps matched in fresh-clone CI runs, also with a 3 s
-    # hold (cause not found: a known miss of the live view, see docs/viewing.md)
-    assert delays_equal >= 0.5 * total, (delays_equal, total)
-    assert followers_equal >= 0.5 * total, (followers_equal, total)
+            if m != ref:
+                differ.add(k)
+    # delays and follower positions: equal at every step the monitor sent once the rows
+    # covering it had arrived; delivery to the monitor (a normal-priority process beside the
+    # run's real-time loops) stalled for up to 3.8 s on a loaded machine, and the steps sent
+    # by the hold meanwhile are counted, and only those may differ
+    found = re.search(r"(\d+) steps sent, (\d+) of them before", err)
+    assert found, err[-2000:]
+    sent, uncovered = int(found.group(1)), int(found.group(2))
+    assert sent >= len(hub)
+    assert len(differ) <= uncovered, (len(differ), uncovered, sorted(differ)[:20])
 
 
 def test_foxglove_option_defaults_to_8765_on_loopback(capsys):

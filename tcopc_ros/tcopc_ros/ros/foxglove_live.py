@@ -7,11 +7,13 @@ rows) to a :class:`LiveViewer`, which serves the channels of :mod:`tcopc_ros.wir
 WebSocket protocol with ``foxglove-sdk``: bound to 127.0.0.1 by default, no client
 publishing, no services, no parameters (read-only).
 
-A hub step is sent once the relay's and the followers' rows covering its wall time have
-arrived (they come in batches, every ~50 ms), so the delays and follower positions at a
-step are the ones the analysis of the recording holds onto it; a source that falls
-silent delays a step by at most :attr:`LiveViewer.hold` seconds of hub time, after which
-the step goes out with the newest values known. No rclpy here.
+A hub step is sent once the rows of every source (each link's relay stream in both
+directions, each follower) covering its wall time have arrived (they come in batches,
+every ~50 ms), so the delays and follower positions at a step are the ones the analysis of
+the recording holds onto it. A source that is silent, or whose rows reach the monitor late,
+delays a step by at most :attr:`LiveViewer.hold` seconds of hub time, after which the step
+goes out with the newest values known and is counted in :attr:`LiveViewer.sent_uncovered`:
+only those steps can differ from the recording. No rclpy here.
 """
 
 from __future__ import annotations
@@ -103,9 +105,14 @@ class LiveViewer:
         self.server: Any = None
         self.channels: dict[str, Any] = {}
         self.layout: tuple | None = None
+        #: hub steps sent so far
         self.sent = 0
+        #: of those, steps sent before every source's rows covering them had arrived (by the
+        #: hold or at the end): the only steps whose delays or follower positions may differ
+        #: from the recording's
+        self.sent_uncovered = 0
         self._pending: list[dict[str, np.ndarray]] = []
-        self._newest_wall = -np.inf
+        self._newest_wall, self._first_wall = -np.inf, np.inf
         self._encode = json.JSONEncoder(allow_nan=False, separators=(",", ":")).encode
 
     @property
@@ -121,6 +128,11 @@ class LiveViewer:
             self.server = self._fx.start_server(
                 name="tcopc_monitor", host=self.host, port=self._port, capabilities=[],
                 context=self.context, message_backlog_size=1 << 16)
+
+    @property
+    def pending(self) -> int:
+        """Hub steps received and not sent yet (waiting for the rows covering them)."""
+        return len(self._pending)
 
     @property
     def url(self) -> str:
@@ -149,7 +161,7 @@ class LiveViewer:
         self._relay = {(i, d): _Held(2) for i in range(m) for d in (0, 1)}
         self._followers = {i: _Held(dof, rest=0.0) for i in range(m)}
         self._pending = []
-        self._newest_wall = -np.inf
+        self._newest_wall, self._first_wall = -np.inf, np.inf
         self._start()
 
     def on_relay(self, link: np.ndarray, direction: np.ndarray, t_send: np.ndarray,
@@ -179,14 +191,19 @@ class LiveViewer:
         for k in range(n):
             self._pending.append({name: v[k] for name, v in rows.items()})
         self._newest_wall = max(self._newest_wall, float(np.max(rows["wall_time"][:, 0])))
+        self._first_wall = min(self._first_wall, float(np.min(rows["wall_time"][:, 0])))
         self.flush()
 
     # ------------------------------------------------------------------ output
     def _covered(self) -> float:
-        """Hub wall time up to which every source that sent anything has sent its rows."""
-        latest = [h.latest for h in (*self._relay.values(), *self._followers.values())
-                  if h.seen]
-        return min(latest) if latest else -np.inf
+        """Hub wall time before which every source has sent all its rows, s.
+
+        A source that has sent nothing yet holds every step back (its first rows may still
+        come) until the hub is :attr:`hold` past its first step; from then on it is taken
+        as one that does not publish (a follower without ``follower_state``)."""
+        waiting = self._newest_wall - self._first_wall <= self.hold
+        sources = (*self._relay.values(), *self._followers.values())
+        return min((h.latest for h in sources if h.seen or waiting), default=np.inf)
 
     def flush(self, everything: bool = False) -> int:
         """Send the pending steps that are covered (``everything``: all); return how many."""
@@ -194,14 +211,18 @@ class LiveViewer:
             return 0
         names, dof, dt, t0_epoch = self.layout
         self._pending.sort(key=lambda r: r["step"][0])
-        limit = max(self._covered(), self._newest_wall - self.hold)
         same = 0.01 * dt
+        # a step is covered when every source has a row later than the step's own time
+        # (rows come in time order per source; within ``same`` counts as the step's own)
+        covered = self._covered() - same
+        limit = max(covered, self._newest_wall - self.hold)
         ready = self._pending if everything else \
-            [r for r in self._pending if r["wall_time"][0] <= limit]
+            [r for r in self._pending if r["wall_time"][0] < limit]
         if not ready:
             return 0
         self._pending = [] if everything else \
-            [r for r in self._pending if r["wall_time"][0] > limit]
+            [r for r in self._pending if r["wall_time"][0] >= limit]
+        self.sent_uncovered += sum(1 for r in ready if not r["wall_time"][0] < covered)
         m = len(names)
         delay = np.full((len(ready), m, 2), np.nan)
         late = np.full((len(ready), m, 2), np.nan)

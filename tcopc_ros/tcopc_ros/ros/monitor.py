@@ -615,7 +615,8 @@ def build_parser() -> OneLineParser:
                          "only)")
     ap.add_argument("--foxglove-linger", type=positive_float("--foxglove-linger"), default=2.0,
                     metavar="S", help="keep the Foxglove server up this many seconds after "
-                    "the run ended (default 2)")
+                    "the run ended (default 2): the last steps wait for rows still on their "
+                    "way, then go to the viewer")
     ap.add_argument("--foxglove-hold", type=positive_float("--foxglove-hold"), default=0.25,
                     metavar="S", help="longest a hub step waits for the relay's and the "
                     "followers' rows before it is sent with the newest values held (default "
@@ -729,10 +730,23 @@ def run(args) -> int:
         if view.status == "hub gone" and code == EXIT_OK:
             code = EXIT_NO_RUN
         if live is not None:
+            # the last steps wait for the rows still on their way (within the linger), then
+            # the viewer gets them before the server stops
+            linger = args.foxglove_linger if code != EXIT_INTERRUPTED else 0.0
+            end = time.monotonic() + linger
+            while live.pending and time.monotonic() < end and not stop["sig"]:
+                tap.poll(view)
+                live.flush()
+                time.sleep(0.05)
             live.flush(everything=True)
-            end = time.monotonic() + (args.foxglove_linger if code != EXIT_INTERRUPTED else 0)
+            end = max(end, time.monotonic() + min(linger, 0.5))
             while time.monotonic() < end and not stop["sig"]:
                 time.sleep(0.05)
+            sys.stderr.write(
+                f"{PROG}: Foxglove live view: {live.sent} steps sent, {live.sent_uncovered} "
+                f"of them before the relay's and followers' rows up to their time had "
+                f"arrived (--foxglove-hold {live.hold:g} s; only those may differ from the "
+                "recording)\n")
     finally:
         if live is not None:
             live.close()
