@@ -2,6 +2,8 @@
 """The device-limits study's Pareto figure and the issue's moonshot figures.
 
     python scripts/usable_figure.py --results out/usable [--png docs/figures/usable.png]
+    python scripts/usable_figure.py --results out/model_error --png docs/figures/model_error.png \
+        --title "Hub model error (studies/model_error.yaml)"
 
 Reads ``results.parquet`` of ``tcopc_study --study studies/usable.yaml`` and prints, per
 variant over every network of every family: the share that stayed stable, the median held
@@ -76,7 +78,8 @@ def figures(rows: list[dict]) -> tuple[list[str], dict[str, dict[str, float]]]:
     return order, out
 
 
-def pareto_png(rows: list[dict], path: Path) -> None:
+def pareto_png(rows: list[dict], path: Path,
+               title: str = "Device limits (studies/usable.yaml)") -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -104,8 +107,8 @@ def pareto_png(rows: list[dict], path: Path) -> None:
     ax.set_ylabel("worst sync error, median (m)")
     ax.axvline(10, color="0.5", lw=0.8, ls="--")
     fig.colorbar(sc, ax=ax, label="carried deficit / operator's work, median (1e-6: none)")
-    ax.set_title("Device limits (studies/usable.yaml): one point per family and variant; "
-                 "lower left is better", fontsize=10)
+    ax.set_title(f"{title}: one point per family and variant; lower left is better",
+                 fontsize=10)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -116,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--results", required=True, type=Path, help="the study's --out folder")
     ap.add_argument("--png", type=Path, help="write the Pareto figure here")
+    ap.add_argument("--title", default="Device limits (studies/usable.yaml)",
+                    help="the figure's title (the study)")
     args = ap.parse_args(argv)
     if not (args.results / "results.parquet").is_file():
         print(f"usable_figure: error: --results: expected a study folder with results.parquet, "
@@ -138,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     print("moonshot (deficit <= 1 % everywhere, held <= 10 %, better than "
           f"{reference} on >= 50 %): " + (", ".join(hits) if hits else "no variant"))
     if args.png:
-        pareto_png(rows, args.png)
+        pareto_png(rows, args.png, args.title)
         print(f"figure: {args.png}")
     return 0
 

@@ -36,7 +36,10 @@ BUILTIN_SCENARIOS = ("paper-impulse", "paper-sine")
 
 _TOP_KEYS = {"name", "dt", "duration", "dof", "hub", "input", "controller", "nodes", "divergence",
              "fault_seed", "files"}
-_HUB_KEYS = {"model", "mass", "damping", "stiffness", "xi"}
+_HUB_KEYS = {"model", "mass", "damping", "stiffness", "xi", "model_error",
+             "model_error_bound"}
+#: The hub parameters ``hub.model_error`` may name (relative errors of each).
+_MODEL_ERROR_KEYS = ("mass", "damping", "stiffness")
 _CONTROLLER_KEYS = {"kind", "solver", "q", "alpha_max", "bound_policy", "hub_index",
                     "wave_impedance", "tdpn_reserve", "force_max", "energy_reserve",
                     "reserve_power"}
@@ -91,8 +94,9 @@ class Scenario:
     dof : int
         Degrees of freedom of the exchanged signals.
     hub : HubModel
+        The simulated hub (device).
     xi : float
-        Hub passivity index used by the observer, N·s/m.
+        Hub passivity index used by the observer, N·s/m (of the model it believes).
     operator_input : OperatorInput
     controller : ControllerConfig
     nodes : tuple of NodeSpec
@@ -106,6 +110,12 @@ class Scenario:
     trace_texts : dict
         Name (as written in ``source``) → content of every trace file the scenario
         uses (see :meth:`self_contained_source` and :func:`save_scenario_folder`).
+    hub_believed : HubModel or None
+        ``hub.model_error``: the model the controller believes (its solve's feedthrough,
+        prediction and ``xi``); None when it knows ``hub`` exactly.
+    device_xi : float or None
+        The simulated hub's own passivity index when it differs from the believed one,
+        N·s/m: the true closed-loop energy (``true_min_energy``) is counted with it.
     """
 
     name: str
@@ -122,6 +132,10 @@ class Scenario:
     base_dir: str | None = None
     fault_seed: int = 0
     trace_texts: dict[str, str] = field(default_factory=dict)
+    #: ``hub.model_error``: the hub model the controller believes (None: it knows ``hub``)
+    hub_believed: HubModel | None = None
+    #: the simulated hub's own passivity index under a model error, N·s/m (None: ``xi``)
+    device_xi: float | None = None
 
     @property
     def steps(self) -> int:
@@ -453,10 +467,20 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
             if key not in hub_raw:
                 raise ConfigError(f"hub.{key}", "a number (or give hub.model)", None)
         hub = HubModel(hub_raw["mass"], hub_raw["damping"], hub_raw["stiffness"])
-    model_xi = output_feedback_passivity_index(hub)
+    believed = _believed_model(hub, hub_raw.get("model_error", 0.0))
+    model_xi = output_feedback_passivity_index(believed or hub)
     xi_raw = hub_raw.get("xi", "auto")
+    bound = hub_raw.get("model_error_bound", 0.0)
+    if isinstance(bound, bool) or not isinstance(bound, (int, float)) or \
+            not math.isfinite(bound) or not 0.0 <= bound <= 10.0:
+        raise ConfigError("hub.model_error_bound", "a relative error >= 0 and <= 10 (the "
+                          "largest the believed damping may be off by)", bound)
+    if bound and xi_raw != "auto":
+        raise ConfigError("hub.xi", "'auto' with hub.model_error_bound (the bound sets the "
+                          "index)", xi_raw)
     if xi_raw == "auto":
-        xi = model_xi
+        # the least index of a hub whose damping is within the bound of the believed one
+        xi = model_xi / (1.0 + bound)
     else:
         if isinstance(xi_raw, bool) or not isinstance(xi_raw, (int, float)) or \
                 not math.isfinite(xi_raw) or xi_raw < 0:
@@ -552,7 +576,33 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
     source = _plain_copy(raw)
     return Scenario(name, dt, duration, dof, hub, xi, operator_input, controller, tuple(nodes),
                     speed_limit, source, str(base_dir) if base_dir is not None else None,
-                    fault_seed=fault_seed, trace_texts=dict(traces.texts))
+                    fault_seed=fault_seed, trace_texts=dict(traces.texts),
+                    hub_believed=believed,
+                    device_xi=output_feedback_passivity_index(hub) if believed else None)
+
+
+def _believed_model(hub: HubModel, raw: Any) -> HubModel | None:
+    """The hub model the controller believes under ``hub.model_error`` (None: exact).
+
+    ``raw``: one relative error for mass, damping and stiffness, or a mapping naming
+    some of them; the controller believes ``p·(1 + e)`` of the simulated ``p``.
+    """
+    field = "hub.model_error"
+    if isinstance(raw, dict):
+        raw = _check_keys(raw, set(_MODEL_ERROR_KEYS), field)
+        errors = {key: raw.get(key, 0.0) for key in _MODEL_ERROR_KEYS}
+    else:
+        errors = dict.fromkeys(_MODEL_ERROR_KEYS, raw)
+    for key, value in errors.items():
+        name = field if not isinstance(raw, dict) else f"{field}.{key}"
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                not math.isfinite(value) or not -1.0 < value <= 10.0:
+            raise ConfigError(name, "a relative error > -1 and <= 10 (0.2: the controller "
+                              "believes 20 % more than the simulated hub has)", value)
+    if all(value == 0.0 for value in errors.values()):
+        return None
+    return HubModel(hub.mass * (1.0 + errors["mass"]), hub.damping * (1.0 + errors["damping"]),
+                    hub.stiffness * (1.0 + errors["stiffness"]))
 
 
 def _plain_copy(value: Any) -> Any:

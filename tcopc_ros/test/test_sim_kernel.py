@@ -71,12 +71,18 @@ CASES = [
     ("tcopc-reserve", "exact", "carry", "diag", 1), ("tcopc-reserve", "exact", "carry", "full", 2),
     ("tcopc-reserve", "exact", "redistribute", "diag", 1),
     ("tcopc-reserve-force", "exact", "carry", "diag", 1),
+    # hub.model_error: the simulated hub is not the model the controller solves with
+    ("tcopc-device", "exact", "carry", "diag", 1), ("tcopc-device", "exact", "carry", "full", 2),
+    ("tcopc-device", "explicit", "carry", "diag", 1),
+    ("tdpa-device", "exact", "carry", "diag", 2), ("tdpn-device", "exact", "carry", "diag", 1),
+    ("wave-device", "exact", "carry", "diag", 1), ("none-device", "exact", "carry", "diag", 1),
 ]
 
 
 def config_of(kind: str, solver: str, q, m: int, xi: float, bounds, policy: str, rng):
     """A ControllerConfig for a CASES kind (``tdpa-share``: tdpa with the hub index shared)."""
     extra = {}
+    kind = kind.removesuffix("-device")
     if kind.endswith("-force"):     # damping force limits, one link unlimited
         kind = kind[:-len("-force")]
         limits = 10.0 ** rng.uniform(-1, 2, m)
@@ -112,8 +118,15 @@ def test_compiled_hub_step_is_hub_core(kind, solver, policy, q_shape, dof):
         hub = ImplicitEulerHub(model, 1e-3)
         config = config_of(kind, solver, q, m, model.damping * rng.random(), bounds, policy,
                            rng)
-        core = HubCore(hub, config, dof)
-        hub_params, flags, link_params, q_array = hub_arrays(hub, config)
+        device = device_xi = None
+        if kind.endswith("-device"):    # the device: each parameter off by up to ±50 %
+            errors = rng.uniform(-0.5, 0.5, 3)
+            device = ImplicitEulerHub(HubModel(model.mass * (1 + errors[0]),
+                                               model.damping * (1 + errors[1]),
+                                               model.stiffness * (1 + errors[2])), hub.dt)
+            device_xi = device.model.damping
+        core = HubCore(hub, config, dof, device=device, device_xi=device_xi)
+        hub_params, flags, link_params, q_array = hub_arrays(hub, config, device, device_xi)
         f_op = np.where(np.arange(steps) % 5 == 0, signals(rng, steps), 0.0)
         f_op[rng.random(steps) < 0.01] = math.inf                    # rejected operator force
         rows = signals(rng, (steps, m, core.message_width))
@@ -122,20 +135,26 @@ def test_compiled_hub_step_is_hub_core(kind, solver, policy, q_shape, dof):
         rows[rng.random((steps, m)) < 0.05] = math.nan               # lost samples
         stats, _, _, traj = loop.hub_sequence(hub.dt, hub_params, flags, link_params,
                                                q_array, f_op, rows, dof)
-        ys, _, _, received, modified, alphas, energy, energy_unc, hub_energy, _, _, _, _, \
-            braked, _, _ = traj
+        ys, xs, _, received, modified, alphas, energy, energy_unc, hub_energy, _, _, _, _, \
+            braked, _, _, true_energy = traj
         assert ys.shape[0] == steps
+        true_min = math.inf
         for n in range(steps):
             y, got, gain, direction, alpha, e, e_unc, held = core.step_raw(
                 [float(f_op[n])] * dof, rows[n].tolist())
+            true_min = min(true_min, core.true_energy)
             ok = (near(ys[n], y) and near(received[n], got)
                   and near(modified[n], np.asarray(got) + np.outer(gain, direction))
                   and near(alphas[n], alpha) and bool(braked[n]) == held
                   and near(energy[n], e) and near(energy_unc[n], e_unc)
-                  and near(hub_energy[n], core.hub_energy()))
+                  and near(hub_energy[n], core.hub_energy()) and near(xs[n], core.position)
+                  and near(true_energy[n], core.true_energy))
             assert ok, (trial, n)
         names = dict(zip(loop.STAT_NAMES, stats))
         assert near(names["final_energy"], core.energy)
+        assert near(names["true_min_energy"], true_min)
+        if device is None:
+            assert true_min == names["min_energy"]
         assert (names["rejected_forces"], names["rejected_operator"]) == (
             core.rejected_forces, core.rejected_operator)
         assert core.rejected_forces > 0
@@ -179,8 +198,8 @@ def test_compiled_solves_are_cores_functions_bit_for_bit():
 # --------------------------------------------------------------- whole runs
 #: Energies that are round-off zeros in a passive run (the observer's E near 0): compared to
 #: the run's energy scale, max(1 J, injected energy), not to their own size.
-ENERGY_KEYS = ("min_energy", "final_energy", "uncompensated_deficit", "node_energy_final",
-               "node_energy_min")
+ENERGY_KEYS = ("min_energy", "true_min_energy", "final_energy", "uncompensated_deficit",
+               "node_energy_final", "node_energy_min")
 
 
 #: Held (c = ∞) versus a finite c just under the hold threshold can flip on round-off
@@ -222,8 +241,10 @@ def differing(a: dict, b: dict, tol=1e-9) -> list[str]:
 
 
 def random_network(rng, base: str, duration: float, dof: int = 1, trace: bool = False,
-                   reorder: bool = False, **controller):
+                   reorder: bool = False, model_error=None, **controller):
     raw = dict(load_scenario(base).source, duration=duration, dof=dof)
+    if model_error is not None:
+        raw["hub"] = dict(raw["hub"], model_error=model_error)
     raw["controller"] = dict(raw.get("controller", {}), **controller)
     mixed = raw["controller"].pop("mixed", False)
     nodes, files = [], {}
@@ -285,6 +306,12 @@ RUNS = [
     ("paper-sine", {"dof": 2}, dict(kind="tdpn", force_max=10.0)),
     ("paper-sine", {}, dict(kind="tcopc", energy_reserve=0.5, reserve_power=2.0, mixed=True)),
     ("paper-sine", {"dof": 2}, dict(kind="tcopc", energy_reserve=0.2, force_max=40.0)),
+    ("paper-sine", {"model_error": 0.2}, dict(kind="tcopc", mixed=True)),
+    ("paper-sine", {"model_error": {"mass": -0.3, "stiffness": 0.5}, "dof": 2},
+     dict(kind="tcopc", force_max=40.0)),
+    ("paper-impulse", {"model_error": {"damping": -0.2}}, dict(kind="tcopc", solver="explicit")),
+    ("paper-sine", {"model_error": 0.3}, dict(kind="tdpa")),
+    ("paper-sine", {"model_error": -0.2}, dict(kind="tdpn")),
 ]
 
 

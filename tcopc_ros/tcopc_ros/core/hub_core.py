@@ -89,14 +89,23 @@ class HubCore:
     Parameters
     ----------
     hub : ImplicitEulerHub
-        The discretized hub (its ``dt`` is the step).
+        The discretized hub the controller solves with (its ``dt`` is the step).
     config : ControllerConfig
         Stabilizer, solver, Q, ξ and damping bounds.
     dof : int
         Degrees of freedom of the exchanged signals.
+    device : ImplicitEulerHub, optional
+        The hub as it is simulated when it differs from ``hub`` (``hub.model_error``): it
+        moves under the operator's and nodes' forces and the damping force the controller
+        commands (α_i·y′ with the prediction y′ of ``hub``; a held hub: the force that
+        holds ``hub``), and its output is what the observer measures and the nodes get.
+    device_xi : float, optional
+        The device's own passivity index, N·s/m (:attr:`true_energy`; default ``config.xi``).
     """
 
-    def __init__(self, hub: ImplicitEulerHub, config: ControllerConfig, dof: int = 1) -> None:
+    def __init__(self, hub: ImplicitEulerHub, config: ControllerConfig, dof: int = 1,
+                 device: ImplicitEulerHub | None = None,
+                 device_xi: float | None = None) -> None:
         self.hub = hub
         self.config = config
         self.dof = int(dof)
@@ -136,7 +145,7 @@ class HubCore:
         self._d = hub.feedthrough
         model = hub.model
         self._m_over_dt = model.mass / hub.dt
-        self._mass, self._k = model.mass, model.stiffness
+        self._k = model.stiffness
         self._xi = config.xi
         self._exact = config.solver == "exact"
         self._kind = config.kind
@@ -156,9 +165,22 @@ class HubCore:
         self._wave_used = [[0.0] * self.dof for _ in range(m)]
         self._share_xi = config.hub_index == "share"
         self._outgoing = [[0.0] * self.message_width for _ in range(m)]
+        # hub.model_error: the device that moves is not the model the controller solves with;
+        # it renders the damping force the controller commands (gain·direction, from the
+        # believed prediction) and its true output y is what the observer measures
+        self.device = device if device is not None else hub
+        self._misbelief = device is not None and device is not hub
+        dev = self.device.model
+        self._d_dev, self._m_over_dt_dev = self.device.feedthrough, dev.mass / hub.dt
+        self._mass_dev, self._k_dev = dev.mass, dev.stiffness
+        self._xi_dev = float(device_xi) if device_xi is not None else self._xi
+        #: the device's true closed-loop energy minus the observed one, J: the observer
+        #: credits its believed index ξ, the device has its own (Σ ΔT (ξ_dev − ξ) yᵀy)
+        self.index_gap_energy = 0.0
         # dof = 1 with the exact solver is the common case; a scalar kernel
         # computes it bit-for-bit like the general one, about 3x faster.
-        self._scalar = self.dof == 1 and self._exact and self._kind in ("tcopc", "none")
+        self._scalar = self.dof == 1 and self._exact and self._kind in ("tcopc", "none") \
+            and not self._misbelief
 
     # ------------------------------------------------------------- state views
     @property
@@ -206,9 +228,15 @@ class HubCore:
         return [list(self._v) for _ in range(self._m)]
 
     def hub_energy(self) -> float:
-        """Stored hub energy ``½ m vᵀv + ½ k xᵀx``, J."""
-        return 0.5 * self._mass * sum(v * v for v in self._v) + 0.5 * self._k * sum(
+        """Stored energy of the (simulated) hub ``½ m vᵀv + ½ k xᵀx``, J."""
+        return 0.5 * self._mass_dev * sum(v * v for v in self._v) + 0.5 * self._k_dev * sum(
             x * x for x in self._x)
+
+    @property
+    def true_energy(self) -> float:
+        """The closed-loop energy counted with the simulated hub's own index, J (equal to
+        :attr:`energy` unless ``hub.model_error`` is set)."""
+        return self.energy + self.index_gap_energy
 
     # -------------------------------------------------------------------- step
     def step(self, operator_force, forces) -> HubStep:
@@ -275,8 +303,17 @@ class HubCore:
             alpha, y, gain, direction, braked = self._solve_exact(free, f_sum, held)
         else:
             alpha, y, gain, direction, braked = self._solve_explicit(f_sum, held)
+        if self._misbelief:
+            # the device's own response to the commanded damping force Σgain·direction
+            total_gain, d_dev = sum(gain), self._d_dev
+            moved = [d_dev * (self._m_over_dt_dev * v - self._k_dev * x + fo - fs)
+                     - d_dev * total_gain * u
+                     for v, x, fo, fs, u in zip(self._v, self._x, f_op, f_sum, direction)]
+            if self._exact:
+                y = moved
 
         y2 = sum(map(mul, y, y))
+        self.index_gap_energy += dt * (self._xi_dev - self._xi) * y2
         energy_unc = self.energy + dt * (self._xi * y2 + sum(map(mul, f_sum, y)))
         dir_y = sum(map(mul, direction, y))
         link_energy, dissipated = self._link_energy, self._dissipated
@@ -300,7 +337,9 @@ class HubCore:
         if self._ported:
             self._encode(y)
 
-        if self._exact:
+        if self._misbelief:
+            new_v = moved
+        elif self._exact:
             new_v = y
         else:
             total_gain = sum(gain)

@@ -68,6 +68,9 @@ class SimResult:
     #: injected-fault counts per line (order of ``stale_dropped``): ``{lost_injected,
     #: silenced}`` (see :mod:`.faults`); None: unknown
     fault_counts: dict[str, list[int]] | None = None
+    #: (N,) J, the closed-loop energy counted with the simulated hub's own index
+    #: (``hub.model_error``); None: equal to ``energy``
+    true_energy: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -78,7 +81,12 @@ def build_network(scenario: Scenario) -> tuple[HubCore, list[RemoteNode], list[D
                                                 list[DelayLine]]:
     """Instantiate the core objects of a scenario: hub, nodes, forward and backward lines."""
     dof = scenario.dof
-    hub = HubCore(ImplicitEulerHub(scenario.hub, scenario.dt), scenario.controller, dof)
+    device = ImplicitEulerHub(scenario.hub, scenario.dt)
+    if scenario.hub_believed is None:
+        hub = HubCore(device, scenario.controller, dof)
+    else:       # hub.model_error: the controller solves with the model it believes
+        hub = HubCore(ImplicitEulerHub(scenario.hub_believed, scenario.dt), scenario.controller,
+                      dof, device=device, device_xi=scenario.device_xi)
     nodes = [RemoteNode(spec.model, scenario.dt, dof) for spec in scenario.nodes]
     # injected faults (nodes[i].faults): the relay's models, seeded as it does (.faults)
     width = hub.message_width
@@ -128,6 +136,9 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
         "follower_position": np.zeros((total, m, dof)), "braked": np.zeros(total, dtype=bool),
         "forces_sent": np.zeros((total, m, dof)), "node_command": np.zeros((total, m, dof)),
     }
+    misbelief = scenario.hub_believed is not None
+    if misbelief:
+        rec["true_energy"] = np.zeros(total)
     received = np.zeros((m, hub.message_width))
     op = np.zeros(dof)
     diverged = False
@@ -173,6 +184,8 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
         rec["operator_work"][n] = step.operator_work
         rec["dissipated"][n] = step.dissipated
         rec["braked"][n] = step.braked
+        if misbelief:
+            rec["true_energy"][n] = hub.true_energy
         n_done = n + 1
         speed = math.sqrt(float(step.output @ step.output))
         if not math.isfinite(speed) or speed > scenario.speed_limit or not math.isfinite(

@@ -74,6 +74,9 @@ class RunStats:
         Stale samples per line (forward lines, then backward lines); None: unknown.
     fault_counts : dict or None
         Injected-fault counts per line, same order (:mod:`.faults`); None: unknown.
+    true_min_energy : float or None
+        ``hub.model_error``: the minimum of the closed-loop energy counted with the
+        simulated hub's own index, J (None: the observed one is the true one).
     """
 
     steps: int
@@ -101,6 +104,7 @@ class RunStats:
     channel_energy_min: np.ndarray | None = None
     stale_lines: list[int] | None = None
     fault_counts: dict[str, list[int]] | None = None
+    true_min_energy: float | None = None
 
 
 def hub_speed(output: np.ndarray) -> np.ndarray:
@@ -154,7 +158,9 @@ def stats_from_result(result: SimResult) -> RunStats:
         sum_sq_sync=sum_sq_sync, sum_sq_transparency=sum_sq_transp,
         sum_sq_exerted=sum_sq_exerted, node_energy_final=e_final, node_energy_min=e_min,
         node_power_peak=p_peak, channel_energy_min=channel,
-        stale_lines=list(result.stale_dropped), fault_counts=result.fault_counts)
+        stale_lines=list(result.stale_dropped), fault_counts=result.fault_counts,
+        true_min_energy=float(np.min(result.true_energy))
+        if result.true_energy is not None and n else None)
 
 
 def summarize(result: SimResult) -> dict[str, Any]:
@@ -168,6 +174,10 @@ def summarize(result: SimResult) -> dict[str, Any]:
         signal became non-finite (the run is then stopped at that step).
     min_energy : float
         Minimum over all steps of the closed-loop observed energy, J.
+    true_min_energy : float
+        The same counted with the simulated hub's own passivity index, J: under
+        ``hub.model_error`` the observer credits the index of the model it believes;
+        otherwise equal to ``min_energy``. ``passive`` and the deficit use this one.
     hub_energy_max, injected_energy : float
         Peak stored hub energy and work done on the hub by the operator, J.
     hub_speed_peak, hub_speed_final : float
@@ -177,9 +187,9 @@ def summarize(result: SimResult) -> dict[str, Any]:
     peak_force_modification : float
         max over steps and nodes of ``|u'_i − u_i|``, N.
     passive : bool
-        ``min_energy >= -energy_tolerance``: the observed closed loop stayed passive.
+        ``true_min_energy >= -energy_tolerance``: the closed loop stayed passive.
     uncompensated_deficit : float
-        ``max(0, -min_energy)``, J: energy the controller could not compensate
+        ``max(0, -true_min_energy)``, J: energy the controller could not compensate
         (non-zero when a damping bound or force limit binds, or without a stabilizer).
     deficit_relative : float or None
         ``uncompensated_deficit`` over the operator's work ``injected_energy`` (0 for a
@@ -224,6 +234,9 @@ def summary_from_stats(sc, stats: RunStats, unavailable: dict[str, str] | None =
     share = (dissipated / total).tolist() if total > 0 else [0.0] * len(dissipated)
     injected = stats.injected_energy
     min_energy = stats.min_energy
+    true_min = getattr(stats, "true_min_energy", None)
+    # the verdict is the true network's: under hub.model_error, with the hub's own index
+    least = min_energy if true_min is None else true_min
     out = {
         "scenario": sc.name,
         "controller": sc.controller.kind,
@@ -239,11 +252,12 @@ def summary_from_stats(sc, stats: RunStats, unavailable: dict[str, str] | None =
         "diverged": bool(stats.diverged),
         "divergence_criterion": f"|y| > {sc.speed_limit:g} m/s or a non-finite signal",
         "min_energy": min_energy,
-        "passive": bool(min_energy >= -energy_tolerance(injected)),
-        "uncompensated_deficit": max(0.0, -min_energy),
+        "true_min_energy": least,
+        "passive": bool(least >= -energy_tolerance(injected)),
+        "uncompensated_deficit": max(0.0, -least),
         # round-off (a passive run) is no deficit
-        "deficit_relative": (0.0 if min_energy >= -energy_tolerance(injected)
-                             else -min_energy / injected) if injected > 0.0 else None,
+        "deficit_relative": (0.0 if least >= -energy_tolerance(injected)
+                             else -least / injected) if injected > 0.0 else None,
         "final_energy": stats.final_energy,
         "hub_energy_max": stats.hub_energy_max,
         "injected_energy": injected,

@@ -111,6 +111,12 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
     """
     from ..core.remote import RemoteNode
 
+    if scenario.hub_believed is not None:
+        # the hub node's core knows one hub model; the analysis recomputes the damping force
+        # from it (docs/usable.md, "A model the controller does not know")
+        raise ConfigError("hub.model_error", "0 on the node network (a model error is "
+                          "simulated by the offline engines only)",
+                          scenario.source["hub"]["model_error"])
     names = scenario.node_names
     m = len(names)
     cfg = scenario.controller

@@ -60,7 +60,7 @@ def simulate_compiled(scenario: Scenario,
     stats, _, _, traj = execute(inputs, record=True)
     n_done = int(stats[0])
     (y, x, _v, received, modified, alpha, energy, energy_unc, hub_energy, operator_work,
-     dissipated, follower_v, follower_x, braked, sent, command) = traj
+     dissipated, follower_v, follower_x, braked, sent, command, true_energy) = traj
     if progress is not None:
         progress(n_done, total)
     return SimResult(
@@ -71,7 +71,8 @@ def simulate_compiled(scenario: Scenario,
         operator_work=operator_work, dissipated=dissipated, follower_velocity=follower_v,
         follower_position=follower_x, braked=braked, diverged=bool(stats[1]),
         stale_dropped=inputs.stale_until(n_done), forces_sent=sent, node_command=command,
-        fault_counts=inputs.fault_counts_until(n_done))
+        fault_counts=inputs.fault_counts_until(n_done),
+        true_energy=true_energy if scenario.hub_believed is not None else None)
 
 
 def stats_compiled(scenario: Scenario) -> RunStats:
@@ -98,7 +99,8 @@ def stats_compiled(scenario: Scenario) -> RunStats:
         node_energy_min=s["node_energy_min"].copy(),
         node_power_peak=s["node_power_peak"].copy(),
         channel_energy_min=s["channel_energy_min"].copy(), stale_lines=stale,
-        fault_counts=inputs.fault_counts_until(int(s["steps"])))
+        fault_counts=inputs.fault_counts_until(int(s["steps"])),
+        true_min_energy=s["true_min_energy"] if scenario.hub_believed is not None else None)
 
 
 def summarize_compiled(scenarios: Sequence[Scenario],

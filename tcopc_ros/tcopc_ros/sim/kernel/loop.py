@@ -44,7 +44,7 @@ KIND_NONE, KIND_TCOPC, KIND_TDPA, KIND_TDPN, KIND_WAVE = 0, 1, 2, 3, 4
 STAT_NAMES = ("steps", "diverged", "min_energy", "final_energy", "hub_energy_max",
               "injected_energy", "speed_peak", "speed_final", "settling_time",
               "peak_force_modification", "braked_steps", "sum_sq_transparency",
-              "sum_sq_exerted", "rejected_forces", "rejected_operator")
+              "sum_sq_exerted", "rejected_forces", "rejected_operator", "true_min_energy")
 #: Rows of the kernel's per-node statistics matrix, in order.
 NODE_STAT_NAMES = ("dissipated", "sum_sq_modification", "sum_sq_received", "sum_sq_sync",
                    "node_energy_final", "node_energy_min", "node_power_peak",
@@ -151,14 +151,16 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     ----------
     dt : float
         Step ΔT, s.
-    hub_params : ndarray, shape (10,)
+    hub_params : ndarray, shape (15,)
         ``d`` (m/(N·s)), ``m/ΔT`` (kg/s), ``k`` (N/m), ``m`` (kg), ``ξ`` (N·s/m), the
         total damping cap ``c_max`` and the redistribute cap ``Σα_max`` (N·s/m), the
         tdpn reserve ``E_0`` (J), tcopc's energy reserve ``E_r`` (J) and its rebuild
-        power ``ρ`` (W).
-    flags : ndarray of int64, shape (5,)
+        power ``ρ`` (W); then the simulated hub's ``d``, ``m/ΔT``, ``k``, ``m`` and ``ξ``
+        (``hub.model_error``: the first five are the model the controller believes).
+    flags : ndarray of int64, shape (6,)
         Controller kind (``KIND_*``), exact solver (1) or explicit (0), bound policy
-        redistribute (1) or carry (0), Q diagonal (1), tdpa's hub index shared (1).
+        redistribute (1) or carry (0), Q diagonal (1), tdpa's hub index shared (1), the
+        simulated hub differs from the believed one (1).
     link_params : ndarray, shape (6, M)
         Rows: weights ``w``, bounds ``α_max`` (N·s/m), shares and α of a held hub,
         wave impedances ``b`` (N·s/m), damping force limits ``force_max`` (N).
@@ -196,7 +198,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     trajectories : tuple of ndarray
         ``y, x, v, received, modified, alpha, energy, energy_uncontrolled,
         hub_energy, operator_work, dissipated, follower_v, follower_x, braked,
-        sent, command`` (first axis: step; length 0 unless ``record``).
+        sent, command, true_energy`` (first axis: step; length 0 unless ``record``).
 
     For ``KIND_TDPN`` and ``KIND_WAVE`` the links carry messages of ``dof + 1`` values
     (the signal and an energy element) and every node runs its end of the channel
@@ -206,11 +208,18 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     """
     total = f_op.shape[0]
     m = fwd.shape[0]
-    d, m_over_dt, k_hub, mass, xi, c_max, total_max = (
+    # the believed mass (hub_params[3]) is not needed: the stored energy is the device's
+    d, m_over_dt, k_hub, _mass, xi, c_max, total_max = (
         hub_params[0], hub_params[1], hub_params[2], hub_params[3], hub_params[4],
         hub_params[5], hub_params[6])
     reserve = hub_params[7]
     energy_reserve, reserve_power = hub_params[8], hub_params[9]
+    # hub.model_error: the hub that moves (HubCore's device)
+    d_dev, m_over_dt_dev, k_dev, mass_dev, xi_dev = (
+        hub_params[10], hub_params[11], hub_params[12], hub_params[13], hub_params[14])
+    misbelief = flags[5] == 1
+    index_gap = 0.0
+    true_min = np.inf
     kind, exact, redistribute, diagonal = flags[0], flags[1] == 1, flags[2] == 1, flags[3] == 1
     share_xi = flags[4] == 1
     w, alpha_max, brake_gain, brake_alpha = (link_params[0], link_params[1], link_params[2],
@@ -260,6 +269,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     t_fv = np.empty((rec, m, dof))
     t_fx = np.empty((rec, m, dof))
     t_brake = np.empty(rec, dtype=np.bool_)
+    t_te = np.empty(rec)
 
     # state
     x = np.zeros(dof)
@@ -561,8 +571,19 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                                    alpha_max[i])
             for i in range(m):
                 gain[i] = alpha[i]
+        if misbelief:
+            # the device's own response to the commanded damping force Σgain·direction
+            total_gain = 0.0
+            for i in range(m):
+                total_gain = total_gain + gain[i]
+            for kd in range(dof):
+                new_v[kd] = d_dev * (m_over_dt_dev * v[kd] - k_dev * x[kd] + fo - f_sum[kd]) \
+                    - d_dev * total_gain * direction[kd]
+                if exact:
+                    y[kd] = new_v[kd]
 
         y2 = _dot(y, y)
+        index_gap += dt * (xi_dev - xi) * y2
         energy_unc = energy + dt * (xi * y2 + _dot(f_sum, y))
         dir_y = _dot(direction, y)
         credit = xi * y2 if share_xi else 0.0
@@ -600,7 +621,9 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                     energy_out = energy_out + out_msg[n, i, kd] * out_msg[n, i, kd]
                 hub_in[i] = hub_in[i] + 0.5 * dt * energy_out
                 out_msg[n, i, dof] = hub_in[i]
-        if exact:
+        if misbelief:
+            pass                    # new_v: the device's response, above
+        elif exact:
             for kd in range(dof):
                 new_v[kd] = y[kd]
         else:
@@ -622,7 +645,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
             v2 = v2 + v[kd] * v[kd]
         for kd in range(dof):
             x2 = x2 + x[kd] * x[kd]
-        hub_energy = 0.5 * mass * v2 + 0.5 * k_hub * x2
+        hub_energy = 0.5 * mass_dev * v2 + 0.5 * k_dev * x2
         for kd in range(dof):
             ys[n, kd] = y[kd]
             xs[n, kd] = x[kd]
@@ -636,6 +659,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
         if speed > 0.01 * speed_peak:
             last_exceed = n
         min_energy = _min_nan(min_energy, energy)
+        true_min = _min_nan(true_min, energy + index_gap)
         hub_energy_max = _max_nan(hub_energy_max, hub_energy)
         injected = _max_nan(injected, operator_work)
         if braked:
@@ -690,6 +714,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
             t_he[n] = hub_energy
             t_w[n] = operator_work
             t_brake[n] = braked
+            t_te[n] = energy + index_gap
 
         # divergence: the run is cut at the first bad step (that step included)
         if not (speed <= speed_limit) or not math.isfinite(energy) or \
@@ -773,6 +798,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     stats[12] = sq_exerted
     stats[13] = rejected_forces
     stats[14] = rejected_operator
+    stats[15] = true_min if n_done else 0.0
     node_stats[0] = dissipated
     node_stats[1] = sq_mod
     node_stats[2] = sq_recv
@@ -791,7 +817,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     trajectories = (t_y[:keep], t_x[:keep], t_v[:keep], t_recv[:keep], t_mod[:keep],
                     t_alpha[:keep], t_e[:keep], t_eu[:keep], t_he[:keep], t_w[:keep],
                     t_diss[:keep], t_fv[:keep], t_fx[:keep], t_brake[:keep], sent[:keep],
-                    t_cmd[:keep])
+                    t_cmd[:keep], t_te[:keep])
     return stats, node_stats, x.copy(), trajectories
 
 

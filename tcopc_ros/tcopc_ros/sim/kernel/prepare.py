@@ -201,19 +201,26 @@ def _node_layout(models_in: tuple, dt: float) -> tuple[np.ndarray, ...]:
     return arrays   # shared by the runs that use these nodes: never written to
 
 
-def hub_arrays(hub: ImplicitEulerHub, config: ControllerConfig
+def hub_arrays(hub: ImplicitEulerHub, config: ControllerConfig,
+               device: ImplicitEulerHub | None = None, device_xi: float | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``(hub_params, flags, link_params, q)`` of ``network_loop`` for a hub and controller."""
+    """``(hub_params, flags, link_params, q)`` of ``network_loop`` for a hub and controller
+    (``device``, ``device_xi``: the simulated hub under ``hub.model_error``, as
+    :class:`~tcopc_ros.core.hub_core.HubCore` takes them)."""
     model = hub.model
     split = config.bounded_split
     m = config.n_nodes
+    dev = device if device is not None else hub
+    dev_xi = float(device_xi) if device_xi is not None else config.xi
     hub_params = np.array([hub.feedthrough, model.mass / hub.dt, model.stiffness, model.mass,
                            config.xi, config.total_damping_max,
                            split.total_max if split is not None else math.inf,
-                           config.tdpn_reserve, config.energy_reserve, config.reserve_power])
+                           config.tdpn_reserve, config.energy_reserve, config.reserve_power,
+                           dev.feedthrough, dev.model.mass / hub.dt, dev.model.stiffness,
+                           dev.model.mass, dev_xi])
     flags = np.array([_KINDS[config.kind], config.solver == "exact", split is not None,
-                      split is not None and split.diagonal, config.hub_index == "share"],
-                     dtype=np.int64)
+                      split is not None and split.diagonal, config.hub_index == "share",
+                      device is not None and device is not hub], dtype=np.int64)
     weights = np.asarray(config.weights, dtype=float)
     alpha_max = np.asarray(config.alpha_max, dtype=float)
     if split is not None:
@@ -231,8 +238,13 @@ def hub_arrays(hub: ImplicitEulerHub, config: ControllerConfig
 def prepare(scenario: Scenario) -> KernelInputs:
     """The kernel's arrays for ``scenario``."""
     dt, total = scenario.dt, scenario.steps
-    hub_params, flags, link_params, q = hub_arrays(ImplicitEulerHub(scenario.hub, dt),
-                                                   scenario.controller)
+    device = ImplicitEulerHub(scenario.hub, dt)
+    if scenario.hub_believed is None:
+        hub_params, flags, link_params, q = hub_arrays(device, scenario.controller)
+    else:
+        hub_params, flags, link_params, q = hub_arrays(
+            ImplicitEulerHub(scenario.hub_believed, dt), scenario.controller, device,
+            scenario.device_xi)
     faults = LineFaults(scenario)
     fwd, bwd, stale, releases = link_schedules(scenario, faults)
     nodes = _node_arrays(scenario)

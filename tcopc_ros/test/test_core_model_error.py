@@ -1,0 +1,159 @@
+"""``hub.model_error``: the controller solves with a hub model the simulated hub does not have.
+
+The statements tested: with a device equal to the model the hub core computes what it does
+without one; the device's true closed-loop energy differs from the observed one only by the
+index the observer credits (``Σ ΔT (ξ_dev − ξ) yᵀy``), so an observer whose ξ is at most the
+device's never over-counts (``true_energy ≥ energy`` at every step); the summary's verdict
+(``passive``, the deficit) is the true one.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import pytest
+
+from tcopc_ros.core.controller import ControllerConfig
+from tcopc_ros.core.hub import HubModel, ImplicitEulerHub
+from tcopc_ros.core.hub_core import HubCore
+from tcopc_ros.errors import ConfigError
+from tcopc_ros.scenario import load_scenario, parse_scenario
+from tcopc_ros.sim.simulator import simulate
+from tcopc_ros.sim.summary import summarize
+from tcopc_ros.wire.node_params import scenario_to_params
+
+DT = 1e-3
+
+
+def _drive(core: HubCore, rng, steps: int = 800):
+    """Random operator and node forces; yields after every step."""
+    m, dof = core.config.n_nodes, core.dof
+    for _ in range(steps):
+        f_op = rng.normal(0.0, 5.0, dof).tolist()
+        rows = rng.normal(0.0, 10.0, (m, dof)).tolist()
+        yield core.step_raw(f_op, rows)
+
+
+def _config(kind: str, m: int, xi: float, solver: str = "exact") -> ControllerConfig:
+    return ControllerConfig.build(kind, solver, [1.0, 2.0, 4.0][:m], m, xi)
+
+
+@pytest.mark.parametrize("kind", ["tcopc", "tdpa", "none"])
+def test_a_device_equal_to_the_model_changes_nothing(kind):
+    model = HubModel(0.5, 15.0, 1.0)
+    plain = HubCore(ImplicitEulerHub(model, DT), _config(kind, 3, 10.0), 1)
+    twin = HubCore(ImplicitEulerHub(model, DT), _config(kind, 3, 10.0), 1,
+                   device=ImplicitEulerHub(model, DT))
+    rng_a, rng_b = np.random.default_rng(3), np.random.default_rng(3)
+    flips = 0
+    for a, b in zip(_drive(plain, rng_a), _drive(twin, rng_b)):
+        # y = p/(1 + d·c) there, p − d·c·y′ here: equal to round-off, and a hold decided at
+        # its threshold may flip on it (then y is ~0 either way)
+        assert np.allclose(a[0], b[0], rtol=1e-7, atol=1e-9)
+        flips += a[7] != b[7]
+    assert flips <= 40                  # of 800 steps
+    assert math.isclose(plain.energy, twin.energy, rel_tol=1e-6, abs_tol=1e-6)
+    assert twin.index_gap_energy == 0.0 and twin.true_energy == twin.energy
+
+
+@pytest.mark.parametrize("solver", ["exact", "explicit"])
+@pytest.mark.parametrize("seed", range(6))
+def test_an_observer_that_credits_at_most_the_devices_index_never_over_counts(seed, solver):
+    rng = np.random.default_rng(seed)
+    believed = HubModel(float(10 ** rng.uniform(-1, 0.5)), float(10 ** rng.uniform(0, 1.5)),
+                        float(rng.choice([0.0, 1.0, 30.0])))
+    errors = rng.uniform(-0.4, 0.4, 3)
+    device = HubModel(believed.mass * (1 + errors[0]), believed.damping * (1 + errors[1]),
+                      believed.stiffness * (1 + errors[2]))
+    # the robust setting of docs/usable.md: ξ = the least damping within the error bound
+    xi = min(believed.damping / 1.4, device.damping)
+    core = HubCore(ImplicitEulerHub(believed, DT), _config("tcopc", 3, xi, solver), 2,
+                   device=ImplicitEulerHub(device, DT), device_xi=device.damping)
+    for _step in _drive(core, rng):
+        assert core.index_gap_energy >= 0.0
+        assert core.true_energy >= core.energy
+
+
+def test_the_device_moves_under_the_commanded_damping_force():
+    """One exact step by hand: the damping force is α·y′ with the believed prediction y′,
+    the device's velocity its own implicit-Euler response to it."""
+    believed, device = HubModel(0.5, 15.0, 1.0), HubModel(0.6, 12.0, 1.5)
+    core = HubCore(ImplicitEulerHub(believed, DT), _config("tcopc", 1, 15.0), 1,
+                   device=ImplicitEulerHub(device, DT), device_xi=12.0)
+    core.energy = 1e-6          # a small budget: the solve must add damping to keep E ≥ 0
+    y, _held, gain, direction, alpha, *_ = core.step_raw([2.0], [[-30.0]])
+    d_b = 1.0 / (believed.mass / DT + believed.damping + believed.stiffness * DT)
+    d_d = 1.0 / (device.mass / DT + device.damping + device.stiffness * DT)
+    c = alpha[0]
+    assert c > 0.0
+    predicted = d_b * (2.0 + 30.0) / (1.0 + d_b * c)
+    assert math.isclose(direction[0], predicted, rel_tol=1e-12)
+    assert math.isclose(y[0], d_d * (2.0 + 30.0) - d_d * c * predicted, rel_tol=1e-12)
+    assert core.velocity.tolist() == list(y)
+
+
+# ------------------------------------------------------------------ scenario and summary
+def _paper_sine(**hub):
+    raw = copy.deepcopy(load_scenario("paper-sine").source)
+    raw["hub"].update(hub)
+    raw["duration"] = 2.0
+    return raw
+
+
+def test_model_error_builds_the_believed_model():
+    sc = parse_scenario(_paper_sine(model_error={"mass": 0.2, "damping": -0.5}))
+    true = sc.hub
+    assert sc.hub_believed.mass == pytest.approx(1.2 * true.mass)
+    assert sc.hub_believed.damping == pytest.approx(0.5 * true.damping)
+    assert sc.hub_believed.stiffness == true.stiffness
+    assert sc.xi == pytest.approx(0.5 * true.damping)         # the believed index
+    assert sc.device_xi == pytest.approx(true.damping)
+    exact = parse_scenario(_paper_sine(model_error=0.0))
+    assert exact.hub_believed is None and exact.device_xi is None
+
+
+@pytest.mark.parametrize("value, field", [
+    (-1.0, "hub.model_error"), (10.5, "hub.model_error"), ("0.2", "hub.model_error"),
+    (True, "hub.model_error"), (math.nan, "hub.model_error"),
+    ({"mass": -2.0}, "hub.model_error.mass"), ({"inertia": 0.1}, "hub.model_error.inertia")])
+def test_a_bad_model_error_names_the_field(value, field):
+    with pytest.raises(ConfigError) as err:
+        parse_scenario(_paper_sine(model_error=value))
+    assert err.value.field == field
+    assert "\n" not in str(err.value)
+
+
+def test_the_verdict_is_the_true_networks():
+    """+20 % on every parameter: the observer credits 20 % more damping than the hub has; its
+    own energy stays near zero while the true one is deeply negative."""
+    over = summarize(simulate(parse_scenario(_paper_sine(model_error=0.2))))
+    assert over["true_min_energy"] < over["min_energy"] - 1.0
+    assert not over["passive"]
+    assert over["uncompensated_deficit"] == pytest.approx(-over["true_min_energy"])
+    exact = summarize(simulate(parse_scenario(_paper_sine())))
+    assert exact["true_min_energy"] == exact["min_energy"] and exact["passive"]
+
+
+def test_the_node_network_refuses_a_model_error():
+    with pytest.raises(ConfigError) as err:
+        scenario_to_params(parse_scenario(_paper_sine(model_error=0.1)))
+    assert err.value.field == "hub.model_error"
+
+
+def test_the_error_bound_credits_the_least_index_within_it():
+    sc = parse_scenario(_paper_sine(model_error={"damping": 0.2}, model_error_bound=0.25))
+    assert sc.xi == pytest.approx(1.2 * sc.hub.damping / 1.25)
+    assert sc.xi <= sc.device_xi
+    robust = summarize(simulate(parse_scenario(_paper_sine(model_error=0.2,
+                                                           model_error_bound=0.2))))
+    plain = summarize(simulate(parse_scenario(_paper_sine(model_error=0.2))))
+    assert robust["true_min_energy"] > plain["true_min_energy"]
+    for bad in (-0.1, math.inf, "x"):
+        with pytest.raises(ConfigError) as err:
+            parse_scenario(_paper_sine(model_error_bound=bad))
+        assert err.value.field == "hub.model_error_bound"
+    with pytest.raises(ConfigError) as err:
+        parse_scenario(_paper_sine(model_error_bound=0.1, xi=5.0))
+    assert err.value.field == "hub.xi"
