@@ -6,14 +6,16 @@
 #
 # The errors: 20 % is what an identified desktop haptic device's mass and viscous friction are
 # typically known to (and friction drifts with temperature); 5 % a carefully identified one.
-# "-robust": hub.model_error_bound 0.2 (the observer credits the believed damping / 1.2).
+# "-robust": hub.model_error_bound 0.2: the observer credits the believed damping / 1.2 and
+# TCoPC's exact solve keeps the energy for every hub within 20 % (docs/method.md 7.2).
 name: model_error
 description: >
   The five families of the baselines study (mixed nodes, all passive, an active channel only, a
   strong hub index, many nodes) with the hub model the controller believes off by a relative
   error: TCoPC (exact solve) and the one-port TDPA exact and at +-20 % on every parameter, TCoPC
-  at +5 %, +-20 % on the mass alone and on the damping alone, and TCoPC at +20 %, -20 % and
-  +20 % damping with the observer's index taken from a 20 % error bound.
+  at +5 %, +-20 % on the mass alone and on the damping alone, and the robust TCoPC for a 20 %
+  error bound (index and solve) with no error, +-20 % on every parameter, +20 % on the mass
+  and +20 % on the damping.
 families:
   mixed: baselines/mixed.yaml
   passive: baselines/passive.yaml
@@ -36,10 +38,13 @@ variants:
                      hub.model_error.damping: 0.2}
   tcopc-damping-20: {controller.kind: tcopc, controller.solver: exact,
                      hub.model_error.damping: -0.2}
+  tcopc-robust: {controller.kind: tcopc, controller.solver: exact, hub.model_error_bound: 0.2}
   tcopc-err+20-robust: {controller.kind: tcopc, controller.solver: exact, hub.model_error: 0.2,
                         hub.model_error_bound: 0.2}
   tcopc-err-20-robust: {controller.kind: tcopc, controller.solver: exact, hub.model_error: -0.2,
                         hub.model_error_bound: 0.2}
+  tcopc-mass+20-robust: {controller.kind: tcopc, controller.solver: exact,
+                         hub.model_error.mass: 0.2, hub.model_error_bound: 0.2}
   tcopc-damping+20-robust: {controller.kind: tcopc, controller.solver: exact,
                             hub.model_error.damping: 0.2, hub.model_error_bound: 0.2}
 report:

@@ -472,9 +472,9 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
     xi_raw = hub_raw.get("xi", "auto")
     bound = hub_raw.get("model_error_bound", 0.0)
     if isinstance(bound, bool) or not isinstance(bound, (int, float)) or \
-            not math.isfinite(bound) or not 0.0 <= bound <= 10.0:
-        raise ConfigError("hub.model_error_bound", "a relative error >= 0 and <= 10 (the "
-                          "largest the believed damping may be off by)", bound)
+            not math.isfinite(bound) or not 0.0 <= bound < 1.0:
+        raise ConfigError("hub.model_error_bound", "a relative error >= 0 and < 1 (the "
+                          "largest the believed mass, damping, stiffness may be off by)", bound)
     if bound and xi_raw != "auto":
         raise ConfigError("hub.xi", "'auto' with hub.model_error_bound (the bound sets the "
                           "index)", xi_raw)
@@ -554,7 +554,8 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
                                             ctrl_raw.get("tdpn_reserve", 0.01),
                                             ctrl_raw.get("force_max"),
                                             ctrl_raw.get("energy_reserve", 0.0),
-                                            ctrl_raw.get("reserve_power", 1.0))
+                                            ctrl_raw.get("reserve_power", 1.0),
+                                            float(bound))
     except ConfigError as exc:
         if exc.field in ("q", "alpha_max", "hub_index", "wave_impedance", "tdpn_reserve",
                          "force_max", "energy_reserve", "reserve_power"):

@@ -260,7 +260,11 @@ def test_capped_infeasible_step_does_not_worsen_the_deficit():
 @given(e=magnitudes(), p2=magnitudes(denormal=False), r=signed, d=feedthrough,
        xi=magnitudes(-3, 3), cap=st.one_of(st.just(math.inf), magnitudes(-3, 4)))
 def test_carried_deficit_damping_is_feasible_or_best_effort(e, p2, r, d, xi, cap):
-    """Under a carried deficit (e < 0): E ≥ 0 if reachable, else no c in [0, c_max] does better."""
+    """Under a carried deficit (e < 0): E ≥ 0 if reachable, else no c in [0, c_max] does better.
+
+    (e = 0 is no deficit: where only the held hub reaches E ≥ 0 the bound is the answer,
+    test_exact_solution_respects_upper_bound; hypothesis found e = 0 here once.)"""
+    assume(e > 0.0)
     e = -e
     g = consistent_g(p2, r)
     if not cap > 0.0:

@@ -157,3 +157,67 @@ def test_the_error_bound_credits_the_least_index_within_it():
     with pytest.raises(ConfigError) as err:
         parse_scenario(_paper_sine(model_error_bound=0.1, xi=5.0))
     assert err.value.field == "hub.xi"
+
+
+# ------------------------------------------------------------------ the robust exact solve
+def _robust_pair(rng, bound: float, dof: int):
+    """(robust core, believed-only core) on the same device within the error box."""
+    believed = HubModel(float(10 ** rng.uniform(-1, 0.5)), float(10 ** rng.uniform(0, 1.5)),
+                        float(rng.choice([0.0, 1.0, 30.0])))
+    e = rng.uniform(-bound, bound, 3)       # believed = true × (1 + e)
+    device = HubModel(believed.mass / (1 + e[0]), believed.damping / (1 + e[1]),
+                      believed.stiffness / (1 + e[2]))
+    xi = believed.damping / (1 + bound)
+    cores = []
+    for robust_bound in (bound, 0.0):
+        config = ControllerConfig.build("tcopc", "exact", [1.0, 2.0, 4.0], 3, xi,
+                                        model_error_bound=robust_bound)
+        cores.append(HubCore(ImplicitEulerHub(believed, DT), config, dof,
+                             device=ImplicitEulerHub(device, DT), device_xi=device.damping))
+    return cores
+
+
+@pytest.mark.parametrize("dof", [1, 2])
+def test_the_robust_solve_keeps_the_energy_for_every_hub_within_the_bound(dof):
+    carried = 0
+    for seed in range(8):
+        rng = np.random.default_rng(100 + seed)
+        robust, plain = _robust_pair(rng, 0.3, dof)
+        rng_a, rng_b = np.random.default_rng(seed), np.random.default_rng(seed)
+        misses = 0
+        for _step in zip(_drive(robust, rng_a), _drive(plain, rng_b)):
+            if robust.robust_misses == misses:  # else carried, by a best effort (method §7.2)
+                assert robust.energy >= -1e-9 * max(1.0, robust.operator_work), seed
+            misses = robust.robust_misses
+            assert robust.true_energy >= robust.energy
+        carried += plain.energy < -1e-6 or min(0.0, plain.energy) < 0.0
+    assert robust.config.robust and not plain.config.robust
+    assert carried > 0          # the believed solve alone does not keep it
+
+
+def test_the_robust_solve_is_the_believed_one_where_that_already_holds():
+    from tcopc_ros.core.robust import error_box, robust_energy_rate, solve_robust_damping
+
+    box = error_box(0.5, 15.0, 1.0, DT, 0.2)
+    assert box[0].tolist() == pytest.approx([0.5 / DT / 1.2, 0.5 / DT / 0.8])
+    v, x = np.array([0.1]), np.array([0.0])
+    args = (v, x, np.array([1.0]), np.array([0.0]), np.array([0.2]), 1.0 / 520.0, box, DT,
+            12.5)
+    assert solve_robust_damping(10.0, 0.0, *args, math.inf) == 0.0     # plenty of energy
+    c = solve_robust_damping(-0.2, 0.0, *args, math.inf)              # a deficit to pay
+    assert 0.0 < c < math.inf
+    assert robust_energy_rate(-0.2, c, *args) >= 0.0 > robust_energy_rate(-0.2, 0.99 * c, *args)
+    # the bound is not monotone: too much damping over-brakes the lightest hub in the box
+    assert robust_energy_rate(-0.2, 1000.0, *args) < 0.0
+    assert solve_robust_damping(-0.2, 0.0, *args, 1.0) == 1.0          # the cap binds
+    # nothing keeps a large deficit: the damping with the best bound, not the held hub
+    best = solve_robust_damping(-50.0, 0.0, *args, math.inf)
+    assert 0.0 < best < math.inf
+    tried = [robust_energy_rate(-50.0, c, *args) for c in 10.0 ** np.arange(-3.0, 9.0)]
+    assert robust_energy_rate(-50.0, best, *args) >= max(tried) - 1e-9
+
+
+def test_a_bound_of_one_or_more_is_refused():
+    with pytest.raises(ConfigError) as err:
+        ControllerConfig.build("tcopc", "exact", [1.0], 1, 1.0, model_error_bound=1.0)
+    assert err.value.field == "model_error_bound"

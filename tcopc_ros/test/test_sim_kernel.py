@@ -76,6 +76,11 @@ CASES = [
     ("tcopc-device", "explicit", "carry", "diag", 1),
     ("tdpa-device", "exact", "carry", "diag", 2), ("tdpn-device", "exact", "carry", "diag", 1),
     ("wave-device", "exact", "carry", "diag", 1), ("none-device", "exact", "carry", "diag", 1),
+    # hub.model_error_bound: tcopc's robust solve, with and without a model error
+    ("tcopc-robust", "exact", "carry", "diag", 1),
+    ("tcopc-robust-device", "exact", "carry", "diag", 1),
+    ("tcopc-robust-device", "exact", "carry", "full", 2),
+    ("tcopc-robust-force-device", "exact", "carry", "diag", 1),
 ]
 
 
@@ -92,6 +97,9 @@ def config_of(kind: str, solver: str, q, m: int, xi: float, bounds, policy: str,
         kind = kind[:-len("-reserve")]
         extra.update(energy_reserve=float(10 ** rng.uniform(-3, 0)),
                      reserve_power=float(10 ** rng.uniform(-2, 1)))
+    if kind.endswith("-robust"):    # the robust solve for a 30 % error box
+        kind = kind[:-len("-robust")]
+        extra["model_error_bound"] = 0.3
     if kind == "tdpa-share":
         kind, extra = "tdpa", {"hub_index": "share"}
     elif kind == "wave":
@@ -241,10 +249,13 @@ def differing(a: dict, b: dict, tol=1e-9) -> list[str]:
 
 
 def random_network(rng, base: str, duration: float, dof: int = 1, trace: bool = False,
-                   reorder: bool = False, model_error=None, **controller):
+                   reorder: bool = False, model_error=None, model_error_bound=None,
+                   **controller):
     raw = dict(load_scenario(base).source, duration=duration, dof=dof)
     if model_error is not None:
         raw["hub"] = dict(raw["hub"], model_error=model_error)
+    if model_error_bound is not None:
+        raw["hub"] = dict(raw["hub"], model_error_bound=model_error_bound)
     raw["controller"] = dict(raw.get("controller", {}), **controller)
     mixed = raw["controller"].pop("mixed", False)
     nodes, files = [], {}
@@ -312,6 +323,9 @@ RUNS = [
     ("paper-impulse", {"model_error": {"damping": -0.2}}, dict(kind="tcopc", solver="explicit")),
     ("paper-sine", {"model_error": 0.3}, dict(kind="tdpa")),
     ("paper-sine", {"model_error": -0.2}, dict(kind="tdpn")),
+    ("paper-sine", {"model_error": 0.2, "model_error_bound": 0.25}, dict(kind="tcopc")),
+    ("paper-impulse", {"model_error": {"mass": -0.2}, "model_error_bound": 0.2, "dof": 2},
+     dict(kind="tcopc", force_max=100.0)),
 ]
 
 
@@ -411,6 +425,18 @@ def test_kernel_cache_is_keyed_by_every_source(monkeypatch, tmp_path):
     damping.write_text(damping.read_text() + "\n# changed\n")
     assert cache.source_hash() != before
     assert cache.cache_dir().name == before
+
+
+def test_every_core_module_the_loop_compiles_keys_the_cache():
+    """A core module the loop calls into (register_jitable) that the hash missed would leave
+    a stale compiled loop in use after the module changed."""
+    import ast
+
+    tree = ast.parse((cache._PACKAGE / "sim" / "kernel" / "loop.py").read_text())
+    used = {f"core/{alias.name}.py" for node in ast.walk(tree)
+            if isinstance(node, ast.ImportFrom) and node.module == "core" and node.level == 3
+            for alias in node.names}
+    assert used and used <= set(cache.KERNEL_SOURCES), used - set(cache.KERNEL_SOURCES)
 
 
 def test_cache_root_follows_the_environment(monkeypatch, tmp_path):

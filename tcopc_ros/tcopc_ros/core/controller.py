@@ -96,6 +96,11 @@ class ControllerConfig:
         (``inf``: unlimited; docs/method.md §7). With the exact solver and the ``carry``
         policy, for ``tcopc``, ``tdpa`` and ``tdpn`` (``none`` adds no force; ``wave``'s
         ``b·y`` is its transform, not a controller's force).
+    model_error_bound : float
+        ``hub.model_error_bound`` ε in [0, 1): the hub's mass, damping and stiffness are
+        known to ε (relative). tcopc's exact solve then keeps the energy ≥ 0 for every hub
+        within it (:attr:`robust`; docs/method.md §7.2); ``xi`` already is the believed
+        damping / (1 + ε).
     """
 
     kind: str
@@ -112,6 +117,7 @@ class ControllerConfig:
     force_max: np.ndarray | None = None
     energy_reserve: float = 0.0
     reserve_power: float = 1.0
+    model_error_bound: float = 0.0
 
     def __post_init__(self) -> None:
         if self.kind not in CONTROLLERS:
@@ -142,6 +148,9 @@ class ControllerConfig:
             object.__setattr__(self, "force_max", np.full(m, math.inf))
         self._check_force_max()
         self._check_reserve()
+        bound = self.model_error_bound
+        if not (math.isfinite(bound) and 0.0 <= bound < 1.0):
+            raise ConfigError("model_error_bound", "a relative error >= 0 and < 1", bound)
         object.__setattr__(self, "weights", distribution_weights(self.q))
         split = BoundedSplit(self.q, self.weights, self.alpha_max) \
             if self.bound_policy == "redistribute" else None
@@ -175,6 +184,12 @@ class ControllerConfig:
                               reserve)
 
     @property
+    def robust(self) -> bool:
+        """Whether the exact solve is made robust to the hub model's error (tcopc with the
+        exact solver and ``model_error_bound`` > 0: :mod:`tcopc_ros.core.robust`)."""
+        return self.model_error_bound > 0.0 and self.kind == "tcopc" and self.solver == "exact"
+
+    @property
     def force_limited(self) -> bool:
         """Whether some link's damping force is limited (``force_max`` finite)."""
         return bool(np.any(np.isfinite(self.force_max)))
@@ -183,7 +198,7 @@ class ControllerConfig:
     def build(cls, kind: str, solver: str, q, n_nodes: int, xi: float,
               alpha_max=None, bound_policy: str = "carry", hub_index: str = "none",
               wave_impedance=None, tdpn_reserve=0.01, force_max=None, energy_reserve=0.0,
-              reserve_power=1.0) -> ControllerConfig:
+              reserve_power=1.0, model_error_bound=0.0) -> ControllerConfig:
         """Validate raw values (lists, numbers) and build the configuration."""
         q_matrix = validate_q(q, n_nodes)
         bounds = _per_link(alpha_max, n_nodes, "alpha_max", math.inf)
@@ -192,8 +207,9 @@ class ControllerConfig:
         limits = _per_link(force_max, n_nodes, "force_max", math.inf)
         energy = _number(energy_reserve, "energy_reserve", "a finite energy >= 0 J")
         power = _number(reserve_power, "reserve_power", "a finite power > 0 W")
+        bound = _number(model_error_bound, "model_error_bound", "a relative error >= 0 and < 1")
         return cls(kind, solver, q_matrix, float(xi), bounds, bound_policy, str(hub_index),
-                   impedance, reserve, limits, energy, power)
+                   impedance, reserve, limits, energy, power, bound)
 
     @property
     def ported(self) -> bool:

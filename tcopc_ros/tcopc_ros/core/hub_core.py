@@ -34,6 +34,7 @@ from .damping import (
 )
 from .hub import ImplicitEulerHub
 from .ports import energy_limited_scale
+from .robust import error_box, robust_energy_rate, solve_robust_damping
 
 __all__ = ["HubStep", "HubCore", "RawStep"]
 
@@ -177,10 +178,16 @@ class HubCore:
         #: the device's true closed-loop energy minus the observed one, J: the observer
         #: credits its believed index ξ, the device has its own (Σ ΔT (ξ_dev − ξ) yᵀy)
         self.index_gap_energy = 0.0
+        # hub.model_error_bound: tcopc's exact solve for every hub within the error box
+        self._robust = config.robust
+        self._box = error_box(model.mass, model.damping, model.stiffness, hub.dt,
+                              config.model_error_bound) if self._robust else None
+        #: steps at which no damping the robust solve tried kept the bound ≥ 0 (carried)
+        self.robust_misses = 0
         # dof = 1 with the exact solver is the common case; a scalar kernel
         # computes it bit-for-bit like the general one, about 3x faster.
         self._scalar = self.dof == 1 and self._exact and self._kind in ("tcopc", "none") \
-            and not self._misbelief
+            and not self._misbelief and not self._robust
 
     # ------------------------------------------------------------- state views
     @property
@@ -300,7 +307,7 @@ class HubCore:
                 for v, x, fo, fs in zip(self._v, self._x, f_op, f_sum)]
 
         if self._exact:
-            alpha, y, gain, direction, braked = self._solve_exact(free, f_sum, held)
+            alpha, y, gain, direction, braked = self._solve_exact(free, f_sum, held, f_op)
         else:
             alpha, y, gain, direction, braked = self._solve_explicit(f_sum, held)
         if self._misbelief:
@@ -441,7 +448,7 @@ class HubCore:
         return self._v, held, gain, [direction], alpha, self.energy, energy_unc, braked
 
     # ---------------------------------------------------------------- solvers
-    def _solve_exact(self, free, f_sum, held):
+    def _solve_exact(self, free, f_sum, held, f_op):
         m, d = self._m, self._d
         kind = self._kind
         if kind == "none":
@@ -449,6 +456,8 @@ class HubCore:
         p2 = sum(map(mul, free, free))
         if kind == "tcopc":
             c = self._solve_total(p2, sum(map(mul, f_sum, free)))
+            if self._robust:
+                c = self._solve_robust(c, free, f_sum, f_op, p2)
             if self._split is not None:
                 # bound_policy "redistribute": the bounded Q-optimal split of c
                 return self._exact_output(c, free, self._brake_gain, self._brake_alpha,
@@ -482,13 +491,29 @@ class HubCore:
         solve (:func:`~tcopc_ros.core.damping.solve_reserve_damping`).
         """
         d, dt = self._d, self._dt
-        cap = self._c_max
-        if self._force_limited:
-            cap = force_bound_total(cap, math.sqrt(p2), d, self._weights, self._force_max)
+        cap = self._step_cap(p2)
         if self._reserve <= 0.0:
             return solve_exact_total_damping(self.energy / dt, p2, g, d, self._xi, cap)
         target = reserve_target(self.energy, self._reserve, self._reserve_power, dt) / dt
         return solve_reserve_damping(self.energy / dt, p2, g, d, self._xi, cap, target)
+
+    def _solve_robust(self, c: float, free, f_sum, f_op, p2: float) -> float:
+        """tcopc's damping for every hub in the error box (:mod:`.robust`), N·s/m."""
+        args = (np.array(self._v), np.array(self._x),
+                np.array([fo - fs for fo, fs in zip(f_op, f_sum)]), np.array(f_sum),
+                np.array(free), self._d, self._box, self._dt, self._xi)
+        e = self.energy / self._dt
+        c = solve_robust_damping(e, c, *args, self._step_cap(p2))
+        if c == BRAKE or robust_energy_rate(e, c, *args) < 0.0:
+            self.robust_misses += 1
+        return c
+
+    def _step_cap(self, p2: float) -> float:
+        """tcopc's largest total damping this step: ``c_max``, lowered by ``force_max``."""
+        if self._force_limited:
+            return force_bound_total(self._c_max, math.sqrt(p2), self._d, self._weights,
+                                     self._force_max)
+        return self._c_max
 
     def _exact_output(self, c, free, brake_gain, brake_alpha, split):
         """``(alpha, y, gain, direction, braked)`` of an exact step with total damping ``c``."""

@@ -31,7 +31,7 @@ import numpy as np
 from numba import njit
 from numba.extending import register_jitable
 
-from ...core import damping, ports, weights
+from ...core import damping, ports, robust, weights
 from . import cache  # noqa: F401  (sets numba's cache folder before any jit)
 
 __all__ = ["KIND_NONE", "KIND_TCOPC", "KIND_TDPA", "KIND_TDPN", "KIND_WAVE", "network_loop",
@@ -68,7 +68,8 @@ def _register_core() -> None:
                weights._eqp_step, weights._polish, ports.tdpn_node_scale,
                ports.energy_limited_scale, damping.force_bound_total, damping.force_bound_link,
                damping.force_limited_links, damping.reserve_target,
-               damping.solve_reserve_damping):
+               damping.solve_reserve_damping, robust.robust_energy_rate,
+               robust.solve_robust_damping, robust._held):
         register_jitable(error_model="numpy")(fn)
 
 
@@ -83,6 +84,7 @@ _force_link = damping.force_bound_link
 _force_links = damping.force_limited_links
 _reserve_target = damping.reserve_target
 _solve_reserve = damping.solve_reserve_damping
+_solve_robust = robust.solve_robust_damping
 _split_bounded = weights.split_bounded
 _tdpn_scale = ports.tdpn_node_scale
 _wave_scale = ports.energy_limited_scale
@@ -151,16 +153,17 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     ----------
     dt : float
         Step ΔT, s.
-    hub_params : ndarray, shape (15,)
+    hub_params : ndarray, shape (21,)
         ``d`` (m/(N·s)), ``m/ΔT`` (kg/s), ``k`` (N/m), ``m`` (kg), ``ξ`` (N·s/m), the
         total damping cap ``c_max`` and the redistribute cap ``Σα_max`` (N·s/m), the
         tdpn reserve ``E_0`` (J), tcopc's energy reserve ``E_r`` (J) and its rebuild
         power ``ρ`` (W); then the simulated hub's ``d``, ``m/ΔT``, ``k``, ``m`` and ``ξ``
-        (``hub.model_error``: the first five are the model the controller believes).
-    flags : ndarray of int64, shape (6,)
+        (``hub.model_error``: the first five are the model the controller believes); then
+        the robust solve's error box (:func:`~tcopc_ros.core.robust.error_box`, row by row).
+    flags : ndarray of int64, shape (7,)
         Controller kind (``KIND_*``), exact solver (1) or explicit (0), bound policy
         redistribute (1) or carry (0), Q diagonal (1), tdpa's hub index shared (1), the
-        simulated hub differs from the believed one (1).
+        simulated hub differs from the believed one (1), tcopc's robust solve (1).
     link_params : ndarray, shape (6, M)
         Rows: weights ``w``, bounds ``α_max`` (N·s/m), shares and α of a held hub,
         wave impedances ``b`` (N·s/m), damping force limits ``force_max`` (N).
@@ -218,6 +221,9 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     d_dev, m_over_dt_dev, k_dev, mass_dev, xi_dev = (
         hub_params[10], hub_params[11], hub_params[12], hub_params[13], hub_params[14])
     misbelief = flags[5] == 1
+    robust_solve = flags[6] == 1
+    box = hub_params[15:21].copy().reshape(3, 2)
+    drive = np.zeros(dof)
     index_gap = 0.0
     true_min = np.inf
     kind, exact, redistribute, diagonal = flags[0], flags[1] == 1, flags[2] == 1, flags[3] == 1
@@ -488,6 +494,11 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                         target = _reserve_target(energy, energy_reserve, reserve_power, dt) / dt
                         c = _solve_reserve(energy / dt, p2, _dot(f_sum, free), d, xi, c_step,
                                            target)
+                    if robust_solve:
+                        for kd in range(dof):
+                            drive[kd] = fo - f_sum[kd]
+                        c = _solve_robust(energy / dt, c, v, x, drive, f_sum, free, d, box, dt,
+                                          xi, c_step)
                     if c != _BRAKE:     # c ≤ c_max already: the carry split fits the bounds
                         _split(alpha, c, w, alpha_max, total_max, diagonal, q, redistribute,
                                False)

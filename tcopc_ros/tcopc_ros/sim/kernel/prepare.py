@@ -21,6 +21,7 @@ from ...core.delay import SinusoidDelay
 from ...core.hub import ImplicitEulerHub
 from ...core.ports import wave_node_denominator
 from ...core.remote import RemoteNode
+from ...core.robust import error_box
 from ...scenario import Scenario
 from ..faults import COUNT_KEYS, LineFaults
 from .loop import (
@@ -217,10 +218,13 @@ def hub_arrays(hub: ImplicitEulerHub, config: ControllerConfig,
                            split.total_max if split is not None else math.inf,
                            config.tdpn_reserve, config.energy_reserve, config.reserve_power,
                            dev.feedthrough, dev.model.mass / hub.dt, dev.model.stiffness,
-                           dev.model.mass, dev_xi])
+                           dev.model.mass, dev_xi,
+                           *error_box(model.mass, model.damping, model.stiffness, hub.dt,
+                                      config.model_error_bound).ravel()])
     flags = np.array([_KINDS[config.kind], config.solver == "exact", split is not None,
                       split is not None and split.diagonal, config.hub_index == "share",
-                      device is not None and device is not hub], dtype=np.int64)
+                      device is not None and device is not hub, config.robust],
+                     dtype=np.int64)
     weights = np.asarray(config.weights, dtype=float)
     alpha_max = np.asarray(config.alpha_max, dtype=float)
     if split is not None:

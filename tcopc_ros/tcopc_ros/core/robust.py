@@ -1,0 +1,166 @@
+"""The exact solve made robust to the hub model's error (``hub.model_error_bound``).
+
+The exact solve (:func:`~tcopc_ros.core.damping.solve_exact_total_damping`) predicts the
+hub's output from the model the controller believes. On a device whose mass ``m``, damping
+``b`` and stiffness ``k`` are each known only to a relative error ε (the believed value is
+the true one × (1 + e), ``|e| ≤ ε``), the controller commands the damping force
+``F = c·y′`` with the believed prediction ``y′ = p′/(1 + d′c)``, and the device answers
+
+    y = (m v/ΔT − k x + F_op − Σu − F) / (m/ΔT + b + k ΔT)
+
+per degree of freedom. This ``y`` is a linear-fractional function of each of ``m``, ``b``,
+``k`` separately, hence monotone in each on the error box: its range over the box is the
+interval spanned by the box's 8 corners. The observer's energy after the step,
+``E + ΔT Σ_k (ξ y_k² + (Σu_k + F_k) y_k)``, is separable over the degrees of freedom and a
+convex quadratic in each ``y_k`` (ξ ≥ 0): its least value over the product of the
+per-DOF intervals — a lower bound of its least value over the box — is exact arithmetic on
+the interval ends and the clipped vertex (:func:`robust_energy_rate`).
+
+:func:`solve_robust_damping` raises the believed solve's ``c`` until that lower bound is
+≥ 0 (doubling from a small damping, then bisection), within the step's cap. Statement: at
+every step where one of the dampings it tries reaches a bound ≥ 0, the observed energy
+after the step is ≥ 0 for every hub within the error box (and, the index being the box's
+least, so is the true one); where none does (``HubCore.robust_misses`` counts them), the
+one with the largest bound is used — a best effort: holding the hub with the believed
+model's force leaves the true hub moving too — and what is missing is carried and reported.
+
+Scalar loops over numpy arrays: the compiled kernel compiles these functions as they are
+(``register_jitable``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .damping import BRAKE, HOLD_RATIO
+
+__all__ = ["error_box", "robust_energy_rate", "solve_robust_damping"]
+
+#: Doublings of the damping tried before the hub is held: from 1e-6 of the hub's own
+#: impedance scale 1/d′ up to ~1e21 of it. The bound is not monotone in c (a large damping
+#: force over-brakes a lighter hub), so the search starts small.
+_DOUBLINGS = 90
+_START = 1e-6
+#: Bisection steps between the last failing and the first passing damping.
+_BISECTIONS = 50
+
+
+def error_box(mass: float, damping: float, stiffness: float, dt: float,
+              bound: float) -> np.ndarray:
+    """The true parameters a believed hub may have under a relative error ``bound`` < 1.
+
+    Returns
+    -------
+    ndarray, shape (3, 2)
+        Rows ``m/ΔT`` (kg/s), ``b`` (N·s/m), ``k`` (N/m); columns lowest, highest: the
+        believed value / (1 + ε) and / (1 − ε).
+    """
+    lo, hi = 1.0 / (1.0 + bound), 1.0 / (1.0 - bound)
+    return np.array([[mass / dt * lo, mass / dt * hi], [damping * lo, damping * hi],
+                     [stiffness * lo, stiffness * hi]])
+
+
+def robust_energy_rate(e: float, c: float, v: np.ndarray, x: np.ndarray, g: np.ndarray,
+                       f_sum: np.ndarray, pred: np.ndarray, d: float, box: np.ndarray,
+                       dt: float, xi: float) -> float:
+    """Lower bound over the error box of the observed energy after the step / ΔT, W.
+
+    Parameters
+    ----------
+    e : float
+        Observed energy before the step / ΔT, W.
+    c : float
+        Total damping, N·s/m (finite).
+    v, x : ndarray, shape (dof,)
+        Hub velocity (m/s) and position (m) before the step.
+    g : ndarray, shape (dof,)
+        ``F_op − Σu``: the operator's force minus the nodes' forces, N.
+    f_sum : ndarray, shape (dof,)
+        ``Σu``, N.
+    pred : ndarray, shape (dof,)
+        The believed prediction ``p′`` (free response), m/s.
+    d : float
+        The believed feedthrough, m/(N·s).
+    box : ndarray, shape (3, 2)
+        :func:`error_box`.
+    dt : float
+        Step, s.
+    xi : float
+        The observer's index, N·s/m.
+    """
+    scale = c / (1.0 + d * c)
+    total = e
+    for kd in range(v.shape[0]):
+        force = scale * pred[kd]
+        drive = g[kd] - force
+        lo = math.inf
+        hi = -math.inf
+        for i in range(2):
+            for j in range(2):
+                for k in range(2):
+                    m_dt, b, stiff = box[0, i], box[1, j], box[2, k]
+                    y = (m_dt * v[kd] - stiff * x[kd] + drive) / (m_dt + b + stiff * dt)
+                    lo = min(lo, y)
+                    hi = max(hi, y)
+        a = f_sum[kd] + force
+        if xi > 0.0:
+            y_min = min(hi, max(lo, -a / (2.0 * xi)))
+        else:
+            y_min = lo if a >= 0.0 else hi
+        total += xi * y_min * y_min + a * y_min
+    return total
+
+
+def solve_robust_damping(e: float, c_start: float, v: np.ndarray, x: np.ndarray,
+                         g: np.ndarray, f_sum: np.ndarray, pred: np.ndarray, d: float,
+                         box: np.ndarray, dt: float, xi: float, c_max: float) -> float:
+    """The least damping (within ``c_max``) at or above ``c_start`` whose step keeps the
+    observed energy ≥ 0 for every hub in ``box``, N·s/m.
+
+    ``c_start`` is the believed solve's damping (:data:`BRAKE`: it would hold the hub).
+    Where no damping up to ``c_max`` does it, the damping tried with the largest bound (best
+    effort: the deficit is carried). The result is finite unless the believed solve holds
+    the hub and no finite damping is better than holding it. Arguments as in
+    :func:`robust_energy_rate`.
+    """
+    held = c_start == BRAKE
+    if not held and robust_energy_rate(e, c_start, v, x, g, f_sum, pred, d, box, dt,
+                                       xi) >= 0.0:
+        return c_start
+    low = 0.0 if held else c_start
+    high = 2.0 * low if low > 0.0 else _START / d
+    best, best_rate = BRAKE, -math.inf
+    passed = False
+    for _ in range(_DOUBLINGS):
+        last = high >= c_max
+        if last:
+            high = c_max
+        rate = robust_energy_rate(e, high, v, x, g, f_sum, pred, d, box, dt, xi)
+        if rate >= 0.0:
+            passed = True
+            break
+        if rate > best_rate:
+            best, best_rate = high, rate
+        if last:
+            break
+        low = high
+        high = high * 2.0
+    if not passed:
+        return _held(best, d) if not held or best < c_max else BRAKE
+    for _ in range(_BISECTIONS):
+        mid = 0.5 * (low + high)
+        if mid <= low or mid >= high:
+            break
+        if robust_energy_rate(e, mid, v, x, g, f_sum, pred, d, box, dt, xi) >= 0.0:
+            high = mid
+        else:
+            low = mid
+    return _held(high, d)
+
+
+def _held(c: float, d: float) -> float:
+    """``c``, or :data:`BRAKE` where it divides the response by more than HOLD_RATIO (as the
+    exact solve reports a hold)."""
+    return BRAKE if d * c > HOLD_RATIO else c
