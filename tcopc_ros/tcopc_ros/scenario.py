@@ -37,7 +37,7 @@ BUILTIN_SCENARIOS = ("paper-impulse", "paper-sine")
 _TOP_KEYS = {"name", "dt", "duration", "dof", "hub", "input", "controller", "nodes", "divergence",
              "fault_seed", "files"}
 _HUB_KEYS = {"model", "mass", "damping", "stiffness", "xi", "model_error",
-             "model_error_bound"}
+             "model_error_bound", "velocity_noise", "velocity_resolution"}
 #: The hub parameters ``hub.model_error`` may name (relative errors of each).
 _MODEL_ERROR_KEYS = ("mass", "damping", "stiffness")
 _CONTROLLER_KEYS = {"kind", "solver", "q", "alpha_max", "bound_policy", "hub_index",
@@ -116,6 +116,8 @@ class Scenario:
     device_xi : float or None
         The simulated hub's own passivity index when it differs from the believed one,
         N·s/m: the true closed-loop energy (``true_min_energy``) is counted with it.
+    velocity_noise, velocity_resolution : float
+        The hub's velocity sensing (:mod:`tcopc_ros.core.sensing`), m/s (0: exact).
     """
 
     name: str
@@ -136,6 +138,15 @@ class Scenario:
     hub_believed: HubModel | None = None
     #: the simulated hub's own passivity index under a model error, N·s/m (None: ``xi``)
     device_xi: float | None = None
+    #: ``hub.velocity_noise``: standard deviation of the velocity measurement's noise, m/s
+    velocity_noise: float = 0.0
+    #: ``hub.velocity_resolution``: the velocity measurement's quantization step, m/s
+    velocity_resolution: float = 0.0
+
+    @property
+    def sensed(self) -> bool:
+        """Whether the hub's velocity is measured with noise or to a resolution."""
+        return self.velocity_noise > 0.0 or self.velocity_resolution > 0.0
 
     @property
     def steps(self) -> int:
@@ -423,6 +434,13 @@ def _check_keys(mapping: Any, allowed: set[str], field: str) -> dict:
     return mapping
 
 
+def _non_negative(value: Any, field: str, unit: str, upper: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+            not math.isfinite(value) or not 0.0 <= value <= upper:
+        raise ConfigError(field, f"a number >= 0 and <= {upper:g} {unit} (0: exact)", value)
+    return float(value)
+
+
 def _positive(value: Any, field: str, unit: str, upper: float = math.inf) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
             or value <= 0 or value > upper:
@@ -468,6 +486,8 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
                 raise ConfigError(f"hub.{key}", "a number (or give hub.model)", None)
         hub = HubModel(hub_raw["mass"], hub_raw["damping"], hub_raw["stiffness"])
     believed = _believed_model(hub, hub_raw.get("model_error", 0.0))
+    sensing = {key: _non_negative(hub_raw.get(key, 0.0), f"hub.{key}", "m/s", 1e3)
+               for key in ("velocity_noise", "velocity_resolution")}
     model_xi = output_feedback_passivity_index(believed or hub)
     xi_raw = hub_raw.get("xi", "auto")
     bound = hub_raw.get("model_error_bound", 0.0)
@@ -579,7 +599,8 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
                     speed_limit, source, str(base_dir) if base_dir is not None else None,
                     fault_seed=fault_seed, trace_texts=dict(traces.texts),
                     hub_believed=believed,
-                    device_xi=output_feedback_passivity_index(hub) if believed else None)
+                    device_xi=output_feedback_passivity_index(hub) if believed else None,
+                    **sensing)
 
 
 def _believed_model(hub: HubModel, raw: Any) -> HubModel | None:

@@ -22,7 +22,8 @@ from tcopc_ros.wire.node_params import parse_param_overrides
 from tcopc_ros.wire.set_items import parse_set_items
 
 UNKNOWN = ("hub.force_max: unknown key; expected one of damping, mass, model, model_error, "
-           "model_error_bound, stiffness, xi, got 'force_max'")
+           "model_error_bound, stiffness, velocity_noise, velocity_resolution, xi, "
+           "got 'force_max'")
 
 
 def test_unknown_scenario_key_names_the_key():

@@ -25,6 +25,7 @@ from tcopc_ros.core.controller import ControllerConfig
 from tcopc_ros.core.delay import DelayLine, SinusoidDelay, TraceDelay
 from tcopc_ros.core.hub import HubModel, ImplicitEulerHub
 from tcopc_ros.core.hub_core import HubCore
+from tcopc_ros.core.sensing import VelocitySensing
 from tcopc_ros.scenario import load_scenario, parse_scenario
 from tcopc_ros.sim import kernel
 from tcopc_ros.sim.kernel import cache, loop
@@ -81,13 +82,20 @@ CASES = [
     ("tcopc-robust-device", "exact", "carry", "diag", 1),
     ("tcopc-robust-device", "exact", "carry", "full", 2),
     ("tcopc-robust-force-device", "exact", "carry", "diag", 1),
+    # hub.velocity_noise / velocity_resolution: the controller sees a measured velocity
+    ("tcopc-sensed", "exact", "carry", "diag", 1),
+    ("tcopc-sensed", "explicit", "carry", "diag", 2),
+    ("tcopc-robust-sensed-device", "exact", "carry", "diag", 1),
+    ("tdpa-sensed", "exact", "carry", "diag", 1),
+    ("tdpn-sensed-device", "exact", "carry", "diag", 2),
+    ("none-sensed", "exact", "carry", "diag", 1),
 ]
 
 
 def config_of(kind: str, solver: str, q, m: int, xi: float, bounds, policy: str, rng):
     """A ControllerConfig for a CASES kind (``tdpa-share``: tdpa with the hub index shared)."""
     extra = {}
-    kind = kind.removesuffix("-device")
+    kind = kind.removesuffix("-device").removesuffix("-sensed")
     if kind.endswith("-force"):     # damping force limits, one link unlimited
         kind = kind[:-len("-force")]
         limits = 10.0 ** rng.uniform(-1, 2, m)
@@ -113,7 +121,9 @@ def config_of(kind: str, solver: str, q, m: int, xi: float, bounds, policy: str,
 def test_compiled_hub_step_is_hub_core(kind, solver, policy, q_shape, dof):
     rng = np.random.default_rng(zlib.crc32(f"{kind}-{solver}-{policy}-{q_shape}-{dof}".encode()))
     m, steps = 3, 600
-    for trial in range(4):
+    # the hub-realism cases (device, robust, sensed) are variations of checked ones: 2 trials
+    trials = 2 if any(tag in kind for tag in ("-device", "-robust", "-sensed")) else 4
+    for trial in range(trials):
         model = HubModel(float(10 ** rng.uniform(-1, 0.5)), float(10 ** rng.uniform(0, 1.5)),
                          float(rng.choice([0.0, 1.0, 30.0])))
         if q_shape == "full":
@@ -133,8 +143,14 @@ def test_compiled_hub_step_is_hub_core(kind, solver, policy, q_shape, dof):
                                                model.damping * (1 + errors[1]),
                                                model.stiffness * (1 + errors[2])), hub.dt)
             device_xi = device.model.damping
-        core = HubCore(hub, config, dof, device=device, device_xi=device_xi)
-        hub_params, flags, link_params, q_array = hub_arrays(hub, config, device, device_xi)
+        sensing = None
+        noise = np.zeros((0, dof))
+        if "-sensed" in kind:       # noise of ~1 % of the signals' scale, a coarse resolution
+            noise = rng.normal(0.0, 0.05, (steps, dof))
+            sensing = VelocitySensing(noise, float(rng.choice([0.0, 0.01])))
+        core = HubCore(hub, config, dof, device=device, device_xi=device_xi, sensing=sensing)
+        hub_params, flags, link_params, q_array = hub_arrays(hub, config, device, device_xi,
+                                                             sensing)
         f_op = np.where(np.arange(steps) % 5 == 0, signals(rng, steps), 0.0)
         f_op[rng.random(steps) < 0.01] = math.inf                    # rejected operator force
         rows = signals(rng, (steps, m, core.message_width))
@@ -142,7 +158,7 @@ def test_compiled_hub_step_is_hub_core(kind, solver, policy, q_shape, dof):
             rows[:, :, dof] = np.cumsum(np.abs(rows[:, :, dof]) * 1e-3, axis=0)
         rows[rng.random((steps, m)) < 0.05] = math.nan               # lost samples
         stats, _, _, traj = loop.hub_sequence(hub.dt, hub_params, flags, link_params,
-                                               q_array, f_op, rows, dof)
+                                               q_array, f_op, rows, dof, noise)
         ys, xs, _, received, modified, alphas, energy, energy_unc, hub_energy, _, _, _, _, \
             braked, _, _, true_energy = traj
         assert ys.shape[0] == steps
@@ -161,7 +177,7 @@ def test_compiled_hub_step_is_hub_core(kind, solver, policy, q_shape, dof):
         names = dict(zip(loop.STAT_NAMES, stats))
         assert near(names["final_energy"], core.energy)
         assert near(names["true_min_energy"], true_min)
-        if device is None:
+        if device is None and sensing is None:
             assert true_min == names["min_energy"]
         assert (names["rejected_forces"], names["rejected_operator"]) == (
             core.rejected_forces, core.rejected_operator)
@@ -250,12 +266,15 @@ def differing(a: dict, b: dict, tol=1e-9) -> list[str]:
 
 def random_network(rng, base: str, duration: float, dof: int = 1, trace: bool = False,
                    reorder: bool = False, model_error=None, model_error_bound=None,
-                   **controller):
+                   sensing=None, **controller):
     raw = dict(load_scenario(base).source, duration=duration, dof=dof)
     if model_error is not None:
         raw["hub"] = dict(raw["hub"], model_error=model_error)
     if model_error_bound is not None:
         raw["hub"] = dict(raw["hub"], model_error_bound=model_error_bound)
+    if sensing is not None:
+        raw["hub"] = dict(raw["hub"], velocity_noise=sensing[0], velocity_resolution=sensing[1])
+        raw["fault_seed"] = int(rng.integers(1 << 30))
     raw["controller"] = dict(raw.get("controller", {}), **controller)
     mixed = raw["controller"].pop("mixed", False)
     nodes, files = [], {}
@@ -326,6 +345,10 @@ RUNS = [
     ("paper-sine", {"model_error": 0.2, "model_error_bound": 0.25}, dict(kind="tcopc")),
     ("paper-impulse", {"model_error": {"mass": -0.2}, "model_error_bound": 0.2, "dof": 2},
      dict(kind="tcopc", force_max=100.0)),
+    ("paper-sine", {"sensing": (0.01, 0.001)}, dict(kind="tcopc")),
+    ("paper-sine", {"sensing": (0.0, 0.005), "model_error": 0.1, "dof": 2},
+     dict(kind="tdpa")),
+    ("paper-impulse", {"sensing": (0.02, 0.0), "model_error_bound": 0.2}, dict(kind="tcopc")),
 ]
 
 

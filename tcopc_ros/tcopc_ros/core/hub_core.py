@@ -35,6 +35,7 @@ from .damping import (
 from .hub import ImplicitEulerHub
 from .ports import energy_limited_scale
 from .robust import error_box, robust_energy_rate, solve_robust_damping
+from .sensing import VelocitySensing
 
 __all__ = ["HubStep", "HubCore", "RawStep"]
 
@@ -102,11 +103,16 @@ class HubCore:
         holds ``hub``), and its output is what the observer measures and the nodes get.
     device_xi : float, optional
         The device's own passivity index, N·s/m (:attr:`true_energy`; default ``config.xi``).
+    sensing : VelocitySensing, optional
+        The device's velocity sensor (``hub.velocity_noise``, ``hub.velocity_resolution``):
+        the controller solves with, the observer counts and the nodes receive the measured
+        velocity; the device moves with its true one.
     """
 
     def __init__(self, hub: ImplicitEulerHub, config: ControllerConfig, dof: int = 1,
                  device: ImplicitEulerHub | None = None,
-                 device_xi: float | None = None) -> None:
+                 device_xi: float | None = None,
+                 sensing: VelocitySensing | None = None) -> None:
         self.hub = hub
         self.config = config
         self.dof = int(dof)
@@ -170,7 +176,10 @@ class HubCore:
         # it renders the damping force the controller commands (gain·direction, from the
         # believed prediction) and its true output y is what the observer measures
         self.device = device if device is not None else hub
-        self._misbelief = device is not None and device is not hub
+        self._sensing = sensing
+        # the device's true velocity (the controller's own, self._v, is the measured one)
+        self._v_dev = self._v
+        self._misbelief = (device is not None and device is not hub) or sensing is not None
         dev = self.device.model
         self._d_dev, self._m_over_dt_dev = self.device.feedthrough, dev.mass / hub.dt
         self._mass_dev, self._k_dev = dev.mass, dev.stiffness
@@ -205,8 +214,8 @@ class HubCore:
 
     @property
     def velocity(self) -> np.ndarray:
-        """Hub velocity, m/s."""
-        return np.array(self._v)
+        """Hub velocity (the device's true one), m/s."""
+        return np.array(self._v_dev)
 
     @property
     def link_energy(self) -> np.ndarray:
@@ -236,7 +245,7 @@ class HubCore:
 
     def hub_energy(self) -> float:
         """Stored energy of the (simulated) hub ``½ m vᵀv + ½ k xᵀx``, J."""
-        return 0.5 * self._mass_dev * sum(v * v for v in self._v) + 0.5 * self._k_dev * sum(
+        return 0.5 * self._mass_dev * sum(v * v for v in self._v_dev) + 0.5 * self._k_dev * sum(
             x * x for x in self._x)
 
     @property
@@ -315,12 +324,19 @@ class HubCore:
             total_gain, d_dev = sum(gain), self._d_dev
             moved = [d_dev * (self._m_over_dt_dev * v - self._k_dev * x + fo - fs)
                      - d_dev * total_gain * u
-                     for v, x, fo, fs, u in zip(self._v, self._x, f_op, f_sum, direction)]
+                     for v, x, fo, fs, u in zip(self._v_dev, self._x, f_op, f_sum, direction)]
+            sensed = moved if self._sensing is None else \
+                self._sensing.measured(moved, self.steps)
+            # this step's true output and the measured one the observer counts
+            true_y = moved if self._exact else self._v_dev
             if self._exact:
-                y = moved
+                y = sensed
+            force = [fs + total_gain * u for fs, u in zip(f_sum, direction)]
+            self.index_gap_energy += dt * (
+                self._xi_dev * sum(map(mul, true_y, true_y)) - self._xi * sum(map(mul, y, y))
+                + sum(f * (t - s) for f, t, s in zip(force, true_y, y)))
 
         y2 = sum(map(mul, y, y))
-        self.index_gap_energy += dt * (self._xi_dev - self._xi) * y2
         energy_unc = self.energy + dt * (self._xi * y2 + sum(map(mul, f_sum, y)))
         dir_y = sum(map(mul, direction, y))
         link_energy, dissipated = self._link_energy, self._dissipated
@@ -346,6 +362,7 @@ class HubCore:
 
         if self._misbelief:
             new_v = moved
+            self._v_dev = moved
         elif self._exact:
             new_v = y
         else:
@@ -353,7 +370,10 @@ class HubCore:
             new_v = [f - d * total_gain * u for f, u in zip(free, direction)]
         self.operator_work += dt * sum(map(mul, f_op, new_v))
         self._x = [x + dt * v for x, v in zip(self._x, new_v)]
-        self._v = new_v
+        if self._misbelief:
+            self._v = sensed
+        else:
+            self._v = self._v_dev = new_v
         self.steps += 1
         return y, held, gain, direction, alpha, self.energy, energy_unc, braked
 
@@ -443,7 +463,7 @@ class HubCore:
         self.energy = energy_unc + dt * dissipated_power
         self.operator_work += dt * (0 + f_op[0] * y)
         self._x = [x + dt * y]
-        self._v = [y]
+        self._v = self._v_dev = [y]
         self.steps += 1
         return self._v, held, gain, [direction], alpha, self.energy, energy_unc, braked
 

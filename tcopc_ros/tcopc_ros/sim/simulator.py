@@ -28,6 +28,7 @@ from ..core.hub import ImplicitEulerHub
 from ..core.hub_core import HubCore
 from ..core.ports import PlainPort, node_port
 from ..core.remote import RemoteNode
+from ..core.sensing import VelocitySensing, noise_sequence
 from ..scenario import Scenario
 from .faults import delay_line, line_counts
 
@@ -77,16 +78,26 @@ class SimResult:
         return int(self.time.size)
 
 
+def hub_sensing(scenario: Scenario) -> VelocitySensing | None:
+    """The hub's velocity sensor of a scenario (None: exact)."""
+    if not scenario.sensed:
+        return None
+    return VelocitySensing(noise_sequence(scenario.fault_seed, scenario.steps, scenario.dof,
+                                          scenario.velocity_noise),
+                           scenario.velocity_resolution)
+
+
 def build_network(scenario: Scenario) -> tuple[HubCore, list[RemoteNode], list[DelayLine],
                                                 list[DelayLine]]:
     """Instantiate the core objects of a scenario: hub, nodes, forward and backward lines."""
     dof = scenario.dof
     device = ImplicitEulerHub(scenario.hub, scenario.dt)
+    sensing = hub_sensing(scenario)
     if scenario.hub_believed is None:
-        hub = HubCore(device, scenario.controller, dof)
+        hub = HubCore(device, scenario.controller, dof, sensing=sensing)
     else:       # hub.model_error: the controller solves with the model it believes
         hub = HubCore(ImplicitEulerHub(scenario.hub_believed, scenario.dt), scenario.controller,
-                      dof, device=device, device_xi=scenario.device_xi)
+                      dof, device=device, device_xi=scenario.device_xi, sensing=sensing)
     nodes = [RemoteNode(spec.model, scenario.dt, dof) for spec in scenario.nodes]
     # injected faults (nodes[i].faults): the relay's models, seeded as it does (.faults)
     width = hub.message_width
@@ -136,7 +147,7 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
         "follower_position": np.zeros((total, m, dof)), "braked": np.zeros(total, dtype=bool),
         "forces_sent": np.zeros((total, m, dof)), "node_command": np.zeros((total, m, dof)),
     }
-    misbelief = scenario.hub_believed is not None
+    misbelief = scenario.hub_believed is not None or scenario.sensed
     if misbelief:
         rec["true_energy"] = np.zeros(total)
     received = np.zeros((m, hub.message_width))

@@ -26,7 +26,8 @@ __all__ = ["KERNEL_SOURCES", "source_hash", "cache_root", "cache_dir", "is_compi
 _PACKAGE = Path(__file__).resolve().parents[2]
 #: The source files the compiled code is built from (relative to the package).
 KERNEL_SOURCES = ("sim/kernel/loop.py", "sim/kernel/schedule.py", "core/damping.py",
-                  "core/weights.py", "core/ports.py", "core/robust.py")
+                  "core/weights.py", "core/ports.py", "core/robust.py",
+                  "core/sensing.py")
 
 
 def source_hash() -> str:

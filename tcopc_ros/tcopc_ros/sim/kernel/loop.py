@@ -31,7 +31,7 @@ import numpy as np
 from numba import njit
 from numba.extending import register_jitable
 
-from ...core import damping, ports, robust, weights
+from ...core import damping, ports, robust, sensing, weights
 from . import cache  # noqa: F401  (sets numba's cache folder before any jit)
 
 __all__ = ["KIND_NONE", "KIND_TCOPC", "KIND_TDPA", "KIND_TDPN", "KIND_WAVE", "network_loop",
@@ -69,7 +69,7 @@ def _register_core() -> None:
                ports.energy_limited_scale, damping.force_bound_total, damping.force_bound_link,
                damping.force_limited_links, damping.reserve_target,
                damping.solve_reserve_damping, robust.robust_energy_rate,
-               robust.solve_robust_damping, robust._held):
+               robust.solve_robust_damping, robust._held, sensing.measure):
         register_jitable(error_model="numpy")(fn)
 
 
@@ -85,6 +85,7 @@ _force_links = damping.force_limited_links
 _reserve_target = damping.reserve_target
 _solve_reserve = damping.solve_reserve_damping
 _solve_robust = robust.solve_robust_damping
+_measure = sensing.measure
 _split_bounded = weights.split_bounded
 _tdpn_scale = ports.tdpn_node_scale
 _wave_scale = ports.energy_limited_scale
@@ -146,24 +147,26 @@ def _dot(a, b) -> float:
 @njit(cache=True, nogil=True, error_model="numpy")
 def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n, force_a,
                  force_b, force_c, force_d, follow_n, follow_a, follow_b, follow_c, follow_d,
-                 dof, speed_limit, record, forces_given):
+                 dof, speed_limit, record, forces_given, sense_noise):
     """Step one network for ``len(f_op)`` steps (or until it diverges).
 
     Parameters
     ----------
     dt : float
         Step ΔT, s.
-    hub_params : ndarray, shape (21,)
+    hub_params : ndarray, shape (22,)
         ``d`` (m/(N·s)), ``m/ΔT`` (kg/s), ``k`` (N/m), ``m`` (kg), ``ξ`` (N·s/m), the
         total damping cap ``c_max`` and the redistribute cap ``Σα_max`` (N·s/m), the
         tdpn reserve ``E_0`` (J), tcopc's energy reserve ``E_r`` (J) and its rebuild
         power ``ρ`` (W); then the simulated hub's ``d``, ``m/ΔT``, ``k``, ``m`` and ``ξ``
         (``hub.model_error``: the first five are the model the controller believes); then
-        the robust solve's error box (:func:`~tcopc_ros.core.robust.error_box`, row by row).
-    flags : ndarray of int64, shape (7,)
+        the robust solve's error box (:func:`~tcopc_ros.core.robust.error_box`, row by row)
+        and the velocity measurement's resolution (m/s, 0: none).
+    flags : ndarray of int64, shape (8,)
         Controller kind (``KIND_*``), exact solver (1) or explicit (0), bound policy
         redistribute (1) or carry (0), Q diagonal (1), tdpa's hub index shared (1), the
-        simulated hub differs from the believed one (1), tcopc's robust solve (1).
+        simulated hub differs from the believed one (1), tcopc's robust solve (1), the
+        velocity is measured with noise or to a resolution (1).
     link_params : ndarray, shape (6, M)
         Rows: weights ``w``, bounds ``α_max`` (N·s/m), shares and α of a held hub,
         wave impedances ``b`` (N·s/m), damping force limits ``force_max`` (N).
@@ -191,6 +194,9 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
         The nodes' messages (forces; for tdpn/wave with the energy element, width
         dof + 1), given instead of computed from the node models (the parity tests
         drive the hub with random signals this way); empty: computed.
+    sense_noise : ndarray, shape (N, dof) or (0, dof)
+        The velocity measurement's noise per step, m/s (:mod:`tcopc_ros.core.sensing`;
+        used when ``flags[7]``).
 
     Returns
     -------
@@ -220,7 +226,13 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     # hub.model_error: the hub that moves (HubCore's device)
     d_dev, m_over_dt_dev, k_dev, mass_dev, xi_dev = (
         hub_params[10], hub_params[11], hub_params[12], hub_params[13], hub_params[14])
-    misbelief = flags[5] == 1
+    sensed = flags[7] == 1
+    resolution = hub_params[21]
+    # the device path of HubCore: a model error or a velocity sensor
+    misbelief = flags[5] == 1 or sensed
+    v_dev = np.zeros(dof)           # the device's true velocity (v: the controller's)
+    measured = np.zeros(dof)
+    true_y = np.zeros(dof)
     robust_solve = flags[6] == 1
     box = hub_params[15:21].copy().reshape(3, 2)
     drive = np.zeros(dof)
@@ -588,13 +600,20 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
             for i in range(m):
                 total_gain = total_gain + gain[i]
             for kd in range(dof):
-                new_v[kd] = d_dev * (m_over_dt_dev * v[kd] - k_dev * x[kd] + fo - f_sum[kd]) \
-                    - d_dev * total_gain * direction[kd]
+                new_v[kd] = d_dev * (m_over_dt_dev * v_dev[kd] - k_dev * x[kd] + fo
+                                     - f_sum[kd]) - d_dev * total_gain * direction[kd]
+                measured[kd] = _measure(new_v[kd], sense_noise[n, kd], resolution) if sensed \
+                    else new_v[kd]
+                true_y[kd] = new_v[kd] if exact else v_dev[kd]
                 if exact:
-                    y[kd] = new_v[kd]
+                    y[kd] = measured[kd]
+            mismatch = 0.0
+            for kd in range(dof):
+                mismatch = mismatch + (f_sum[kd] + total_gain * direction[kd]) * (
+                    true_y[kd] - y[kd])
+            index_gap += dt * (xi_dev * _dot(true_y, true_y) - xi * _dot(y, y) + mismatch)
 
         y2 = _dot(y, y)
-        index_gap += dt * (xi_dev - xi) * y2
         energy_unc = energy + dt * (xi * y2 + _dot(f_sum, y))
         dir_y = _dot(direction, y)
         credit = xi * y2 if share_xi else 0.0
@@ -649,11 +668,12 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
         operator_work += dt * work
         for kd in range(dof):
             x[kd] = x[kd] + dt * new_v[kd]
-            v[kd] = new_v[kd]
+            v_dev[kd] = new_v[kd]
+            v[kd] = measured[kd] if misbelief else new_v[kd]
         v2 = 0.0
         x2 = 0.0
         for kd in range(dof):
-            v2 = v2 + v[kd] * v[kd]
+            v2 = v2 + v_dev[kd] * v_dev[kd]
         for kd in range(dof):
             x2 = x2 + x[kd] * x[kd]
         hub_energy = 0.5 * mass_dev * v2 + 0.5 * k_dev * x2
@@ -832,7 +852,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     return stats, node_stats, x.copy(), trajectories
 
 
-def hub_sequence(dt, hub_params, flags, link_params, q, f_op, rows, dof):
+def hub_sequence(dt, hub_params, flags, link_params, q, f_op, rows, dof, sense_noise):
     """The hub of :func:`network_loop` driven by a given signal sequence (the parity tests).
 
     Parameters
@@ -841,6 +861,8 @@ def hub_sequence(dt, hub_params, flags, link_params, q, f_op, rows, dof):
         Operator force per step, N.
     rows : ndarray, shape (N, M, dof)
         The forces as received per step, N (non-finite rows are lost samples).
+    sense_noise : ndarray, shape (N, dof) or (0, dof)
+        As :func:`network_loop`'s.
 
     Returns
     -------
@@ -856,4 +878,5 @@ def hub_sequence(dt, hub_params, flags, link_params, q, f_op, rows, dof):
     return network_loop(float(dt), hub_params, flags, link_params, q,
                         np.ascontiguousarray(f_op, dtype=float), fwd, bwd, ones, node_a, node_b,
                         node_b, np.zeros(m), ones, node_a, node_b, follow_c, follow_d, int(dof),
-                        math.inf, True, np.ascontiguousarray(rows, dtype=float))
+                        math.inf, True, np.ascontiguousarray(rows, dtype=float),
+                        np.ascontiguousarray(sense_noise, dtype=float))

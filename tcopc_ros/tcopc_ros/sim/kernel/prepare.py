@@ -22,8 +22,10 @@ from ...core.hub import ImplicitEulerHub
 from ...core.ports import wave_node_denominator
 from ...core.remote import RemoteNode
 from ...core.robust import error_box
+from ...core.sensing import VelocitySensing
 from ...scenario import Scenario
 from ..faults import COUNT_KEYS, LineFaults
+from ..simulator import hub_sensing
 from .loop import (
     KIND_NONE,
     KIND_TCOPC,
@@ -83,6 +85,8 @@ class KernelInputs:
     releases: list[tuple[np.ndarray, bool]]
     #: the injected faults' verdicts per line (:class:`~tcopc_ros.sim.faults.LineFaults`)
     faults: LineFaults | None = None
+    #: the velocity measurement's noise per step, (N, dof) m/s ((0, dof): exact sensing)
+    sense_noise: np.ndarray | None = None
 
     def fault_counts_until(self, steps: int) -> dict[str, list[int]]:
         """Injected-fault counts per line over the first ``steps`` steps (see ``stale_until``)."""
@@ -203,11 +207,12 @@ def _node_layout(models_in: tuple, dt: float) -> tuple[np.ndarray, ...]:
 
 
 def hub_arrays(hub: ImplicitEulerHub, config: ControllerConfig,
-               device: ImplicitEulerHub | None = None, device_xi: float | None = None
+               device: ImplicitEulerHub | None = None, device_xi: float | None = None,
+               sensing: VelocitySensing | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(hub_params, flags, link_params, q)`` of ``network_loop`` for a hub and controller
-    (``device``, ``device_xi``: the simulated hub under ``hub.model_error``, as
-    :class:`~tcopc_ros.core.hub_core.HubCore` takes them)."""
+    (``device``, ``device_xi``, ``sensing``: the simulated hub under ``hub.model_error`` and
+    its velocity sensor, as :class:`~tcopc_ros.core.hub_core.HubCore` takes them)."""
     model = hub.model
     split = config.bounded_split
     m = config.n_nodes
@@ -220,11 +225,12 @@ def hub_arrays(hub: ImplicitEulerHub, config: ControllerConfig,
                            dev.feedthrough, dev.model.mass / hub.dt, dev.model.stiffness,
                            dev.model.mass, dev_xi,
                            *error_box(model.mass, model.damping, model.stiffness, hub.dt,
-                                      config.model_error_bound).ravel()])
+                                      config.model_error_bound).ravel(),
+                           sensing.resolution if sensing is not None else 0.0])
     flags = np.array([_KINDS[config.kind], config.solver == "exact", split is not None,
                       split is not None and split.diagonal, config.hub_index == "share",
-                      device is not None and device is not hub, config.robust],
-                     dtype=np.int64)
+                      device is not None and device is not hub, config.robust,
+                      sensing is not None], dtype=np.int64)
     weights = np.asarray(config.weights, dtype=float)
     alpha_max = np.asarray(config.alpha_max, dtype=float)
     if split is not None:
@@ -243,12 +249,14 @@ def prepare(scenario: Scenario) -> KernelInputs:
     """The kernel's arrays for ``scenario``."""
     dt, total = scenario.dt, scenario.steps
     device = ImplicitEulerHub(scenario.hub, dt)
+    sensing = hub_sensing(scenario)
     if scenario.hub_believed is None:
-        hub_params, flags, link_params, q = hub_arrays(device, scenario.controller)
+        hub_params, flags, link_params, q = hub_arrays(device, scenario.controller,
+                                                       sensing=sensing)
     else:
         hub_params, flags, link_params, q = hub_arrays(
             ImplicitEulerHub(scenario.hub_believed, dt), scenario.controller, device,
-            scenario.device_xi)
+            scenario.device_xi, sensing)
     faults = LineFaults(scenario)
     fwd, bwd, stale, releases = link_schedules(scenario, faults)
     nodes = _node_arrays(scenario)
@@ -258,7 +266,9 @@ def prepare(scenario: Scenario) -> KernelInputs:
     f_op = np.ascontiguousarray(scenario.operator_input.forces(total, dt), dtype=float)
     return KernelInputs(float(dt), hub_params, flags, link_params, q, f_op, fwd, bwd,
                         *nodes, int(scenario.dof), float(scenario.speed_limit), stale,
-                        releases, faults if faults.active else None)
+                        releases, faults if faults.active else None,
+                        np.ascontiguousarray(sensing.noise) if sensing is not None
+                        else np.zeros((0, scenario.dof)))
 
 
 def execute(inputs: KernelInputs, record: bool):
@@ -268,7 +278,8 @@ def execute(inputs: KernelInputs, record: bool):
                         inputs.force_a, inputs.force_b, inputs.force_c, inputs.force_d,
                         inputs.follow_n, inputs.follow_a, inputs.follow_b, inputs.follow_c,
                         inputs.follow_d, inputs.dof,
-                        inputs.speed_limit, bool(record), _NO_FORCES[inputs.dof])
+                        inputs.speed_limit, bool(record), _NO_FORCES[inputs.dof],
+                        inputs.sense_noise)
 
 
 def stat_dict(stats: np.ndarray, node_stats: np.ndarray) -> dict[str, object]:
