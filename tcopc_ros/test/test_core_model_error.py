@@ -140,6 +140,9 @@ def test_the_node_network_refuses_a_model_error():
     with pytest.raises(ConfigError) as err:
         scenario_to_params(parse_scenario(_paper_sine(model_error=0.1)))
     assert err.value.field == "hub.model_error"
+    with pytest.raises(ConfigError) as err:      # its hub node has no robust solve
+        scenario_to_params(parse_scenario(_paper_sine(model_error_bound=0.2)))
+    assert err.value.field == "hub.model_error_bound"
 
 
 def test_the_error_bound_credits_the_least_index_within_it():
@@ -221,3 +224,21 @@ def test_a_bound_of_one_or_more_is_refused():
     with pytest.raises(ConfigError) as err:
         ControllerConfig.build("tcopc", "exact", [1.0], 1, 1.0, model_error_bound=1.0)
     assert err.value.field == "model_error_bound"
+
+
+def test_the_robust_solve_never_ends_below_the_believed_solves_bound():
+    """Its best effort includes the damping it started from (a review found a capped search
+    returning the cap, with a bound below the start's)."""
+    from tcopc_ros.core.robust import error_box, robust_energy_rate, solve_robust_damping
+
+    rng = np.random.default_rng(42)
+    box = error_box(0.5, 15.0, 1.0, DT, 0.3)
+    for _ in range(400):
+        v, x = rng.normal(0, 1, 1), rng.normal(0, 0.1, 1)
+        args = (v, x, rng.normal(0, 30, 1), rng.normal(0, 30, 1), rng.normal(0, 1, 1),
+                1.0 / 520.0, box, DT, 10.0)
+        e, c_start = rng.normal(0, 5), float(abs(rng.normal(0, 2000)))
+        cap = float(c_start * rng.uniform(1.0, 2.0)) if rng.random() < 0.5 else math.inf
+        c = solve_robust_damping(e, c_start, *args, cap)
+        assert c == math.inf or c <= cap
+        assert robust_energy_rate(e, c, *args) >= robust_energy_rate(e, c_start, *args) - 1e-9

@@ -252,9 +252,14 @@ def test_a_source_that_never_sends_stops_holding_steps_after_the_hold():
             sent.append(live.sent)
         # the first steps wait for the follower; once the hub is the hold past its first
         # step, the follower counts as one that does not publish: the relay's rows alone
-        # cover a step from then on
+        # release a step from then on, and every step is counted (the follower's first rows
+        # could still come: its positions may differ from the recording's)
         assert sent == [0, 0, 0, 4, 5, 6, 7, 8, 9, 10]
-        assert live.sent_uncovered == 0
+        assert live.sent_uncovered == 10
+        live.on_follower(0, np.array([1.05]), np.array([[0.5]]))
+        _relay(live, 1.1, 0.02)
+        live.on_state({name: v[-1:] for name, v in _steps(np.append(walls, 1.0)).items()})
+        assert (live.sent, live.sent_uncovered) == (11, 10)        # covered by both again
     finally:
         live.close()
 

@@ -524,7 +524,7 @@ class HubCore:
                 np.array(free), self._d, self._box, self._dt, self._xi)
         e = self.energy / self._dt
         c = solve_robust_damping(e, c, *args, self._step_cap(p2))
-        if c == BRAKE or robust_energy_rate(e, c, *args) < 0.0:
+        if not robust_energy_rate(e, c, *args) >= 0.0:     # BRAKE: the hold force's bound
             self.robust_misses += 1
         return c
 

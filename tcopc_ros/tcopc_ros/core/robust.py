@@ -18,11 +18,12 @@ the interval ends and the clipped vertex (:func:`robust_energy_rate`).
 
 :func:`solve_robust_damping` raises the believed solve's ``c`` until that lower bound is
 ≥ 0 (doubling from a small damping, then bisection), within the step's cap. Statement: at
-every step where one of the dampings it tries reaches a bound ≥ 0, the observed energy
-after the step is ≥ 0 for every hub within the error box (and, the index being the box's
-least, so is the true one); where none does (``HubCore.robust_misses`` counts them), the
-one with the largest bound is used — a best effort: holding the hub with the believed
-model's force leaves the true hub moving too — and what is missing is carried and reported.
+every step where the damping it returns has a bound ≥ 0, the observed energy after the
+step is ≥ 0 for every hub within the error box (and, the index being the box's least, so is
+the true one); where none of those it tries has (``HubCore.robust_misses`` counts the steps;
+a core counter, not in the summary), the one with the largest bound is used — a best
+effort: holding the hub with the believed model's force leaves the true hub moving too —
+and what is missing is carried and reported.
 
 Scalar loops over numpy arrays: the compiled kernel compiles these functions as they are
 (``register_jitable``).
@@ -72,7 +73,7 @@ def robust_energy_rate(e: float, c: float, v: np.ndarray, x: np.ndarray, g: np.n
     e : float
         Observed energy before the step / ΔT, W.
     c : float
-        Total damping, N·s/m (finite).
+        Total damping, N·s/m (``inf``: the held hub, whose damping force is ``p′/d′``).
     v, x : ndarray, shape (dof,)
         Hub velocity (m/s) and position (m) before the step.
     g : ndarray, shape (dof,)
@@ -90,7 +91,7 @@ def robust_energy_rate(e: float, c: float, v: np.ndarray, x: np.ndarray, g: np.n
     xi : float
         The observer's index, N·s/m.
     """
-    scale = c / (1.0 + d * c)
+    scale = c / (1.0 + d * c) if c < math.inf else 1.0 / d     # a held hub: F = p′/d′
     total = e
     for kd in range(v.shape[0]):
         force = scale * pred[kd]
@@ -116,22 +117,25 @@ def robust_energy_rate(e: float, c: float, v: np.ndarray, x: np.ndarray, g: np.n
 def solve_robust_damping(e: float, c_start: float, v: np.ndarray, x: np.ndarray,
                          g: np.ndarray, f_sum: np.ndarray, pred: np.ndarray, d: float,
                          box: np.ndarray, dt: float, xi: float, c_max: float) -> float:
-    """The least damping (within ``c_max``) at or above ``c_start`` whose step keeps the
-    observed energy ≥ 0 for every hub in ``box``, N·s/m.
+    """A damping (within ``c_max``) at or above ``c_start`` whose step keeps the observed
+    energy ≥ 0 for every hub in ``box``, N·s/m.
 
-    ``c_start`` is the believed solve's damping (:data:`BRAKE`: it would hold the hub).
-    Where no damping up to ``c_max`` does it, the damping tried with the largest bound (best
-    effort: the deficit is carried). The result is finite unless the believed solve holds
-    the hub and no finite damping is better than holding it. Arguments as in
-    :func:`robust_energy_rate`.
+    ``c_start`` is the believed solve's damping (:data:`BRAKE`: it would hold the hub); it is
+    kept when it passes. Else the damping is doubled from ``2·c_start`` (from ``10⁻⁶/d′``
+    when ``c_start`` is 0 or the hub held) up to ``c_max`` and the first passing one is
+    bisected against the last failing one: a passing damping, not necessarily the least
+    (the bound is not monotone in ``c``). Where none passes, the damping tried (``c_start``
+    included) with the largest bound: a best effort, the deficit is carried. A damping that
+    divides the response by more than HOLD_RATIO is reported as :data:`BRAKE`, as the exact
+    solve reports a hold. Arguments as in :func:`robust_energy_rate`.
     """
     held = c_start == BRAKE
-    if not held and robust_energy_rate(e, c_start, v, x, g, f_sum, pred, d, box, dt,
-                                       xi) >= 0.0:
+    start_rate = robust_energy_rate(e, c_start, v, x, g, f_sum, pred, d, box, dt, xi)
+    if not held and start_rate >= 0.0:
         return c_start
     low = 0.0 if held else c_start
     high = 2.0 * low if low > 0.0 else _START / d
-    best, best_rate = BRAKE, -math.inf
+    best, best_rate = c_start, start_rate if start_rate == start_rate else -math.inf
     passed = False
     for _ in range(_DOUBLINGS):
         last = high >= c_max
@@ -148,7 +152,7 @@ def solve_robust_damping(e: float, c_start: float, v: np.ndarray, x: np.ndarray,
         low = high
         high = high * 2.0
     if not passed:
-        return _held(best, d) if not held or best < c_max else BRAKE
+        return _held(best, d)
     for _ in range(_BISECTIONS):
         mid = 0.5 * (low + high)
         if mid <= low or mid >= high:

@@ -108,8 +108,9 @@ class LiveViewer:
         #: hub steps sent so far
         self.sent = 0
         #: of those, steps sent before every source's rows covering them had arrived (by the
-        #: hold or at the end): the only steps whose delays or follower positions may differ
-        #: from the recording's
+        #: hold, at the end, or while a source had sent nothing yet — a follower that never
+        #: publishes makes every step count): the only steps whose delays or follower
+        #: positions may differ from the recording's
         self.sent_uncovered = 0
         self._pending: list[dict[str, np.ndarray]] = []
         self._newest_wall, self._first_wall = -np.inf, np.inf
@@ -205,6 +206,12 @@ class LiveViewer:
         sources = (*self._relay.values(), *self._followers.values())
         return min((h.latest for h in sources if h.seen or waiting), default=np.inf)
 
+    def _covered_by_all(self) -> float:
+        """Hub wall time before which every source has sent its rows, s (-inf while one has
+        sent nothing: a step sent then is counted in :attr:`sent_uncovered`)."""
+        sources = (*self._relay.values(), *self._followers.values())
+        return min((h.latest if h.seen else -np.inf for h in sources), default=np.inf)
+
     def flush(self, everything: bool = False) -> int:
         """Send the pending steps that are covered (``everything``: all); return how many."""
         if not self._pending or self.layout is None:
@@ -216,6 +223,7 @@ class LiveViewer:
         # (rows come in time order per source; within ``same`` counts as the step's own)
         covered = self._covered() - same
         limit = max(covered, self._newest_wall - self.hold)
+        covered = self._covered_by_all() - same
         ready = self._pending if everything else \
             [r for r in self._pending if r["wall_time"][0] < limit]
         if not ready:
