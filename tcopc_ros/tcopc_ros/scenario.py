@@ -149,6 +149,12 @@ class Scenario:
         return self.velocity_noise > 0.0 or self.velocity_resolution > 0.0
 
     @property
+    def device_apart(self) -> bool:
+        """Whether the simulated hub is apart from what the controller knows (a model error
+        or a measured velocity): the true closed-loop energy is then tracked on its own."""
+        return self.hub_believed is not None or self.sensed
+
+    @property
     def steps(self) -> int:
         """Number of hub steps in the run."""
         return int(round(self.duration / self.dt))
@@ -434,19 +440,21 @@ def _check_keys(mapping: Any, allowed: set[str], field: str) -> dict:
     return mapping
 
 
-def _non_negative(value: Any, field: str, unit: str, upper: float) -> float:
+def _real(value: Any, field: str, expected: str, lower: float, upper: float,
+          lower_open: bool = False, upper_open: bool = False) -> float:
+    """``value`` as a float if it is a finite number within the bounds, else a ConfigError
+    naming ``field`` and ``expected``."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or \
-            not math.isfinite(value) or not 0.0 <= value <= upper:
-        raise ConfigError(field, f"a number >= 0 and <= {upper:g} {unit} (0: exact)", value)
+            not math.isfinite(value) or value < lower or value > upper or \
+            (lower_open and value == lower) or (upper_open and value == upper):
+        raise ConfigError(field, expected, value)
     return float(value)
 
 
 def _positive(value: Any, field: str, unit: str, upper: float = math.inf) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
-            or value <= 0 or value > upper:
-        bound = f" and <= {upper:g}" if upper < math.inf else ""
-        raise ConfigError(field, f"a number > 0{bound} {unit}".rstrip(), value)
-    return float(value)
+    bound = f" and <= {upper:g}" if upper < math.inf else ""
+    return _real(value, field, f"a number > 0{bound} {unit}".rstrip(), 0.0, upper,
+                 lower_open=True)
 
 
 def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
@@ -486,15 +494,14 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
                 raise ConfigError(f"hub.{key}", "a number (or give hub.model)", None)
         hub = HubModel(hub_raw["mass"], hub_raw["damping"], hub_raw["stiffness"])
     believed = _believed_model(hub, hub_raw.get("model_error", 0.0))
-    sensing = {key: _non_negative(hub_raw.get(key, 0.0), f"hub.{key}", "m/s", 1e3)
+    sensing = {key: _real(hub_raw.get(key, 0.0), f"hub.{key}",
+                          "a number >= 0 and <= 1000 m/s (0: exact)", 0.0, 1e3)
                for key in ("velocity_noise", "velocity_resolution")}
     model_xi = output_feedback_passivity_index(believed or hub)
     xi_raw = hub_raw.get("xi", "auto")
-    bound = hub_raw.get("model_error_bound", 0.0)
-    if isinstance(bound, bool) or not isinstance(bound, (int, float)) or \
-            not math.isfinite(bound) or not 0.0 <= bound < 1.0:
-        raise ConfigError("hub.model_error_bound", "a relative error >= 0 and < 1 (the "
-                          "largest the believed mass, damping, stiffness may be off by)", bound)
+    bound = _real(hub_raw.get("model_error_bound", 0.0), "hub.model_error_bound",
+                  "a relative error >= 0 and < 1 (the largest the believed mass, damping, "
+                  "stiffness may be off by)", 0.0, 1.0, upper_open=True)
     if bound and xi_raw != "auto":
         raise ConfigError("hub.xi", "'auto' with hub.model_error_bound (the bound sets the "
                           "index)", xi_raw)
@@ -616,11 +623,10 @@ def _believed_model(hub: HubModel, raw: Any) -> HubModel | None:
     else:
         errors = dict.fromkeys(_MODEL_ERROR_KEYS, raw)
     for key, value in errors.items():
-        name = field if not isinstance(raw, dict) else f"{field}.{key}"
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
-                not math.isfinite(value) or not -1.0 < value <= 10.0:
-            raise ConfigError(name, "a relative error > -1 and <= 10 (0.2: the controller "
-                              "believes 20 % more than the simulated hub has)", value)
+        errors[key] = _real(value, field if not isinstance(raw, dict) else f"{field}.{key}",
+                            "a relative error > -1 and <= 10 (0.2: the controller believes "
+                            "20 % more than the simulated hub has)", -1.0, 10.0,
+                            lower_open=True)
     if all(value == 0.0 for value in errors.values()):
         return None
     return HubModel(hub.mass * (1.0 + errors["mass"]), hub.damping * (1.0 + errors["damping"]),

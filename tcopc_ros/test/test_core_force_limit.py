@@ -25,10 +25,10 @@
 from __future__ import annotations
 
 import math
-import zlib
 
 import numpy as np
 import pytest
+from test_core_ports import seeded
 
 from tcopc_ros.core.controller import ControllerConfig
 from tcopc_ros.core.damping import (
@@ -48,10 +48,6 @@ from tcopc_ros.errors import ConfigError
 from tcopc_ros.scenario import load_scenario, parse_scenario
 from tcopc_ros.sim.engine import run
 from tcopc_ros.sim.summary import summarize
-
-
-def seeded(name: str) -> np.random.Generator:
-    return np.random.default_rng(zlib.crc32(name.encode()))
 
 
 def damping_forces(core: HubCore, step) -> np.ndarray:

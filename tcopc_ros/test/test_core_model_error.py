@@ -182,20 +182,25 @@ def _robust_pair(rng, bound: float, dof: int):
 
 @pytest.mark.parametrize("dof", [1, 2])
 def test_the_robust_solve_keeps_the_energy_for_every_hub_within_the_bound(dof):
-    carried = 0
+    checked = steps = plain_short = 0
     for seed in range(8):
         rng = np.random.default_rng(100 + seed)
         robust, plain = _robust_pair(rng, 0.3, dof)
         rng_a, rng_b = np.random.default_rng(seed), np.random.default_rng(seed)
         misses = 0
         for _step in zip(_drive(robust, rng_a), _drive(plain, rng_b)):
+            steps += 1
             if robust.robust_misses == misses:  # else carried, by a best effort (method §7.2)
+                checked += 1
                 assert robust.energy >= -1e-9 * max(1.0, robust.operator_work), seed
             misses = robust.robust_misses
             assert robust.true_energy >= robust.energy
-        carried += plain.energy < -1e-6 or min(0.0, plain.energy) < 0.0
+            plain_short += plain.energy < -1e-9 * max(1.0, plain.operator_work)
     assert robust.config.robust and not plain.config.robust
-    assert carried > 0          # the believed solve alone does not keep it
+    # the statement covers most steps: 65 % of these (random forces of 10 N on a hub in a
+    # 30 % box); on the rest no damping keeps the worst hub's energy, a best effort is used
+    assert checked >= 0.5 * steps, (checked, steps)
+    assert plain_short > 0          # the believed solve alone does not keep it
 
 
 def test_the_robust_solve_is_the_believed_one_where_that_already_holds():

@@ -35,6 +35,7 @@ from tcopc_ros.scenario import load_scenario, parse_scenario
 
 
 def seeded(name: str) -> np.random.Generator:
+    """A generator seeded by a test's name (the core property tests share it)."""
     return np.random.default_rng(zlib.crc32(name.encode()))
 
 

@@ -25,7 +25,8 @@ import math
 __all__ = ["BRAKE", "HOLD_RATIO", "LINK_SCALE_MIN", "FORCE_MARGIN", "solve_exact_total_damping",
            "energy_after", "solve_explicit_total_damping", "solve_link_damping_exact",
            "link_scale_exact", "link_needs", "link_feasible", "force_bound_total",
-           "force_bound_link", "force_limited_links", "reserve_target", "solve_reserve_damping"]
+           "force_bound_link", "force_limited_links", "reserve_target", "solve_reserve_damping",
+           "as_hold"]
 
 #: Sentinel total damping meaning "infinite damping": the hub is held (y = 0).
 BRAKE = math.inf
@@ -221,9 +222,14 @@ def solve_exact_total_damping(e: float, p2: float, g: float, d: float, xi: float
             extra = extra * 16.0
     if not guarded:
         c = BRAKE
-    if d * c > HOLD_RATIO:
-        c = BRAKE
-    return min(c, c_max)
+    return min(as_hold(c, d), c_max)
+
+
+def as_hold(c: float, d: float) -> float:
+    """``c``, or :data:`BRAKE` where it divides the hub's response by more than
+    :data:`HOLD_RATIO` (``d·c``): such a damping holds the hub and is reported as held, so
+    that whether a step held the hub does not depend on round-off."""
+    return BRAKE if d * c > HOLD_RATIO else c
 
 
 def reserve_target(energy: float, reserve: float, power: float, dt: float) -> float:

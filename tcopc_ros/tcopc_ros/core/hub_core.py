@@ -172,20 +172,21 @@ class HubCore:
         self._wave_used = [[0.0] * self.dof for _ in range(m)]
         self._share_xi = config.hub_index == "share"
         self._outgoing = [[0.0] * self.message_width for _ in range(m)]
-        # hub.model_error: the device that moves is not the model the controller solves with;
-        # it renders the damping force the controller commands (gain·direction, from the
-        # believed prediction) and its true output y is what the observer measures
+        # hub.model_error / velocity sensing: the device that moves is apart from what the
+        # controller knows; it renders the damping force the controller commands
+        # (gain·direction, from the believed prediction), and the observer measures its output
         self.device = device if device is not None else hub
         self._sensing = sensing
         # the device's true velocity (the controller's own, self._v, is the measured one)
         self._v_dev = self._v
-        self._misbelief = (device is not None and device is not hub) or sensing is not None
+        self._device_apart = (device is not None and device is not hub) or sensing is not None
         dev = self.device.model
         self._d_dev, self._m_over_dt_dev = self.device.feedthrough, dev.mass / hub.dt
         self._mass_dev, self._k_dev = dev.mass, dev.stiffness
         self._xi_dev = float(device_xi) if device_xi is not None else self._xi
         #: the device's true closed-loop energy minus the observed one, J: the observer
-        #: credits its believed index ξ, the device has its own (Σ ΔT (ξ_dev − ξ) yᵀy)
+        #: credits its believed index ξ and counts the measured output ŷ, the device has its
+        #: own index and true output y (Σ ΔT (ξ_dev yᵀy − ξ ŷᵀŷ + (Σu + F)ᵀ(y − ŷ)))
         self.index_gap_energy = 0.0
         # hub.model_error_bound: tcopc's exact solve for every hub within the error box
         self._robust = config.robust
@@ -196,7 +197,7 @@ class HubCore:
         # dof = 1 with the exact solver is the common case; a scalar kernel
         # computes it bit-for-bit like the general one, about 3x faster.
         self._scalar = self.dof == 1 and self._exact and self._kind in ("tcopc", "none") \
-            and not self._misbelief and not self._robust
+            and not self._device_apart and not self._robust
 
     # ------------------------------------------------------------- state views
     @property
@@ -250,8 +251,8 @@ class HubCore:
 
     @property
     def true_energy(self) -> float:
-        """The closed-loop energy counted with the simulated hub's own index, J (equal to
-        :attr:`energy` unless ``hub.model_error`` is set)."""
+        """The closed-loop energy counted with the simulated hub's own index and true
+        velocity, J (equal to :attr:`energy` without ``hub.model_error`` or sensing)."""
         return self.energy + self.index_gap_energy
 
     # -------------------------------------------------------------------- step
@@ -319,7 +320,7 @@ class HubCore:
             alpha, y, gain, direction, braked = self._solve_exact(free, f_sum, held, f_op)
         else:
             alpha, y, gain, direction, braked = self._solve_explicit(f_sum, held)
-        if self._misbelief:
+        if self._device_apart:
             # the device's own response to the commanded damping force Σgain·direction
             total_gain, d_dev = sum(gain), self._d_dev
             moved = [d_dev * (self._m_over_dt_dev * v - self._k_dev * x + fo - fs)
@@ -360,7 +361,7 @@ class HubCore:
         if self._ported:
             self._encode(y)
 
-        if self._misbelief:
+        if self._device_apart:
             new_v = moved
             self._v_dev = moved
         elif self._exact:
@@ -370,7 +371,7 @@ class HubCore:
             new_v = [f - d * total_gain * u for f, u in zip(free, direction)]
         self.operator_work += dt * sum(map(mul, f_op, new_v))
         self._x = [x + dt * v for x, v in zip(self._x, new_v)]
-        if self._misbelief:
+        if self._device_apart:
             self._v = sensed
         else:
             self._v = self._v_dev = new_v
@@ -438,7 +439,8 @@ class HubCore:
             gain = alpha = [0.0] * self._m
             y = direction = free
         else:
-            c = self._solve_total(0 + free * free, 0 + f_sum * free)
+            p2 = 0 + free * free
+            c = self._solve_total(p2, 0 + f_sum * free, self._step_cap(p2))
             if c == BRAKE:
                 gain = self._brake_gain
                 alpha = self._brake_alpha[:]
@@ -475,9 +477,10 @@ class HubCore:
             return [0.0] * m, free, [0.0] * m, free, False
         p2 = sum(map(mul, free, free))
         if kind == "tcopc":
-            c = self._solve_total(p2, sum(map(mul, f_sum, free)))
+            cap = self._step_cap(p2)
+            c = self._solve_total(p2, sum(map(mul, f_sum, free)), cap)
             if self._robust:
-                c = self._solve_robust(c, free, f_sum, f_op, p2)
+                c = self._solve_robust(c, free, f_sum, f_op, cap)
             if self._split is not None:
                 # bound_policy "redistribute": the bounded Q-optimal split of c
                 return self._exact_output(c, free, self._brake_gain, self._brake_alpha,
@@ -503,33 +506,32 @@ class HubCore:
         return self._exact_output(c, free, weights, [math.inf] * m,
                                   lambda total: [total * w for w in weights])
 
-    def _solve_total(self, p2: float, g: float) -> float:
+    def _solve_total(self, p2: float, g: float, cap: float) -> float:
         """tcopc's total damping this step (exact solve), N·s/m.
 
-        Capped by the bounds' ``c_max`` and, with ``force_max``, by the largest total whose
-        split keeps every damping force within it; with ``energy_reserve``, the reserve's
-        solve (:func:`~tcopc_ros.core.damping.solve_reserve_damping`).
+        Capped by ``cap`` (:meth:`_step_cap`); with ``energy_reserve``, the reserve's solve
+        (:func:`~tcopc_ros.core.damping.solve_reserve_damping`).
         """
         d, dt = self._d, self._dt
-        cap = self._step_cap(p2)
         if self._reserve <= 0.0:
             return solve_exact_total_damping(self.energy / dt, p2, g, d, self._xi, cap)
         target = reserve_target(self.energy, self._reserve, self._reserve_power, dt) / dt
         return solve_reserve_damping(self.energy / dt, p2, g, d, self._xi, cap, target)
 
-    def _solve_robust(self, c: float, free, f_sum, f_op, p2: float) -> float:
+    def _solve_robust(self, c: float, free, f_sum, f_op, cap: float) -> float:
         """tcopc's damping for every hub in the error box (:mod:`.robust`), N·s/m."""
         args = (np.array(self._v), np.array(self._x),
                 np.array([fo - fs for fo, fs in zip(f_op, f_sum)]), np.array(f_sum),
                 np.array(free), self._d, self._box, self._dt, self._xi)
         e = self.energy / self._dt
-        c = solve_robust_damping(e, c, *args, self._step_cap(p2))
+        c = solve_robust_damping(e, c, *args, cap)
         if not robust_energy_rate(e, c, *args) >= 0.0:     # BRAKE: the hold force's bound
             self.robust_misses += 1
         return c
 
     def _step_cap(self, p2: float) -> float:
-        """tcopc's largest total damping this step: ``c_max``, lowered by ``force_max``."""
+        """tcopc's largest total damping this step: ``c_max``, lowered by ``force_max`` to
+        the largest total whose split keeps every damping force within it, N·s/m."""
         if self._force_limited:
             return force_bound_total(self._c_max, math.sqrt(p2), self._d, self._weights,
                                      self._force_max)

@@ -35,7 +35,7 @@ import math
 
 import numpy as np
 
-from .damping import BRAKE, HOLD_RATIO
+from .damping import BRAKE, as_hold
 
 __all__ = ["error_box", "robust_energy_rate", "solve_robust_damping"]
 
@@ -152,7 +152,7 @@ def solve_robust_damping(e: float, c_start: float, v: np.ndarray, x: np.ndarray,
         low = high
         high = high * 2.0
     if not passed:
-        return _held(best, d)
+        return as_hold(best, d)
     for _ in range(_BISECTIONS):
         mid = 0.5 * (low + high)
         if mid <= low or mid >= high:
@@ -161,10 +161,5 @@ def solve_robust_damping(e: float, c_start: float, v: np.ndarray, x: np.ndarray,
             high = mid
         else:
             low = mid
-    return _held(high, d)
+    return as_hold(high, d)
 
-
-def _held(c: float, d: float) -> float:
-    """``c``, or :data:`BRAKE` where it divides the response by more than HOLD_RATIO (as the
-    exact solve reports a hold)."""
-    return BRAKE if d * c > HOLD_RATIO else c

@@ -196,21 +196,17 @@ class LiveViewer:
         self.flush()
 
     # ------------------------------------------------------------------ output
-    def _covered(self) -> float:
+    def _covered(self, strict: bool = False) -> float:
         """Hub wall time before which every source has sent all its rows, s.
 
-        A source that has sent nothing yet holds every step back (its first rows may still
-        come) until the hub is :attr:`hold` past its first step; from then on it is taken
-        as one that does not publish (a follower without ``follower_state``)."""
-        waiting = self._newest_wall - self._first_wall <= self.hold
+        A source that has sent nothing yet (its ``latest`` is -inf) covers nothing: it holds
+        every step back until the hub is :attr:`hold` past its first step, and from then on
+        is taken as one that does not publish (a follower without ``follower_state``) —
+        unless ``strict``, the coverage a step must have not to count in
+        :attr:`sent_uncovered` (the silent source's first rows may still come)."""
+        keep_unseen = strict or self._newest_wall - self._first_wall <= self.hold
         sources = (*self._relay.values(), *self._followers.values())
-        return min((h.latest for h in sources if h.seen or waiting), default=np.inf)
-
-    def _covered_by_all(self) -> float:
-        """Hub wall time before which every source has sent its rows, s (-inf while one has
-        sent nothing: a step sent then is counted in :attr:`sent_uncovered`)."""
-        sources = (*self._relay.values(), *self._followers.values())
-        return min((h.latest if h.seen else -np.inf for h in sources), default=np.inf)
+        return min((h.latest for h in sources if h.seen or keep_unseen), default=np.inf)
 
     def flush(self, everything: bool = False) -> int:
         """Send the pending steps that are covered (``everything``: all); return how many."""
@@ -221,9 +217,8 @@ class LiveViewer:
         same = 0.01 * dt
         # a step is covered when every source has a row later than the step's own time
         # (rows come in time order per source; within ``same`` counts as the step's own)
-        covered = self._covered() - same
-        limit = max(covered, self._newest_wall - self.hold)
-        covered = self._covered_by_all() - same
+        limit = max(self._covered() - same, self._newest_wall - self.hold)
+        covered = self._covered(strict=True) - same
         ready = self._pending if everything else \
             [r for r in self._pending if r["wall_time"][0] < limit]
         if not ready:

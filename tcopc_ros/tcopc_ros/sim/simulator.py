@@ -69,8 +69,8 @@ class SimResult:
     #: injected-fault counts per line (order of ``stale_dropped``): ``{lost_injected,
     #: silenced}`` (see :mod:`.faults`); None: unknown
     fault_counts: dict[str, list[int]] | None = None
-    #: (N,) J, the closed-loop energy counted with the simulated hub's own index
-    #: (``hub.model_error``); None: equal to ``energy``
+    #: (N,) J, the closed-loop energy counted with the simulated hub's own index and true
+    #: velocity (``hub.model_error``, velocity sensing); None: equal to ``energy``
     true_energy: np.ndarray | None = None
 
     @property
@@ -147,8 +147,8 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
         "follower_position": np.zeros((total, m, dof)), "braked": np.zeros(total, dtype=bool),
         "forces_sent": np.zeros((total, m, dof)), "node_command": np.zeros((total, m, dof)),
     }
-    misbelief = scenario.hub_believed is not None or scenario.sensed
-    if misbelief:
+    apart = scenario.device_apart
+    if apart:
         rec["true_energy"] = np.zeros(total)
     received = np.zeros((m, hub.message_width))
     op = np.zeros(dof)
@@ -195,7 +195,7 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
         rec["operator_work"][n] = step.operator_work
         rec["dissipated"][n] = step.dissipated
         rec["braked"][n] = step.braked
-        if misbelief:
+        if apart:
             rec["true_energy"][n] = hub.true_energy
         n_done = n + 1
         speed = math.sqrt(float(step.output @ step.output))

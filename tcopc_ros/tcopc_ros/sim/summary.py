@@ -75,8 +75,9 @@ class RunStats:
     fault_counts : dict or None
         Injected-fault counts per line, same order (:mod:`.faults`); None: unknown.
     true_min_energy : float or None
-        ``hub.model_error``: the minimum of the closed-loop energy counted with the
-        simulated hub's own index, J (None: the observed one is the true one).
+        ``hub.model_error`` or velocity sensing: the minimum of the closed-loop energy
+        counted with the simulated hub's own index and true velocity, J (None: the observed
+        one is the true one).
     """
 
     steps: int
@@ -175,9 +176,10 @@ def summarize(result: SimResult) -> dict[str, Any]:
     min_energy : float
         Minimum over all steps of the closed-loop observed energy, J.
     true_min_energy : float
-        The same counted with the simulated hub's own passivity index, J: under
-        ``hub.model_error`` the observer credits the index of the model it believes;
-        otherwise equal to ``min_energy``. ``passive`` and the deficit use this one.
+        The same counted with the simulated hub's own passivity index and true velocity, J:
+        under ``hub.model_error`` the observer credits the index of the model it believes,
+        under velocity sensing it counts the measured velocity; otherwise equal to
+        ``min_energy``. ``passive`` and the deficit use this one.
     hub_energy_max, injected_energy : float
         Peak stored hub energy and work done on the hub by the operator, J.
     hub_speed_peak, hub_speed_final : float
@@ -234,9 +236,8 @@ def summary_from_stats(sc, stats: RunStats, unavailable: dict[str, str] | None =
     share = (dissipated / total).tolist() if total > 0 else [0.0] * len(dissipated)
     injected = stats.injected_energy
     min_energy = stats.min_energy
-    true_min = getattr(stats, "true_min_energy", None)
-    # the verdict is the true network's: under hub.model_error, with the hub's own index
-    least = min_energy if true_min is None else true_min
+    # the verdict is the true network's: with the simulated hub's own index and velocity
+    least = min_energy if stats.true_min_energy is None else stats.true_min_energy
     out = {
         "scenario": sc.name,
         "controller": sc.controller.kind,

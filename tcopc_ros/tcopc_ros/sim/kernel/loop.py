@@ -69,7 +69,7 @@ def _register_core() -> None:
                ports.energy_limited_scale, damping.force_bound_total, damping.force_bound_link,
                damping.force_limited_links, damping.reserve_target,
                damping.solve_reserve_damping, robust.robust_energy_rate,
-               robust.solve_robust_damping, robust._held, sensing.measure):
+               robust.solve_robust_damping, damping.as_hold, sensing.measure):
         register_jitable(error_model="numpy")(fn)
 
 
@@ -228,8 +228,8 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
         hub_params[10], hub_params[11], hub_params[12], hub_params[13], hub_params[14])
     sensed = flags[7] == 1
     resolution = hub_params[21]
-    # the device path of HubCore: a model error or a velocity sensor
-    misbelief = flags[5] == 1 or sensed
+    # HubCore's device apart from the controller's knowledge: a model error or a sensor
+    device_apart = flags[5] == 1 or sensed
     v_dev = np.zeros(dof)           # the device's true velocity (v: the controller's)
     measured = np.zeros(dof)
     true_y = np.zeros(dof)
@@ -594,7 +594,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                                    alpha_max[i])
             for i in range(m):
                 gain[i] = alpha[i]
-        if misbelief:
+        if device_apart:
             # the device's own response to the commanded damping force Σgain·direction
             total_gain = 0.0
             for i in range(m):
@@ -651,17 +651,16 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                     energy_out = energy_out + out_msg[n, i, kd] * out_msg[n, i, kd]
                 hub_in[i] = hub_in[i] + 0.5 * dt * energy_out
                 out_msg[n, i, dof] = hub_in[i]
-        if misbelief:
-            pass                    # new_v: the device's response, above
-        elif exact:
-            for kd in range(dof):
-                new_v[kd] = y[kd]
-        else:
-            total_gain = 0.0
-            for i in range(m):
-                total_gain = total_gain + gain[i]
-            for kd in range(dof):
-                new_v[kd] = free[kd] - d * total_gain * direction[kd]
+        if not device_apart:        # (else new_v is the device's response, above)
+            if exact:
+                for kd in range(dof):
+                    new_v[kd] = y[kd]
+            else:
+                total_gain = 0.0
+                for i in range(m):
+                    total_gain = total_gain + gain[i]
+                for kd in range(dof):
+                    new_v[kd] = free[kd] - d * total_gain * direction[kd]
         work = 0.0
         for kd in range(dof):
             work = work + fo * new_v[kd]
@@ -669,7 +668,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
         for kd in range(dof):
             x[kd] = x[kd] + dt * new_v[kd]
             v_dev[kd] = new_v[kd]
-            v[kd] = measured[kd] if misbelief else new_v[kd]
+            v[kd] = measured[kd] if device_apart else new_v[kd]
         v2 = 0.0
         x2 = 0.0
         for kd in range(dof):
