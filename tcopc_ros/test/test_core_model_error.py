@@ -140,9 +140,26 @@ def test_the_node_network_refuses_a_model_error():
     with pytest.raises(ConfigError) as err:
         scenario_to_params(parse_scenario(_paper_sine(model_error=0.1)))
     assert err.value.field == "hub.model_error"
-    with pytest.raises(ConfigError) as err:      # its hub node has no robust solve
-        scenario_to_params(parse_scenario(_paper_sine(model_error_bound=0.2)))
-    assert err.value.field == "hub.model_error_bound"
+
+
+def test_the_hub_node_runs_the_robust_solve():
+    from tcopc_ros.wire.hub_driver import hub_core_from_params
+
+    sc = parse_scenario(_paper_sine(model_error_bound=0.2))
+    params = scenario_to_params(sc)["hub"]
+    assert params["model_error_bound"] == 0.2
+    core = hub_core_from_params(params)
+    assert core.config.robust and core.config.xi == pytest.approx(sc.hub.damping / 1.2)
+    offline = HubCore(ImplicitEulerHub(sc.hub, sc.dt), sc.controller, sc.dof)
+    rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(5)
+    for a, b in zip(_drive(core, rng_a, 300), _drive(offline, rng_b, 300)):
+        assert a[0] == b[0] and a[5] == b[5]          # the same solve, bit for bit
+    with pytest.raises(ConfigError) as err:         # more than the bound lets it credit
+        hub_core_from_params({**params, "xi": sc.hub.damping})
+    assert err.value.field == "parameter xi"
+    with pytest.raises(ConfigError) as err:
+        hub_core_from_params({**params, "model_error_bound": 1.0})
+    assert err.value.field == "parameter model_error_bound"
 
 
 def test_the_error_bound_credits_the_least_index_within_it():

@@ -291,7 +291,8 @@ def full_scenario(rec: Recording):
                                  tdpn_reserve=rec.tdpn_reserve,
                                  force_max=sc.controller.force_max,
                                  energy_reserve=sc.controller.energy_reserve,
-                                 reserve_power=sc.controller.reserve_power)
+                                 reserve_power=sc.controller.reserve_power,
+                                 model_error_bound=sc.controller.model_error_bound)
     return replace_scenario(sc, dt=rec.dt, duration=rec.n * rec.dt, xi=rec.xi, controller=cfg)
 
 

@@ -82,6 +82,10 @@ def declare_hub_params(node) -> dict:
                                 "reserve by damping ahead of a deficit, J (0 = none)", lower=0.0)
     p["reserve_power"] = P.get("reserve_power", 1.0, "tcopc: largest rebuild rate of the "
                                "energy reserve, W", lower=0.0)
+    p["model_error_bound"] = P.get("model_error_bound", 0.0, "tcopc exact: relative error "
+                                   "of the hub model the damping is solved robust to (the "
+                                   "robust solve, docs/method.md 7.2; 0 = none)",
+                                   lower=0.0)
     p["bound_policy"] = P.get("bound_policy", "carry", "How damping bounds apply",
                               choices=BOUND_POLICIES)
     p["hub_index"] = P.get("hub_index", "none", "tdpa: 'share' gives the link observers the hub "

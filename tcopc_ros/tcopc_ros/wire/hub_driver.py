@@ -72,10 +72,16 @@ def hub_core_from_params(p: dict) -> HubCore:
                                         str(p.get("hub_index", "none")), wave,
                                         float(p.get("tdpn_reserve", 0.01)), force_max,
                                         float(p.get("energy_reserve", 0.0)),
-                                        float(p.get("reserve_power", 1.0)))
+                                        float(p.get("reserve_power", 1.0)),
+                                        float(p.get("model_error_bound", 0.0)))
     except ConfigError as exc:
         name = "damping_force_max" if exc.field == "force_max" else exc.field
         raise ConfigError(f"parameter {name}", exc.expected, exc.actual) from None
+    credited = model.damping / (1.0 + config.model_error_bound)
+    if config.model_error_bound > 0.0 and xi > credited * (1 + 1e-9):
+        # the robust solve credits the least damping within the bound (docs/method.md §7.2)
+        raise ConfigError("parameter xi", f"at most hub_damping/(1 + model_error_bound) = "
+                          f"{credited:g} N*s/m", xi)
     return HubCore(ImplicitEulerHub(model, 1.0 / rate), config, dof)
 
 

@@ -117,10 +117,6 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
         raise ConfigError("hub.model_error", "0 on the node network (a model error is "
                           "simulated by the offline engines only)",
                           scenario.source["hub"]["model_error"])
-    if scenario.controller.model_error_bound > 0.0:
-        raise ConfigError("hub.model_error_bound", "0 on the node network (the robust solve "
-                          "runs in the offline engines only)",
-                          scenario.source["hub"]["model_error_bound"])
     if scenario.sensed:
         key = "velocity_noise" if scenario.velocity_noise > 0.0 else "velocity_resolution"
         raise ConfigError(f"hub.{key}", "0 on the node network (velocity sensing is simulated "
@@ -152,6 +148,7 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
         "damping_force_max": [0.0 if not math.isfinite(f) else float(f) for f in cfg.force_max],
         "energy_reserve": float(cfg.energy_reserve),
         "reserve_power": float(cfg.reserve_power),
+        "model_error_bound": float(cfg.model_error_bound),
         "bound_policy": cfg.bound_policy,
         "hub_index": cfg.hub_index,
         "wave_impedance": [float(b) for b in cfg.wave_impedance],
