@@ -42,7 +42,7 @@ _HUB_KEYS = {"model", "mass", "damping", "stiffness", "xi", "model_error",
 _MODEL_ERROR_KEYS = ("mass", "damping", "stiffness")
 _CONTROLLER_KEYS = {"kind", "solver", "q", "alpha_max", "bound_policy", "hub_index",
                     "wave_impedance", "tdpn_reserve", "force_max", "energy_reserve",
-                    "reserve_power"}
+                    "reserve_power", "tank_capacity"}
 _NODE_KEYS = {"name", "impedance", "follower_bandwidth", "delay", "faults"}
 _DIVERGENCE_KEYS = {"speed_limit"}
 
@@ -582,10 +582,11 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
                                             ctrl_raw.get("force_max"),
                                             ctrl_raw.get("energy_reserve", 0.0),
                                             ctrl_raw.get("reserve_power", 1.0),
-                                            float(bound))
+                                            float(bound),
+                                            ctrl_raw.get("tank_capacity", math.inf))
     except ConfigError as exc:
         if exc.field in ("q", "alpha_max", "hub_index", "wave_impedance", "tdpn_reserve",
-                         "force_max", "energy_reserve", "reserve_power"):
+                         "force_max", "energy_reserve", "reserve_power", "tank_capacity"):
             raise ConfigError(f"controller.{exc.field}", exc.expected, exc.actual) from None
         raise
 

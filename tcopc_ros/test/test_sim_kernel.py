@@ -89,6 +89,12 @@ CASES = [
     ("tdpa-sensed", "exact", "carry", "diag", 1),
     ("tdpn-sensed-device", "exact", "carry", "diag", 2),
     ("none-sensed", "exact", "carry", "diag", 1),
+    # controller.tank_capacity: the observers' energy kept in a tank
+    ("tcopc-tank", "exact", "carry", "diag", 1), ("tcopc-tank", "exact", "carry", "full", 2),
+    ("tcopc-tank", "explicit", "carry", "diag", 1),
+    ("tcopc-reserve-tank", "exact", "redistribute", "diag", 1),
+    ("tcopc-tank-device", "exact", "carry", "diag", 1),
+    ("tdpa-tank", "exact", "carry", "diag", 1), ("tdpa-tank", "explicit", "carry", "diag", 2),
 ]
 
 
@@ -96,6 +102,10 @@ def config_of(kind: str, solver: str, q, m: int, xi: float, bounds, policy: str,
     """A ControllerConfig for a CASES kind (``tdpa-share``: tdpa with the hub index shared)."""
     extra = {}
     kind = kind.removesuffix("-device").removesuffix("-sensed")
+    tank = None
+    if kind.endswith("-tank"):      # a tank of 1 mJ .. 1 J (at least the reserve)
+        kind = kind[:-len("-tank")]
+        tank = float(10 ** rng.uniform(-3, 0))
     if kind.endswith("-force"):     # damping force limits, one link unlimited
         kind = kind[:-len("-force")]
         limits = 10.0 ** rng.uniform(-1, 2, m)
@@ -114,6 +124,8 @@ def config_of(kind: str, solver: str, q, m: int, xi: float, bounds, policy: str,
         # explicit: b on the measured velocity is unstable once d·Σb > 2 (docs/method.md §6)
         top = 3.0 if solver == "exact" else 1.0
         extra = {"wave_impedance": (10.0 ** rng.uniform(0, top, m)).tolist()}
+    if tank is not None:
+        extra["tank_capacity"] = max(tank, 2.0 * extra.get("energy_reserve", 0.0))
     return ControllerConfig.build(kind, solver, q, m, xi, bounds, policy, **extra)
 
 
@@ -122,7 +134,8 @@ def test_compiled_hub_step_is_hub_core(kind, solver, policy, q_shape, dof):
     rng = np.random.default_rng(zlib.crc32(f"{kind}-{solver}-{policy}-{q_shape}-{dof}".encode()))
     m, steps = 3, 600
     # the hub-realism cases (device, robust, sensed) are variations of checked ones: 2 trials
-    trials = 2 if any(tag in kind for tag in ("-device", "-robust", "-sensed")) else 4
+    trials = 2 if any(tag in kind for tag in ("-device", "-robust", "-sensed", "-tank")) else 4
+    vented = 0.0
     for trial in range(trials):
         model = HubModel(float(10 ** rng.uniform(-1, 0.5)), float(10 ** rng.uniform(0, 1.5)),
                          float(rng.choice([0.0, 1.0, 30.0])))
@@ -177,11 +190,13 @@ def test_compiled_hub_step_is_hub_core(kind, solver, policy, q_shape, dof):
         names = dict(zip(loop.STAT_NAMES, stats))
         assert near(names["final_energy"], core.energy)
         assert near(names["true_min_energy"], true_min)
-        if device is None and sensing is None:
+        if device is None and sensing is None and not config.tanked:
             assert true_min == names["min_energy"]
         assert (names["rejected_forces"], names["rejected_operator"]) == (
             core.rejected_forces, core.rejected_operator)
         assert core.rejected_forces > 0
+        vented += core.tank_vented
+    assert ("-tank" in kind) == (vented > 0.0)      # a tank case exercises the tank
 
 
 def test_kernel_kinds_cover_the_controllers():
@@ -349,6 +364,9 @@ RUNS = [
     ("paper-sine", {"sensing": (0.0, 0.005), "model_error": 0.1, "dof": 2},
      dict(kind="tdpa")),
     ("paper-impulse", {"sensing": (0.02, 0.0), "model_error_bound": 0.2}, dict(kind="tcopc")),
+    ("paper-sine", {}, dict(kind="tcopc", tank_capacity=0.5, mixed=True)),
+    ("paper-sine", {"dof": 2}, dict(kind="tdpa", tank_capacity=0.2)),
+    ("paper-sine", {"model_error": 0.1}, dict(kind="tcopc", tank_capacity=1.0)),
 ]
 
 

@@ -101,6 +101,12 @@ class ControllerConfig:
         known to ε (relative). tcopc's exact solve then keeps the energy ≥ 0 for every hub
         within it (:attr:`robust`; docs/method.md §7.2); ``xi`` already is the believed
         damping / (1 + ε).
+    tank_capacity : float
+        The energy tank's capacity ``E_max``, J (``inf``: no tank; docs/method.md §7.4):
+        ``tcopc``'s observed energy, and each ``tdpa`` link's (capacity ``w_i·E_max``), is
+        kept at most ``E_max`` after every step; the surplus above it is vented
+        (:attr:`~tcopc_ros.core.hub_core.HubCore.tank_vented`). So from any step on the
+        network generates at most ``E_max`` before the controller acts.
     """
 
     kind: str
@@ -118,6 +124,7 @@ class ControllerConfig:
     energy_reserve: float = 0.0
     reserve_power: float = 1.0
     model_error_bound: float = 0.0
+    tank_capacity: float = math.inf
 
     def __post_init__(self) -> None:
         if self.kind not in CONTROLLERS:
@@ -148,6 +155,7 @@ class ControllerConfig:
             object.__setattr__(self, "force_max", np.full(m, math.inf))
         self._check_force_max()
         self._check_reserve()
+        self._check_tank()
         bound = self.model_error_bound
         if not (math.isfinite(bound) and 0.0 <= bound < 1.0):
             raise ConfigError("model_error_bound", "a relative error >= 0 and < 1", bound)
@@ -183,6 +191,25 @@ class ControllerConfig:
             raise ConfigError("energy_reserve", "0 unless kind is tcopc with solver exact",
                               reserve)
 
+    def _check_tank(self) -> None:
+        """``tank_capacity`` > 0 J (``inf``), finite only for tcopc/tdpa, ≥ the reserve."""
+        cap = self.tank_capacity
+        if not cap > 0.0:
+            raise ConfigError("tank_capacity", "an energy > 0 J (or inf)", cap)
+        if not math.isfinite(cap):
+            return
+        if self.kind not in ("tcopc", "tdpa"):
+            raise ConfigError("tank_capacity", "inf unless kind is tcopc or tdpa (the observers "
+                              "the tank bounds)", cap)
+        if self.energy_reserve > cap:
+            raise ConfigError("energy_reserve", f"at most tank_capacity = {cap:g} J",
+                              self.energy_reserve)
+
+    @property
+    def tanked(self) -> bool:
+        """Whether the observers' energy is kept in a tank of finite capacity."""
+        return math.isfinite(self.tank_capacity)
+
     @property
     def robust(self) -> bool:
         """Whether the exact solve is made robust to the hub model's error (tcopc with the
@@ -198,7 +225,8 @@ class ControllerConfig:
     def build(cls, kind: str, solver: str, q, n_nodes: int, xi: float,
               alpha_max=None, bound_policy: str = "carry", hub_index: str = "none",
               wave_impedance=None, tdpn_reserve=0.01, force_max=None, energy_reserve=0.0,
-              reserve_power=1.0, model_error_bound=0.0) -> ControllerConfig:
+              reserve_power=1.0, model_error_bound=0.0,
+              tank_capacity=math.inf) -> ControllerConfig:
         """Validate raw values (lists, numbers) and build the configuration."""
         q_matrix = validate_q(q, n_nodes)
         bounds = _per_link(alpha_max, n_nodes, "alpha_max", math.inf)
@@ -208,8 +236,9 @@ class ControllerConfig:
         energy = _number(energy_reserve, "energy_reserve", "a finite energy >= 0 J")
         power = _number(reserve_power, "reserve_power", "a finite power > 0 W")
         bound = _number(model_error_bound, "model_error_bound", "a relative error >= 0 and < 1")
+        tank = _number(tank_capacity, "tank_capacity", "an energy > 0 J (or inf)")
         return cls(kind, solver, q_matrix, float(xi), bounds, bound_policy, str(hub_index),
-                   impedance, reserve, limits, energy, power, bound)
+                   impedance, reserve, limits, energy, power, bound, tank)
 
     @property
     def ported(self) -> bool:

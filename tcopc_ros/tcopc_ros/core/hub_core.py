@@ -194,6 +194,13 @@ class HubCore:
                               config.model_error_bound) if self._robust else None
         #: steps at which no damping the robust solve tried kept the bound ≥ 0 (carried)
         self.robust_misses = 0
+        # controller.tank_capacity: the observers' energy kept in a tank (docs/method.md §7.4)
+        self._tanked = config.tanked
+        self._tank = config.tank_capacity
+        self._link_tanks = [w * self._tank for w in self._weights]
+        #: energy vented by the tank (tcopc: the observer's; tdpa: every link's), J
+        self.tank_vented = 0.0
+        self._observer_vented = 0.0     # tcopc: the part the observed energy lost
         # dof = 1 with the exact solver is the common case; a scalar kernel
         # computes it bit-for-bit like the general one, about 3x faster.
         self._scalar = self.dof == 1 and self._exact and self._kind in ("tcopc", "none") \
@@ -252,8 +259,9 @@ class HubCore:
     @property
     def true_energy(self) -> float:
         """The closed-loop energy counted with the simulated hub's own index and true
-        velocity, J (equal to :attr:`energy` without ``hub.model_error`` or sensing)."""
-        return self.energy + self.index_gap_energy
+        velocity, J (equal to :attr:`energy` without ``hub.model_error``, sensing or a tcopc
+        tank: the energy a tank vented was the network's)."""
+        return self.energy + self.index_gap_energy + self._observer_vented
 
     # -------------------------------------------------------------------- step
     def step(self, operator_force, forces) -> HubStep:
@@ -358,6 +366,8 @@ class HubCore:
                     self.port_energy_out[i] -= dt * power
             dissipated_power += dp
         self.energy = energy_unc + dt * dissipated_power
+        if self._tanked:
+            self._vent(link_energy)
         if self._ported:
             self._encode(y)
 
@@ -377,6 +387,21 @@ class HubCore:
             self._v = self._v_dev = new_v
         self.steps += 1
         return y, held, gain, direction, alpha, self.energy, energy_unc, braked
+
+    def _vent(self, link_energy: list[float]) -> None:
+        """The energy tank: the observer's energy (tcopc; each link's for tdpa, capacity
+        ``w_i·E_max``) kept at most its capacity, the surplus counted in
+        :attr:`tank_vented`."""
+        if self._kind == "tdpa":
+            for i, cap in enumerate(self._link_tanks):
+                if link_energy[i] > cap:
+                    self.tank_vented += link_energy[i] - cap
+                    link_energy[i] = cap
+        elif self.energy > self._tank:
+            surplus = self.energy - self._tank
+            self.tank_vented += surplus
+            self._observer_vented += surplus
+            self.energy = self._tank
 
     # ------------------------------------------------------ tdpn / wave ports
     def _decode(self, held: list[list[float]]) -> list[list[float]]:
@@ -463,6 +488,8 @@ class HubCore:
             dissipated[i] += dt * dp
             dissipated_power += dp
         self.energy = energy_unc + dt * dissipated_power
+        if self._tanked:
+            self._vent(self._link_energy)
         self.operator_work += dt * (0 + f_op[0] * y)
         self._x = [x + dt * y]
         self._v = self._v_dev = [y]

@@ -154,14 +154,15 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     ----------
     dt : float
         Step ΔT, s.
-    hub_params : ndarray, shape (22,)
+    hub_params : ndarray, shape (23,)
         ``d`` (m/(N·s)), ``m/ΔT`` (kg/s), ``k`` (N/m), ``m`` (kg), ``ξ`` (N·s/m), the
         total damping cap ``c_max`` and the redistribute cap ``Σα_max`` (N·s/m), the
         tdpn reserve ``E_0`` (J), tcopc's energy reserve ``E_r`` (J) and its rebuild
         power ``ρ`` (W); then the simulated hub's ``d``, ``m/ΔT``, ``k``, ``m`` and ``ξ``
         (``hub.model_error``: the first five are the model the controller believes); then
         the robust solve's error box (:func:`~tcopc_ros.core.robust.error_box`, row by row)
-        and the velocity measurement's resolution (m/s, 0: none).
+        and the velocity measurement's resolution (m/s, 0: none); then the energy tank's
+        capacity ``E_max`` (J, ``inf``: none; tdpa's link ``i``: ``w_i·E_max``).
     flags : ndarray of int64, shape (8,)
         Controller kind (``KIND_*``), exact solver (1) or explicit (0), bound policy
         redistribute (1) or carry (0), Q diagonal (1), tdpa's hub index shared (1), the
@@ -228,6 +229,9 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
         hub_params[10], hub_params[11], hub_params[12], hub_params[13], hub_params[14])
     sensed = flags[7] == 1
     resolution = hub_params[21]
+    tank = hub_params[22]
+    tanked = tank < np.inf
+    observer_vented = 0.0       # tcopc's tank: what the observed energy lost (true energy)
     # HubCore's device apart from the controller's knowledge: a model error or a sensor
     device_apart = flags[5] == 1 or sensed
     v_dev = np.zeros(dof)           # the device's true velocity (v: the controller's)
@@ -638,6 +642,14 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                     hub_out[i] -= dt * power
             dissipated_power += dp
         energy = energy_unc + dt * dissipated_power
+        if tanked:      # HubCore._vent
+            if kind == KIND_TDPA:
+                for i in range(m):
+                    if link_energy[i] > w[i] * tank:
+                        link_energy[i] = w[i] * tank
+            elif energy > tank:
+                observer_vented += energy - tank
+                energy = tank
         if tdpn:
             for i in range(m):
                 for kd in range(dof):
@@ -689,7 +701,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
         if speed > 0.01 * speed_peak:
             last_exceed = n
         min_energy = _min_nan(min_energy, energy)
-        true_min = _min_nan(true_min, energy + index_gap)
+        true_min = _min_nan(true_min, energy + index_gap + observer_vented)
         hub_energy_max = _max_nan(hub_energy_max, hub_energy)
         injected = _max_nan(injected, operator_work)
         if braked:
@@ -744,7 +756,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
             t_he[n] = hub_energy
             t_w[n] = operator_work
             t_brake[n] = braked
-            t_te[n] = energy + index_gap
+            t_te[n] = energy + index_gap + observer_vented
 
         # divergence: the run is cut at the first bad step (that step included)
         if not (speed <= speed_limit) or not math.isfinite(energy) or \

@@ -226,7 +226,8 @@ def hub_arrays(hub: ImplicitEulerHub, config: ControllerConfig,
                            dev.model.mass, dev_xi,
                            *error_box(model.mass, model.damping, model.stiffness, hub.dt,
                                       config.model_error_bound).ravel(),
-                           sensing.resolution if sensing is not None else 0.0])
+                           sensing.resolution if sensing is not None else 0.0,
+                           config.tank_capacity])
     flags = np.array([_KINDS[config.kind], config.solver == "exact", split is not None,
                       split is not None and split.diagonal, config.hub_index == "share",
                       device is not None and device is not hub, config.robust,
