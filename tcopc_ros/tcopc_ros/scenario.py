@@ -37,7 +37,7 @@ BUILTIN_SCENARIOS = ("paper-impulse", "paper-sine")
 _TOP_KEYS = {"name", "dt", "duration", "dof", "hub", "input", "controller", "nodes", "divergence",
              "fault_seed", "files"}
 _HUB_KEYS = {"model", "mass", "damping", "stiffness", "xi", "model_error",
-             "model_error_bound", "velocity_noise", "velocity_resolution"}
+             "model_error_bound", "velocity_noise", "velocity_resolution", "force_max"}
 #: The hub parameters ``hub.model_error`` may name (relative errors of each).
 _MODEL_ERROR_KEYS = ("mass", "damping", "stiffness")
 _CONTROLLER_KEYS = {"kind", "solver", "q", "alpha_max", "bound_policy", "hub_index",
@@ -118,6 +118,9 @@ class Scenario:
         N·s/m: the true closed-loop energy (``true_min_energy``) is counted with it.
     velocity_noise, velocity_resolution : float
         The hub's velocity sensing (:mod:`tcopc_ros.core.sensing`), m/s (0: exact).
+    device_force_max : float
+        ``hub.force_max``: the largest force the device renders of what the nodes and the
+        controller ask, N (``inf``: no limit; docs/method.md §7.5).
     """
 
     name: str
@@ -142,6 +145,8 @@ class Scenario:
     velocity_noise: float = 0.0
     #: ``hub.velocity_resolution``: the velocity measurement's quantization step, m/s
     velocity_resolution: float = 0.0
+    #: ``hub.force_max``: the largest force the device renders, N
+    device_force_max: float = math.inf
 
     @property
     def sensed(self) -> bool:
@@ -151,8 +156,14 @@ class Scenario:
     @property
     def device_apart(self) -> bool:
         """Whether the simulated hub is apart from what the controller knows (a model error
-        or a measured velocity): the true closed-loop energy is then tracked on its own."""
-        return self.hub_believed is not None or self.sensed
+        a measured velocity or a force it cannot render): the true closed-loop energy is then
+        tracked on its own."""
+        return self.hub_believed is not None or self.sensed or self.saturating
+
+    @property
+    def saturating(self) -> bool:
+        """Whether the device's rendered force is limited (``hub.force_max``)."""
+        return self.device_force_max < math.inf
 
     @property
     def steps(self) -> int:
@@ -497,6 +508,8 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
     sensing = {key: _real(hub_raw.get(key, 0.0), f"hub.{key}",
                           "a number >= 0 and <= 1000 m/s (0: exact)", 0.0, 1e3)
                for key in ("velocity_noise", "velocity_resolution")}
+    if "force_max" in hub_raw:
+        sensing["device_force_max"] = _positive(hub_raw["force_max"], "hub.force_max", "N")
     model_xi = output_feedback_passivity_index(believed or hub)
     xi_raw = hub_raw.get("xi", "auto")
     bound = _real(hub_raw.get("model_error_bound", 0.0), "hub.model_error_bound",

@@ -95,13 +95,20 @@ CASES = [
     ("tcopc-reserve-tank", "exact", "redistribute", "diag", 1),
     ("tcopc-tank-device", "exact", "carry", "diag", 1),
     ("tdpa-tank", "exact", "carry", "diag", 1), ("tdpa-tank", "explicit", "carry", "diag", 2),
+    # hub.force_max: the device renders at most a force
+    ("tcopc-saturated", "exact", "carry", "diag", 1),
+    ("tcopc-saturated", "exact", "carry", "full", 2),
+    ("tcopc-saturated", "explicit", "carry", "diag", 1),
+    ("tcopc-robust-saturated-device", "exact", "carry", "diag", 1),
+    ("tdpa-saturated", "exact", "carry", "diag", 2), ("tdpn-saturated", "exact", "carry", "diag", 1),
+    ("wave-saturated", "exact", "carry", "diag", 1), ("none-saturated", "exact", "carry", "diag", 1),
 ]
 
 
 def config_of(kind: str, solver: str, q, m: int, xi: float, bounds, policy: str, rng):
     """A ControllerConfig for a CASES kind (``tdpa-share``: tdpa with the hub index shared)."""
     extra = {}
-    kind = kind.removesuffix("-device").removesuffix("-sensed")
+    kind = kind.removesuffix("-device").removesuffix("-sensed").removesuffix("-saturated")
     tank = None
     if kind.endswith("-tank"):      # a tank of 1 mJ .. 1 J (at least the reserve)
         kind = kind[:-len("-tank")]
@@ -134,8 +141,9 @@ def test_compiled_hub_step_is_hub_core(kind, solver, policy, q_shape, dof):
     rng = np.random.default_rng(zlib.crc32(f"{kind}-{solver}-{policy}-{q_shape}-{dof}".encode()))
     m, steps = 3, 600
     # the hub-realism cases (device, robust, sensed) are variations of checked ones: 2 trials
-    trials = 2 if any(tag in kind for tag in ("-device", "-robust", "-sensed", "-tank")) else 4
-    vented = 0.0
+    trials = 2 if any(tag in kind for tag in ("-device", "-robust", "-sensed", "-tank",
+                                               "-saturated")) else 4
+    vented, saturated = 0.0, 0
     for trial in range(trials):
         model = HubModel(float(10 ** rng.uniform(-1, 0.5)), float(10 ** rng.uniform(0, 1.5)),
                          float(rng.choice([0.0, 1.0, 30.0])))
@@ -161,9 +169,11 @@ def test_compiled_hub_step_is_hub_core(kind, solver, policy, q_shape, dof):
         if "-sensed" in kind:       # noise of ~1 % of the signals' scale, a coarse resolution
             noise = rng.normal(0.0, 0.05, (steps, dof))
             sensing = VelocitySensing(noise, float(rng.choice([0.0, 0.01])))
-        core = HubCore(hub, config, dof, device=device, device_xi=device_xi, sensing=sensing)
+        render_max = float(10 ** rng.uniform(0, 2)) if "-saturated" in kind else math.inf
+        core = HubCore(hub, config, dof, device=device, device_xi=device_xi, sensing=sensing,
+                       device_force_max=render_max)
         hub_params, flags, link_params, q_array = hub_arrays(hub, config, device, device_xi,
-                                                             sensing)
+                                                             sensing, render_max)
         f_op = np.where(np.arange(steps) % 5 == 0, signals(rng, steps), 0.0)
         f_op[rng.random(steps) < 0.01] = math.inf                    # rejected operator force
         rows = signals(rng, (steps, m, core.message_width))
@@ -191,12 +201,14 @@ def test_compiled_hub_step_is_hub_core(kind, solver, policy, q_shape, dof):
         assert near(names["final_energy"], core.energy)
         assert near(names["true_min_energy"], true_min)
         if device is None and sensing is None and not config.tanked:
-            assert true_min == names["min_energy"]
+            assert true_min == names["min_energy"]     # the observer counts the rendered force
         assert (names["rejected_forces"], names["rejected_operator"]) == (
             core.rejected_forces, core.rejected_operator)
         assert core.rejected_forces > 0
         vented += core.tank_vented
+        saturated += core.saturated_steps
     assert ("-tank" in kind) == (vented > 0.0)      # a tank case exercises the tank
+    assert ("-saturated" in kind) == (saturated > 0)
 
 
 def test_kernel_kinds_cover_the_controllers():
@@ -281,12 +293,14 @@ def differing(a: dict, b: dict, tol=1e-9) -> list[str]:
 
 def random_network(rng, base: str, duration: float, dof: int = 1, trace: bool = False,
                    reorder: bool = False, model_error=None, model_error_bound=None,
-                   sensing=None, **controller):
+                   sensing=None, device_force_max=None, **controller):
     raw = dict(load_scenario(base).source, duration=duration, dof=dof)
     if model_error is not None:
         raw["hub"] = dict(raw["hub"], model_error=model_error)
     if model_error_bound is not None:
         raw["hub"] = dict(raw["hub"], model_error_bound=model_error_bound)
+    if device_force_max is not None:
+        raw["hub"] = dict(raw["hub"], force_max=device_force_max)
     if sensing is not None:
         raw["hub"] = dict(raw["hub"], velocity_noise=sensing[0], velocity_resolution=sensing[1])
         raw["fault_seed"] = int(rng.integers(1 << 30))
@@ -367,6 +381,11 @@ RUNS = [
     ("paper-sine", {}, dict(kind="tcopc", tank_capacity=0.5, mixed=True)),
     ("paper-sine", {"dof": 2}, dict(kind="tdpa", tank_capacity=0.2)),
     ("paper-sine", {"model_error": 0.1}, dict(kind="tcopc", tank_capacity=1.0)),
+    ("paper-sine", {"device_force_max": 40.0}, dict(kind="tcopc", mixed=True)),
+    ("paper-sine", {"device_force_max": 20.0, "dof": 2, "model_error": 0.1},
+     dict(kind="tdpa")),
+    ("paper-impulse", {"device_force_max": 5.0, "model_error_bound": 0.2},
+     dict(kind="tcopc", force_max=40.0)),
 ]
 
 

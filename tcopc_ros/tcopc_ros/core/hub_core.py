@@ -107,12 +107,19 @@ class HubCore:
         The device's velocity sensor (``hub.velocity_noise``, ``hub.velocity_resolution``):
         the controller solves with, the observer counts and the nodes receive the measured
         velocity; the device moves with its true one.
+    device_force_max : float, optional
+        ``hub.force_max``: the largest force the device renders of the total the nodes and
+        the controller ask (``Σu_i`` plus the damping force), N (default ``inf``). Beyond it
+        the device renders that force scaled to the limit; the observer counts the rendered
+        force (the shortfall's energy in :attr:`saturation_energy`), so a deficit the limit
+        forces shows in the energy and is carried.
     """
 
     def __init__(self, hub: ImplicitEulerHub, config: ControllerConfig, dof: int = 1,
                  device: ImplicitEulerHub | None = None,
                  device_xi: float | None = None,
-                 sensing: VelocitySensing | None = None) -> None:
+                 sensing: VelocitySensing | None = None,
+                 device_force_max: float = math.inf) -> None:
         self.hub = hub
         self.config = config
         self.dof = int(dof)
@@ -179,7 +186,17 @@ class HubCore:
         self._sensing = sensing
         # the device's true velocity (the controller's own, self._v, is the measured one)
         self._v_dev = self._v
-        self._device_apart = (device is not None and device is not hub) or sensing is not None
+        # hub.force_max: the device renders at most this force of what it is asked
+        self._render_max = float(device_force_max)
+        if not self._render_max > 0.0:
+            raise ValueError(f"device_force_max must be > 0 N, not {device_force_max!r}")
+        #: energy of the force the device was asked for but did not render, J (Σ ΔT (F_rendered
+        #: − F)ᵀy: counted in :attr:`energy`)
+        self.saturation_energy = 0.0
+        #: steps at which the device's force limit bound
+        self.saturated_steps = 0
+        self._device_apart = (device is not None and device is not hub) or sensing is not None \
+            or self._render_max < math.inf
         dev = self.device.model
         self._d_dev, self._m_over_dt_dev = self.device.feedthrough, dev.mass / hub.dt
         self._mass_dev, self._k_dev = dev.mass, dev.stiffness
@@ -331,16 +348,23 @@ class HubCore:
         if self._device_apart:
             # the device's own response to the commanded damping force Σgain·direction
             total_gain, d_dev = sum(gain), self._d_dev
-            moved = [d_dev * (self._m_over_dt_dev * v - self._k_dev * x + fo - fs)
-                     - d_dev * total_gain * u
-                     for v, x, fo, fs, u in zip(self._v_dev, self._x, f_op, f_sum, direction)]
+            force = [fs + total_gain * u for fs, u in zip(f_sum, direction)]
+            scale = self._render_scale(force)
+            if scale < 1.0:     # hub.force_max: the device renders the force scaled down
+                force = [scale * f for f in force]
+                moved = [d_dev * (self._m_over_dt_dev * v - self._k_dev * x + fo - f)
+                         for v, x, fo, f in zip(self._v_dev, self._x, f_op, force)]
+            else:
+                moved = [d_dev * (self._m_over_dt_dev * v - self._k_dev * x + fo - fs)
+                         - d_dev * total_gain * u
+                         for v, x, fo, fs, u in zip(self._v_dev, self._x, f_op, f_sum,
+                                                    direction)]
             sensed = moved if self._sensing is None else \
                 self._sensing.measured(moved, self.steps)
             # this step's true output and the measured one the observer counts
             true_y = moved if self._exact else self._v_dev
             if self._exact:
                 y = sensed
-            force = [fs + total_gain * u for fs, u in zip(f_sum, direction)]
             self.index_gap_energy += dt * (
                 self._xi_dev * sum(map(mul, true_y, true_y)) - self._xi * sum(map(mul, y, y))
                 + sum(f * (t - s) for f, t, s in zip(force, true_y, y)))
@@ -366,6 +390,13 @@ class HubCore:
                     self.port_energy_out[i] -= dt * power
             dissipated_power += dp
         self.energy = energy_unc + dt * dissipated_power
+        if self._device_apart and scale < 1.0:
+            # the observer counts the force the device rendered: the part it did not render
+            shortfall = dt * (scale - 1.0) * sum(
+                (fs + total_gain * u) * yk for fs, u, yk in zip(f_sum, direction, y))
+            self.saturation_energy += shortfall
+            self.saturated_steps += 1
+            self.energy += shortfall
         if self._tanked:
             self._vent(link_energy)
         if self._ported:
@@ -387,6 +418,13 @@ class HubCore:
             self._v = self._v_dev = new_v
         self.steps += 1
         return y, held, gain, direction, alpha, self.energy, energy_unc, braked
+
+    def _render_scale(self, force: list[float]) -> float:
+        """``hub.force_max``: the factor the device scales the asked force by (1: renders it)."""
+        if self._render_max == math.inf:
+            return 1.0
+        size = math.sqrt(sum(map(mul, force, force)))
+        return self._render_max / size if size > self._render_max else 1.0
 
     def _vent(self, link_energy: list[float]) -> None:
         """The energy tank: the observer's energy (tcopc; each link's for tdpa, capacity

@@ -94,10 +94,12 @@ def build_network(scenario: Scenario) -> tuple[HubCore, list[RemoteNode], list[D
     device = ImplicitEulerHub(scenario.hub, scenario.dt)
     sensing = hub_sensing(scenario)
     if scenario.hub_believed is None:
-        hub = HubCore(device, scenario.controller, dof, sensing=sensing)
+        hub = HubCore(device, scenario.controller, dof, sensing=sensing,
+                      device_force_max=scenario.device_force_max)
     else:       # hub.model_error: the controller solves with the model it believes
         hub = HubCore(ImplicitEulerHub(scenario.hub_believed, scenario.dt), scenario.controller,
-                      dof, device=device, device_xi=scenario.device_xi, sensing=sensing)
+                      dof, device=device, device_xi=scenario.device_xi, sensing=sensing,
+                      device_force_max=scenario.device_force_max)
     nodes = [RemoteNode(spec.model, scenario.dt, dof) for spec in scenario.nodes]
     # injected faults (nodes[i].faults): the relay's models, seeded as it does (.faults)
     width = hub.message_width

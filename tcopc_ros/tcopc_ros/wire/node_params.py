@@ -117,6 +117,10 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
         raise ConfigError("hub.model_error", "0 on the node network (a model error is "
                           "simulated by the offline engines only)",
                           scenario.source["hub"]["model_error"])
+    if scenario.saturating:
+        raise ConfigError("hub.force_max", "no limit on the node network (the device's force "
+                          "limit is simulated by the offline engines only)",
+                          scenario.device_force_max)
     if scenario.controller.tanked:
         raise ConfigError("controller.tank_capacity", "inf on the node network (the energy tank "
                           "runs in the offline engines only: the analysis does not replay it)",

@@ -154,7 +154,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     ----------
     dt : float
         Step ΔT, s.
-    hub_params : ndarray, shape (23,)
+    hub_params : ndarray, shape (24,)
         ``d`` (m/(N·s)), ``m/ΔT`` (kg/s), ``k`` (N/m), ``m`` (kg), ``ξ`` (N·s/m), the
         total damping cap ``c_max`` and the redistribute cap ``Σα_max`` (N·s/m), the
         tdpn reserve ``E_0`` (J), tcopc's energy reserve ``E_r`` (J) and its rebuild
@@ -162,7 +162,8 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
         (``hub.model_error``: the first five are the model the controller believes); then
         the robust solve's error box (:func:`~tcopc_ros.core.robust.error_box`, row by row)
         and the velocity measurement's resolution (m/s, 0: none); then the energy tank's
-        capacity ``E_max`` (J, ``inf``: none; tdpa's link ``i``: ``w_i·E_max``).
+        capacity ``E_max`` (J, ``inf``: none; tdpa's link ``i``: ``w_i·E_max``) and the
+        largest force the device renders (``hub.force_max``, N, ``inf``: none).
     flags : ndarray of int64, shape (8,)
         Controller kind (``KIND_*``), exact solver (1) or explicit (0), bound policy
         redistribute (1) or carry (0), Q diagonal (1), tdpa's hub index shared (1), the
@@ -231,9 +232,12 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     resolution = hub_params[21]
     tank = hub_params[22]
     tanked = tank < np.inf
+    render_max = hub_params[23]
+    render = np.zeros(dof)      # the force the device renders (hub.force_max)
+    render_scale = 1.0
     observer_vented = 0.0       # tcopc's tank: what the observed energy lost (true energy)
     # HubCore's device apart from the controller's knowledge: a model error or a sensor
-    device_apart = flags[5] == 1 or sensed
+    device_apart = flags[5] == 1 or sensed or render_max < np.inf
     v_dev = np.zeros(dof)           # the device's true velocity (v: the controller's)
     measured = np.zeros(dof)
     true_y = np.zeros(dof)
@@ -603,9 +607,22 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
             total_gain = 0.0
             for i in range(m):
                 total_gain = total_gain + gain[i]
+            size2 = 0.0
             for kd in range(dof):
-                new_v[kd] = d_dev * (m_over_dt_dev * v_dev[kd] - k_dev * x[kd] + fo
-                                     - f_sum[kd]) - d_dev * total_gain * direction[kd]
+                render[kd] = f_sum[kd] + total_gain * direction[kd]
+                size2 = size2 + render[kd] * render[kd]
+            render_scale = 1.0      # HubCore._render_scale
+            if render_max < np.inf and math.sqrt(size2) > render_max:
+                render_scale = render_max / math.sqrt(size2)
+                for kd in range(dof):
+                    render[kd] = render_scale * render[kd]
+            for kd in range(dof):
+                if render_scale < 1.0:
+                    new_v[kd] = d_dev * (m_over_dt_dev * v_dev[kd] - k_dev * x[kd] + fo
+                                         - render[kd])
+                else:
+                    new_v[kd] = d_dev * (m_over_dt_dev * v_dev[kd] - k_dev * x[kd] + fo
+                                         - f_sum[kd]) - d_dev * total_gain * direction[kd]
                 measured[kd] = _measure(new_v[kd], sense_noise[n, kd], resolution) if sensed \
                     else new_v[kd]
                 true_y[kd] = new_v[kd] if exact else v_dev[kd]
@@ -613,8 +630,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                     y[kd] = measured[kd]
             mismatch = 0.0
             for kd in range(dof):
-                mismatch = mismatch + (f_sum[kd] + total_gain * direction[kd]) * (
-                    true_y[kd] - y[kd])
+                mismatch = mismatch + render[kd] * (true_y[kd] - y[kd])
             index_gap += dt * (xi_dev * _dot(true_y, true_y) - xi * _dot(y, y) + mismatch)
 
         y2 = _dot(y, y)
@@ -642,6 +658,14 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                     hub_out[i] -= dt * power
             dissipated_power += dp
         energy = energy_unc + dt * dissipated_power
+        if device_apart and render_scale < 1.0:     # the force the device did not render
+            total_gain = 0.0
+            for i in range(m):
+                total_gain = total_gain + gain[i]
+            shortfall = 0.0
+            for kd in range(dof):
+                shortfall = shortfall + (f_sum[kd] + total_gain * direction[kd]) * y[kd]
+            energy += dt * (render_scale - 1.0) * shortfall
         if tanked:      # HubCore._vent
             if kind == KIND_TDPA:
                 for i in range(m):

@@ -208,11 +208,12 @@ def _node_layout(models_in: tuple, dt: float) -> tuple[np.ndarray, ...]:
 
 def hub_arrays(hub: ImplicitEulerHub, config: ControllerConfig,
                device: ImplicitEulerHub | None = None, device_xi: float | None = None,
-               sensing: VelocitySensing | None = None
+               sensing: VelocitySensing | None = None, device_force_max: float = math.inf
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(hub_params, flags, link_params, q)`` of ``network_loop`` for a hub and controller
     (``device``, ``device_xi``, ``sensing``: the simulated hub under ``hub.model_error`` and
-    its velocity sensor, as :class:`~tcopc_ros.core.hub_core.HubCore` takes them)."""
+    its velocity sensor, ``device_force_max`` its force limit, as
+    :class:`~tcopc_ros.core.hub_core.HubCore` takes them)."""
     model = hub.model
     split = config.bounded_split
     m = config.n_nodes
@@ -227,7 +228,7 @@ def hub_arrays(hub: ImplicitEulerHub, config: ControllerConfig,
                            *error_box(model.mass, model.damping, model.stiffness, hub.dt,
                                       config.model_error_bound).ravel(),
                            sensing.resolution if sensing is not None else 0.0,
-                           config.tank_capacity])
+                           config.tank_capacity, float(device_force_max)])
     flags = np.array([_KINDS[config.kind], config.solver == "exact", split is not None,
                       split is not None and split.diagonal, config.hub_index == "share",
                       device is not None and device is not hub, config.robust,
@@ -252,12 +253,13 @@ def prepare(scenario: Scenario) -> KernelInputs:
     device = ImplicitEulerHub(scenario.hub, dt)
     sensing = hub_sensing(scenario)
     if scenario.hub_believed is None:
-        hub_params, flags, link_params, q = hub_arrays(device, scenario.controller,
-                                                       sensing=sensing)
+        hub_params, flags, link_params, q = hub_arrays(
+            device, scenario.controller, sensing=sensing,
+            device_force_max=scenario.device_force_max)
     else:
         hub_params, flags, link_params, q = hub_arrays(
             ImplicitEulerHub(scenario.hub_believed, dt), scenario.controller, device,
-            scenario.device_xi, sensing)
+            scenario.device_xi, sensing, scenario.device_force_max)
     faults = LineFaults(scenario)
     fwd, bwd, stale, releases = link_schedules(scenario, faults)
     nodes = _node_arrays(scenario)
