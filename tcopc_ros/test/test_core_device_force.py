@@ -2,9 +2,9 @@
 
 The statements tested (docs/method.md §7.5), on random force sequences, every step:
 
-- the force the device renders, recovered from its motion (implicit Euler: ``m (y − v)/ΔT = f_op − F − b y − k (x + ΔT y)``),
-  is the asked force ``Σu_i + damping`` where that is within the limit and that force scaled
-  to the limit where it is not;
+- the force the device renders, recovered from its motion (implicit Euler:
+  ``m (y − v)/ΔT = f_op − F − b y − k (x + ΔT y)``), is the asked force ``Σu_i + damping``
+  where that is within the limit and that force scaled to the limit where it is not;
 - the observed energy is the energy of the rendered force, ``Σ ΔT (ξ yᵀy + Fᵀy)`` recomputed
   from it: a deficit the limit forces shows in the energy (carried, never claimed compensated);
 - a limit never reached changes nothing (to round-off);

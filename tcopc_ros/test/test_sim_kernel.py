@@ -100,8 +100,10 @@ CASES = [
     ("tcopc-saturated", "exact", "carry", "full", 2),
     ("tcopc-saturated", "explicit", "carry", "diag", 1),
     ("tcopc-robust-saturated-device", "exact", "carry", "diag", 1),
-    ("tdpa-saturated", "exact", "carry", "diag", 2), ("tdpn-saturated", "exact", "carry", "diag", 1),
-    ("wave-saturated", "exact", "carry", "diag", 1), ("none-saturated", "exact", "carry", "diag", 1),
+    ("tdpa-saturated", "exact", "carry", "diag", 2),
+    ("tdpn-saturated", "exact", "carry", "diag", 1),
+    ("wave-saturated", "exact", "carry", "diag", 1),
+    ("none-saturated", "exact", "carry", "diag", 1),
 ]
 
 
