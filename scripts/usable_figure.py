@@ -11,7 +11,8 @@ fraction, the median worst sync error, the share whose carried deficit is at mos
 operator's work, and the share of networks on which it tracks better than the reference (the
 study's first variant, ``tdpa``; a diverged run tracks worse than a stable one). Then the
 moonshot: a variant with deficit <= 1 % on every network, hub held <= 10 % of the steps
-(median) and better tracking than the reference on >= 50 % of the networks. The PNG plots
+(median) and better tracking than the reference on >= 50 % of the networks (``--reference``
+names another variant, e.g. TDPA on the same device). The PNG plots
 median held fraction against median sync error per family and variant, coloured by the median
 deficit.
 """
@@ -46,8 +47,10 @@ def _sync(row: dict) -> float:
     return math.inf if row["diverged"] else float(row["sync_error_worst"])
 
 
-def figures(rows: list[dict]) -> tuple[list[str], dict[str, dict[str, float]]]:
-    """Per variant (in the study's order) the printed figures."""
+def figures(rows: list[dict], reference: str | None = None
+            ) -> tuple[list[str], dict[str, dict[str, float]]]:
+    """Per variant (in the study's order) the printed figures; tracking is compared with
+    ``reference`` (default: the study's first variant)."""
     order: list[str] = []
     by_variant: dict[str, list[dict]] = defaultdict(list)
     by_key: dict[tuple, dict] = {}
@@ -56,7 +59,10 @@ def figures(rows: list[dict]) -> tuple[list[str], dict[str, dict[str, float]]]:
             order.append(row["variant"])
         by_variant[row["variant"]].append(row)
         by_key[(row["family"], row["run"], row["variant"])] = row
-    reference = order[0]
+    reference = reference or order[0]
+    if reference not in by_variant:
+        raise SystemExit(f"usable_figure: error: --reference: expected one of the study's "
+                         f"variants ({', '.join(order)}), got {reference!r}")
     out = {}
     for variant in order:
         vrows = by_variant[variant]
@@ -121,14 +127,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--png", type=Path, help="write the Pareto figure here")
     ap.add_argument("--title", default="Device limits (studies/usable.yaml)",
                     help="the figure's title (the study)")
+    ap.add_argument("--reference", help="the variant tracking is compared with (default: the "
+                    "study's first; e.g. tdpa-dev40 for the same device)")
     args = ap.parse_args(argv)
     if not (args.results / "results.parquet").is_file():
         print(f"usable_figure: error: --results: expected a study folder with results.parquet, "
               f"got {str(args.results)!r}", file=sys.stderr)
         return 2
     rows = _rows(args.results)
-    order, table = figures(rows)
-    reference = order[0]
+    order, table = figures(rows, args.reference)
+    reference = args.reference or order[0]
     print(f"| variant | networks | stable % | held (median) | sync error (median, m) | "
           f"deficit <= 1 % of work | deficit (median) | tracks better than {reference} |")
     print("|---|---|---|---|---|---|---|---|")

@@ -383,3 +383,36 @@ def _read_sine(tmp_path: Path) -> dict:
     synthesize(tmp_path / "free", "paper-sine", duration=0.3)
     analyze([tmp_path / "free"], tmp_path / "free-out", quiet=True)
     return _read(tmp_path / "free-out")
+
+
+def test_device_force_limit_is_checked_from_the_bag(tmp_path):
+    """A run with ``hub.force_max``: the hub node's core renders at most the limit, the analysis
+    recomputes the energy of the rendered force and recovers the felt force from the recorded
+    motion (``device_force_within_limit``); a limit the run did not have is caught."""
+    import dataclasses
+
+    import yaml
+
+    from tcopc_ros.analysis.accounting import recompute
+    from tcopc_ros.analysis.api import load_recordings
+    from tcopc_ros.analysis.invariants import check_device_force
+    from tcopc_ros.scenario import load_scenario
+
+    raw = load_scenario("paper-sine").source
+    raw["hub"] = dict(raw["hub"], force_max=40.0)
+    path = tmp_path / "device.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    synthesize(tmp_path / "bag", path, duration=1.0)
+    analyze([tmp_path / "bag"], tmp_path / "out", quiet=True)
+    r = _read(tmp_path / "out")
+    device = _check(r, "device_force_within_limit")
+    assert device["status"] == "pass" and "at the limit on 0 steps" not in device["detail"]
+    for name in ("energy_matches_report", "dissipated_matches_report", "energy_nonnegative",
+                 "dissipation_split"):
+        assert _check(r, name)["status"] == "pass", _check(r, name)
+    assert _check(r, "forces_modified_consistent")["status"] == "skipped"
+    rec = load_recordings([tmp_path / "bag"])[0]
+    assert recompute(rec).energy[-1] == pytest.approx(rec.state["energy"][-1, 0], abs=1e-9)
+    claimed = dataclasses.replace(rec, info=dict(rec.info, device_force_max=30.0))
+    assert check_device_force(claimed).status == "fail"
+    assert _check(_read_sine(tmp_path), "device_force_within_limit")["status"] == "skipped"

@@ -119,9 +119,20 @@ def test_a_bad_limit_names_the_field(value):
     assert err.value.field == "hub.force_max"
 
 
-def test_the_node_network_refuses_the_limit():
+def test_the_hub_node_renders_the_same_limited_force():
+    from tcopc_ros.wire.hub_driver import hub_core_from_params
+
     raw = dict(load_scenario("paper-sine").source)
     raw["hub"] = dict(raw["hub"], force_max=40.0)
+    sc = parse_scenario(raw)
+    params = scenario_to_params(sc)["hub"]
+    assert params["device_force_max"] == 40.0
+    node = hub_core_from_params(params)
+    offline = HubCore(ImplicitEulerHub(sc.hub, sc.dt), sc.controller, sc.dof,
+                      device_force_max=40.0)
+    a, b = _rendered(node, 11, 500), _rendered(offline, 11, 500)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b)) and node.saturated_steps > 0
+    assert scenario_to_params(load_scenario("paper-sine"))["hub"]["device_force_max"] == 0.0
     with pytest.raises(ConfigError) as err:
-        scenario_to_params(parse_scenario(raw))
-    assert err.value.field == "hub.force_max"
+        hub_core_from_params({**params, "device_force_max": -1.0})
+    assert err.value.field == "parameter device_force_max"

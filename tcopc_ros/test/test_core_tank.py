@@ -13,6 +13,7 @@ The statements tested (docs/method.md §7.4), on random force sequences, every s
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -150,9 +151,39 @@ def test_paper_sine_in_a_tank_stays_passive():
     assert float(np.max(result.energy)) <= 1.0 + TOL
 
 
-def test_the_node_network_refuses_a_tank():
+def test_the_hub_node_keeps_the_same_tank():
+    from tcopc_ros.wire.hub_driver import hub_core_from_params
+
     raw = dict(load_scenario("paper-sine").source)
-    raw["controller"] = dict(raw["controller"], tank_capacity=1.0)
-    with pytest.raises(ConfigError) as err:
-        scenario_to_params(parse_scenario(raw))
-    assert err.value.field == "controller.tank_capacity"
+    raw["controller"] = dict(raw["controller"], tank_capacity=0.05)
+    sc = parse_scenario(raw)
+    params = scenario_to_params(sc)["hub"]
+    assert params["tank_capacity"] == 0.05
+    node = hub_core_from_params(params)
+    offline = HubCore(ImplicitEulerHub(sc.hub, sc.dt), sc.controller, sc.dof)
+    a, b = _run(node, 12, 1500), _run(offline, 12, 1500)
+    assert np.array_equal(a[1], b[1]) and node.tank_vented > 0.0
+    assert scenario_to_params(load_scenario("paper-sine"))["hub"]["tank_capacity"] == 0.0
+    assert not hub_core_from_params({**params, "tank_capacity": 0.0}).config.tanked
+
+
+def test_the_analysis_recomputes_the_tank(tmp_path):
+    import yaml
+
+    from tcopc_ros.analysis import analyze
+    from tcopc_ros.analysis.synthetic import synthesize
+
+    raw = dict(load_scenario("paper-sine").source)
+    raw["controller"] = dict(raw["controller"], tank_capacity=0.05)
+    path = tmp_path / "tank.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    synthesize(tmp_path / "bag", path, duration=1.0)
+    assert analyze([tmp_path / "bag"], tmp_path / "out", quiet=True) == 0
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    checks = {c["name"]: c for c in report["invariants"]["checks"]}
+    assert checks["energy_matches_report"]["status"] == "pass"
+    assert "= 0 J" in checks["energy_matches_report"]["detail"]       # bit for bit
+    from tcopc_ros.analysis.api import load_recordings
+
+    energy = load_recordings([tmp_path / "bag"])[0].state["energy"][:, 0]
+    assert energy.max() == 0.05             # the tank was full at some step

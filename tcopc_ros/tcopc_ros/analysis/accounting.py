@@ -9,7 +9,12 @@ with output ``y``, held received forces ``u_i``, damping ``α_i`` and period ``�
     W[n]     = W[n−1] + ΔT·f_opᵀy                  (operator work; exact solver: v = y)
     H[n]     = ½·m·yᵀy + ½·k·xᵀx                   (hub stored energy; exact solver)
 
-with ``E[−1] = D_i[−1] = W[−1] = 0``. This module evaluates the same
+with ``E[−1] = D_i[−1] = W[−1] = 0``. Under a device force limit (``device_force_max`` in
+``run/info``, docs/method.md §7.5) the damping power is ``(u'_i − u_i)ᵀy`` (the commanded
+force on the predicted output, held steps included) and ``E[n]`` gains the energy of the
+force the device did not render, ``ΔT·(s − 1)·(Σ_i u'_i)ᵀy`` with
+``s = min(1, F_dev/|Σ_i u'_i|)``. With a tcopc energy tank (``tank_capacity``, §7.4)
+``E[n]`` is kept at most the capacity after each step. This module evaluates the same
 expressions from the recorded ``output``, ``forces_received``, ``alpha``,
 ``operator_force`` and ``position`` in the same floating-point order
 (sequential sums, one rounding per operation), so an honest recording is
@@ -28,7 +33,34 @@ import numpy as np
 
 from .recording import Recording
 
-__all__ = ["Recomputed", "recompute", "segments"]
+__all__ = ["Recomputed", "recompute", "segments", "device_force_max", "tank_capacity"]
+
+
+def tank_capacity(rec: Recording) -> float | None:
+    """tcopc's energy tank capacity from ``run/info``, J (None: no tank; tdpa's tanks are its
+    link observers, which ``hub/state`` does not carry)."""
+    value = rec.info.get("tank_capacity")
+    ok = isinstance(value, (int, float)) and value > 0 and rec.controller == "tcopc"
+    return float(value) if ok else None
+
+
+def _tank_accumulate(inter: np.ndarray, start: int, tank: float) -> np.ndarray:
+    """``np.add.accumulate`` of the interleaved increments with every energy (odd offsets
+    from ``start``) kept at most ``tank``, J."""
+    out = np.empty_like(inter)
+    acc = 0.0
+    for k, value in enumerate(inter.tolist()):
+        acc = value if k == 0 else acc + value
+        if k >= start and (k - start) % 2 == 1 and acc > tank:
+            acc = tank
+        out[k] = acc
+    return out
+
+
+def device_force_max(rec: Recording) -> float | None:
+    """The hub's ``device_force_max`` from ``run/info``, N (None: unlimited or not recorded)."""
+    value = rec.info.get("device_force_max")
+    return float(value) if isinstance(value, (int, float)) and value > 0 else None
 
 
 @dataclass
@@ -107,14 +139,26 @@ def recompute(rec: Recording) -> Recomputed:
     for i in range(1, m):
         f_sum = f_sum + forces[:, i, :]
     inc_unc = dt * (xi * y2 + _dot(f_sum, y))
-    with np.errstate(invalid="ignore"):
-        dp = alpha * y2[:, None]
-    dp[braked] = 0.0
+    render_max = device_force_max(rec)
+    if render_max is None:
+        with np.errstate(invalid="ignore"):
+            dp = alpha * y2[:, None]
+        dp[braked] = 0.0
+    else:       # the commanded damping force need not be α·y (it is α·y′ of the prediction)
+        modified = st["forces_modified"].reshape(n, m, dof)
+        dp = np.stack([_dot(modified[:, i, :] - forces[:, i, :], y) for i in range(m)], axis=1)
     total_dp = 0.0 + dp[:, 0]
     for i in range(1, m):
         total_dp = total_dp + dp[:, i]
     inc_d = dt * total_dp
+    if render_max is not None:
+        asked = st["forces_modified"].reshape(n, m, dof).sum(axis=1)
+        size = np.sqrt(_dot(asked, asked))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            scale = np.where(size > render_max, render_max / size, 1.0)
+        inc_d = inc_d + dt * (scale - 1.0) * _dot(asked, y)
 
+    tank = tank_capacity(rec)
     segs = segments(rec.steps)
     anchors = [s for s, _ in segs if not (s == 0 and rec.steps[0] == 0)]
     reported_e = st["energy"][:, 0]
@@ -133,7 +177,10 @@ def recompute(rec: Recording) -> Recomputed:
         inter[:len(base)] = base
         inter[len(base)::2] = inc_unc[lo:stop]
         inter[len(base) + 1::2] = inc_d[lo:stop]
-        acc = np.add.accumulate(inter)
+        if tank is None:
+            acc = np.add.accumulate(inter)
+        else:       # the tank: each step's energy capped, so the sums run one by one
+            acc = _tank_accumulate(inter, len(base), tank)
         energy_unc[lo:stop] = acc[len(base)::2]
         energy[lo:stop] = acc[len(base) + 1::2]
     dissipated = _accumulate(dt * dp, segs, st["dissipated"], rec.steps)

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..sim.summary import energy_tolerance
 from ..wire import topics as T
-from .accounting import Recomputed
+from .accounting import Recomputed, device_force_max
 from .matching import match_in_order
 from .recording import Recording
 
@@ -195,6 +195,11 @@ def check_accounting(rec: Recording, rc: Recomputed, tol: float) -> list[Check]:
 
 def _check_modified(rec: Recording) -> Check:
     desc = "forces after the controller are u_i + α_i·y (steps where the hub was not held)"
+    if device_force_max(rec) is not None:
+        return Check("forces_modified_consistent", desc, "skipped",
+                     "device force limit: the commanded damping force is α_i·y′ of the "
+                     "unlimited prediction y′ (not recorded); device_force_within_limit checks "
+                     "the force the hub felt")
     st = rec.state
     n, m, dof = rec.n, rec.m, rec.dof
     u = st["forces_received"].reshape(n, m, dof)
@@ -248,6 +253,44 @@ def check_force_limit(rec: Recording) -> Check:
     return Check("damping_force_within_limit", desc, "fail",
                  f"damping force above its limit at {count} steps, first at step {step} "
                  f"(t = {when:.3f} s); largest {worst:.4g} of the limit", 1e-9, worst - 1.0,
+                 count, step, when)
+
+
+def check_device_force(rec: Recording) -> Check:
+    """The force the hub felt, recovered from its recorded motion, within ``device_force_max``.
+
+    Implicit Euler: ``m (y[n] − y[n−1])/ΔT = f_op − F − b·y[n] − k·x[n]`` (``x[n]`` the
+    position after the step), so ``F`` follows from the recorded output, position and operator
+    force and the hub model of ``run/info``; not checked at step 0 and after a gap.
+    """
+    desc = "force the hub felt (recovered from its motion) <= device_force_max at every step"
+    limit = device_force_max(rec)
+    if limit is None:
+        return Check("device_force_within_limit", desc, "skipped",
+                     "no device force limit in run/info (device_force_max unset)")
+    if rec.hub_model is None or rec.solver != "exact":
+        return Check("device_force_within_limit", desc, "skipped",
+                     "the hub model or its velocity is not recorded")
+    st = rec.state
+    mass, damping, stiffness = rec.hub_model
+    y, x, f_op = st["output"], st["position"], st["operator_force"]
+    felt = (f_op[1:] - damping * y[1:] - stiffness * x[1:]
+            - mass * (y[1:] - y[:-1]) / rec.dt)
+    size = np.concatenate([[0.0], np.sqrt(np.sum(felt * felt, axis=1))])
+    size[np.concatenate([[True], np.diff(rec.steps) != 1])] = 0.0
+    # the recovery's round-off: m/ΔT times the velocity's
+    tol = 1e-6 * max(1.0, limit) + 1e-12 * mass / rec.dt * float(np.max(np.abs(y), initial=1.0))
+    bad = ~(size <= limit + tol)
+    count, step, when = _where(rec, bad)
+    worst = float(np.max(size) / limit) if size.size else 0.0
+    at_limit = int(np.sum(size >= limit * (1.0 - 1e-6)))
+    if count == 0:
+        return Check("device_force_within_limit", desc, "pass",
+                     f"largest felt force {worst:.4g} of the limit; at the limit on {at_limit} "
+                     f"steps", tol, max(0.0, worst - 1.0))
+    return Check("device_force_within_limit", desc, "fail",
+                 f"felt force above the limit at {count} steps, first at step {step} "
+                 f"(t = {when:.3f} s); largest {worst:.4g} of the limit", tol, worst - 1.0,
                  count, step, when)
 
 
@@ -507,6 +550,7 @@ def check_all(rec: Recording, rc: Recomputed) -> list[Check]:
         check_energy_nonnegative(rec, rc, tol),
         check_alpha(rec),
         check_force_limit(rec),
+        check_device_force(rec),
         check_split(rec, rc, tol),
         check_diverged(rec),
         check_commands(rec),

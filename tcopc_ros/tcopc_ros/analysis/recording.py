@@ -292,7 +292,8 @@ def full_scenario(rec: Recording):
                                  force_max=sc.controller.force_max,
                                  energy_reserve=sc.controller.energy_reserve,
                                  reserve_power=sc.controller.reserve_power,
-                                 model_error_bound=sc.controller.model_error_bound)
+                                 model_error_bound=sc.controller.model_error_bound,
+                                 tank_capacity=sc.controller.tank_capacity)
     return replace_scenario(sc, dt=rec.dt, duration=rec.n * rec.dt, xi=rec.xi, controller=cfg)
 
 

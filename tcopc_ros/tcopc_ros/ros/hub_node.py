@@ -86,6 +86,11 @@ def declare_hub_params(node) -> dict:
                                    "of the hub model the damping is solved robust to (the "
                                    "robust solve, docs/method.md 7.2; 0 = none)",
                                    lower=0.0)
+    p["device_force_max"] = P.get("device_force_max", 0.0, "The largest force the simulated "
+                                  "device renders of what the nodes and the controller ask, N "
+                                  "(docs/method.md 7.5; 0 = unlimited)", lower=0.0)
+    p["tank_capacity"] = P.get("tank_capacity", 0.0, "tcopc/tdpa: the energy tank's capacity, "
+                               "J (docs/method.md 7.4; 0 = no tank)", lower=0.0)
     p["bound_policy"] = P.get("bound_policy", "carry", "How damping bounds apply",
                               choices=BOUND_POLICIES)
     p["hub_index"] = P.get("hub_index", "none", "tdpa: 'share' gives the link observers the hub "

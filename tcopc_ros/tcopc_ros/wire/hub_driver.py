@@ -73,7 +73,8 @@ def hub_core_from_params(p: dict) -> HubCore:
                                         float(p.get("tdpn_reserve", 0.01)), force_max,
                                         float(p.get("energy_reserve", 0.0)),
                                         float(p.get("reserve_power", 1.0)),
-                                        float(p.get("model_error_bound", 0.0)))
+                                        float(p.get("model_error_bound", 0.0)),
+                                        _tank(p))
     except ConfigError as exc:
         name = "damping_force_max" if exc.field == "force_max" else exc.field
         raise ConfigError(f"parameter {name}", exc.expected, exc.actual) from None
@@ -82,7 +83,18 @@ def hub_core_from_params(p: dict) -> HubCore:
         # the robust solve credits the least damping within the bound (docs/method.md §7.2)
         raise ConfigError("parameter xi", f"at most hub_damping/(1 + model_error_bound) = "
                           f"{credited:g} N*s/m", xi)
-    return HubCore(ImplicitEulerHub(model, 1.0 / rate), config, dof)
+    render_max = float(p.get("device_force_max", 0.0))
+    if not math.isfinite(render_max) or render_max < 0.0:
+        raise ConfigError("parameter device_force_max", "a finite force >= 0 N (0: unlimited)",
+                          render_max)
+    return HubCore(ImplicitEulerHub(model, 1.0 / rate), config, dof,
+                   device_force_max=render_max if render_max > 0.0 else math.inf)
+
+
+def _tank(p: dict) -> float:
+    """The ``tank_capacity`` parameter, J (0: no tank, ``inf``)."""
+    tank = float(p.get("tank_capacity", 0.0))
+    return math.inf if tank == 0.0 else tank
 
 
 def _per_link_bound(p: dict, name: str, m: int, what: str) -> list[float] | None:

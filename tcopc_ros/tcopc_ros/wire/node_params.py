@@ -117,14 +117,6 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
         raise ConfigError("hub.model_error", "0 on the node network (a model error is "
                           "simulated by the offline engines only)",
                           scenario.source["hub"]["model_error"])
-    if scenario.saturating:
-        raise ConfigError("hub.force_max", "no limit on the node network (the device's force "
-                          "limit is simulated by the offline engines only)",
-                          scenario.device_force_max)
-    if scenario.controller.tanked:
-        raise ConfigError("controller.tank_capacity", "inf on the node network (the energy tank "
-                          "runs in the offline engines only: the analysis does not replay it)",
-                          scenario.controller.tank_capacity)
     if scenario.sensed:
         key = "velocity_noise" if scenario.velocity_noise > 0.0 else "velocity_resolution"
         raise ConfigError(f"hub.{key}", "0 on the node network (velocity sensing is simulated "
@@ -157,6 +149,8 @@ def scenario_to_params(scenario: Scenario, *, run_dir: str | Path | None = None,
         "energy_reserve": float(cfg.energy_reserve),
         "reserve_power": float(cfg.reserve_power),
         "model_error_bound": float(cfg.model_error_bound),
+        "device_force_max": float(scenario.device_force_max) if scenario.saturating else 0.0,
+        "tank_capacity": float(cfg.tank_capacity) if cfg.tanked else 0.0,
         "bound_policy": cfg.bound_policy,
         "hub_index": cfg.hub_index,
         "wave_impedance": [float(b) for b in cfg.wave_impedance],

@@ -21,7 +21,7 @@ __all__ = ["hub_run_info", "relay_run_info", "HUB_INFO_OPTIONAL", "HUB_LIMIT_DEF
 #: hub model from them; older bags lack them).
 HUB_INFO_OPTIONAL = ("hub_mass", "hub_damping", "hub_stiffness", "alpha_max",
                      "damping_force_max", "energy_reserve", "reserve_power",
-                     "model_error_bound")
+                     "model_error_bound", "device_force_max", "tank_capacity")
 #: Hub parameters always in ``run/info``, with the hub node's defaults: ``force_limit`` (N),
 #: ``speed_limit`` (m/s), ``max_lag`` (s), the trusted relay's node name, ``strict_graph``,
 #: the damping bounds' ``bound_policy``, ``command_fanout`` (the hub's commands on
