@@ -416,3 +416,25 @@ def test_device_force_limit_is_checked_from_the_bag(tmp_path):
     claimed = dataclasses.replace(rec, info=dict(rec.info, device_force_max=30.0))
     assert check_device_force(claimed).status == "fail"
     assert _check(_read_sine(tmp_path), "device_force_within_limit")["status"] == "skipped"
+
+
+def test_the_robust_hold_is_recomputed_from_the_bag(tmp_path):
+    """``hub.model_error_bound``: a robust hold leaves the hub moving (y ≠ 0 on held steps);
+    the analysis counts the commanded damping force's power there."""
+    import yaml
+
+    from tcopc_ros.analysis.api import load_recordings
+    from tcopc_ros.scenario import load_scenario
+
+    raw = load_scenario("paper-sine").source
+    raw["hub"] = dict(raw["hub"], model_error_bound=0.2)
+    path = tmp_path / "robust.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    synthesize(tmp_path / "bag", path, duration=2.0)
+    assert analyze([tmp_path / "bag"], tmp_path / "out", quiet=True) == 0
+    r = _read(tmp_path / "out")
+    for name in ("energy_matches_report", "dissipated_matches_report", "energy_nonnegative"):
+        assert _check(r, name)["status"] == "pass", _check(r, name)
+    st = load_recordings([tmp_path / "bag"])[0].state
+    held = st["braked"][:, 0] != 0.0
+    assert held.any() and np.abs(st["output"][held]).max() > 0.0     # held, and moving

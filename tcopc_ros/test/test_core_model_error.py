@@ -199,25 +199,48 @@ def _robust_pair(rng, bound: float, dof: int):
 
 @pytest.mark.parametrize("dof", [1, 2])
 def test_the_robust_solve_keeps_the_energy_for_every_hub_within_the_bound(dof):
-    checked = steps = plain_short = 0
+    steps = plain_short = misses = 0
     for seed in range(8):
         rng = np.random.default_rng(100 + seed)
         robust, plain = _robust_pair(rng, 0.3, dof)
         rng_a, rng_b = np.random.default_rng(seed), np.random.default_rng(seed)
-        misses = 0
         for _step in zip(_drive(robust, rng_a), _drive(plain, rng_b)):
             steps += 1
-            if robust.robust_misses == misses:  # else carried, by a best effort (method §7.2)
-                checked += 1
-                assert robust.energy >= -1e-9 * max(1.0, robust.operator_work), seed
-            misses = robust.robust_misses
+            # every step: where no damping keeps the worst hub's energy the robust hold does
+            assert robust.energy >= -1e-9 * max(1.0, robust.operator_work), seed
             assert robust.true_energy >= robust.energy
             plain_short += plain.energy < -1e-9 * max(1.0, plain.operator_work)
+        misses += robust.robust_misses
     assert robust.config.robust and not plain.config.robust
-    # the statement covers most steps: 65 % of these (random forces of 10 N on a hub in a
-    # 30 % box); on the rest no damping keeps the worst hub's energy, a best effort is used
-    assert checked >= 0.5 * steps, (checked, steps)
+    # random forces of 10 N on a hub in a 30 % box: about a third of the steps need the hold
+    assert misses > 0.1 * steps, (misses, steps)
     assert plain_short > 0          # the believed solve alone does not keep it
+
+
+def test_no_hub_in_the_box_takes_energy_from_the_robust_hold():
+    from tcopc_ros.core.robust import error_box, robust_hold_force
+
+    rng = np.random.default_rng(77)
+    for _ in range(2000):
+        believed = HubModel(float(10 ** rng.uniform(-1, 0.5)), float(10 ** rng.uniform(0, 1.5)),
+                            float(rng.choice([0.0, 1.0, 30.0])))
+        bound = float(rng.uniform(0.0, 0.5))
+        box = error_box(believed.mass, believed.damping, believed.stiffness, DT, bound)
+        dof = int(rng.integers(1, 3))
+        v, x, f_op = rng.normal(0, 1, dof), rng.normal(0, 0.2, dof), rng.normal(0, 20, dof)
+        hold = np.empty(dof)
+        robust_hold_force(v, x, f_op, box, hold)
+        xi = believed.damping / (1 + bound)
+        for _hub in range(5):       # hubs within the box, its corners included
+            pick = rng.integers(0, 2, 3) if rng.random() < 0.3 else rng.random(3)
+            m_dt, b, k = (box[r, 0] + pick[r] * (box[r, 1] - box[r, 0]) for r in range(3))
+            y = (m_dt * v - k * x + f_op - hold) / (m_dt + b + k * DT)
+            power = xi * float(y @ y) + float(hold @ y)
+            assert power >= -1e-9 * max(1.0, float(np.abs(hold).max()) * float(np.abs(y).max()))
+    # the exact model (ε = 0) holds its hub exactly
+    box = error_box(0.5, 15.0, 1.0, DT, 0.0)
+    robust_hold_force(np.array([0.3]), np.array([0.1]), np.array([5.0]), box, hold := np.empty(1))
+    assert hold[0] == pytest.approx(0.5 / DT * 0.3 - 1.0 * 0.1 + 5.0)
 
 
 def test_the_robust_solve_is_the_believed_one_where_that_already_holds():

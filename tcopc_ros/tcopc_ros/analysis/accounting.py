@@ -11,7 +11,8 @@ with output ``y``, held received forces ``u_i``, damping ``α_i`` and period ``�
 
 with ``E[−1] = D_i[−1] = W[−1] = 0``. Under a device force limit (``device_force_max`` in
 ``run/info``, docs/method.md §7.5) the damping power is ``(u'_i − u_i)ᵀy`` (the commanded
-force on the predicted output, held steps included) and ``E[n]`` gains the energy of the
+force on the predicted output, held steps included; so it is with the robust solve's hold,
+``model_error_bound`` > 0, under which the held hub moves) and ``E[n]`` gains the energy of the
 force the device did not render, ``ΔT·(s − 1)·(Σ_i u'_i)ᵀy`` with
 ``s = min(1, F_dev/|Σ_i u'_i|)``. With a tcopc energy tank (``tank_capacity``, §7.4)
 ``E[n]`` is kept at most the capacity after each step. This module evaluates the same
@@ -140,11 +141,14 @@ def recompute(rec: Recording) -> Recomputed:
         f_sum = f_sum + forces[:, i, :]
     inc_unc = dt * (xi * y2 + _dot(f_sum, y))
     render_max = device_force_max(rec)
-    if render_max is None:
+    robust_hold = float(rec.info.get("model_error_bound") or 0.0) > 0.0
+    if render_max is None and not robust_hold:
         with np.errstate(invalid="ignore"):
             dp = alpha * y2[:, None]
         dp[braked] = 0.0
-    else:       # the commanded damping force need not be α·y (it is α·y′ of the prediction)
+    else:
+        # the commanded damping force need not be α·y: under a device limit it is α·y′ of the
+        # prediction, and the robust hold (method §7.2) leaves the hub moving
         modified = st["forces_modified"].reshape(n, m, dof)
         dp = np.stack([_dot(modified[:, i, :] - forces[:, i, :], y) for i in range(m)], axis=1)
     total_dp = 0.0 + dp[:, 0]

@@ -206,10 +206,10 @@ def _check_modified(rec: Recording) -> Check:
     mod = st["forces_modified"].reshape(n, m, dof)
     alpha = st["alpha"]
     held = st["braked"][:, 0] != 0.0
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore"):     # α = ∞ on held steps (skipped below)
         expected = u + alpha[:, :, None] * st["output"][:, None, :]
-    scale = np.maximum(1.0, np.maximum(np.abs(u), np.abs(expected)))
-    dev = np.abs(mod - expected) / scale
+        scale = np.maximum(1.0, np.maximum(np.abs(u), np.abs(expected)))
+        dev = np.abs(mod - expected) / scale
     dev = np.where(np.isnan(dev), np.inf, dev).reshape(n, -1).max(axis=1)
     dev[held] = 0.0
     bad = dev > RATIO_TOLERANCE

@@ -34,7 +34,7 @@ from .damping import (
 )
 from .hub import ImplicitEulerHub
 from .ports import energy_limited_scale
-from .robust import error_box, robust_energy_rate, solve_robust_damping
+from .robust import error_box, robust_energy_rate, robust_hold_force, solve_robust_damping
 from .sensing import VelocitySensing
 
 __all__ = ["HubStep", "HubCore", "RawStep"]
@@ -546,6 +546,8 @@ class HubCore:
             c = self._solve_total(p2, sum(map(mul, f_sum, free)), cap)
             if self._robust:
                 c = self._solve_robust(c, free, f_sum, f_op, cap)
+                if c == BRAKE and not self._force_limited:
+                    return self._robust_hold(free, f_sum, f_op)
             if self._split is not None:
                 # bound_policy "redistribute": the bounded Q-optimal split of c
                 return self._exact_output(c, free, self._brake_gain, self._brake_alpha,
@@ -592,7 +594,22 @@ class HubCore:
         c = solve_robust_damping(e, c, *args, cap)
         if not robust_energy_rate(e, c, *args) >= 0.0:     # BRAKE: the hold force's bound
             self.robust_misses += 1
+            if not self._force_limited:
+                return BRAKE        # held with the robust hold force (_robust_hold)
         return c
+
+    def _robust_hold(self, free, f_sum, f_op):
+        """``(alpha, y, gain, direction, braked)`` of a hold robust to the model's error: the
+        total force on the hub is :func:`~.robust.robust_hold_force`, the controller's part
+        of it shared by the hold's weights (not with ``controller.force_max``)."""
+        hold = np.empty(self.dof)
+        robust_hold_force(np.array(self._v), np.array(self._x), np.array(f_op), self._box,
+                          hold)
+        gain = self._brake_gain
+        total, d = sum(gain), self._d
+        direction = [(h - fs) / total for h, fs in zip(hold.tolist(), f_sum)]
+        y = [f - d * total * u for f, u in zip(free, direction)]
+        return self._brake_alpha[:], y, gain, direction, True
 
     def _step_cap(self, p2: float) -> float:
         """tcopc's largest total damping this step: ``c_max``, lowered by ``force_max`` to

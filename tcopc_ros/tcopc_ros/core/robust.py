@@ -21,9 +21,11 @@ the interval ends and the clipped vertex (:func:`robust_energy_rate`).
 every step where the damping it returns has a bound ≥ 0, the observed energy after the
 step is ≥ 0 for every hub within the error box (and, the index being the box's least, so is
 the true one); where none of those it tries has (``HubCore.robust_misses`` counts the steps;
-a core counter, not in the summary), the one with the largest bound is used — a best
-effort: holding the hub with the believed model's force leaves the true hub moving too —
-and what is missing is carried and reported.
+a core counter, not in the summary), the hub is held with :func:`robust_hold_force`: the
+total force on the hub (nodes and controller) is the hold force of the hub in the box
+nearest zero, which no hub in the box can take energy from (the step's energy does not
+fall, for every hub in the box). Holding with the believed model's force instead would
+leave a lighter or heavier hub moving, and the nodes' forces doing work on that motion.
 
 Scalar loops over numpy arrays: the compiled kernel compiles these functions as they are
 (``register_jitable``).
@@ -37,7 +39,7 @@ import numpy as np
 
 from .damping import BRAKE, as_hold
 
-__all__ = ["error_box", "robust_energy_rate", "solve_robust_damping"]
+__all__ = ["error_box", "robust_energy_rate", "solve_robust_damping", "robust_hold_force"]
 
 #: Doublings of the damping tried before the hub is held: from 1e-6 of the hub's own
 #: impedance scale 1/d′ up to ~1e21 of it. The bound is not monotone in c (a large damping
@@ -163,3 +165,38 @@ def solve_robust_damping(e: float, c_start: float, v: np.ndarray, x: np.ndarray,
             low = mid
     return as_hold(high, d)
 
+
+
+def robust_hold_force(v: np.ndarray, x: np.ndarray, f_op: np.ndarray, box: np.ndarray,
+                      out: np.ndarray) -> None:
+    """The total force on the hub that holds it robustly to the model's error, N (``out``).
+
+    Per degree of freedom, the force that would hold a hub of mass ``m`` and stiffness ``k``
+    is ``q = m v/ΔT − k x + F_op``; over the error box it spans ``[q_lo, q_hi]``. The hold
+    force is the point of that interval nearest zero (``q_lo`` if it is > 0, ``q_hi`` if
+    < 0, else 0). Statement: for every hub in the box the step's power
+    ``ξ yᵀy + Fᵀy`` with ``y = (q − F)/(m/ΔT + b + k ΔT)`` is ≥ 0 (the index ξ at most the
+    hub's b): per DOF it is ``d[(ξd − 1)u² + q u]`` with ``u = q − F`` between 0 and ``q``,
+    and ``ξ d < 1``. So a held step never lowers the observed energy, whichever hub of the
+    box it is; a hub heavier or stiffer than the lightest one moves a little along the
+    operator's force (the held hub of the exact model is this one's limit, ε → 0).
+
+    Parameters
+    ----------
+    v, x : ndarray, shape (dof,)
+        Hub velocity (m/s) and position (m) before the step.
+    f_op : ndarray, shape (dof,)
+        The operator's force, N.
+    box : ndarray, shape (3, 2)
+        :func:`error_box`.
+    out : ndarray, shape (dof,)
+        Receives the total hold force (nodes' plus controller's), N.
+    """
+    for kd in range(v.shape[0]):
+        inertia_lo = min(box[0, 0] * v[kd], box[0, 1] * v[kd])
+        inertia_hi = max(box[0, 0] * v[kd], box[0, 1] * v[kd])
+        spring_lo = min(-box[2, 0] * x[kd], -box[2, 1] * x[kd])
+        spring_hi = max(-box[2, 0] * x[kd], -box[2, 1] * x[kd])
+        q_lo = inertia_lo + spring_lo + f_op[kd]
+        q_hi = inertia_hi + spring_hi + f_op[kd]
+        out[kd] = q_lo if q_lo > 0.0 else (q_hi if q_hi < 0.0 else 0.0)

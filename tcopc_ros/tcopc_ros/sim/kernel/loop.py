@@ -69,7 +69,8 @@ def _register_core() -> None:
                ports.energy_limited_scale, damping.force_bound_total, damping.force_bound_link,
                damping.force_limited_links, damping.reserve_target,
                damping.solve_reserve_damping, robust.robust_energy_rate,
-               robust.solve_robust_damping, damping.as_hold, sensing.measure):
+               robust.solve_robust_damping, robust.robust_hold_force, damping.as_hold,
+               sensing.measure):
         register_jitable(error_model="numpy")(fn)
 
 
@@ -85,6 +86,8 @@ _force_links = damping.force_limited_links
 _reserve_target = damping.reserve_target
 _solve_reserve = damping.solve_reserve_damping
 _solve_robust = robust.solve_robust_damping
+_robust_rate = robust.robust_energy_rate
+_robust_hold = robust.robust_hold_force
 _measure = sensing.measure
 _split_bounded = weights.split_bounded
 _tdpn_scale = ports.tdpn_node_scale
@@ -244,6 +247,8 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     robust_solve = flags[6] == 1
     box = hub_params[15:21].copy().reshape(3, 2)
     drive = np.zeros(dof)
+    op_vec = np.zeros(dof)          # the operator's force on every DOF
+    hold_force = np.zeros(dof)      # the robust hold's total force on the hub
     index_gap = 0.0
     true_min = np.inf
     kind, exact, redistribute, diagonal = flags[0], flags[1] == 1, flags[2] == 1, flags[3] == 1
@@ -519,6 +524,9 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                             drive[kd] = fo - f_sum[kd]
                         c = _solve_robust(energy / dt, c, v, x, drive, f_sum, free, d, box, dt,
                                           xi, c_step)
+                        if not force_limited and not _robust_rate(
+                                energy / dt, c, v, x, drive, f_sum, free, d, box, dt, xi) >= 0.0:
+                            c = _BRAKE      # HubCore._solve_robust: the robust hold
                     if c != _BRAKE:     # c ≤ c_max already: the carry split fits the bounds
                         _split(alpha, c, w, alpha_max, total_max, diagonal, q, redistribute,
                                False)
@@ -566,9 +574,21 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                         else:
                             alpha[i] = hold_alpha[i]
                             gain[i] = hold_shares[i]
-                    for kd in range(dof):
-                        y[kd] = 0.0
-                        direction[kd] = free[kd] / d
+                    if kind == KIND_TCOPC and robust_solve and not force_limited:
+                        # HubCore._robust_hold: the hold robust to the model's error
+                        for kd in range(dof):
+                            op_vec[kd] = fo
+                        _robust_hold(v, x, op_vec, box, hold_force)
+                        total_gain = 0.0
+                        for i in range(m):
+                            total_gain = total_gain + gain[i]
+                        for kd in range(dof):
+                            direction[kd] = (hold_force[kd] - f_sum[kd]) / total_gain
+                            y[kd] = free[kd] - d * total_gain * direction[kd]
+                    else:
+                        for kd in range(dof):
+                            y[kd] = 0.0
+                            direction[kd] = free[kd] / d
                 else:
                     scale = 1.0 / (1.0 + d * c)
                     for kd in range(dof):
