@@ -61,8 +61,9 @@ def figures(rows: list[dict], reference: str | None = None
         by_key[(row["family"], row["run"], row["variant"])] = row
     reference = reference or order[0]
     if reference not in by_variant:
-        raise SystemExit(f"usable_figure: error: --reference: expected one of the study's "
-                         f"variants ({', '.join(order)}), got {reference!r}")
+        print(f"usable_figure: error: --reference: expected one of the study's variants "
+              f"({', '.join(order)}), got {reference!r}", file=sys.stderr)
+        raise SystemExit(2)
     out = {}
     for variant in order:
         vrows = by_variant[variant]

@@ -155,10 +155,17 @@ class Scenario:
 
     @property
     def device_apart(self) -> bool:
-        """Whether the simulated hub is apart from what the controller knows (a model error
-        a measured velocity or a force it cannot render): the true closed-loop energy is then
-        tracked on its own."""
+        """Whether the simulated hub is apart from what the controller knows (a model error,
+        a measured velocity or a force it cannot render)."""
         return self.hub_believed is not None or self.sensed or self.saturating
+
+    @property
+    def true_energy_apart(self) -> bool:
+        """Whether the true closed-loop energy differs from the observed one and is tracked
+        on its own (``true_min_energy``): the device apart, or a tcopc energy tank (the
+        energy it vents was the network's)."""
+        c = self.controller
+        return self.device_apart or (c.tanked and c.kind == "tcopc")
 
     @property
     def saturating(self) -> bool:
@@ -509,7 +516,10 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
                           "a number >= 0 and <= 1000 m/s (0: exact)", 0.0, 1e3)
                for key in ("velocity_noise", "velocity_resolution")}
     if "force_max" in hub_raw:
-        sensing["device_force_max"] = _positive(hub_raw["force_max"], "hub.force_max", "N")
+        sensing["device_force_max"] = _real(
+            hub_raw["force_max"], "hub.force_max",
+            "a finite force > 0 N (leave the key out for no limit)", 0.0, math.inf,
+            lower_open=True)
     model_xi = output_feedback_passivity_index(believed or hub)
     xi_raw = hub_raw.get("xi", "auto")
     bound = _real(hub_raw.get("model_error_bound", 0.0), "hub.model_error_bound",

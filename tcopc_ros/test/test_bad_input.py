@@ -94,8 +94,8 @@ BAD_FILES = {
                                 "  time: 0.0        # s",
                                 "input: {type: trace, file: /etc/passwd}"),
                           "the operator input is a trace file that is not CSV (/etc/passwd)"),
-    "unknown_key.yaml": (_edit("  xi: auto", "  xi: auto\n  force_max: 100"),
-                         "hub has a key it does not know (force_max)"),
+    "unknown_key.yaml": (_edit("  xi: auto", "  xi: auto\n  max_force: 100"),
+                         "hub has a key it does not know (max_force)"),
 }
 
 
@@ -250,9 +250,9 @@ CASES: list[Case] = [
     Case("wrong parameter type", "remote_node", ("-p", "impedance:=s", "-p", "dof:=two"),
          "parameter dof"),
     # issue 19: an unknown key names the key; tcopc_sim has --set PATH=VALUE
-    *_cli("unknown scenario key", ("--scenario", "{d}/unknown_key.yaml"), "hub.force_max"),
-    Case("unknown scenario key", "tcopc_sim", ("--set", "hub.force_max=100"),
-         "--set hub.force_max"),
+    *_cli("unknown scenario key", ("--scenario", "{d}/unknown_key.yaml"), "hub.max_force"),
+    Case("unknown scenario key", "tcopc_sim", ("--set", "hub.max_force=100"),
+         "--set hub.max_force"),
     Case("bad --set item", "tcopc_sim", ("--set", "hub"), "--set"),
     Case("bad --set item", "tcopc_sim", ("--set", "nodes[x].delay.a=1"), "--set nodes[x].delay.a"),
     Case("bad --set item", "tcopc_sim", ("--set", "nodes[0].delay.a=[1,"),

@@ -6,7 +6,8 @@ The statements tested (docs/method.md §7.5), on random force sequences, every s
   ``m (y − v)/ΔT = f_op − F − b y − k (x + ΔT y)``), is the asked force ``Σu_i + damping``
   where that is within the limit and that force scaled to the limit where it is not;
 - the observed energy is the energy of the rendered force, ``Σ ΔT (ξ yᵀy + Fᵀy)`` recomputed
-  from it: a deficit the limit forces shows in the energy (carried, never claimed compensated);
+  from it, and each tdpa link observer counts its share of it: a deficit the limit forces
+  shows in the energy (carried, never claimed compensated);
 - a limit never reached changes nothing (to round-off);
 - every controller kind runs under it; the configuration names its field.
 """
@@ -43,6 +44,7 @@ def _rendered(core: HubCore, seed: int, steps: int = 2000):
     m, dof = core.config.n_nodes, core.dof
     asked, rendered, observed, recomputed = [], [], [], []
     e = 0.0
+    core.link_rendered = np.zeros(m)    # each link's share of the rendered force's energy, J
     for n in range(steps):
         v, x = core.velocity, core.position
         f_op = (20.0 * math.sin(2.0 * math.pi * n * DT) + rng.normal(0.0, 5.0, dof))
@@ -51,7 +53,11 @@ def _rendered(core: HubCore, seed: int, steps: int = 2000):
             rows = np.hstack([rows, np.full((m, 1), 0.05 * n)])
         y, received, gain, direction, *_rest = core.step_raw(f_op.tolist(), rows.tolist())
         y = np.asarray(y)
-        force = np.sum(np.asarray(received) + np.outer(gain, direction), axis=0)
+        per_link = np.asarray(received)[:, :dof] + np.outer(gain, direction)
+        force = np.sum(per_link, axis=0)
+        size = float(np.linalg.norm(force))
+        share = min(1.0, core._render_max / size) if size > 0.0 else 1.0
+        core.link_rendered += DT * share * (per_link @ y)
         felt = f_op - MODEL.damping * y - MODEL.stiffness * (x + DT * y) - MODEL.mass * (y - v) / DT
         e += DT * (core.config.xi * float(y @ y) + float(felt @ y))
         asked.append(force)
@@ -77,6 +83,11 @@ def test_the_device_renders_the_asked_force_up_to_its_limit(kind, solver, dof):
     # the observer counts the rendered force
     assert np.allclose(observed, recomputed, rtol=1e-6, atol=1e-6)
     assert core.true_energy == pytest.approx(core.energy)
+    if kind == "tdpa":      # every link's observer: its share of the rendered force
+        assert np.allclose(core.link_energy, core.link_rendered, rtol=1e-6, atol=1e-6)
+    if kind == "tdpn":      # the hub ports: the energy that entered minus what left
+        ports = np.asarray(core.port_energy_in) - np.asarray(core.port_energy_out)
+        assert np.allclose(ports, core.link_rendered, rtol=1e-6, atol=1e-6)
 
 
 def test_a_limit_never_reached_changes_nothing():

@@ -21,18 +21,18 @@ from tcopc_ros.scenario import load_scenario, parse_scenario
 from tcopc_ros.wire.node_params import parse_param_overrides
 from tcopc_ros.wire.set_items import parse_set_items
 
-UNKNOWN = ("hub.force_max: unknown key; expected one of damping, mass, model, model_error, "
-           "model_error_bound, stiffness, velocity_noise, velocity_resolution, xi, "
-           "got 'force_max'")
+UNKNOWN = ("hub.max_force: unknown key; expected one of damping, force_max, mass, model, "
+           "model_error, model_error_bound, stiffness, velocity_noise, velocity_resolution, xi, "
+           "got 'max_force'")
 
 
 def test_unknown_scenario_key_names_the_key():
     raw = load_scenario("paper-impulse").source
-    raw = {**raw, "hub": {**raw["hub"], "force_max": 100}}
+    raw = {**raw, "hub": {**raw["hub"], "max_force": 100}}
     with pytest.raises(UnknownKeyError) as info:
         parse_scenario(raw)
     assert str(info.value) == UNKNOWN
-    assert info.value.field == "hub.force_max" and info.value.actual == "force_max"
+    assert info.value.field == "hub.max_force" and info.value.actual == "max_force"
     # re-raised under a longer name with the same actual: still says "unknown key"
     again = ConfigError(f"base: {info.value.field}", info.value.expected, info.value.actual)
     assert str(again) == "base: " + UNKNOWN
@@ -88,7 +88,7 @@ def test_scenario_set_applies_paths_and_validates():
     assert [n.model.follower_bandwidth for n in sc.nodes] == [50.0, 50.0, 50.0]
     assert sc.xi == 10.0
     with pytest.raises(ConfigError) as info:
-        apply_scenario_set(load_scenario("paper-impulse"), ["hub.force_max=100"])
+        apply_scenario_set(load_scenario("paper-impulse"), ["hub.max_force=100"])
     assert str(info.value) == "--set " + UNKNOWN
     with pytest.raises(ConfigError, match=r"^--set nodes\[0\]\.delay\.a: expected a number"):
         apply_scenario_set(load_scenario("paper-impulse"), ["nodes[*].delay.a=-1"])
@@ -117,7 +117,7 @@ def test_tcopc_sim_set(tmp_path):
 def test_tcopc_sim_bad_set_is_one_line_and_writes_nothing(tmp_path, capsys):
     out = tmp_path / "run"
     with pytest.raises(SystemExit) as info:
-        sim_cli.main(["--scenario", "paper-impulse", "--set", "hub.force_max=100",
+        sim_cli.main(["--scenario", "paper-impulse", "--set", "hub.max_force=100",
                       "--out", str(out)])
     assert info.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -152,7 +152,7 @@ def test_tcopc_study_set_adds_to_the_study_set(tmp_path):
 def test_tcopc_study_bad_set(tmp_path, capsys):
     study = _study(tmp_path)
     for args, line in (
-            (["--set", "hub.force_max=1"],
+            (["--set", "hub.max_force=1"],
              "tcopc_study: error: base with vary: (run 0): " + UNKNOWN),
             (["--set", "nodes[x]=1"],
              "tcopc_study: error: --set nodes[x]: expected a scenario field path such as "

@@ -91,7 +91,7 @@ def test_bad_study_through_the_cli_exits_2_with_one_line(tmp_path, capsys):
     # issue 19: the unknown key is named as given
     assert err == ("tcopc_study: error: variants.x (run 0): controller.kindd: unknown key; "
                    "expected one of alpha_max, bound_policy, energy_reserve, force_max, "
-                   "hub_index, kind, q, reserve_power, solver, "
+                   "hub_index, kind, q, reserve_power, solver, tank_capacity, "
                    "tdpn_reserve, wave_impedance, got 'kindd'")
     assert not (tmp_path / "out" / "results.parquet").exists()
 

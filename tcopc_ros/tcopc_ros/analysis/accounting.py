@@ -19,7 +19,8 @@ force the device did not render, ``ΔT·(s − 1)·(Σ_i u'_i)ᵀy`` with
 expressions from the recorded ``output``, ``forces_received``, ``alpha``,
 ``operator_force`` and ``position`` in the same floating-point order
 (sequential sums, one rounding per operation), so an honest recording is
-reproduced to the last bit; :func:`np.add.accumulate` is strictly sequential.
+reproduced to the last bit (under a device limit or the robust hold the damping power is
+summed in another order: to round-off); :func:`np.add.accumulate` is strictly sequential.
 
 Where the recording has a gap (missing steps), the sums restart from the
 hub's reported value at the first step after the gap (that step is not

@@ -263,7 +263,8 @@ def check_device_force(rec: Recording) -> Check:
     position after the step), so ``F`` follows from the recorded output, position and operator
     force and the hub model of ``run/info``; not checked at step 0 and after a gap.
     """
-    desc = "force the hub felt (recovered from its motion) <= device_force_max at every step"
+    desc = ("force the hub felt (recovered from its motion) is the asked force Σu'_i scaled to "
+            "device_force_max, and within it, at every step")
     limit = device_force_max(rec)
     if limit is None:
         return Check("device_force_within_limit", desc, "skipped",
@@ -276,11 +277,19 @@ def check_device_force(rec: Recording) -> Check:
     y, x, f_op = st["output"], st["position"], st["operator_force"]
     felt = (f_op[1:] - damping * y[1:] - stiffness * x[1:]
             - mass * (y[1:] - y[:-1]) / rec.dt)
+    n, m, dof = rec.n, rec.m, rec.dof
+    asked = st["forces_modified"].reshape(n, m, dof).sum(axis=1)[1:]
+    asked_size = np.sqrt(np.sum(asked * asked, axis=1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rendered = asked * np.where(asked_size > limit, limit / asked_size, 1.0)[:, None]
+    gap = np.concatenate([[0.0], np.sqrt(np.sum((felt - rendered) ** 2, axis=1))])
     size = np.concatenate([[0.0], np.sqrt(np.sum(felt * felt, axis=1))])
-    size[np.concatenate([[True], np.diff(rec.steps) != 1])] = 0.0
+    unchecked = np.concatenate([[True], np.diff(rec.steps) != 1])
+    size[unchecked] = 0.0
+    gap[unchecked] = 0.0
     # the recovery's round-off: m/ΔT times the velocity's
     tol = 1e-6 * max(1.0, limit) + 1e-12 * mass / rec.dt * float(np.max(np.abs(y), initial=1.0))
-    bad = ~(size <= limit + tol)
+    bad = ~(size <= limit + tol) | ~(gap <= tol)
     count, step, when = _where(rec, bad)
     worst = float(np.max(size) / limit) if size.size else 0.0
     at_limit = int(np.sum(size >= limit * (1.0 - 1e-6)))
@@ -289,9 +298,10 @@ def check_device_force(rec: Recording) -> Check:
                      f"largest felt force {worst:.4g} of the limit; at the limit on {at_limit} "
                      f"steps", tol, max(0.0, worst - 1.0))
     return Check("device_force_within_limit", desc, "fail",
-                 f"felt force above the limit at {count} steps, first at step {step} "
-                 f"(t = {when:.3f} s); largest {worst:.4g} of the limit", tol, worst - 1.0,
-                 count, step, when)
+                 f"felt force not the asked one scaled to the limit at {count} steps, first at "
+                 f"step {step} (t = {when:.3f} s); largest {worst:.4g} of the limit, largest "
+                 f"difference to the scaled asked force {float(gap.max()):.4g} N", tol,
+                 max(worst - 1.0, float(gap.max())), count, step, when)
 
 
 def check_energy_nonnegative(rec: Recording, rc: Recomputed, tol: float) -> Check:
@@ -316,7 +326,9 @@ def check_energy_nonnegative(rec: Recording, rc: Recomputed, tol: float) -> Chec
                      f"-{tol:.3g} J)", tol, max(0.0, -e_min))
     ctrl = (rec.scenario_source or {}).get("controller") or {}
     bounded = [key for key in ("alpha_max", "force_max") if ctrl.get(key) is not None]
-    note = f" (damping bound {' and '.join(bounded)} in effect: the deficit was carried " \
+    if device_force_max(rec) is not None:
+        bounded.append("hub.force_max")
+    note = f" (limit {' and '.join(bounded)} in effect: the deficit was carried " \
         "forward)" if bounded else ""
     return Check("energy_nonnegative", desc, "fail",
                  f"energy < 0 at {count} steps, first at step {step} (t = {when:.3f} s, "

@@ -292,9 +292,24 @@ def full_scenario(rec: Recording):
                                  force_max=sc.controller.force_max,
                                  energy_reserve=sc.controller.energy_reserve,
                                  reserve_power=sc.controller.reserve_power,
-                                 model_error_bound=sc.controller.model_error_bound,
-                                 tank_capacity=sc.controller.tank_capacity)
-    return replace_scenario(sc, dt=rec.dt, duration=rec.n * rec.dt, xi=rec.xi, controller=cfg)
+                                 model_error_bound=_info_number(
+                                     rec, "model_error_bound", sc.controller.model_error_bound),
+                                 tank_capacity=_info_number(
+                                     rec, "tank_capacity", sc.controller.tank_capacity))
+    return replace_scenario(sc, dt=rec.dt, duration=rec.n * rec.dt, xi=rec.xi, controller=cfg,
+                            device_force_max=_info_number(rec, "device_force_max",
+                                                          sc.device_force_max))
+
+
+def _info_number(rec: Recording, key: str, default: float) -> float:
+    """A hub parameter of ``run/info`` (what the hub ran with, e.g. after ``--set``; 0 means
+    none: ``inf`` for the limits, 0 for the bound), else ``default`` (older bags)."""
+    value = rec.info.get(key)
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        return default
+    if key == "model_error_bound":
+        return float(value)
+    return float(value) if value > 0 else math.inf
 
 
 def reconstruct(raw: RawBag, source: str | Path, label: str | None = None) -> Recording:

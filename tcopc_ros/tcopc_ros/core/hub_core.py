@@ -375,22 +375,29 @@ class HubCore:
         link_energy, dissipated = self._link_energy, self._dissipated
         kind = self._kind
         credit = self._xi * y2 if self._share_xi else 0.0
+        # hub.force_max: each link's observer counts its share of the rendered force
+        rendered = self._device_apart and scale < 1.0
         dissipated_power = 0.0
         for i in range(m):
             dp = gain[i] * dir_y
             if kind != "wave":      # wave: b·y is the wave transform, not a dissipation
                 dissipated[i] += dt * dp
             if kind == "tdpa":      # the per-link energies are tdpa's observers
-                link_energy[i] += dt * (sum(map(mul, held[i], y)) + dp + self._weights[i] * credit)
+                power = sum(map(mul, held[i], y)) + dp
+                if rendered:
+                    power = scale * power
+                link_energy[i] += dt * (power + self._weights[i] * credit)
             elif kind == "tdpn":    # the hub port's energy in / out of channel i
                 power = sum(map(mul, held[i], y)) + dp
+                if rendered:
+                    power = scale * power
                 if power > 0.0:
                     self.port_energy_in[i] += dt * power
                 else:
                     self.port_energy_out[i] -= dt * power
             dissipated_power += dp
         self.energy = energy_unc + dt * dissipated_power
-        if self._device_apart and scale < 1.0:
+        if rendered:
             # the observer counts the force the device rendered: the part it did not render
             shortfall = dt * (scale - 1.0) * sum(
                 (fs + total_gain * u) * yk for fs, u, yk in zip(f_sum, direction, y))

@@ -149,7 +149,7 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
         "follower_position": np.zeros((total, m, dof)), "braked": np.zeros(total, dtype=bool),
         "forces_sent": np.zeros((total, m, dof)), "node_command": np.zeros((total, m, dof)),
     }
-    apart = scenario.device_apart
+    apart = scenario.true_energy_apart
     if apart:
         rec["true_energy"] = np.zeros(total)
     received = np.zeros((m, hub.message_width))

@@ -72,7 +72,7 @@ def simulate_compiled(scenario: Scenario,
         follower_position=follower_x, braked=braked, diverged=bool(stats[1]),
         stale_dropped=inputs.stale_until(n_done), forces_sent=sent, node_command=command,
         fault_counts=inputs.fault_counts_until(n_done),
-        true_energy=true_energy if scenario.device_apart else None)
+        true_energy=true_energy if scenario.true_energy_apart else None)
 
 
 def stats_compiled(scenario: Scenario) -> RunStats:
@@ -100,7 +100,7 @@ def stats_compiled(scenario: Scenario) -> RunStats:
         node_power_peak=s["node_power_peak"].copy(),
         channel_energy_min=s["channel_energy_min"].copy(), stale_lines=stale,
         fault_counts=inputs.fault_counts_until(int(s["steps"])),
-        true_min_energy=s["true_min_energy"] if scenario.device_apart else None)
+        true_min_energy=s["true_min_energy"] if scenario.true_energy_apart else None)
 
 
 def summarize_compiled(scenarios: Sequence[Scenario],

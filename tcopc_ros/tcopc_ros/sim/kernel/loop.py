@@ -666,19 +666,24 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                 acc = 0.0
                 for kd in range(dof):
                     acc = acc + held[i, kd] * y[kd]
-                link_energy[i] += dt * (acc + dp + w[i] * credit)
+                power = acc + dp
+                if render_scale < 1.0:      # hub.force_max: the link's rendered share
+                    power = render_scale * power
+                link_energy[i] += dt * (power + w[i] * credit)
             elif tdpn:      # the hub port's energy in / out of channel i
                 acc = 0.0
                 for kd in range(dof):
                     acc = acc + held[i, kd] * y[kd]
                 power = acc + dp
+                if render_scale < 1.0:
+                    power = render_scale * power
                 if power > 0.0:
                     hub_in[i] += dt * power
                 else:
                     hub_out[i] -= dt * power
             dissipated_power += dp
         energy = energy_unc + dt * dissipated_power
-        if device_apart and render_scale < 1.0:     # the force the device did not render
+        if render_scale < 1.0:      # the force the device did not render (device_apart)
             total_gain = 0.0
             for i in range(m):
                 total_gain = total_gain + gain[i]
