@@ -82,4 +82,4 @@ variants:
 report:
   metrics: [braked_fraction, sync_error_worst, transparency_error_rms, dissipated_total,
             deficit_relative, peak_force_modification, channel_energy_min.max, hub_speed_peak,
-            min_energy]
+            min_energy, device_saturated_fraction, tank_vented]

@@ -206,6 +206,8 @@ def test_compiled_hub_step_is_hub_core(kind, solver, policy, q_shape, dof):
             assert true_min == names["min_energy"]     # the observer counts the rendered force
         assert (names["rejected_forces"], names["rejected_operator"]) == (
             core.rejected_forces, core.rejected_operator)
+        assert names["saturated_steps"] == core.saturated_steps
+        assert near(names["tank_vented"], core.tank_vented)
         assert core.rejected_forces > 0
         vented += core.tank_vented
         saturated += core.saturated_steps

@@ -72,6 +72,10 @@ class SimResult:
     #: (N,) J, the closed-loop energy counted with the simulated hub's own index and true
     #: velocity (``hub.model_error``, velocity sensing); None: equal to ``energy``
     true_energy: np.ndarray | None = None
+    #: ``hub.force_max``: steps at which the device's force limit bound (None: no limit)
+    saturated_steps: int | None = None
+    #: ``controller.tank_capacity``: energy the tank vented, J (None: no tank)
+    tank_vented: float | None = None
 
     @property
     def steps(self) -> int:
@@ -213,4 +217,7 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
     op_force = np.repeat(f_op[:n_done, None], dof, axis=1)
     return SimResult(scenario=scenario, time=np.arange(n_done) * dt, operator_force=op_force,
                      diverged=diverged, stale_dropped=[b.stale_dropped for b in forward + backward],
-                     fault_counts=line_counts(forward + backward), **trimmed)
+                     fault_counts=line_counts(forward + backward),
+                     saturated_steps=hub.saturated_steps if scenario.saturating else None,
+                     tank_vented=hub.tank_vented if scenario.controller.tanked else None,
+                     **trimmed)

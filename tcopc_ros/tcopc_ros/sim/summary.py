@@ -106,6 +106,8 @@ class RunStats:
     stale_lines: list[int] | None = None
     fault_counts: dict[str, list[int]] | None = None
     true_min_energy: float | None = None
+    saturated_steps: int | None = None
+    tank_vented: float | None = None
 
 
 def hub_speed(output: np.ndarray) -> np.ndarray:
@@ -161,7 +163,8 @@ def stats_from_result(result: SimResult) -> RunStats:
         node_power_peak=p_peak, channel_energy_min=channel,
         stale_lines=list(result.stale_dropped), fault_counts=result.fault_counts,
         true_min_energy=float(np.min(result.true_energy))
-        if result.true_energy is not None and n else None)
+        if result.true_energy is not None and n else None,
+        saturated_steps=result.saturated_steps, tank_vented=result.tank_vented)
 
 
 def summarize(result: SimResult) -> dict[str, Any]:
@@ -272,6 +275,10 @@ def summary_from_stats(sc, stats: RunStats, unavailable: dict[str, str] | None =
         "peak_force_modification": stats.peak_force_modification,
         "braked_steps": int(stats.braked_steps),
         "braked_fraction": metrics.braked_fraction(stats.braked_steps, n),
+        # hub.force_max / controller.tank_capacity (None: not set, or a network recording)
+        "device_saturated_fraction": None if stats.saturated_steps is None
+        else metrics.braked_fraction(stats.saturated_steps, n),
+        "tank_vented": stats.tank_vented,
         "settling_time": stats.settling_time,
         "stale_samples_dropped": int(stats.stale_dropped),
         **fault_summary(sc, stats.stale_lines, stats.fault_counts),

@@ -35,10 +35,14 @@ from ..blas import single_threaded_blas
 from ..simulator import SimResult
 from ..summary import RunStats, summary_from_stats
 from .cache import cache_dir, is_compiled
+from .loop import STAT_NAMES
 from .memory import keep_freed_memory
 from .prepare import execute, prepare, stat_dict
 
 keep_freed_memory()
+
+#: Index of each scalar statistic in the kernel's vector.
+STAT_INDEX = {name: i for i, name in enumerate(STAT_NAMES)}
 
 __all__ = ["simulate_compiled", "summarize_compiled", "stats_compiled", "is_compiled",
            "cache_dir", "warm_up", "announce_compile"]
@@ -72,7 +76,11 @@ def simulate_compiled(scenario: Scenario,
         follower_position=follower_x, braked=braked, diverged=bool(stats[1]),
         stale_dropped=inputs.stale_until(n_done), forces_sent=sent, node_command=command,
         fault_counts=inputs.fault_counts_until(n_done),
-        true_energy=true_energy if scenario.true_energy_apart else None)
+        true_energy=true_energy if scenario.true_energy_apart else None,
+        saturated_steps=int(stats[STAT_INDEX["saturated_steps"]]) if scenario.saturating
+        else None,
+        tank_vented=float(stats[STAT_INDEX["tank_vented"]]) if scenario.controller.tanked
+        else None)
 
 
 def stats_compiled(scenario: Scenario) -> RunStats:
@@ -100,7 +108,9 @@ def stats_compiled(scenario: Scenario) -> RunStats:
         node_power_peak=s["node_power_peak"].copy(),
         channel_energy_min=s["channel_energy_min"].copy(), stale_lines=stale,
         fault_counts=inputs.fault_counts_until(int(s["steps"])),
-        true_min_energy=s["true_min_energy"] if scenario.true_energy_apart else None)
+        true_min_energy=s["true_min_energy"] if scenario.true_energy_apart else None,
+        saturated_steps=int(s["saturated_steps"]) if scenario.saturating else None,
+        tank_vented=s["tank_vented"] if scenario.controller.tanked else None)
 
 
 def summarize_compiled(scenarios: Sequence[Scenario],

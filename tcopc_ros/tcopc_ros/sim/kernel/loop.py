@@ -44,7 +44,8 @@ KIND_NONE, KIND_TCOPC, KIND_TDPA, KIND_TDPN, KIND_WAVE = 0, 1, 2, 3, 4
 STAT_NAMES = ("steps", "diverged", "min_energy", "final_energy", "hub_energy_max",
               "injected_energy", "speed_peak", "speed_final", "settling_time",
               "peak_force_modification", "braked_steps", "sum_sq_transparency",
-              "sum_sq_exerted", "rejected_forces", "rejected_operator", "true_min_energy")
+              "sum_sq_exerted", "rejected_forces", "rejected_operator", "true_min_energy",
+              "saturated_steps", "tank_vented")
 #: Rows of the kernel's per-node statistics matrix, in order.
 NODE_STAT_NAMES = ("dissipated", "sum_sq_modification", "sum_sq_received", "sum_sq_sync",
                    "node_energy_final", "node_energy_min", "node_power_peak",
@@ -239,6 +240,8 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     render = np.zeros(dof)      # the force the device renders (hub.force_max)
     render_scale = 1.0
     observer_vented = 0.0       # tcopc's tank: what the observed energy lost (true energy)
+    tank_vented = 0.0           # HubCore.tank_vented
+    saturated_steps = 0         # HubCore.saturated_steps
     # HubCore's device apart from the controller's knowledge: a model error or a sensor
     device_apart = flags[5] == 1 or sensed or render_max < np.inf
     v_dev = np.zeros(dof)           # the device's true velocity (v: the controller's)
@@ -691,12 +694,15 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
             for kd in range(dof):
                 shortfall = shortfall + (f_sum[kd] + total_gain * direction[kd]) * y[kd]
             energy += dt * (render_scale - 1.0) * shortfall
+            saturated_steps += 1
         if tanked:      # HubCore._vent
             if kind == KIND_TDPA:
                 for i in range(m):
                     if link_energy[i] > w[i] * tank:
+                        tank_vented += link_energy[i] - w[i] * tank
                         link_energy[i] = w[i] * tank
             elif energy > tank:
+                tank_vented += energy - tank
                 observer_vented += energy - tank
                 energy = tank
         if tdpn:
@@ -890,6 +896,8 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     stats[13] = rejected_forces
     stats[14] = rejected_operator
     stats[15] = true_min if n_done else 0.0
+    stats[16] = saturated_steps
+    stats[17] = tank_vented
     node_stats[0] = dissipated
     node_stats[1] = sq_mod
     node_stats[2] = sq_recv
