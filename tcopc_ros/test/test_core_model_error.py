@@ -287,3 +287,29 @@ def test_the_robust_solve_never_ends_below_the_believed_solves_bound():
         c = solve_robust_damping(e, c_start, *args, cap)
         assert c == math.inf or c <= cap
         assert robust_energy_rate(e, c, *args) >= robust_energy_rate(e, c_start, *args) - 1e-9
+
+
+@pytest.mark.parametrize("limit", ["alpha_max", "force_max"])
+def test_the_robust_hold_keeps_the_controllers_limits(limit):
+    """With a damping bound the hub is never held (its α would be ∞): the deficit is carried;
+    with a damping force limit the robust hold is used only where its force fits."""
+    rng = np.random.default_rng(9)
+    believed = HubModel(0.5, 15.0, 1.0)
+    device = HubModel(0.5 / 1.2, 15.0 / 0.9, 1.0)
+    extra = {"alpha_max": [50.0, 50.0, 50.0]} if limit == "alpha_max" else \
+        {"force_max": [20.0, 40.0, 80.0]}
+    config = ControllerConfig.build("tcopc", "exact", [1.0, 2.0, 4.0], 3, 15.0 / 1.3,
+                                    model_error_bound=0.3, **extra)
+    core = HubCore(ImplicitEulerHub(believed, DT), config, 1,
+                   device=ImplicitEulerHub(device, DT), device_xi=device.damping)
+    held_moving = 0
+    for y, _received, gain, direction, alpha, _e, _unc, held in _drive(core, rng, 1500):
+        forces = np.abs(np.asarray(gain) * float(np.linalg.norm(direction)))
+        if limit == "alpha_max":
+            assert not held and np.all(np.asarray(alpha) <= 50.0 + 1e-9)
+        else:
+            assert np.all(forces <= np.asarray(config.force_max) * (1 + 1e-9))
+            held_moving += held and abs(y[0]) > 0.0
+    assert core.robust_misses > 0
+    if limit == "force_max":
+        assert held_moving > 0          # the robust hold, where it fits

@@ -23,6 +23,7 @@ import numpy as np
 from .controller import ControllerConfig
 from .damping import (
     BRAKE,
+    FORCE_MARGIN,
     force_bound_link,
     force_bound_total,
     force_limited_links,
@@ -70,7 +71,8 @@ class HubStep:
     dissipated : ndarray, shape (M,)
         Cumulative energy dissipated per link, J.
     braked : bool
-        True when the controller held the hub (infinite damping).
+        True when the controller held the hub (infinite damping; with the robust solve's
+        hold, ``hub.model_error_bound``, the hub may still move a little).
     """
 
     output: np.ndarray
@@ -552,9 +554,14 @@ class HubCore:
             cap = self._step_cap(p2)
             c = self._solve_total(p2, sum(map(mul, f_sum, free)), cap)
             if self._robust:
-                c = self._solve_robust(c, free, f_sum, f_op, cap)
-                if c == BRAKE and not self._force_limited:
-                    return self._robust_hold(free, f_sum, f_op)
+                c, missed = self._solve_robust(c, free, f_sum, f_op, cap)
+                # the robust hold, where no damping passes or the solve holds the hub: not
+                # with a damping bound (the hold's α is ∞), nor where its force per link
+                # would exceed controller.force_max (then the best effort is kept)
+                if (missed or c == BRAKE) and self._c_max == math.inf:
+                    held = self._robust_hold(free, f_sum, f_op)
+                    if held is not None:
+                        return held
             if self._split is not None:
                 # bound_policy "redistribute": the bounded Q-optimal split of c
                 return self._exact_output(c, free, self._brake_gain, self._brake_alpha,
@@ -592,29 +599,35 @@ class HubCore:
         target = reserve_target(self.energy, self._reserve, self._reserve_power, dt) / dt
         return solve_reserve_damping(self.energy / dt, p2, g, d, self._xi, cap, target)
 
-    def _solve_robust(self, c: float, free, f_sum, f_op, cap: float) -> float:
-        """tcopc's damping for every hub in the error box (:mod:`.robust`), N·s/m."""
+    def _solve_robust(self, c: float, free, f_sum, f_op, cap: float) -> tuple[float, bool]:
+        """tcopc's damping for every hub in the error box (:mod:`.robust`), N·s/m, and
+        whether it missed (no damping it tried keeps the bound ≥ 0)."""
         args = (np.array(self._v), np.array(self._x),
                 np.array([fo - fs for fo, fs in zip(f_op, f_sum)]), np.array(f_sum),
                 np.array(free), self._d, self._box, self._dt, self._xi)
         e = self.energy / self._dt
         c = solve_robust_damping(e, c, *args, cap)
-        if not robust_energy_rate(e, c, *args) >= 0.0:     # BRAKE: the hold force's bound
-            self.robust_misses += 1
-            if not self._force_limited:
-                return BRAKE        # held with the robust hold force (_robust_hold)
-        return c
+        missed = not robust_energy_rate(e, c, *args) >= 0.0     # BRAKE: the believed hold's
+        self.robust_misses += missed
+        return c, missed
 
     def _robust_hold(self, free, f_sum, f_op):
         """``(alpha, y, gain, direction, braked)`` of a hold robust to the model's error: the
         total force on the hub is :func:`~.robust.robust_hold_force`, the controller's part
-        of it shared by the hold's weights (not with ``controller.force_max``)."""
+        of it shared by the hold's weights; None where that part exceeds a link's
+        ``controller.force_max``. The hub moves (``y ≠ 0``) and the controller's force need
+        not dissipate (it may lower what over-pushing nodes apply); the step's energy does
+        not fall for any hub in the box."""
         hold = np.empty(self.dof)
         robust_hold_force(np.array(self._v), np.array(self._x), np.array(f_op), self._box,
                           hold)
         gain = self._brake_gain
         total, d = sum(gain), self._d
         direction = [(h - fs) / total for h, fs in zip(hold.tolist(), f_sum)]
+        if self._force_limited:
+            size = math.sqrt(sum(map(mul, direction, direction)))
+            if any(g * size > f * (1.0 - FORCE_MARGIN) for g, f in zip(gain, self._force_max)):
+                return None
         y = [f - d * total * u for f, u in zip(free, direction)]
         return self._brake_alpha[:], y, gain, direction, True
 

@@ -177,9 +177,10 @@ def robust_hold_force(v: np.ndarray, x: np.ndarray, f_op: np.ndarray, box: np.nd
     < 0, else 0). Statement: for every hub in the box the step's power
     ``ξ yᵀy + Fᵀy`` with ``y = (q − F)/(m/ΔT + b + k ΔT)`` is ≥ 0 (the index ξ at most the
     hub's b): per DOF it is ``d[(ξd − 1)u² + q u]`` with ``u = q − F`` between 0 and ``q``,
-    and ``ξ d < 1``. So a held step never lowers the observed energy, whichever hub of the
-    box it is; a hub heavier or stiffer than the lightest one moves a little along the
-    operator's force (the held hub of the exact model is this one's limit, ε → 0).
+    so ``q u ≥ u²`` and the power is ≥ ``ξ d² u²``. So a held step never lowers the observed
+    energy, whichever hub of the box it is; a hub whose own hold force is farther from zero
+    keeps moving a little in the direction of ``q`` (the exact hold is this one's limit,
+    ε → 0).
 
     Parameters
     ----------

@@ -89,6 +89,7 @@ _solve_reserve = damping.solve_reserve_damping
 _solve_robust = robust.solve_robust_damping
 _robust_rate = robust.robust_energy_rate
 _robust_hold = robust.robust_hold_force
+_MARGIN = damping.FORCE_MARGIN
 _measure = sensing.measure
 _split_bounded = weights.split_bounded
 _tdpn_scale = ports.tdpn_node_scale
@@ -252,6 +253,8 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     drive = np.zeros(dof)
     op_vec = np.zeros(dof)          # the operator's force on every DOF
     hold_force = np.zeros(dof)      # the robust hold's total force on the hub
+    hold_dir = np.zeros(dof)        # and the controller's part of it per unit share
+    hold_gain = 1.0
     index_gap = 0.0
     true_min = np.inf
     kind, exact, redistribute, diagonal = flags[0], flags[1] == 1, flags[2] == 1, flags[3] == 1
@@ -502,6 +505,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
             free[kd] = d * (m_over_dt * v[kd] - k_hub * x[kd] + fo - f_sum[kd])
 
         braked = False
+        robust_held = False
         if exact:
             if kind == KIND_NONE:
                 for i in range(m):
@@ -527,9 +531,27 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                             drive[kd] = fo - f_sum[kd]
                         c = _solve_robust(energy / dt, c, v, x, drive, f_sum, free, d, box, dt,
                                           xi, c_step)
-                        if not force_limited and not _robust_rate(
-                                energy / dt, c, v, x, drive, f_sum, free, d, box, dt, xi) >= 0.0:
-                            c = _BRAKE      # HubCore._solve_robust: the robust hold
+                        missed = not _robust_rate(energy / dt, c, v, x, drive, f_sum, free, d,
+                                                  box, dt, xi) >= 0.0
+                        if (missed or c == _BRAKE) and c_max == np.inf:
+                            # HubCore._robust_hold: where its force fits controller.force_max
+                            for kd in range(dof):
+                                op_vec[kd] = fo
+                            _robust_hold(v, x, op_vec, box, hold_force)
+                            hold_gain = 0.0
+                            for i in range(m):
+                                hold_gain = hold_gain + hold_shares[i]
+                            for kd in range(dof):
+                                hold_dir[kd] = (hold_force[kd] - f_sum[kd]) / hold_gain
+                            fits = True
+                            if force_limited:
+                                size = math.sqrt(_dot(hold_dir, hold_dir))
+                                for i in range(m):
+                                    if hold_shares[i] * size > force_max[i] * (1.0 - _MARGIN):
+                                        fits = False
+                            if fits:
+                                robust_held = True
+                                c = _BRAKE
                     if c != _BRAKE:     # c ≤ c_max already: the carry split fits the bounds
                         _split(alpha, c, w, alpha_max, total_max, diagonal, q, redistribute,
                                False)
@@ -577,17 +599,10 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                         else:
                             alpha[i] = hold_alpha[i]
                             gain[i] = hold_shares[i]
-                    if kind == KIND_TCOPC and robust_solve and not force_limited:
-                        # HubCore._robust_hold: the hold robust to the model's error
+                    if robust_held:     # HubCore._robust_hold: the hold robust to the model
                         for kd in range(dof):
-                            op_vec[kd] = fo
-                        _robust_hold(v, x, op_vec, box, hold_force)
-                        total_gain = 0.0
-                        for i in range(m):
-                            total_gain = total_gain + gain[i]
-                        for kd in range(dof):
-                            direction[kd] = (hold_force[kd] - f_sum[kd]) / total_gain
-                            y[kd] = free[kd] - d * total_gain * direction[kd]
+                            direction[kd] = hold_dir[kd]
+                            y[kd] = free[kd] - d * hold_gain * direction[kd]
                     else:
                         for kd in range(dof):
                             y[kd] = 0.0
