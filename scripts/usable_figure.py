@@ -12,9 +12,9 @@ operator's work, and the share of networks on which it tracks better than the re
 study's first variant, ``tdpa``; a diverged run tracks worse than a stable one). Then the
 moonshot: a variant with deficit <= 1 % on every network, hub held <= 10 % of the steps
 (median) and better tracking than the reference on >= 50 % of the networks (``--reference``
-names another variant, e.g. TDPA on the same device). The PNG plots
-median held fraction against median sync error per family and variant, coloured by the median
-deficit.
+names another variant, e.g. TDPA on the same device). The PNG plots median held fraction
+against median sync error, coloured by the median deficit: per variant over all networks, and
+per family and variant.
 """
 
 from __future__ import annotations
@@ -87,37 +87,55 @@ def figures(rows: list[dict], reference: str | None = None
 
 def pareto_png(rows: list[dict], path: Path,
                title: str = "Device limits (studies/usable.yaml)") -> None:
+    """Median held fraction against median sync error, coloured by the median deficit: one
+    labelled point per variant over every network (left), one per family and variant with
+    the family as the marker (right)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.colors import LogNorm
 
+    def point(group: list[dict]) -> tuple[float, float, float]:
+        deficit = _median([r["deficit_relative"] for r in group
+                           if r["deficit_relative"] is not None])
+        return (100 * _median([r["braked_fraction"] for r in group]),
+                _median([r["sync_error_worst"] for r in group]), max(1e-6, deficit))
+
+    by_variant: dict[str, list[dict]] = defaultdict(list)
     cells: dict[tuple, list[dict]] = defaultdict(list)
     for row in rows:
+        by_variant[row["variant"]].append(row)
         cells[(row["family"], row["variant"])].append(row)
-    fig, ax = plt.subplots(figsize=(9.5, 6.2))
-    xs, ys, cs, labels = [], [], [], []
-    for (family, variant), group in cells.items():
-        xs.append(100 * _median([r["braked_fraction"] for r in group]))
-        ys.append(_median([r["sync_error_worst"] for r in group]))
-        cs.append(max(1e-6, _median([r["deficit_relative"] for r in group
-                                     if r["deficit_relative"] is not None])))
-        labels.append(f"{variant}\n{family}")
-    sc = ax.scatter(xs, ys, c=cs, cmap="viridis", norm=LogNorm(vmin=1e-6, vmax=max(cs)),
-                    s=46, edgecolors="k", linewidths=0.4)
-    for x, y, text in zip(xs, ys, labels):
-        ax.annotate(text.split("\n")[0], (x, y), fontsize=6, xytext=(3, 2),
-                    textcoords="offset points")
-    ax.set_yscale("log")
-    ax.set_xlabel("hub held, median % of the steps")
-    ax.set_ylabel("worst sync error, median (m)")
-    ax.axvline(10, color="0.5", lw=0.8, ls="--")
-    fig.colorbar(sc, ax=ax, label="carried deficit / operator's work, median (1e-6: none)")
-    ax.set_title(f"{title}: one point per family and variant; lower left is better",
-                 fontsize=10)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
+    overall = {v: point(g) for v, g in by_variant.items()}
+    per_cell = {k: point(g) for k, g in cells.items()}
+    top = max(c for _, _, c in [*overall.values(), *per_cell.values()])
+    norm = LogNorm(vmin=1e-6, vmax=max(top, 1e-5))
+    fig, (left, right) = plt.subplots(1, 2, figsize=(15, 6.6), sharey=True)
+    sc = None
+    for variant, (x, y, c) in overall.items():
+        sc = left.scatter([x], [y], c=[c], cmap="viridis", norm=norm, s=52, edgecolors="k",
+                          linewidths=0.4)
+        left.annotate(variant, (x, y), fontsize=6.5, xytext=(3, 2), textcoords="offset points")
+    left.set_title("per variant, all networks", fontsize=9)
+    markers = "osD^vP*X"
+    families = sorted({f for f, _ in cells})
+    for k, family in enumerate(families):
+        pts = [p for (f, _), p in per_cell.items() if f == family]
+        right.scatter([p[0] for p in pts], [p[1] for p in pts], c=[p[2] for p in pts],
+                      cmap="viridis", norm=norm, s=30, marker=markers[k % len(markers)],
+                      edgecolors="k", linewidths=0.3, label=family)
+    right.legend(fontsize=7, loc="upper right", title="family", title_fontsize=7)
+    right.set_title("per family and variant", fontsize=9)
+    for ax in (left, right):
+        ax.set_yscale("log")
+        ax.set_xlabel("hub held, median % of the steps")
+        ax.axvline(10, color="0.5", lw=0.8, ls="--")
+        ax.grid(alpha=0.3)
+    left.set_ylabel("worst sync error, median (m)")
+    fig.colorbar(sc, ax=[left, right], label="carried deficit / operator's work, median "
+                 "(1e-6: none)", fraction=0.03, pad=0.01)
+    fig.suptitle(f"{title}: lower left is better", fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
