@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scenario_edit import edited_file
 
 from tcopc_ros.analysis import analyze
 from tcopc_ros.analysis.synthetic import run_info, synthesize, write_bag
@@ -358,14 +359,7 @@ def test_docs_name_every_report_key_and_check(sine_run):
 def test_damping_force_limit_is_checked_from_the_bag(tmp_path):
     """A run with ``controller.force_max``: the bag's damping forces are within the limit
     (``damping_force_within_limit``) and the carried deficit is named as the limit's."""
-    import yaml
-
-    from tcopc_ros.scenario import load_scenario
-
-    raw = load_scenario("paper-sine").source
-    raw["controller"] = dict(raw["controller"], force_max=2.0)
-    path = tmp_path / "limited.yaml"
-    path.write_text(yaml.safe_dump(raw))
+    path = edited_file(tmp_path / "limited.yaml", controller={"force_max": 2.0})
     synthesize(tmp_path / "bag", path, duration=1.5)
     code = analyze([tmp_path / "bag"], tmp_path / "out", quiet=True)
     r = _read(tmp_path / "out")
@@ -391,17 +385,11 @@ def test_device_force_limit_is_checked_from_the_bag(tmp_path):
     motion (``device_force_within_limit``); a limit the run did not have is caught."""
     import dataclasses
 
-    import yaml
-
     from tcopc_ros.analysis.accounting import recompute
     from tcopc_ros.analysis.api import load_recordings
     from tcopc_ros.analysis.invariants import check_device_force
-    from tcopc_ros.scenario import load_scenario
 
-    raw = load_scenario("paper-sine").source
-    raw["hub"] = dict(raw["hub"], force_max=40.0)
-    path = tmp_path / "device.yaml"
-    path.write_text(yaml.safe_dump(raw))
+    path = edited_file(tmp_path / "device.yaml", hub={"force_max": 40.0})
     synthesize(tmp_path / "bag", path, duration=1.0)
     analyze([tmp_path / "bag"], tmp_path / "out", quiet=True)
     r = _read(tmp_path / "out")
@@ -421,15 +409,9 @@ def test_device_force_limit_is_checked_from_the_bag(tmp_path):
 def test_the_robust_hold_is_recomputed_from_the_bag(tmp_path):
     """``hub.model_error_bound``: a robust hold leaves the hub moving (y ≠ 0 on held steps);
     the analysis counts the commanded damping force's power there."""
-    import yaml
-
     from tcopc_ros.analysis.api import load_recordings
-    from tcopc_ros.scenario import load_scenario
 
-    raw = load_scenario("paper-sine").source
-    raw["hub"] = dict(raw["hub"], model_error_bound=0.2)
-    path = tmp_path / "robust.yaml"
-    path.write_text(yaml.safe_dump(raw))
+    path = edited_file(tmp_path / "robust.yaml", hub={"model_error_bound": 0.2})
     synthesize(tmp_path / "bag", path, duration=2.0)
     assert analyze([tmp_path / "bag"], tmp_path / "out", quiet=True) == 0
     r = _read(tmp_path / "out")

@@ -18,12 +18,13 @@ import math
 
 import numpy as np
 import pytest
+from scenario_edit import edited
 
 from tcopc_ros.core.controller import ControllerConfig
 from tcopc_ros.core.hub import HubModel, ImplicitEulerHub
 from tcopc_ros.core.hub_core import HubCore
 from tcopc_ros.errors import ConfigError
-from tcopc_ros.scenario import load_scenario, parse_scenario
+from tcopc_ros.scenario import load_scenario
 from tcopc_ros.sim.engine import run
 from tcopc_ros.sim.summary import summarize
 from tcopc_ros.wire.node_params import scenario_to_params
@@ -101,21 +102,16 @@ def test_a_limit_never_reached_changes_nothing():
 def test_the_limit_is_seen_in_the_energy():
     """The shortfall's energy is counted: without a stabilizer an active network's deficit is
     smaller under the limit, but it is there and reported."""
-    raw = dict(load_scenario("paper-sine").source, duration=10.0)
-    raw["controller"] = dict(raw["controller"], kind="none")
-    free = summarize(run(parse_scenario(raw)))
-    raw["hub"] = dict(raw["hub"], force_max=40.0)
-    limited = summarize(run(parse_scenario(raw)))
+    free = summarize(run(edited(duration=10.0, controller={"kind": "none"})))
+    limited = summarize(run(edited(duration=10.0, controller={"kind": "none"},
+                                   hub={"force_max": 40.0})))
     assert not limited["diverged"] and not limited["passive"]
     assert 0.0 < limited["uncompensated_deficit"] < free["uncompensated_deficit"]
-    raw["controller"] = dict(raw["controller"], kind="tcopc")
-    assert summarize(run(parse_scenario(raw)))["passive"]
+    assert summarize(run(edited(duration=10.0, hub={"force_max": 40.0})))["passive"]
 
 
 def test_both_engines_agree_under_the_limit():
-    raw = dict(load_scenario("paper-sine").source, duration=3.0)
-    raw["hub"] = dict(raw["hub"], force_max=40.0)
-    sc = parse_scenario(raw)
+    sc = edited(duration=3.0, hub={"force_max": 40.0})
     compiled, reference = summarize(run(sc)), summarize(run(sc, engine="reference"))
     assert compiled["braked_steps"] == reference["braked_steps"]
     assert compiled["min_energy"] == pytest.approx(reference["min_energy"], abs=1e-9)
@@ -123,19 +119,15 @@ def test_both_engines_agree_under_the_limit():
 
 @pytest.mark.parametrize("value", [0.0, -5.0, "hard", float("inf")])
 def test_a_bad_limit_names_the_field(value):
-    raw = dict(load_scenario("paper-sine").source)
-    raw["hub"] = dict(raw["hub"], force_max=value)
     with pytest.raises(ConfigError) as err:
-        parse_scenario(raw)
+        edited(hub={"force_max": value})
     assert err.value.field == "hub.force_max"
 
 
 def test_the_hub_node_renders_the_same_limited_force():
     from tcopc_ros.wire.hub_driver import hub_core_from_params
 
-    raw = dict(load_scenario("paper-sine").source)
-    raw["hub"] = dict(raw["hub"], force_max=40.0)
-    sc = parse_scenario(raw)
+    sc = edited(hub={"force_max": 40.0})
     params = scenario_to_params(sc)["hub"]
     assert params["device_force_max"] == 40.0
     node = hub_core_from_params(params)

@@ -28,6 +28,7 @@ import math
 
 import numpy as np
 import pytest
+from scenario_edit import edited
 from test_core_ports import seeded
 
 from tcopc_ros.core.controller import ControllerConfig
@@ -45,7 +46,6 @@ from tcopc_ros.core.damping import (
 from tcopc_ros.core.hub import HubModel, ImplicitEulerHub
 from tcopc_ros.core.hub_core import HubCore
 from tcopc_ros.errors import ConfigError
-from tcopc_ros.scenario import load_scenario, parse_scenario
 from tcopc_ros.sim.engine import run
 from tcopc_ros.sim.summary import summarize
 
@@ -177,9 +177,7 @@ def test_force_bound_link_and_the_held_hub():
 
 # ---------------------------------------------------------------- scenarios and errors
 def scenario(**controller):
-    raw = load_scenario("paper-sine").source
-    raw = dict(raw, duration=3.0, controller=dict(raw.get("controller", {}), **controller))
-    return parse_scenario(raw)
+    return edited(duration=3.0, controller=controller)
 
 
 def test_a_binding_limit_is_reported_as_an_uncompensated_deficit():

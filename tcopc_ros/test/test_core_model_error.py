@@ -9,17 +9,17 @@ device's never over-counts (``true_energy ≥ energy`` at every step); the summa
 
 from __future__ import annotations
 
-import copy
 import math
 
 import numpy as np
 import pytest
+from scenario_edit import edited_raw
 
 from tcopc_ros.core.controller import ControllerConfig
 from tcopc_ros.core.hub import HubModel, ImplicitEulerHub
 from tcopc_ros.core.hub_core import HubCore
 from tcopc_ros.errors import ConfigError
-from tcopc_ros.scenario import load_scenario, parse_scenario
+from tcopc_ros.scenario import parse_scenario
 from tcopc_ros.sim.simulator import simulate
 from tcopc_ros.sim.summary import summarize
 from tcopc_ros.wire.node_params import scenario_to_params
@@ -96,10 +96,7 @@ def test_the_device_moves_under_the_commanded_damping_force():
 
 # ------------------------------------------------------------------ scenario and summary
 def _paper_sine(**hub):
-    raw = copy.deepcopy(load_scenario("paper-sine").source)
-    raw["hub"].update(hub)
-    raw["duration"] = 2.0
-    return raw
+    return edited_raw(duration=2.0, hub=hub)
 
 
 def test_model_error_builds_the_believed_model():
@@ -251,15 +248,17 @@ def test_the_robust_solve_is_the_believed_one_where_that_already_holds():
     v, x = np.array([0.1]), np.array([0.0])
     args = (v, x, np.array([1.0]), np.array([0.0]), np.array([0.2]), 1.0 / 520.0, box, DT,
             12.5)
-    assert solve_robust_damping(10.0, 0.0, *args, math.inf) == 0.0     # plenty of energy
-    c = solve_robust_damping(-0.2, 0.0, *args, math.inf)              # a deficit to pay
+    assert solve_robust_damping(10.0, 0.0, *args, math.inf) == (0.0, True)  # plenty of energy
+    c, passed = solve_robust_damping(-0.2, 0.0, *args, math.inf)      # a deficit to pay
+    assert passed
     assert 0.0 < c < math.inf
     assert robust_energy_rate(-0.2, c, *args) >= 0.0 > robust_energy_rate(-0.2, 0.99 * c, *args)
     # the bound is not monotone: too much damping over-brakes the lightest hub in the box
     assert robust_energy_rate(-0.2, 1000.0, *args) < 0.0
-    assert solve_robust_damping(-0.2, 0.0, *args, 1.0) == 1.0          # the cap binds
+    assert solve_robust_damping(-0.2, 0.0, *args, 1.0) == (1.0, False)  # the cap binds
     # nothing keeps a large deficit: the damping with the best bound, not the held hub
-    best = solve_robust_damping(-50.0, 0.0, *args, math.inf)
+    best, passed = solve_robust_damping(-50.0, 0.0, *args, math.inf)
+    assert not passed
     assert 0.0 < best < math.inf
     tried = [robust_energy_rate(-50.0, c, *args) for c in 10.0 ** np.arange(-3.0, 9.0)]
     assert robust_energy_rate(-50.0, best, *args) >= max(tried) - 1e-9
@@ -284,9 +283,14 @@ def test_the_robust_solve_never_ends_below_the_believed_solves_bound():
                 1.0 / 520.0, box, DT, 10.0)
         e, c_start = rng.normal(0, 5), float(abs(rng.normal(0, 2000)))
         cap = float(c_start * rng.uniform(1.0, 2.0)) if rng.random() < 0.5 else math.inf
-        c = solve_robust_damping(e, c_start, *args, cap)
+        c, passed = solve_robust_damping(e, c_start, *args, cap)
         assert c == math.inf or c <= cap
-        assert robust_energy_rate(e, c, *args) >= robust_energy_rate(e, c_start, *args) - 1e-9
+        rate = robust_energy_rate(e, c, *args)
+        assert rate >= robust_energy_rate(e, c_start, *args) - 1e-9
+        if passed and c < math.inf:         # the verdict is the returned damping's bound
+            assert rate >= 0.0
+        elif not passed and c < math.inf:
+            assert rate < 0.0
 
 
 @pytest.mark.parametrize("limit", ["alpha_max", "force_max"])

@@ -18,12 +18,13 @@ import math
 
 import numpy as np
 import pytest
+from scenario_edit import edited, edited_file
 
 from tcopc_ros.core.controller import ControllerConfig
 from tcopc_ros.core.hub import HubModel, ImplicitEulerHub
 from tcopc_ros.core.hub_core import HubCore
 from tcopc_ros.errors import ConfigError
-from tcopc_ros.scenario import load_scenario, parse_scenario
+from tcopc_ros.scenario import load_scenario
 from tcopc_ros.sim.simulator import simulate
 from tcopc_ros.sim.summary import summarize
 from tcopc_ros.wire.node_params import scenario_to_params
@@ -135,28 +136,24 @@ def test_a_tank_is_refused_where_it_has_no_observer(kind, extra, field):
 
 @pytest.mark.parametrize("value", [0.0, -1.0, "full", float("nan")])
 def test_a_bad_capacity_names_the_field(value):
-    raw = dict(load_scenario("paper-sine").source)
-    raw["controller"] = dict(raw["controller"], tank_capacity=value)
     with pytest.raises(ConfigError) as err:
-        parse_scenario(raw)
+        edited(controller={"tank_capacity": value})
     assert err.value.field == "controller.tank_capacity"
 
 
 def test_paper_sine_in_a_tank_stays_passive():
-    raw = dict(load_scenario("paper-sine").source, duration=5.0)
-    raw["controller"] = dict(raw["controller"], tank_capacity=1.0)
-    result = simulate(parse_scenario(raw))
+    # without a tank the observed energy peaks at 0.34 J: a 0.1 J tank binds
+    result = simulate(edited(duration=5.0, controller={"tank_capacity": 0.1}))
     summary = summarize(result)
     assert summary["passive"] and not summary["diverged"]
-    assert float(np.max(result.energy)) <= 1.0 + TOL
+    assert float(np.max(result.energy)) == pytest.approx(0.1, abs=TOL)
+    assert summary["tank_vented"] > 0.0
 
 
 def test_the_hub_node_keeps_the_same_tank():
     from tcopc_ros.wire.hub_driver import hub_core_from_params
 
-    raw = dict(load_scenario("paper-sine").source)
-    raw["controller"] = dict(raw["controller"], tank_capacity=0.05)
-    sc = parse_scenario(raw)
+    sc = edited(controller={"tank_capacity": 0.05})
     params = scenario_to_params(sc)["hub"]
     assert params["tank_capacity"] == 0.05
     node = hub_core_from_params(params)
@@ -168,15 +165,10 @@ def test_the_hub_node_keeps_the_same_tank():
 
 
 def test_the_analysis_recomputes_the_tank(tmp_path):
-    import yaml
-
     from tcopc_ros.analysis import analyze
     from tcopc_ros.analysis.synthetic import synthesize
 
-    raw = dict(load_scenario("paper-sine").source)
-    raw["controller"] = dict(raw["controller"], tank_capacity=0.05)
-    path = tmp_path / "tank.yaml"
-    path.write_text(yaml.safe_dump(raw))
+    path = edited_file(tmp_path / "tank.yaml", controller={"tank_capacity": 0.05})
     synthesize(tmp_path / "bag", path, duration=1.0)
     assert analyze([tmp_path / "bag"], tmp_path / "out", quiet=True) == 0
     report = json.loads((tmp_path / "out" / "report.json").read_text())

@@ -41,9 +41,7 @@ __all__ = ["Recomputed", "recompute", "segments", "device_force_max", "tank_capa
 def tank_capacity(rec: Recording) -> float | None:
     """tcopc's energy tank capacity from ``run/info``, J (None: no tank; tdpa's tanks are its
     link observers, which ``hub/state`` does not carry)."""
-    value = rec.info.get("tank_capacity")
-    ok = isinstance(value, (int, float)) and value > 0 and rec.controller == "tcopc"
-    return float(value) if ok else None
+    return rec.info_limit("tank_capacity") if rec.controller == "tcopc" else None
 
 
 def _tank_accumulate(inter: np.ndarray, start: int, tank: float) -> np.ndarray:
@@ -61,8 +59,7 @@ def _tank_accumulate(inter: np.ndarray, start: int, tank: float) -> np.ndarray:
 
 def device_force_max(rec: Recording) -> float | None:
     """The hub's ``device_force_max`` from ``run/info``, N (None: unlimited or not recorded)."""
-    value = rec.info.get("device_force_max")
-    return float(value) if isinstance(value, (int, float)) and value > 0 else None
+    return rec.info_limit("device_force_max")
 
 
 @dataclass
@@ -142,7 +139,7 @@ def recompute(rec: Recording) -> Recomputed:
         f_sum = f_sum + forces[:, i, :]
     inc_unc = dt * (xi * y2 + _dot(f_sum, y))
     render_max = device_force_max(rec)
-    robust_hold = float(rec.info.get("model_error_bound") or 0.0) > 0.0
+    robust_hold = rec.info_limit("model_error_bound") is not None
     if render_max is None and not robust_hold:
         with np.errstate(invalid="ignore"):
             dp = alpha * y2[:, None]

@@ -206,6 +206,19 @@ class Recording:
         """Wall time at which each step ran, s since the run start."""
         return self.state["wall_time"][:, 0]
 
+    def info_number(self, key: str) -> float | None:
+        """The number ``run/info`` recorded under ``key`` (None: absent or not a number)."""
+        value = self.info.get(key)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return None
+        return float(value)
+
+    def info_limit(self, key: str) -> float | None:
+        """A limit or bound the hub ran with, from ``run/info`` (None: 0, i.e. none, or not
+        recorded)."""
+        value = self.info_number(key)
+        return value if value is not None and value > 0 else None
+
     @property
     def steps_planned(self) -> int:
         planned = int(self.info.get("steps") or 0)
@@ -304,12 +317,12 @@ def full_scenario(rec: Recording):
 def _info_number(rec: Recording, key: str, default: float) -> float:
     """A hub parameter of ``run/info`` (what the hub ran with, e.g. after ``--set``; 0 means
     none: ``inf`` for the limits, 0 for the bound), else ``default`` (older bags)."""
-    value = rec.info.get(key)
-    if not isinstance(value, (int, float)) or isinstance(value, bool):
+    value = rec.info_number(key)
+    if value is None:
         return default
     if key == "model_error_bound":
-        return float(value)
-    return float(value) if value > 0 else math.inf
+        return value
+    return value if value > 0 else math.inf
 
 
 def reconstruct(raw: RawBag, source: str | Path, label: str | None = None) -> Recording:

@@ -35,7 +35,7 @@ from .damping import (
 )
 from .hub import ImplicitEulerHub
 from .ports import energy_limited_scale
-from .robust import error_box, robust_energy_rate, robust_hold_force, solve_robust_damping
+from .robust import error_box, robust_hold_force, solve_robust_damping
 from .sensing import VelocitySensing
 
 __all__ = ["HubStep", "HubCore", "RawStep"]
@@ -350,10 +350,10 @@ class HubCore:
         if self._device_apart:
             # the device's own response to the commanded damping force Σgain·direction
             total_gain, d_dev = sum(gain), self._d_dev
-            force = [fs + total_gain * u for fs, u in zip(f_sum, direction)]
-            scale = self._render_scale(force)
+            asked = force = [fs + total_gain * u for fs, u in zip(f_sum, direction)]
+            scale = self._render_scale(asked)
             if scale < 1.0:     # hub.force_max: the device renders the force scaled down
-                force = [scale * f for f in force]
+                force = [scale * f for f in asked]
                 moved = [d_dev * (self._m_over_dt_dev * v - self._k_dev * x + fo - f)
                          for v, x, fo, f in zip(self._v_dev, self._x, f_op, force)]
             else:
@@ -401,8 +401,7 @@ class HubCore:
         self.energy = energy_unc + dt * dissipated_power
         if rendered:
             # the observer counts the force the device rendered: the part it did not render
-            shortfall = dt * (scale - 1.0) * sum(
-                (fs + total_gain * u) * yk for fs, u, yk in zip(f_sum, direction, y))
+            shortfall = dt * (scale - 1.0) * sum(map(mul, asked, y))
             self.saturation_energy += shortfall
             self.saturated_steps += 1
             self.energy += shortfall
@@ -602,14 +601,12 @@ class HubCore:
     def _solve_robust(self, c: float, free, f_sum, f_op, cap: float) -> tuple[float, bool]:
         """tcopc's damping for every hub in the error box (:mod:`.robust`), N·s/m, and
         whether it missed (no damping it tried keeps the bound ≥ 0)."""
-        args = (np.array(self._v), np.array(self._x),
-                np.array([fo - fs for fo, fs in zip(f_op, f_sum)]), np.array(f_sum),
-                np.array(free), self._d, self._box, self._dt, self._xi)
-        e = self.energy / self._dt
-        c = solve_robust_damping(e, c, *args, cap)
-        missed = not robust_energy_rate(e, c, *args) >= 0.0     # BRAKE: the believed hold's
-        self.robust_misses += missed
-        return c, missed
+        c, passed = solve_robust_damping(
+            self.energy / self._dt, c, np.array(self._v), np.array(self._x),
+            np.array([fo - fs for fo, fs in zip(f_op, f_sum)]), np.array(f_sum),
+            np.array(free), self._d, self._box, self._dt, self._xi, cap)
+        self.robust_misses += not passed
+        return c, not passed
 
     def _robust_hold(self, free, f_sum, f_op):
         """``(alpha, y, gain, direction, braked)`` of a hold robust to the model's error: the

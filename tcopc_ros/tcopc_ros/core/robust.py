@@ -118,9 +118,10 @@ def robust_energy_rate(e: float, c: float, v: np.ndarray, x: np.ndarray, g: np.n
 
 def solve_robust_damping(e: float, c_start: float, v: np.ndarray, x: np.ndarray,
                          g: np.ndarray, f_sum: np.ndarray, pred: np.ndarray, d: float,
-                         box: np.ndarray, dt: float, xi: float, c_max: float) -> float:
+                         box: np.ndarray, dt: float, xi: float,
+                         c_max: float) -> tuple[float, bool]:
     """A damping (within ``c_max``) at or above ``c_start`` whose step keeps the observed
-    energy ≥ 0 for every hub in ``box``, N·s/m.
+    energy ≥ 0 for every hub in ``box``, N·s/m, and whether one was found.
 
     ``c_start`` is the believed solve's damping (:data:`BRAKE`: it would hold the hub); it is
     kept when it passes. Else the damping is doubled from ``2·c_start`` (from ``10⁻⁶/d′``
@@ -130,11 +131,18 @@ def solve_robust_damping(e: float, c_start: float, v: np.ndarray, x: np.ndarray,
     included) with the largest bound: a best effort, the deficit is carried. A damping that
     divides the response by more than HOLD_RATIO is reported as :data:`BRAKE`, as the exact
     solve reports a hold. Arguments as in :func:`robust_energy_rate`.
+
+    Returns
+    -------
+    c : float
+        The damping, N·s/m (:data:`BRAKE`: the hub held).
+    passed : bool
+        Whether the damping's bound is ≥ 0 (False: the best effort, the deficit carried).
     """
     held = c_start == BRAKE
     start_rate = robust_energy_rate(e, c_start, v, x, g, f_sum, pred, d, box, dt, xi)
     if not held and start_rate >= 0.0:
-        return c_start
+        return c_start, True
     low = 0.0 if held else c_start
     high = 2.0 * low if low > 0.0 else _START / d
     best, best_rate = c_start, start_rate if start_rate == start_rate else -math.inf
@@ -153,8 +161,8 @@ def solve_robust_damping(e: float, c_start: float, v: np.ndarray, x: np.ndarray,
             break
         low = high
         high = high * 2.0
-    if not passed:
-        return as_hold(best, d)
+    if not passed:      # best_rate ≥ 0 only for a held start that passed
+        return as_hold(best, d), best_rate >= 0.0
     for _ in range(_BISECTIONS):
         mid = 0.5 * (low + high)
         if mid <= low or mid >= high:
@@ -163,7 +171,7 @@ def solve_robust_damping(e: float, c_start: float, v: np.ndarray, x: np.ndarray,
             high = mid
         else:
             low = mid
-    return as_hold(high, d)
+    return as_hold(high, d), True
 
 
 

@@ -87,7 +87,6 @@ _force_links = damping.force_limited_links
 _reserve_target = damping.reserve_target
 _solve_reserve = damping.solve_reserve_damping
 _solve_robust = robust.solve_robust_damping
-_robust_rate = robust.robust_energy_rate
 _robust_hold = robust.robust_hold_force
 _MARGIN = damping.FORCE_MARGIN
 _measure = sensing.measure
@@ -238,6 +237,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     tank = hub_params[22]
     tanked = tank < np.inf
     render_max = hub_params[23]
+    asked = np.zeros(dof)       # the force the nodes and the controller ask of the device
     render = np.zeros(dof)      # the force the device renders (hub.force_max)
     render_scale = 1.0
     observer_vented = 0.0       # tcopc's tank: what the observed energy lost (true energy)
@@ -529,11 +529,9 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                     if robust_solve:
                         for kd in range(dof):
                             drive[kd] = fo - f_sum[kd]
-                        c = _solve_robust(energy / dt, c, v, x, drive, f_sum, free, d, box, dt,
-                                          xi, c_step)
-                        missed = not _robust_rate(energy / dt, c, v, x, drive, f_sum, free, d,
-                                                  box, dt, xi) >= 0.0
-                        if (missed or c == _BRAKE) and c_max == np.inf:
+                        c, passed = _solve_robust(energy / dt, c, v, x, drive, f_sum, free, d,
+                                                  box, dt, xi, c_step)
+                        if (not passed or c == _BRAKE) and c_max == np.inf:
                             # HubCore._robust_hold: where its force fits controller.force_max
                             for kd in range(dof):
                                 op_vec[kd] = fo
@@ -647,7 +645,8 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                 total_gain = total_gain + gain[i]
             size2 = 0.0
             for kd in range(dof):
-                render[kd] = f_sum[kd] + total_gain * direction[kd]
+                asked[kd] = f_sum[kd] + total_gain * direction[kd]
+                render[kd] = asked[kd]
                 size2 = size2 + render[kd] * render[kd]
             render_scale = 1.0      # HubCore._render_scale
             if render_max < np.inf and math.sqrt(size2) > render_max:
@@ -702,12 +701,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
             dissipated_power += dp
         energy = energy_unc + dt * dissipated_power
         if render_scale < 1.0:      # the force the device did not render (device_apart)
-            total_gain = 0.0
-            for i in range(m):
-                total_gain = total_gain + gain[i]
-            shortfall = 0.0
-            for kd in range(dof):
-                shortfall = shortfall + (f_sum[kd] + total_gain * direction[kd]) * y[kd]
+            shortfall = _dot(asked, y)
             energy += dt * (render_scale - 1.0) * shortfall
             saturated_steps += 1
         if tanked:      # HubCore._vent
