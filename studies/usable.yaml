@@ -16,7 +16,8 @@ description: >
   1e3 and 1e4 N; TCoPC unlimited and at 40, 1e3, 1e4 and 1e5 N; TCoPC with an energy reserve
   (dissipation ahead of a deficit) unlimited and at 40, 1e3 and 1e4 N; the two-port TDPA at
   40 N; no stabilizer; TCoPC's robust solve (hub.model_error_bound 0.2, no model error)
-  unlimited and at 40, 1e3 and 1e4 N; the energy tank (TCoPC 10 J, TDPA 1 J) unlimited and at
+  unlimited and at 40, 1e3 and 1e4 N; the robust solve with the reserve unlimited and at
+  1e4 N; the energy tank (TCoPC 10 J, TDPA 1 J) unlimited and at
   40 N; and each scheme on a device that renders at most 40 N (hub.force_max).
 families:
   mixed: baselines/mixed.yaml
@@ -58,6 +59,13 @@ variants:
                      hub.model_error_bound: 0.2, controller.force_max: 1000}
   tcopc-robust-10kN: {controller.kind: tcopc, controller.solver: exact,
                       hub.model_error_bound: 0.2, controller.force_max: 10000}
+  # the robust solve starting from the reserve's damping: both settings as above, not retuned
+  tcopc-robust-reserve: {controller.kind: tcopc, controller.solver: exact,
+                         hub.model_error_bound: 0.2, controller.energy_reserve: 1,
+                         controller.reserve_power: 10}
+  tcopc-robust-reserve-10kN: {controller.kind: tcopc, controller.solver: exact,
+                              hub.model_error_bound: 0.2, controller.energy_reserve: 1,
+                              controller.reserve_power: 10, controller.force_max: 10000}
   # the energy tank (docs/method.md 7.4): capacities chosen from 0.01-10 J on the first 100
   # mixed and passive networks (docs/usable.md)
   tcopc-tank: {controller.kind: tcopc, controller.solver: exact, controller.tank_capacity: 10}
@@ -73,6 +81,9 @@ variants:
                        hub.model_error_bound: 0.2}
   tcopc-reserve-dev40: {controller.kind: tcopc, controller.solver: exact, hub.force_max: 40,
                         controller.energy_reserve: 1, controller.reserve_power: 10}
+  tcopc-robust-reserve-dev40: {controller.kind: tcopc, controller.solver: exact,
+                               hub.force_max: 40, hub.model_error_bound: 0.2,
+                               controller.energy_reserve: 1, controller.reserve_power: 10}
   tcopc-tank-dev40: {controller.kind: tcopc, controller.solver: exact, hub.force_max: 40,
                      controller.tank_capacity: 10}
   tdpa-tank-dev40: {controller.kind: tdpa, controller.solver: exact, hub.force_max: 40,

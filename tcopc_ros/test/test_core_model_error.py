@@ -177,8 +177,9 @@ def test_the_error_bound_credits_the_least_index_within_it():
 
 
 # ------------------------------------------------------------------ the robust exact solve
-def _robust_pair(rng, bound: float, dof: int):
-    """(robust core, believed-only core) on the same device within the error box."""
+def _robust_pair(rng, bound: float, dof: int, **extra):
+    """(robust core, believed-only core) on the same device within the error box (``extra``:
+    more controller options, for both)."""
     believed = HubModel(float(10 ** rng.uniform(-1, 0.5)), float(10 ** rng.uniform(0, 1.5)),
                         float(rng.choice([0.0, 1.0, 30.0])))
     e = rng.uniform(-bound, bound, 3)       # believed = true × (1 + e)
@@ -188,18 +189,21 @@ def _robust_pair(rng, bound: float, dof: int):
     cores = []
     for robust_bound in (bound, 0.0):
         config = ControllerConfig.build("tcopc", "exact", [1.0, 2.0, 4.0], 3, xi,
-                                        model_error_bound=robust_bound)
+                                        model_error_bound=robust_bound, **extra)
         cores.append(HubCore(ImplicitEulerHub(believed, DT), config, dof,
                              device=ImplicitEulerHub(device, DT), device_xi=device.damping))
     return cores
 
 
-@pytest.mark.parametrize("dof", [1, 2])
-def test_the_robust_solve_keeps_the_energy_for_every_hub_within_the_bound(dof):
+@pytest.mark.parametrize("dof, extra", [
+    (1, {}), (2, {}),
+    (1, {"energy_reserve": 0.5, "reserve_power": 5.0}),    # the search starts from the reserve's
+])
+def test_the_robust_solve_keeps_the_energy_for_every_hub_within_the_bound(dof, extra):
     steps = plain_short = misses = 0
     for seed in range(8):
         rng = np.random.default_rng(100 + seed)
-        robust, plain = _robust_pair(rng, 0.3, dof)
+        robust, plain = _robust_pair(rng, 0.3, dof, **extra)
         rng_a, rng_b = np.random.default_rng(seed), np.random.default_rng(seed)
         for _step in zip(_drive(robust, rng_a), _drive(plain, rng_b)):
             steps += 1

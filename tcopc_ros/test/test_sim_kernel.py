@@ -82,6 +82,7 @@ CASES = [
     ("tcopc-robust-device", "exact", "carry", "diag", 1),
     ("tcopc-robust-device", "exact", "carry", "full", 2),
     ("tcopc-robust-force-device", "exact", "carry", "diag", 1),
+    ("tcopc-robust-reserve-device", "exact", "carry", "diag", 1),
     # hub.velocity_noise / velocity_resolution: the controller sees a measured velocity
     ("tcopc-sensed", "exact", "carry", "diag", 1),
     ("tcopc-sensed", "explicit", "carry", "diag", 2),
@@ -382,6 +383,8 @@ RUNS = [
     ("paper-sine", {"sensing": (0.0, 0.005), "model_error": 0.1, "dof": 2},
      dict(kind="tdpa")),
     ("paper-impulse", {"sensing": (0.02, 0.0), "model_error_bound": 0.2}, dict(kind="tcopc")),
+    ("paper-sine", {"model_error": -0.1, "model_error_bound": 0.2},
+     dict(kind="tcopc", energy_reserve=1.0, reserve_power=10.0, mixed=True)),
     ("paper-sine", {}, dict(kind="tcopc", tank_capacity=0.5, mixed=True)),
     ("paper-sine", {"dof": 2}, dict(kind="tdpa", tank_capacity=0.2)),
     ("paper-sine", {"model_error": 0.1}, dict(kind="tcopc", tank_capacity=1.0)),

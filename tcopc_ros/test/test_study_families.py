@@ -23,6 +23,7 @@ from tcopc_ros.study.families import (
     load_family_study,
     markdown_table,
 )
+from tcopc_ros.study.spec import MAX_VARIANTS
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -118,6 +119,27 @@ variants:
     b = pq.read_table(tmp_path / "one" / "results.parquet").to_pylist()
     assert [{k: v for k, v in r.items() if k not in drop} for r in a] == \
         [{k: v for k, v in r.items() if k not in drop} for r in b]
+
+
+def test_shipped_usable_study_is_valid():
+    """studies/usable.yaml: every variant it names is one the study limit allows."""
+    fs = load_family_study(ROOT / "studies" / "usable.yaml")
+    assert fs.variants[0] == "tdpa" and len(fs.variants) > 32      # more than the old limit
+    assert "tcopc-robust-reserve" in fs.variants
+
+
+@pytest.mark.parametrize("count, ok", [(MAX_VARIANTS, True), (MAX_VARIANTS + 1, False)])
+def test_the_variant_limit(tmp_path, count, ok):
+    (tmp_path / "fam").mkdir()
+    write(tmp_path / "fam" / "a.yaml", FAMILY.format(seed=1, signs="1"))
+    variants = "".join(f"  v{i}: {{input.gain: {i + 1}}}\n" for i in range(count))
+    path = write(tmp_path / "f.yaml", "families: {a: fam/a.yaml}\nvariants:\n" + variants)
+    if ok:
+        assert len(load_family_study(path).variants) == count
+        return
+    with pytest.raises(ConfigError) as info:
+        load_family_study(path)
+    assert info.value.field == "variants" and str(MAX_VARIANTS) in str(info.value)
 
 
 @pytest.mark.parametrize("text, field", [

@@ -96,6 +96,32 @@ def _parameter_series(spec: StudySpec, rows: Sequence[dict]) -> list[tuple[str, 
     return series[:_MAX_PARAMETER_FIGURES]
 
 
+#: Variants a legend inside the first axes holds; more go in one below the axes, in columns.
+_LEGEND_INSIDE = 8
+_LEGEND_COLUMNS = 4
+_LINESTYLES = ("-", "--", ":", "-.")
+
+
+def _linestyle(index: int) -> str:
+    """The line style of the ``index``-th variant: a new one each time the colours repeat."""
+    return _LINESTYLES[(index // 10) % len(_LINESTYLES)]
+
+
+def _variant_legend(fig, ax) -> tuple[float, float, float, float]:
+    """Put the variants' legend on ``fig`` (few: inside ``ax``; many: below every axes, the
+    figure made taller for it) and return the rect ``tight_layout`` should keep for the axes."""
+    handles, labels = ax.get_legend_handles_labels()
+    if len(labels) <= _LEGEND_INSIDE:
+        ax.legend(fontsize=7)
+        return (0.0, 0.0, 1.0, 1.0)
+    width, height = fig.get_size_inches()
+    extra = 0.18 * math.ceil(len(labels) / _LEGEND_COLUMNS) + 0.2      # inches
+    fig.set_size_inches(width, height + extra)
+    fig.legend(handles, labels, loc="lower center", ncol=_LEGEND_COLUMNS, fontsize=7,
+               frameon=False)
+    return (0.0, extra / (height + extra), 1.0, 1.0)
+
+
 def _ecdf_axes(ax, values_by_variant: dict[str, np.ndarray], metric: str) -> None:
     """One metric's empirical CDFs. Positive data spanning > 2 decades: log axis (values
     <= 0 drawn at its left edge); signed data spanning > 3 decades: symlog with few ticks."""
@@ -109,11 +135,11 @@ def _ecdf_axes(ax, values_by_variant: dict[str, np.ndarray], metric: str) -> Non
         floor = float(positive.min())
         if np.any(everything <= 0):
             label += " (values <= 0 at the left edge)"
-    for variant, values in values_by_variant.items():
+    for index, (variant, values) in enumerate(values_by_variant.items()):
         if values.size:
             ordered = np.sort(values if floor is None else np.maximum(values, floor))
             ax.step(ordered, np.arange(1, ordered.size + 1) / ordered.size, where="post",
-                    label=variant)
+                    label=variant, color=f"C{index % 10}", ls=_linestyle(index))
     if floor is not None:
         ax.set_xscale("log")
     elif nonzero.size and np.any(everything < 0) and nonzero.max() > 1e3 * nonzero.min():
@@ -148,9 +174,9 @@ def _figure_distributions(rows, variants, metrics, path: Path) -> None:
         _ecdf_axes(ax, by_variant, metric)
     for ax in list(axes.flat)[len(metrics):]:
         ax.set_visible(False)
-    axes.flat[0].legend(fontsize=7)
+    rect = _variant_legend(fig, axes.flat[0])
     fig.suptitle("Distribution of each metric over the networks (empirical CDF, finite values)")
-    fig.tight_layout()
+    fig.tight_layout(rect=rect)
     fig.savefig(path, dpi=_DPI)
     plt.close(fig)
 
@@ -169,12 +195,12 @@ def _figure_sensitivity(rows, variants, metrics, repeats: int, path: Path) -> No
     nrows = max(1, math.ceil(len(metrics) / cols))
     fig, axes = plt.subplots(nrows, cols, figsize=(10, 2.8 * nrows), squeeze=False)
     for ax, metric in zip(axes.flat, metrics):
-        for variant in variants:
+        for index, variant in enumerate(variants):
             _, spread = network_spreads(rows, variant, metric, repeats)
             if spread.size:
                 ordered = np.sort(np.maximum(spread, floor))
                 ax.step(ordered, np.arange(1, ordered.size + 1) / ordered.size, where="post",
-                        label=variant)
+                        label=variant, color=f"C{index % 10}", ls=_linestyle(index))
         for x in (0.01, 0.1):
             ax.axvline(x, color="grey", lw=0.8, ls="--")
         ax.set_xscale("log")
@@ -185,10 +211,10 @@ def _figure_sensitivity(rows, variants, metrics, repeats: int, path: Path) -> No
         ax.grid(True, alpha=0.3)
     for ax in list(axes.flat)[len(metrics):]:
         ax.set_visible(False)
-    axes.flat[0].legend(fontsize=7)
+    rect = _variant_legend(fig, axes.flat[0])
     fig.suptitle(f"Spread of each metric over {repeats + 1} reruns of a network (empirical CDF "
                  "over the networks; dashed: 1 %, 10 %)")
-    fig.tight_layout()
+    fig.tight_layout(rect=rect)
     fig.savefig(path, dpi=_DPI)
     plt.close(fig)
 
@@ -286,7 +312,8 @@ def _figure_parameter(rows, variants, label, values, metric, path: Path) -> None
     index, labels = _bins(x)
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
     positions = np.arange(len(labels))
-    for variant in variants:
+    for number, variant in enumerate(variants):
+        style = {"color": f"C{number % 10}", "ls": _linestyle(number)}
         stable, median = [], []
         for b in range(len(labels)):
             members = [rows[keep[i]] for i in np.nonzero(index == b)[0]
@@ -295,13 +322,12 @@ def _figure_parameter(rows, variants, label, values, metric, path: Path) -> None
                           else np.nan)
             column = _finite(members, metric) if metric else np.zeros(0)
             median.append(float(np.median(column)) if column.size else np.nan)
-        top.plot(positions, stable, marker="o", label=variant)
+        top.plot(positions, stable, marker="o", label=variant, **style)
         if metric:
-            bottom.plot(positions, median, marker="o", label=variant)
+            bottom.plot(positions, median, marker="o", label=variant, **style)
     top.set_ylabel("stable fraction")
     top.set_ylim(-0.05, 1.05)
     top.grid(True, alpha=0.3)
-    top.legend(fontsize=7)
     bottom.set_ylabel(f"median {metric}" if metric else "")
     bottom.grid(True, alpha=0.3)
     finite_medians = [ln.get_ydata() for ln in bottom.get_lines()]
@@ -313,7 +339,7 @@ def _figure_parameter(rows, variants, label, values, metric, path: Path) -> None
     bottom.set_xticklabels(labels, rotation=30, fontsize=7)
     bottom.set_xlabel(f"{label} (bin centres)")
     fig.suptitle(f"Stability and {metric or 'metrics'} vs {label}")
-    fig.tight_layout()
+    fig.tight_layout(rect=_variant_legend(fig, top))
     fig.savefig(path, dpi=_DPI)
     plt.close(fig)
 

@@ -49,7 +49,7 @@ DEFAULT_PERTURB_PATHS = ("controller.q[*]",)
 #: Most random draws (per grid point) and most result rows (runs x grid points x variants).
 MAX_RUNS = 1_000_000
 MAX_ROWS = 5_000_000
-MAX_VARIANTS = 32
+MAX_VARIANTS = 64
 MAX_VARY = 64
 VARIANT_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]{0,39}")
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]{0,79}")
