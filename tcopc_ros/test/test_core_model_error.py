@@ -197,7 +197,7 @@ def _robust_pair(rng, bound: float, dof: int, **extra):
 
 @pytest.mark.parametrize("dof, extra", [
     (1, {}), (2, {}),
-    (1, {"energy_reserve": 0.5, "reserve_power": 5.0}),    # the search starts from the reserve's
+    (1, {"energy_reserve": 0.5, "reserve_power": 0.05}),
 ])
 def test_the_robust_solve_keeps_the_energy_for_every_hub_within_the_bound(dof, extra):
     steps = plain_short = misses = 0
@@ -216,6 +216,15 @@ def test_the_robust_solve_keeps_the_energy_for_every_hub_within_the_bound(dof, e
     # random forces of 10 N on a hub in a 30 % box: about a third of the steps need the hold
     assert misses > 0.1 * steps, (misses, steps)
     assert plain_short > 0          # the believed solve alone does not keep it
+    if extra:       # the search starts from the reserve's damping: another run
+        changed = 0
+        for seed in range(8):
+            runs = []
+            for options in (extra, {}):
+                core, _ = _robust_pair(np.random.default_rng(100 + seed), 0.3, dof, **options)
+                runs.append([core.energy for _step in _drive(core, np.random.default_rng(seed))])
+            changed += int(np.sum(np.array(runs[0]) != np.array(runs[1])))
+        assert changed > 0.25 * steps, (changed, steps)
 
 
 def test_no_hub_in_the_box_takes_energy_from_the_robust_hold():
@@ -272,6 +281,21 @@ def test_a_bound_of_one_or_more_is_refused():
     with pytest.raises(ConfigError) as err:
         ControllerConfig.build("tcopc", "exact", [1.0], 1, 1.0, model_error_bound=1.0)
     assert err.value.field == "model_error_bound"
+
+
+def test_a_held_start_that_passes_is_kept_where_no_damping_does():
+    """The believed solve holds the hub, the held hub's bound is ≥ 0 and no damping within
+    the cap passes: the hold is returned, and it passed."""
+    from tcopc_ros.core.robust import error_box, robust_energy_rate, solve_robust_damping
+
+    box = error_box(0.5, 15.0, 1.0, DT, 0.2)
+    d = 1.0 / (0.5 / DT + 15.0 + DT)
+    args = (np.array([-0.6388]), np.array([0.06304]), np.array([11.623]), np.array([25.891]),
+            np.array([-0.3773]), d, box, DT, 12.5)
+    e, cap = 3.378, 0.5e-6 / d
+    assert robust_energy_rate(e, math.inf, *args) >= 0.0 > robust_energy_rate(e, cap, *args)
+    c, passed = solve_robust_damping(e, math.inf, *args, cap)
+    assert c == math.inf and passed is True
 
 
 def test_the_robust_solve_never_ends_below_the_believed_solves_bound():

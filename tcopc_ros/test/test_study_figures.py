@@ -17,6 +17,7 @@ from tcopc_ros.study.report import (  # noqa: E402
     _linestyle,
     _variant_legend,
 )
+from tcopc_ros.study.spec import MAX_VARIANTS  # noqa: E402
 
 
 @pytest.mark.parametrize("count, inside", [(3, True), (34, False)])
@@ -33,8 +34,10 @@ def test_the_variants_legend_fits(count, inside):
     plt.close(fig)
 
 
-def test_colours_repeat_with_a_new_line_style():
+def test_every_variant_a_study_may_have_gets_its_own_line():
     assert _linestyle(0) == _linestyle(9) != _linestyle(10) == _linestyle(19)
+    lines = {(i % 10, str(_linestyle(i))) for i in range(MAX_VARIANTS)}    # colour C{i % 10}
+    assert len(lines) == MAX_VARIANTS
 
 
 def test_a_study_of_34_variants_draws_without_layout_warnings(tmp_path):

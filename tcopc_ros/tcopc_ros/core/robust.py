@@ -161,17 +161,22 @@ def solve_robust_damping(e: float, c_start: float, v: np.ndarray, x: np.ndarray,
             break
         low = high
         high = high * 2.0
-    if not passed:      # best_rate ≥ 0 only for a held start that passed
-        return as_hold(best, d), best_rate >= 0.0
-    for _ in range(_BISECTIONS):
-        mid = 0.5 * (low + high)
-        if mid <= low or mid >= high:
-            break
-        if robust_energy_rate(e, mid, v, x, g, f_sum, pred, d, box, dt, xi) >= 0.0:
-            high = mid
-        else:
-            low = mid
-    return as_hold(high, d), True
+    if passed:
+        for _ in range(_BISECTIONS):
+            mid = 0.5 * (low + high)
+            if mid <= low or mid >= high:
+                break
+            if robust_energy_rate(e, mid, v, x, g, f_sum, pred, d, box, dt, xi) >= 0.0:
+                high = mid
+            else:
+                low = mid
+        found, ok = high, True
+    else:               # best_rate ≥ 0 only for a held start that passed
+        found, ok = best, best_rate >= 0.0
+    c = as_hold(found, d)
+    if c != found:      # reported as a hold: the verdict is the hold's own bound
+        ok = robust_energy_rate(e, c, v, x, g, f_sum, pred, d, box, dt, xi) >= 0.0
+    return c, bool(ok)
 
 
 

@@ -99,10 +99,11 @@ def _parameter_series(spec: StudySpec, rows: Sequence[dict]) -> list[tuple[str, 
 #: Variants a legend inside the first axes holds; more go in one below the axes, in columns.
 _LEGEND_INSIDE = 8
 _LEGEND_COLUMNS = 4
-_LINESTYLES = ("-", "--", ":", "-.")
+#: With the 10 colours, 70 distinct lines: more than the variants a study may have.
+_LINESTYLES = ("-", "--", ":", "-.", (0, (5, 1)), (0, (3, 1, 1, 1, 1, 1)), (0, (1, 3)))
 
 
-def _linestyle(index: int) -> str:
+def _linestyle(index: int) -> str | tuple:
     """The line style of the ``index``-th variant: a new one each time the colours repeat."""
     return _LINESTYLES[(index // 10) % len(_LINESTYLES)]
 
