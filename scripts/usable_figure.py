@@ -113,10 +113,12 @@ def pareto_png(rows: list[dict], path: Path,
     norm = LogNorm(vmin=1e-6, vmax=max(top, 1e-5))
     fig, (left, right) = plt.subplots(1, 2, figsize=(15, 6.6), sharey=True)
     sc = None
-    for variant, (x, y, c) in overall.items():
+    for x, y, c in overall.values():
         sc = left.scatter([x], [y], c=[c], cmap="viridis", norm=norm, s=52, edgecolors="k",
                           linewidths=0.4)
-        left.annotate(variant, (x, y), fontsize=6.5, xytext=(3, 2), textcoords="offset points")
+    for x, y, names in _label_groups({v: (x, y) for v, (x, y, _) in overall.items()}):
+        left.annotate("\n".join(names), (x, y), fontsize=6.5, xytext=(6, 0),
+                      textcoords="offset points", va="center", linespacing=1.1)
     left.set_title("per variant, all networks", fontsize=9)
     markers = "osD^vP*X"
     families = sorted({f for f, _ in cells})
@@ -138,6 +140,30 @@ def pareto_png(rows: list[dict], path: Path,
     fig.suptitle(f"{title}: lower left is better", fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _label_groups(points: dict[str, tuple[float, float]], held: float = 8.0,
+                  decades: float = 0.15) -> list[tuple[float, float, list[str]]]:
+    """Variants whose points nearly coincide (within ``held`` percentage points and
+    ``decades`` of sync error of a group's first point) labelled once, their names stacked
+    (top to bottom as their points), right of the group's rightmost point and at its
+    geometric-mean height: ``(x, y, names)``."""
+    groups: list[list[tuple[str, float, float]]] = []
+    for name, (x, y) in sorted(points.items(), key=lambda item: item[1]):
+        y = max(y, 1e-12)
+        for group in groups:
+            _, gx, gy = group[0]
+            if abs(gx - x) <= held and abs(math.log10(gy) - math.log10(y)) <= decades:
+                group.append((name, x, y))
+                break
+        else:
+            groups.append([(name, x, y)])
+    out = []
+    for group in groups:
+        group.sort(key=lambda member: -member[2])
+        height = 10 ** (sum(math.log10(y) for _, _, y in group) / len(group))
+        out.append((max(x for _, x, _ in group), height, [name for name, _, _ in group]))
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

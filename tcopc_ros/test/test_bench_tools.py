@@ -1,4 +1,5 @@
-"""The benchmark's own pieces: run folders, the platform probe and its window, /proc/stat."""
+"""The benchmark and figure scripts' own pieces: run folders, the platform probe and its
+window, /proc/stat, the Pareto figure's labels."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 from tcopc_ros.ros.cpuwatch import CpuWindow, machine_cpu_s
 
@@ -92,3 +95,14 @@ def test_figures_outside_the_platforms_stalls():
     assert abs(got["ticks_lost_beyond_stalls_s"] - (0.1 - 0.112)) < 1e-9
     none = bench.figures_outside(relay, wall, t0, [], rate)
     assert none["stall_windows"] == 0 and none["lateness_max_ms"] > 50.0
+
+
+def test_the_pareto_figure_labels_coinciding_points_once():
+    groups = _load("usable_figure")._label_groups({
+        "a": (0.0, 1.0), "b": (1.0, 1.1), "c": (0.5, 0.9),     # one group, a label
+        "d": (0.0, 0.01),                                        # far below: its own
+        "e": (40.0, 1.0)})                                       # far right: its own
+    by_names = {tuple(names): (x, y) for x, y, names in groups}
+    assert set(by_names) == {("b", "a", "c"), ("d",), ("e",)}   # top to bottom
+    x, y = by_names[("b", "a", "c")]
+    assert x == 1.0 and y == pytest.approx((1.0 * 1.1 * 0.9) ** (1 / 3))
