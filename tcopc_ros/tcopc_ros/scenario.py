@@ -512,11 +512,12 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
                 raise ConfigError(f"hub.{key}", "a number (or give hub.model)", None)
         hub = HubModel(hub_raw["mass"], hub_raw["damping"], hub_raw["stiffness"])
     believed = _believed_model(hub, hub_raw.get("model_error", 0.0))
-    sensing = {key: _real(hub_raw.get(key, 0.0), f"hub.{key}",
-                          "a number >= 0 and <= 1000 m/s (0: exact)", 0.0, 1e3)
-               for key in ("velocity_noise", "velocity_resolution")}
+    # the device's own settings: its velocity sensor and the force it renders
+    device = {key: _real(hub_raw.get(key, 0.0), f"hub.{key}",
+                         "a number >= 0 and <= 1000 m/s (0: exact)", 0.0, 1e3)
+              for key in ("velocity_noise", "velocity_resolution")}
     if "force_max" in hub_raw:
-        sensing["device_force_max"] = _real(
+        device["device_force_max"] = _real(
             hub_raw["force_max"], "hub.force_max",
             "a finite force > 0 N (leave the key out for no limit)", 0.0, math.inf,
             lower_open=True)
@@ -631,7 +632,7 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
                     fault_seed=fault_seed, trace_texts=dict(traces.texts),
                     hub_believed=believed,
                     device_xi=output_feedback_passivity_index(hub) if believed else None,
-                    **sensing)
+                    **device)
 
 
 def _believed_model(hub: HubModel, raw: Any) -> HubModel | None:

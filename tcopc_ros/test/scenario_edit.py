@@ -6,8 +6,10 @@ from __future__ import annotations
 import copy
 from pathlib import Path
 
+import pytest
 import yaml
 
+from tcopc_ros.errors import ConfigError
 from tcopc_ros.scenario import Scenario, load_scenario, parse_scenario
 
 
@@ -32,3 +34,11 @@ def edited_file(path: Path, name: str = "paper-sine", **changes) -> Path:
     """:func:`edited_raw` written as a scenario file at ``path``."""
     path.write_text(yaml.safe_dump(edited_raw(name, **changes)), encoding="utf-8")
     return path
+
+
+def refused(name: str = "paper-sine", **changes) -> ConfigError:
+    """The one-line error :func:`edited` raises for ``changes`` (the test fails if none)."""
+    with pytest.raises(ConfigError) as err:
+        edited(name, **changes)
+    assert "\n" not in str(err.value)
+    return err.value

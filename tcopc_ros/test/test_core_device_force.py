@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 import pytest
-from scenario_edit import edited
+from scenario_edit import edited, refused
 
 from tcopc_ros.core.controller import ControllerConfig
 from tcopc_ros.core.hub import HubModel, ImplicitEulerHub
@@ -40,12 +40,13 @@ def _core(kind: str, limit: float, dof: int = 1, solver: str = "exact") -> HubCo
 
 def _rendered(core: HubCore, seed: int, steps: int = 2000):
     """Drive ``core``; per step the asked force, the rendered one recovered from the motion
-    (N) and the observed and recomputed energies (J)."""
+    (N) and the observed and recomputed energies (J); and each link's share of the rendered
+    force's energy at the end (J)."""
     rng = np.random.default_rng(seed)
     m, dof = core.config.n_nodes, core.dof
     asked, rendered, observed, recomputed = [], [], [], []
     e = 0.0
-    core.link_rendered = np.zeros(m)    # each link's share of the rendered force's energy, J
+    link_rendered = np.zeros(m)
     for n in range(steps):
         v, x = core.velocity, core.position
         f_op = (20.0 * math.sin(2.0 * math.pi * n * DT) + rng.normal(0.0, 5.0, dof))
@@ -58,14 +59,15 @@ def _rendered(core: HubCore, seed: int, steps: int = 2000):
         force = np.sum(per_link, axis=0)
         size = float(np.linalg.norm(force))
         share = min(1.0, core._render_max / size) if size > 0.0 else 1.0
-        core.link_rendered += DT * share * (per_link @ y)
+        link_rendered += DT * share * (per_link @ y)
         felt = f_op - MODEL.damping * y - MODEL.stiffness * (x + DT * y) - MODEL.mass * (y - v) / DT
         e += DT * (core.config.xi * float(y @ y) + float(felt @ y))
         asked.append(force)
         rendered.append(felt)
         observed.append(core.energy)
         recomputed.append(e)
-    return np.array(asked), np.array(rendered), np.array(observed), np.array(recomputed)
+    return (np.array(asked), np.array(rendered), np.array(observed), np.array(recomputed),
+            link_rendered)
 
 
 @pytest.mark.parametrize("kind, solver", [("tcopc", "exact"), ("tdpa", "exact"),
@@ -74,7 +76,7 @@ def _rendered(core: HubCore, seed: int, steps: int = 2000):
 def test_the_device_renders_the_asked_force_up_to_its_limit(kind, solver, dof):
     limit = 40.0
     core = _core(kind, limit, dof, solver)
-    asked, rendered, observed, recomputed = _rendered(core, 3 + dof)
+    asked, rendered, observed, recomputed, link_rendered = _rendered(core, 3 + dof)
     size = np.linalg.norm(asked, axis=1)
     within = size <= limit
     assert 0 < core.saturated_steps == int(np.sum(~within))
@@ -85,10 +87,10 @@ def test_the_device_renders_the_asked_force_up_to_its_limit(kind, solver, dof):
     assert np.allclose(observed, recomputed, rtol=1e-6, atol=1e-6)
     assert core.true_energy == pytest.approx(core.energy)
     if kind == "tdpa":      # every link's observer: its share of the rendered force
-        assert np.allclose(core.link_energy, core.link_rendered, rtol=1e-6, atol=1e-6)
+        assert np.allclose(core.link_energy, link_rendered, rtol=1e-6, atol=1e-6)
     if kind == "tdpn":      # the hub ports: the energy that entered minus what left
         ports = np.asarray(core.port_energy_in) - np.asarray(core.port_energy_out)
-        assert np.allclose(ports, core.link_rendered, rtol=1e-6, atol=1e-6)
+        assert np.allclose(ports, link_rendered, rtol=1e-6, atol=1e-6)
 
 
 def test_a_limit_never_reached_changes_nothing():
@@ -119,9 +121,7 @@ def test_both_engines_agree_under_the_limit():
 
 @pytest.mark.parametrize("value", [0.0, -5.0, "hard", float("inf")])
 def test_a_bad_limit_names_the_field(value):
-    with pytest.raises(ConfigError) as err:
-        edited(hub={"force_max": value})
-    assert err.value.field == "hub.force_max"
+    assert refused(hub={"force_max": value}).field == "hub.force_max"
 
 
 def test_the_hub_node_renders_the_same_limited_force():

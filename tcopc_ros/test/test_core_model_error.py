@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 import pytest
-from scenario_edit import edited_raw
+from scenario_edit import edited_raw, refused
 
 from tcopc_ros.core.controller import ControllerConfig
 from tcopc_ros.core.hub import HubModel, ImplicitEulerHub
@@ -116,10 +116,7 @@ def test_model_error_builds_the_believed_model():
     (True, "hub.model_error"), (math.nan, "hub.model_error"),
     ({"mass": -2.0}, "hub.model_error.mass"), ({"inertia": 0.1}, "hub.model_error.inertia")])
 def test_a_bad_model_error_names_the_field(value, field):
-    with pytest.raises(ConfigError) as err:
-        parse_scenario(_paper_sine(model_error=value))
-    assert err.value.field == field
-    assert "\n" not in str(err.value)
+    assert refused(hub={"model_error": value}).field == field
 
 
 def test_the_verdict_is_the_true_networks():
@@ -167,13 +164,9 @@ def test_the_error_bound_credits_the_least_index_within_it():
                                                            model_error_bound=0.2))))
     plain = summarize(simulate(parse_scenario(_paper_sine(model_error=0.2))))
     assert robust["true_min_energy"] > plain["true_min_energy"]
-    for bad in (-0.1, math.inf, "x"):
-        with pytest.raises(ConfigError) as err:
-            parse_scenario(_paper_sine(model_error_bound=bad))
-        assert err.value.field == "hub.model_error_bound"
-    with pytest.raises(ConfigError) as err:
-        parse_scenario(_paper_sine(model_error_bound=0.1, xi=5.0))
-    assert err.value.field == "hub.xi"
+    for bad in (-0.1, 1.0, math.inf, "x"):
+        assert refused(hub={"model_error_bound": bad}).field == "hub.model_error_bound"
+    assert refused(hub={"model_error_bound": 0.1, "xi": 5.0}).field == "hub.xi"
 
 
 # ------------------------------------------------------------------ the robust exact solve

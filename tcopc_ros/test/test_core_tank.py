@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 import pytest
-from scenario_edit import edited, edited_file
+from scenario_edit import edited, edited_file, refused
 
 from tcopc_ros.core.controller import ControllerConfig
 from tcopc_ros.core.hub import HubModel, ImplicitEulerHub
@@ -88,10 +88,10 @@ def test_the_tank_bounds_what_the_network_can_release(dof, seed):
 
 
 @pytest.mark.parametrize("solver", ["exact", "explicit"])
-def test_the_explicit_rule_keeps_the_tank_at_most_its_capacity(solver):
+def test_either_rule_keeps_the_tank_at_most_its_capacity(solver):
     core = _core("tcopc", 0.05, 1, solver)
     _net, observed = _run(core, 4, 1000)
-    assert np.all(observed <= 0.05 + TOL)
+    assert np.all(observed <= 0.05 + TOL) and core.tank_vented > 0.0     # and it binds
 
 
 @pytest.mark.parametrize("dof", [1, 2])
@@ -122,6 +122,10 @@ def test_a_reserve_in_a_tank():
     core = _core("tcopc", 0.2, energy_reserve=0.1, reserve_power=5.0)
     _net, observed = _run(core, 9, 2000)
     assert np.all(observed >= -TOL) and np.all(observed <= 0.2 + TOL)
+    assert core.tank_vented > 0.0
+    # the reserve keeps the energy at E_r far more often than the tank alone does
+    _net, alone = _run(_core("tcopc", 0.2), 9, 2000)
+    assert np.mean(observed >= 0.1 - TOL) > np.mean(alone >= 0.1 - TOL) + 0.2
 
 
 @pytest.mark.parametrize("kind, extra, field", [
@@ -136,9 +140,7 @@ def test_a_tank_is_refused_where_it_has_no_observer(kind, extra, field):
 
 @pytest.mark.parametrize("value", [0.0, -1.0, "full", float("nan")])
 def test_a_bad_capacity_names_the_field(value):
-    with pytest.raises(ConfigError) as err:
-        edited(controller={"tank_capacity": value})
-    assert err.value.field == "controller.tank_capacity"
+    assert refused(controller={"tank_capacity": value}).field == "controller.tank_capacity"
 
 
 def test_paper_sine_in_a_tank_stays_passive():
@@ -162,6 +164,9 @@ def test_the_hub_node_keeps_the_same_tank():
     assert np.array_equal(a[1], b[1]) and node.tank_vented > 0.0
     assert scenario_to_params(load_scenario("paper-sine"))["hub"]["tank_capacity"] == 0.0
     assert not hub_core_from_params({**params, "tank_capacity": 0.0}).config.tanked
+    with pytest.raises(ConfigError) as err:
+        hub_core_from_params({**params, "tank_capacity": -1.0})
+    assert err.value.field == "parameter tank_capacity"
 
 
 def test_the_analysis_recomputes_the_tank(tmp_path):

@@ -146,7 +146,7 @@ def test_compiled_hub_step_is_hub_core(kind, solver, policy, q_shape, dof):
     # the hub-realism cases (device, robust, sensed) are variations of checked ones: 2 trials
     trials = 2 if any(tag in kind for tag in ("-device", "-robust", "-sensed", "-tank",
                                                "-saturated")) else 4
-    vented, saturated = 0.0, 0
+    vented, saturated, misses = 0.0, 0, 0
     for trial in range(trials):
         model = HubModel(float(10 ** rng.uniform(-1, 0.5)), float(10 ** rng.uniform(0, 1.5)),
                          float(rng.choice([0.0, 1.0, 30.0])))
@@ -212,8 +212,10 @@ def test_compiled_hub_step_is_hub_core(kind, solver, policy, q_shape, dof):
         assert core.rejected_forces > 0
         vented += core.tank_vented
         saturated += core.saturated_steps
+        misses += core.robust_misses
     assert ("-tank" in kind) == (vented > 0.0)      # a tank case exercises the tank
     assert ("-saturated" in kind) == (saturated > 0)
+    assert ("-robust" in kind) == (misses > 0)      # and a robust one the robust hold
 
 
 def test_kernel_kinds_cover_the_controllers():

@@ -356,7 +356,7 @@ class HubCore:
                 force = [scale * f for f in asked]
                 moved = [d_dev * (self._m_over_dt_dev * v - self._k_dev * x + fo - f)
                          for v, x, fo, f in zip(self._v_dev, self._x, f_op, force)]
-            else:
+            else:   # the same with the force as asked, in the order the model-error runs used
                 moved = [d_dev * (self._m_over_dt_dev * v - self._k_dev * x + fo - fs)
                          - d_dev * total_gain * u
                          for v, x, fo, fs, u in zip(self._v_dev, self._x, f_op, f_sum,
@@ -384,15 +384,13 @@ class HubCore:
             dp = gain[i] * dir_y
             if kind != "wave":      # wave: b·y is the wave transform, not a dissipation
                 dissipated[i] += dt * dp
-            if kind == "tdpa":      # the per-link energies are tdpa's observers
+            if kind in ("tdpa", "tdpn"):
                 power = sum(map(mul, held[i], y)) + dp
-                if rendered:
+                if rendered:    # hub.force_max: the link's share of the rendered force
                     power = scale * power
+            if kind == "tdpa":      # the per-link energies are tdpa's observers
                 link_energy[i] += dt * (power + self._weights[i] * credit)
             elif kind == "tdpn":    # the hub port's energy in / out of channel i
-                power = sum(map(mul, held[i], y)) + dp
-                if rendered:
-                    power = scale * power
                 if power > 0.0:
                     self.port_energy_in[i] += dt * power
                 else:

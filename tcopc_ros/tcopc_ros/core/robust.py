@@ -179,7 +179,6 @@ def solve_robust_damping(e: float, c_start: float, v: np.ndarray, x: np.ndarray,
     return c, bool(ok)
 
 
-
 def robust_hold_force(v: np.ndarray, x: np.ndarray, f_op: np.ndarray, box: np.ndarray,
                       out: np.ndarray) -> None:
     """The total force on the hub that holds it robustly to the model's error, N (``out``).

@@ -66,6 +66,7 @@ def hub_core_from_params(p: dict) -> HubCore:
     if wave is not None and len(wave) not in (1, m):
         raise ConfigError("parameter wave_impedance", f"{m} wave impedances (N*s/m)", wave)
     force_max = _per_link_bound(p, "damping_force_max", m, "limits (N, 0 = unlimited)")
+    tank = _zero_is_none(p, "tank_capacity", "an energy >= 0 J (0: no tank)")
     try:
         config = ControllerConfig.build(str(p["controller"]), str(p["solver"]), q_arg, m,
                                         xi, alpha_max, str(p.get("bound_policy", "carry")),
@@ -73,8 +74,7 @@ def hub_core_from_params(p: dict) -> HubCore:
                                         float(p.get("tdpn_reserve", 0.01)), force_max,
                                         float(p.get("energy_reserve", 0.0)),
                                         float(p.get("reserve_power", 1.0)),
-                                        float(p.get("model_error_bound", 0.0)),
-                                        _tank(p))
+                                        float(p.get("model_error_bound", 0.0)), tank)
     except ConfigError as exc:
         name = "damping_force_max" if exc.field == "force_max" else exc.field
         raise ConfigError(f"parameter {name}", exc.expected, exc.actual) from None
@@ -83,18 +83,17 @@ def hub_core_from_params(p: dict) -> HubCore:
         # the robust solve credits the least damping within the bound (docs/method.md §7.2)
         raise ConfigError("parameter xi", f"at most hub_damping/(1 + model_error_bound) = "
                           f"{credited:g} N*s/m", xi)
-    render_max = float(p.get("device_force_max", 0.0))
-    if not math.isfinite(render_max) or render_max < 0.0:
-        raise ConfigError("parameter device_force_max", "a finite force >= 0 N (0: unlimited)",
-                          render_max)
     return HubCore(ImplicitEulerHub(model, 1.0 / rate), config, dof,
-                   device_force_max=render_max if render_max > 0.0 else math.inf)
+                   device_force_max=_zero_is_none(p, "device_force_max",
+                                                  "a finite force >= 0 N (0: unlimited)"))
 
 
-def _tank(p: dict) -> float:
-    """The ``tank_capacity`` parameter, J (0: no tank, ``inf``)."""
-    tank = float(p.get("tank_capacity", 0.0))
-    return math.inf if tank == 0.0 else tank
+def _zero_is_none(p: dict, name: str, expected: str) -> float:
+    """A scalar limit parameter whose 0 (the default) means none: the value, or ``inf``."""
+    value = float(p.get(name, 0.0))
+    if not math.isfinite(value) or value < 0.0:
+        raise ConfigError(f"parameter {name}", expected, value)
+    return value if value > 0.0 else math.inf
 
 
 def _per_link_bound(p: dict, name: str, m: int, what: str) -> list[float] | None:

@@ -238,8 +238,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
     tanked = tank < np.inf
     render_max = hub_params[23]
     asked = np.zeros(dof)       # the force the nodes and the controller ask of the device
-    render = np.zeros(dof)      # the force the device renders (hub.force_max)
-    render_scale = 1.0
+    render_scale = 1.0          # hub.force_max: the device renders render_scale·asked
     observer_vented = 0.0       # tcopc's tank: what the observed energy lost (true energy)
     tank_vented = 0.0           # HubCore.tank_vented
     saturated_steps = 0         # HubCore.saturated_steps
@@ -643,21 +642,18 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
             total_gain = 0.0
             for i in range(m):
                 total_gain = total_gain + gain[i]
-            size2 = 0.0
             for kd in range(dof):
                 asked[kd] = f_sum[kd] + total_gain * direction[kd]
-                render[kd] = asked[kd]
-                size2 = size2 + render[kd] * render[kd]
             render_scale = 1.0      # HubCore._render_scale
-            if render_max < np.inf and math.sqrt(size2) > render_max:
-                render_scale = render_max / math.sqrt(size2)
-                for kd in range(dof):
-                    render[kd] = render_scale * render[kd]
+            if render_max < np.inf:
+                size = math.sqrt(_dot(asked, asked))
+                if size > render_max:
+                    render_scale = render_max / size
             for kd in range(dof):
                 if render_scale < 1.0:
                     new_v[kd] = d_dev * (m_over_dt_dev * v_dev[kd] - k_dev * x[kd] + fo
-                                         - render[kd])
-                else:
+                                         - render_scale * asked[kd])
+                else:   # HubCore: the same with the force as asked
                     new_v[kd] = d_dev * (m_over_dt_dev * v_dev[kd] - k_dev * x[kd] + fo
                                          - f_sum[kd]) - d_dev * total_gain * direction[kd]
                 measured[kd] = _measure(new_v[kd], sense_noise[n, kd], resolution) if sensed \
@@ -667,7 +663,7 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
                     y[kd] = measured[kd]
             mismatch = 0.0
             for kd in range(dof):
-                mismatch = mismatch + render[kd] * (true_y[kd] - y[kd])
+                mismatch = mismatch + render_scale * asked[kd] * (true_y[kd] - y[kd])
             index_gap += dt * (xi_dev * _dot(true_y, true_y) - xi * _dot(y, y) + mismatch)
 
         y2 = _dot(y, y)
@@ -679,21 +675,17 @@ def network_loop(dt, hub_params, flags, link_params, q, f_op, fwd, bwd, force_n,
             dp = gain[i] * dir_y
             if not wave:    # wave: b·y is the wave transform, not a dissipation
                 dissipated[i] += dt * dp
-            if kind == KIND_TDPA:
+            power = 0.0
+            if kind == KIND_TDPA or tdpn:
                 acc = 0.0
                 for kd in range(dof):
                     acc = acc + held[i, kd] * y[kd]
                 power = acc + dp
                 if render_scale < 1.0:      # hub.force_max: the link's rendered share
                     power = render_scale * power
+            if kind == KIND_TDPA:
                 link_energy[i] += dt * (power + w[i] * credit)
             elif tdpn:      # the hub port's energy in / out of channel i
-                acc = 0.0
-                for kd in range(dof):
-                    acc = acc + held[i, kd] * y[kd]
-                power = acc + dp
-                if render_scale < 1.0:
-                    power = render_scale * power
                 if power > 0.0:
                     hub_in[i] += dt * power
                 else:
