@@ -35,7 +35,8 @@ import numpy as np
 
 from .recording import Recording
 
-__all__ = ["Recomputed", "recompute", "segments", "device_force_max", "tank_capacity"]
+__all__ = ["Recomputed", "recompute", "segments", "device_force_max", "tank_capacity",
+           "render_scale"]
 
 
 def tank_capacity(rec: Recording) -> float | None:
@@ -60,6 +61,14 @@ def _tank_accumulate(inter: np.ndarray, start: int, tank: float) -> np.ndarray:
 def device_force_max(rec: Recording) -> float | None:
     """The hub's ``device_force_max`` from ``run/info``, N (None: unlimited or not recorded)."""
     return rec.info_limit("device_force_max")
+
+
+def render_scale(asked: np.ndarray, limit: float) -> np.ndarray:
+    """Per step the factor the device scales the asked total force (N, shape (N, dof)) by
+    to render at most ``limit`` N: ``min(1, limit/|asked|)``, shape (N,)."""
+    size = np.sqrt(_dot(asked, asked))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(size > limit, limit / size, 1.0)
 
 
 @dataclass
@@ -153,12 +162,9 @@ def recompute(rec: Recording) -> Recomputed:
     for i in range(1, m):
         total_dp = total_dp + dp[:, i]
     inc_d = dt * total_dp
-    if render_max is not None:
-        asked = st["forces_modified"].reshape(n, m, dof).sum(axis=1)
-        size = np.sqrt(_dot(asked, asked))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            scale = np.where(size > render_max, render_max / size, 1.0)
-        inc_d = inc_d + dt * (scale - 1.0) * _dot(asked, y)
+    if render_max is not None:      # (modified: set above, the device limit's branch)
+        asked = modified.sum(axis=1)
+        inc_d = inc_d + dt * (render_scale(asked, render_max) - 1.0) * _dot(asked, y)
 
     tank = tank_capacity(rec)
     segs = segments(rec.steps)

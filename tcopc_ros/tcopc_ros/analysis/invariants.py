@@ -24,7 +24,7 @@ import numpy as np
 
 from ..sim.summary import energy_tolerance
 from ..wire import topics as T
-from .accounting import Recomputed, device_force_max
+from .accounting import Recomputed, device_force_max, render_scale
 from .matching import match_in_order
 from .recording import Recording
 
@@ -279,9 +279,7 @@ def check_device_force(rec: Recording) -> Check:
             - mass * (y[1:] - y[:-1]) / rec.dt)
     n, m, dof = rec.n, rec.m, rec.dof
     asked = st["forces_modified"].reshape(n, m, dof).sum(axis=1)[1:]
-    asked_size = np.sqrt(np.sum(asked * asked, axis=1))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rendered = asked * np.where(asked_size > limit, limit / asked_size, 1.0)[:, None]
+    rendered = asked * render_scale(asked, limit)[:, None]
     gap = np.concatenate([[0.0], np.sqrt(np.sum((felt - rendered) ** 2, axis=1))])
     size = np.concatenate([[0.0], np.sqrt(np.sum(felt * felt, axis=1))])
     unchecked = np.concatenate([[True], np.diff(rec.steps) != 1])
