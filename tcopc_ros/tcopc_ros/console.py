@@ -115,10 +115,11 @@ def make_output_dir(path: str | Path, field: str = "--out") -> Path:
 class Progress:
     """A progress line on stderr: rewritten in place on a terminal, every 10 % otherwise."""
 
-    def __init__(self, label: str, stream=sys.stderr) -> None:
+    def __init__(self, label: str, stream=None) -> None:
         self.label = label
-        self.stream = stream
-        self.tty = stream.isatty()
+        # sys.stderr as it is now (a default bound at import would keep a replaced stream)
+        self.stream = stream if stream is not None else sys.stderr
+        self.tty = self.stream.isatty()
         self.start = time.monotonic()
         self.last_decile = -1
 

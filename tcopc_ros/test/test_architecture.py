@@ -2,7 +2,8 @@
 
 - The core and the offline simulator never import rclpy (one core, two drivers).
 - The hub's per-tick logic and the relay's delay models do not load python-control
-  (its import costs ~2 s of CPU per process; only the remote node's model build needs it).
+  (its import costs ~2 s of CPU per process; only the remote node's model build needs it),
+  nor numba (only a compiled hub step loads it).
 """
 
 from __future__ import annotations
@@ -34,6 +35,8 @@ def test_hub_logic_and_delay_models_do_not_load_python_control():
                       "tcopc_ros.wire.cdr", "tcopc_ros.wire.samples"])
     assert "control" not in loaded
     assert "rclpy" not in loaded
+    # numba (≈ 0.75 s of CPU to import and set up) only where the compiled step is asked for
+    assert "numba" not in loaded
 
 
 # ------------------------------------------------------------------ layering

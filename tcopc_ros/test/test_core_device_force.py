@@ -58,7 +58,7 @@ def _rendered(core: HubCore, seed: int, steps: int = 2000):
         per_link = np.asarray(received)[:, :dof] + np.outer(gain, direction)
         force = np.sum(per_link, axis=0)
         size = float(np.linalg.norm(force))
-        share = min(1.0, core._render_max / size) if size > 0.0 else 1.0
+        share = min(1.0, core.params.render_max / size) if size > 0.0 else 1.0
         link_rendered += DT * share * (per_link @ y)
         felt = f_op - MODEL.damping * y - MODEL.stiffness * (x + DT * y) - MODEL.mass * (y - v) / DT
         e += DT * (core.config.xi * float(y @ y) + float(felt @ y))

@@ -60,7 +60,7 @@ def carries_deficit(core: HubCore) -> bool:
     """Whether an observer is negative after the step (only a limit can make it so)."""
     if core.config.kind == "tcopc":
         return core.energy < 0.0
-    return min(core._link_budgets()) < 0.0
+    return float(np.min(core.link_observer_energy)) < 0.0
 
 
 def drive(kind: str, seed: str, force_max, steps: int = 1500, dof: int = 1, **options):

@@ -157,7 +157,7 @@ def test_tdpn_channels_are_passive_for_any_delivery(case):
     for state in run_channels("tdpn", f"tdpn-{case}", reserve=reserve):
         hub, ports, tol = state["hub"], state["ports"], state["tol"]
         assert np.all(state["channel"] >= -2.0 * reserve - tol), (state["n"], state["channel"])
-        held_in = np.array([row[-1] for row in hub._held]) + reserve
+        held_in = hub.held_messages[:, -1] + reserve
         assert np.all(held_in - np.array(hub.port_energy_out) >= -tol)      # hub observer
         assert all(p.observer >= -t for p, t in zip(ports, tol))            # node observers
         assert np.all(state["step"].alpha >= 0.0)
@@ -169,7 +169,7 @@ def test_wave_channels_are_passive_for_any_delivery(case):
     for state in run_channels("wave", f"wave-{case}"):
         hub, ports, tol = state["hub"], state["ports"], state["tol"]
         assert np.all(state["channel"] >= -tol), (state["n"], state["channel"])
-        sent_to_hub = np.array([row[-1] for row in hub._held])
+        sent_to_hub = hub.held_messages[:, -1]
         assert np.all(np.array(hub.wave_energy_used) <= sent_to_hub + tol)
         for i, port in enumerate(ports):
             assert port.energy_used <= hub.outgoing()[i][-1] + tol[i]

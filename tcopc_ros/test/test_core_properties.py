@@ -238,19 +238,20 @@ def test_exact_tdpa_tiny_free_motion_does_not_crash():
 
 
 @PROPS
-@given(sc=scenarios(), kind=st.sampled_from(["tcopc", "none"]))
-def test_scalar_kernel_equals_general_kernel(sc, kind):
-    """dof = 1, exact: the fast scalar path is bit-identical to the general one."""
-    sc = dict(sc, dof=1, ops=[o[:1] for o in sc["ops"]], forces=[f[:, :1] for f in sc["forces"]])
-    fast, general = build(sc, kind=kind), build(sc, kind=kind)
-    assert fast._scalar
-    general._scalar = False  # private switch: force the general list-based path
+@given(sc=scenarios(), kind=st.sampled_from(["tcopc", "tdpa", "none"]))
+def test_plain_python_step_equals_compiled_step(sc, kind):
+    """The one hub step run as plain Python on the records gives HubCore's compiled bits."""
+    from tcopc_ros.core.step import hub_step, new_state, new_work
+
+    core = build(sc, kind=kind)
+    state, work = new_state(core.params), new_work(core.params)
     for f_op, forces in zip(sc["ops"], sc["forces"]):
-        a, b = fast.step(f_op, forces), general.step(f_op, forces)
-        for name in ("output", "forces_received", "forces_modified", "alpha", "dissipated"):
-            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
-        for name in ("energy", "energy_uncontrolled", "hub_energy", "operator_work", "braked"):
-            assert getattr(a, name) == getattr(b, name), name
+        core.step_arrays(f_op, forces)
+        hub_step(core.params, state, work, np.asarray(f_op, dtype=float),
+                 np.asarray(forces, dtype=float))
+        for compiled, python in ((core.state, state), (core.work, work)):
+            for name, a, b in zip(compiled._fields, compiled, python):
+                np.testing.assert_array_equal(a, b, err_msg=name)
 
 
 @PROPS

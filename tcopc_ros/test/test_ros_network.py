@@ -138,11 +138,15 @@ def test_parity_params_driver_equals_offline_core():
     from tcopc_ros.wire.topics import decode_state
 
     rng = np.random.default_rng(3)
-    for name, q in (("paper-impulse", None), ("paper-sine", [1.0, 1e-4, 1.0])):
+    for name, q, compiled in (("paper-impulse", None, False), ("paper-sine", [1.0, 1e-4, 1.0],
+                                                               False),
+                              ("paper-sine", None, True)):
         sc = load_scenario(name)
         if q is not None:
             sc = sc.with_overrides(q=q)
-        driver = HubDriver(scenario_to_params(sc)["hub"])
+        # the node's plain-Python step (the default) and its compiled one: the offline bits
+        driver = HubDriver(dict(scenario_to_params(sc)["hub"], compiled_step=compiled))
+        assert driver.core.compiled == compiled
         hub, *_ = build_network(sc)
         f_op = sc.operator_input.forces(3000, sc.dt)
         for n in range(3000):

@@ -39,7 +39,7 @@ from tcopc_ros.core.faults import (
 from tcopc_ros.scenario import load_scenario, parse_scenario
 from tcopc_ros.sim import kernel
 from tcopc_ros.sim.faults import LineFaults, has_faults
-from tcopc_ros.sim.kernel.prepare import prepare
+from tcopc_ros.sim.kernel.prepare import prepare_inputs as prepare
 from tcopc_ros.sim.simulator import build_network, simulate
 from tcopc_ros.sim.summary import energy_tolerance, summarize, summary_from_stats
 from tcopc_ros.wire import topics as T

@@ -1,8 +1,9 @@
-"""The compiled kernel is the reference engine, compiled (issue 15).
+"""The compiled kernel is the reference engine, compiled (issues 15 and 24).
 
-* the compiled hub step gives :meth:`HubCore.step_raw`'s numbers step by step on random
-  signal sequences (to 1e-12, in practice the same bits), for every controller, solver,
-  bound policy, DOF and Q shape, with lost samples and bad operator forces;
+* the kernel's hub is :meth:`HubCore.step_raw`'s, bit for bit, step by step on random signal
+  sequences, for every controller, solver, bound policy, DOF and Q shape, with lost
+  samples and bad operator forces (one step, :mod:`tcopc_ros.core.step`, in both);
+* the step run as plain Python gives the compiled step's bits;
 * the compiled damping solves are core's own functions: the same bits as in Python;
 * whole-run summaries of the kernel equal the reference engine's to 1e-9 (relative) on
   randomized scenarios: every controller and bound policy, several DOF, delay traces,
@@ -26,10 +27,13 @@ from tcopc_ros.core.delay import DelayLine, SinusoidDelay, TraceDelay
 from tcopc_ros.core.hub import HubModel, ImplicitEulerHub
 from tcopc_ros.core.hub_core import HubCore
 from tcopc_ros.core.sensing import VelocitySensing
+from tcopc_ros.core.step import hub_params, hub_step, new_state, new_work
+from tcopc_ros.core.step.records import KIND_NONE, KINDS
 from tcopc_ros.scenario import load_scenario, parse_scenario
 from tcopc_ros.sim import kernel
-from tcopc_ros.sim.kernel import cache, loop
-from tcopc_ros.sim.kernel.prepare import KIND_NONE, hub_arrays, prepare
+from tcopc_ros.sim.kernel import cache
+from tcopc_ros.sim.kernel.prepare import hub_sequence
+from tcopc_ros.sim.kernel.prepare import prepare_inputs as prepare
 from tcopc_ros.sim.kernel.schedule import release_schedule
 from tcopc_ros.sim.simulator import simulate
 from tcopc_ros.sim.summary import stats_from_result, summarize, summary_from_stats
@@ -139,76 +143,90 @@ def config_of(kind: str, solver: str, q, m: int, xi: float, bounds, policy: str,
     return ControllerConfig.build(kind, solver, q, m, xi, bounds, policy, **extra)
 
 
+def case_hub(kind, solver, policy, q_shape, dof, rng, trial, steps):
+    """A random hub of a CASES kind: ``(core, params, f_op (N, dof), rows (N, M, width))``."""
+    m = 3
+    model = HubModel(float(10 ** rng.uniform(-1, 0.5)), float(10 ** rng.uniform(0, 1.5)),
+                     float(rng.choice([0.0, 1.0, 30.0])))
+    if q_shape == "full":
+        q = [[2.0, 0.4, 0.0], [0.4, 1.0, 0.1], [0.0, 0.1, 1.5]]
+    else:
+        q = (10.0 ** rng.uniform(-3, 3, m)).tolist()
+    bounds = None if trial % 3 == 0 else [
+        float(b) if trial % 3 == 1 or i else math.inf
+        for i, b in enumerate(10.0 ** rng.uniform(-1, 3, m))]
+    hub = ImplicitEulerHub(model, 1e-3)
+    config = config_of(kind, solver, q, m, model.damping * rng.random(), bounds, policy, rng)
+    device = device_xi = None
+    if kind.endswith("-device"):    # the device: each parameter off by up to ±50 %
+        errors = rng.uniform(-0.5, 0.5, 3)
+        device = ImplicitEulerHub(HubModel(model.mass * (1 + errors[0]),
+                                           model.damping * (1 + errors[1]),
+                                           model.stiffness * (1 + errors[2])), hub.dt)
+        device_xi = device.model.damping
+    sensing = None
+    if "-sensed" in kind:       # noise of ~1 % of the signals' scale, a coarse resolution
+        sensing = VelocitySensing(rng.normal(0.0, 0.05, (steps, dof)),
+                                  float(rng.choice([0.0, 0.01])))
+    render_max = float(10 ** rng.uniform(0, 2)) if "-saturated" in kind else math.inf
+    core = HubCore(hub, config, dof, device=device, device_xi=device_xi, sensing=sensing,
+                   device_force_max=render_max)
+    params = hub_params(hub, config, dof, device, device_xi, sensing, render_max)
+    f_op = np.where(np.arange(steps) % 5 == 0, signals(rng, steps), 0.0)
+    f_op[rng.random(steps) < 0.01] = math.inf                    # rejected operator force
+    rows = signals(rng, (steps, m, core.message_width))
+    if config.ported:   # the energy elements: cumulative, as a sender makes them
+        rows[:, :, dof] = np.cumsum(np.abs(rows[:, :, dof]) * 1e-3, axis=0)
+    rows[rng.random((steps, m)) < 0.05] = math.nan               # lost samples
+    return core, params, np.repeat(f_op[:, None], dof, axis=1), rows
+
+
+def same(a, b) -> bool:
+    """The same bits (NaN equals NaN)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return a.shape == b.shape and bool(np.all((a == b) | (np.isnan(a) & np.isnan(b))))
+
+
 @pytest.mark.parametrize("kind, solver, policy, q_shape, dof", CASES)
-def test_compiled_hub_step_is_hub_core(kind, solver, policy, q_shape, dof):
+def test_kernel_hub_is_hub_core(kind, solver, policy, q_shape, dof):
+    """The kernel's loop and HubCore drive one hub step: the same bits at every step."""
     rng = np.random.default_rng(zlib.crc32(f"{kind}-{solver}-{policy}-{q_shape}-{dof}".encode()))
-    m, steps = 3, 600
+    steps = 600
     # the hub-realism cases (device, robust, sensed) are variations of checked ones: 2 trials
     trials = 2 if any(tag in kind for tag in ("-device", "-robust", "-sensed", "-tank",
                                                "-saturated")) else 4
     vented, saturated, misses = 0.0, 0, 0
     for trial in range(trials):
-        model = HubModel(float(10 ** rng.uniform(-1, 0.5)), float(10 ** rng.uniform(0, 1.5)),
-                         float(rng.choice([0.0, 1.0, 30.0])))
-        if q_shape == "full":
-            q = [[2.0, 0.4, 0.0], [0.4, 1.0, 0.1], [0.0, 0.1, 1.5]]
-        else:
-            q = (10.0 ** rng.uniform(-3, 3, m)).tolist()
-        bounds = None if trial % 3 == 0 else [
-            float(b) if trial % 3 == 1 or i else math.inf
-            for i, b in enumerate(10.0 ** rng.uniform(-1, 3, m))]
-        hub = ImplicitEulerHub(model, 1e-3)
-        config = config_of(kind, solver, q, m, model.damping * rng.random(), bounds, policy,
-                           rng)
-        device = device_xi = None
-        if kind.endswith("-device"):    # the device: each parameter off by up to ±50 %
-            errors = rng.uniform(-0.5, 0.5, 3)
-            device = ImplicitEulerHub(HubModel(model.mass * (1 + errors[0]),
-                                               model.damping * (1 + errors[1]),
-                                               model.stiffness * (1 + errors[2])), hub.dt)
-            device_xi = device.model.damping
-        sensing = None
-        noise = np.zeros((0, dof))
-        if "-sensed" in kind:       # noise of ~1 % of the signals' scale, a coarse resolution
-            noise = rng.normal(0.0, 0.05, (steps, dof))
-            sensing = VelocitySensing(noise, float(rng.choice([0.0, 0.01])))
-        render_max = float(10 ** rng.uniform(0, 2)) if "-saturated" in kind else math.inf
-        core = HubCore(hub, config, dof, device=device, device_xi=device_xi, sensing=sensing,
-                       device_force_max=render_max)
-        hub_params, flags, link_params, q_array = hub_arrays(hub, config, device, device_xi,
-                                                             sensing, render_max)
-        f_op = np.where(np.arange(steps) % 5 == 0, signals(rng, steps), 0.0)
-        f_op[rng.random(steps) < 0.01] = math.inf                    # rejected operator force
-        rows = signals(rng, (steps, m, core.message_width))
-        if config.ported:   # the energy elements: cumulative, as a sender makes them
-            rows[:, :, dof] = np.cumsum(np.abs(rows[:, :, dof]) * 1e-3, axis=0)
-        rows[rng.random((steps, m)) < 0.05] = math.nan               # lost samples
-        stats, _, _, traj = loop.hub_sequence(hub.dt, hub_params, flags, link_params,
-                                               q_array, f_op, rows, dof, noise)
-        ys, xs, _, received, modified, alphas, energy, energy_unc, hub_energy, _, _, _, _, \
-            braked, _, _, true_energy = traj
-        assert ys.shape[0] == steps
+        core, params, f_op, rows = case_hub(kind, solver, policy, q_shape, dof, rng, trial,
+                                            steps)
+        run = hub_sequence(params, f_op, rows)
+        traj, totals = run.trajectories, run.totals
+        assert run.steps == steps
+        out = {name: [] for name in ("output", "received", "modified", "alpha", "energy",
+                                     "energy_uncontrolled", "braked", "hub_energy",
+                                     "position", "true_energy")}
         true_min = math.inf
         for n in range(steps):
             y, got, gain, direction, alpha, e, e_unc, held = core.step_raw(
-                [float(f_op[n])] * dof, rows[n].tolist())
+                f_op[n].tolist(), rows[n].tolist())
             true_min = min(true_min, core.true_energy)
-            ok = (near(ys[n], y) and near(received[n], got)
-                  and near(modified[n], np.asarray(got) + np.outer(gain, direction))
-                  and near(alphas[n], alpha) and bool(braked[n]) == held
-                  and near(energy[n], e) and near(energy_unc[n], e_unc)
-                  and near(hub_energy[n], core.hub_energy()) and near(xs[n], core.position)
-                  and near(true_energy[n], core.true_energy))
-            assert ok, (trial, n)
-        names = dict(zip(loop.STAT_NAMES, stats))
-        assert near(names["final_energy"], core.energy)
-        assert near(names["true_min_energy"], true_min)
-        if device is None and sensing is None and not config.tanked:
-            assert true_min == names["min_energy"]     # the observer counts the rendered force
-        assert (names["rejected_forces"], names["rejected_operator"]) == (
+            for name, value in (("output", y), ("received", got),
+                                ("modified", np.asarray(got) + np.outer(gain, direction)),
+                                ("alpha", alpha), ("energy", e), ("energy_uncontrolled", e_unc),
+                                ("braked", held), ("hub_energy", core.hub_energy()),
+                                ("position", core.position), ("true_energy", core.true_energy)):
+                out[name].append(value)
+        for name, values in out.items():
+            assert same(getattr(traj, name), values), (trial, name)
+        assert same(totals.final_energy, [core.energy])
+        assert same(totals.true_min_energy, [true_min])
+        if params.noise.shape[0] == 0 and params.tank == math.inf and not params.device_apart:
+            assert true_min == totals.min_energy[0]     # the observer counts the rendered force
+        hub = run.hub_state
+        assert (int(hub.rejected_forces[0]), int(hub.rejected_operator[0])) == (
             core.rejected_forces, core.rejected_operator)
-        assert names["saturated_steps"] == core.saturated_steps
-        assert near(names["tank_vented"], core.tank_vented)
+        assert int(hub.saturated_steps[0]) == core.saturated_steps
+        assert same(hub.tank_vented, [core.tank_vented])
         assert core.rejected_forces > 0
         vented += core.tank_vented
         saturated += core.saturated_steps
@@ -218,13 +236,26 @@ def test_compiled_hub_step_is_hub_core(kind, solver, policy, q_shape, dof):
     assert ("-robust" in kind) == (misses > 0)      # and a robust one the robust hold
 
 
+@pytest.mark.parametrize("kind, solver, policy, q_shape, dof", CASES[::4])
+def test_plain_python_step_is_the_compiled_step(kind, solver, policy, q_shape, dof):
+    """The step's source run as plain Python (on the named tuples) gives the compiled bits."""
+    rng = np.random.default_rng(zlib.crc32(f"python-{kind}-{solver}-{q_shape}-{dof}".encode()))
+    core, params, f_op, rows = case_hub(kind, solver, policy, q_shape, dof, rng, 1, 120)
+    state, work = new_state(params), new_work(params)
+    for n in range(rows.shape[0]):
+        core.step_arrays(f_op[n], rows[n])
+        hub_step(params, state, work, f_op[n], rows[n])
+        for compiled, python in ((core.state, state), (core.work, work)):
+            for name, a, b in zip(compiled._fields, compiled, python):
+                assert same(a, b), (n, name)
+
+
 def test_kernel_kinds_cover_the_controllers():
     from tcopc_ros.core.controller import CONTROLLERS
 
     sc = load_scenario("paper-impulse").with_overrides(duration=0.01, controller="none")
-    assert prepare(sc).flags[0] == KIND_NONE
-    assert set(CONTROLLERS) == {"tcopc", "tdpa", "tdpn", "wave", "none"}, \
-        "a new controller goes in the kernel"
+    assert prepare(sc).hub.kind == KIND_NONE
+    assert set(CONTROLLERS) == set(KINDS), "a new controller kind goes in core/step"
 
 
 def test_compiled_solves_are_cores_functions_bit_for_bit():
@@ -260,11 +291,6 @@ ENERGY_KEYS = ("min_energy", "true_min_energy", "final_energy", "uncompensated_d
                "node_energy_final", "node_energy_min")
 
 
-#: Held (c = ∞) versus a finite c just under the hold threshold can flip on round-off
-#: (with several DOF the reference's node products run in another order): the count of
-#: held steps may differ by 1 % of the steps, as in test_sim_parity.
-HOLD_KEYS = {"braked_steps": 0.01, "braked_fraction": 0.01}
-
 
 def close(a, b, tol=1e-9, atol=0.0) -> bool:
     """Equal to ``tol`` (relative) or ``atol`` (absolute); summaries key by key."""
@@ -288,14 +314,22 @@ def differing(a: dict, b: dict, tol=1e-9) -> list[str]:
     scale = max(1.0, abs(a.get("injected_energy") or 0.0))
     out = []
     for k in a:
-        if k in HOLD_KEYS and isinstance(a[k], (int, float)):
-            limit = HOLD_KEYS[k] * (a["steps"] if k == "braked_steps" else 1.0)
-            ok = abs(a[k] - b[k]) <= limit
-        else:
-            ok = close(a[k], b[k], tol, tol * scale if k in ENERGY_KEYS else 0.0)
-        if not ok:
+        if not close(a[k], b[k], tol, tol * scale if k in ENERGY_KEYS else 0.0):
             out.append(k)
     return out
+
+
+#: What both engines record per step: the same bits (one hub step, the nodes' products in
+#: one order), so every decision (a held step, a stale sample) is the same too.
+TRAJECTORIES = ("output", "hub_position", "forces_received", "forces_modified", "alpha",
+                "energy", "energy_uncontrolled", "hub_energy", "operator_work", "dissipated",
+                "follower_velocity", "follower_position", "braked", "forces_sent",
+                "node_command", "true_energy")
+
+
+def same_trajectories(a, b) -> list[str]:
+    """The trajectories of two results that are not the same bits."""
+    return [name for name in TRAJECTORIES if not same(getattr(a, name), getattr(b, name))]
 
 
 def random_network(rng, base: str, duration: float, dof: int = 1, trace: bool = False,
@@ -411,9 +445,11 @@ def test_kernel_summaries_equal_reference_engine(base, shape, controller):
             if controller["kind"] == "none":
                 assert reference["diverged"] and reference["steps"] < sc.steps
         compiled = summary_from_stats(sc, kernel.stats_compiled(sc))
+        # the summaries' sums run in another order (accumulated vs NumPy's): to round-off
         assert not differing(reference, compiled), differing(reference, compiled)
-        recorded = summarize(kernel.simulate_compiled(sc))
-        assert not differing(reference, recorded), differing(reference, recorded)
+        assert compiled["braked_steps"] == reference["braked_steps"]
+        recorded = kernel.simulate_compiled(sc)
+        assert not same_trajectories(result, recorded), same_trajectories(result, recorded)
 
 
 def test_kernel_statistics_are_those_of_its_trajectories():
@@ -479,36 +515,72 @@ def test_reordering_profile_drops_stale_samples():
 
 # ------------------------------------------------------------------- the cache
 def test_kernel_cache_is_keyed_by_every_source(monkeypatch, tmp_path):
+    from tcopc_ros.core.step import compiled
+
     before = cache.source_hash()
     assert before == cache.source_hash() and len(before) == 16
     for name in cache.KERNEL_SOURCES:     # every file the compiled code comes from exists
-        assert (cache._PACKAGE / name).is_file(), name
+        assert (cache.PACKAGE / name).is_file(), name
     copy = tmp_path / "pkg"
     for name in cache.KERNEL_SOURCES:
         target = copy / name
         target.parent.mkdir(parents=True, exist_ok=True)
-        target.write_bytes((cache._PACKAGE / name).read_bytes())
-    monkeypatch.setattr(cache, "_PACKAGE", copy)
+        target.write_bytes((cache.PACKAGE / name).read_bytes())
+    monkeypatch.setattr(compiled, "PACKAGE", copy)
     assert cache.source_hash() == before
-    damping = copy / "core" / "damping.py"
-    damping.write_text(damping.read_text() + "\n# changed\n")
+    stages = copy / "core" / "step" / "stages.py"
+    stages.write_text(stages.read_text() + "\n# changed\n")
     assert cache.source_hash() != before
     assert cache.cache_dir().name == before
+    # the hub node's compiled step is keyed by the core's sources alone
+    assert compiled.CACHE_DIR.name != before and set(compiled.CORE_SOURCES) < set(
+        cache.KERNEL_SOURCES)
 
 
-def test_every_core_module_the_loop_compiles_keys_the_cache():
-    """A core module the loop calls into (register_jitable) that the hash missed would leave
-    a stale compiled loop in use after the module changed."""
+def _package_functions_called(path):
+    """``(module, name)`` of every name a source file imports from the package."""
     import ast
 
-    tree = ast.parse((cache._PACKAGE / "sim" / "kernel" / "loop.py").read_text())
-    used = {f"core/{alias.name}.py" for node in ast.walk(tree)
-            if isinstance(node, ast.ImportFrom) and node.module == "core" and node.level == 3
-            for alias in node.names}
-    assert used and used <= set(cache.KERNEL_SOURCES), used - set(cache.KERNEL_SOURCES)
+    rel = path.relative_to(cache.PACKAGE).parts
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.level:
+            base = list(rel[:-1])[:len(rel) - node.level]
+            module = "/".join(base + (node.module.split(".") if node.module else []))
+            for alias in node.names:
+                yield module, alias.name
+
+
+def test_every_module_the_compiled_code_calls_keys_the_cache():
+    """A module whose functions compiled code calls (register_jitable) that the hash missed
+    would leave a stale compiled loop in use after the module changed."""
+    import inspect
+
+    from tcopc_ros.core.step import compiled
+
+    sources = set(cache.KERNEL_SOURCES)
+    missing = set()
+    for name in sources:
+        for module, item in _package_functions_called(cache.PACKAGE / name):
+            target = cache.PACKAGE / f"{module}.py"
+            if not target.is_file():
+                target = cache.PACKAGE / module / f"{item}.py"     # a submodule
+            import importlib
+            mod = importlib.import_module("tcopc_ros." + str(
+                target.relative_to(cache.PACKAGE).with_suffix("")).replace("/", "."))
+            called = getattr(mod, item, None)
+            if inspect.isfunction(called) and str(target.relative_to(cache.PACKAGE)) \
+                    not in sources:
+                missing.add(f"{target.relative_to(cache.PACKAGE)} ({item})")
+    # what the records' builder imports (hub model, configuration) runs in Python only
+    assert missing <= {"core/step/records.py (hub_params)"} | {
+        m for m in missing if m.startswith(("core/controller.py", "core/hub.py"))}, missing
+    assert {str(m.__file__).split("tcopc_ros/tcopc_ros/")[-1]
+            for m in compiled.COMPILED_MODULES} <= sources
 
 
 def test_cache_root_follows_the_environment(monkeypatch, tmp_path):
+    from tcopc_ros.core.step import compiled as cache  # noqa: F811 (the rules live there)
+
     monkeypatch.setenv("TCOPC_KERNEL_CACHE", str(tmp_path / "k"))
     assert cache.cache_root() == tmp_path / "k"
     monkeypatch.delenv("TCOPC_KERNEL_CACHE")

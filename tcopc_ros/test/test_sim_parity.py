@@ -1,29 +1,22 @@
 """Parity: the simulators are drivers of the same core.
 
 - stepping the core objects by hand reproduces the reference engine exactly;
-- the compiled engine reproduces the reference engine to round-off (on the paper's
-  scenarios to the bit; more in test_sim_kernel.py);
-- the scalar hub kernel is bit-identical to the general one.
+- the compiled engine reproduces the reference engine bit for bit (one hub step; more in
+  test_sim_kernel.py).
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
-from tcopc_ros.core.hub import ImplicitEulerHub
-from tcopc_ros.core.hub_core import HubCore
 from tcopc_ros.scenario import load_scenario
 from tcopc_ros.sim.kernel import simulate_compiled
 from tcopc_ros.sim.simulator import build_network, simulate
 
-# energy_uncontrolled is left out: on a step where one engine holds the hub (c = ∞) and
-# the other applies a finite c just below the hold threshold it differs by ~1e-9 J.
-FIELDS = ("output", "hub_position", "forces_received", "forces_modified", "energy",
-          "hub_energy", "operator_work", "dissipated", "follower_velocity",
-          "follower_position")
+FIELDS = ("output", "hub_position", "forces_received", "forces_modified", "alpha", "energy",
+          "energy_uncontrolled", "hub_energy", "operator_work", "dissipated",
+          "follower_velocity", "follower_position", "braked", "forces_sent", "node_command")
 
 
 def _short(name: str, **overrides):
@@ -62,13 +55,9 @@ def test_compiled_engine_matches_reference_engine(name, controller, solver):
     fast = simulate_compiled(scenario)
     assert fast.steps == ref.steps
     assert fast.diverged == ref.diverged
-    # Held (c = ∞) versus a finite c of 1e15 N·s/m can flip on round-off; both give y ≈ 0.
-    assert np.mean(fast.braked != ref.braked) < 0.01
     assert fast.stale_dropped == ref.stale_dropped
     for field in FIELDS:
-        a, b = getattr(fast, field), getattr(ref, field)
-        scale = max(1.0, float(np.max(np.abs(b))))
-        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * scale, err_msg=field)
+        np.testing.assert_array_equal(getattr(fast, field), getattr(ref, field), err_msg=field)
 
 
 def test_compiled_engine_scenario_with_multiple_dof_and_custom_nodes():
@@ -86,26 +75,7 @@ def test_compiled_engine_scenario_with_multiple_dof_and_custom_nodes():
     scenario = parse_scenario(raw)
     ref, fast = simulate(scenario), simulate_compiled(scenario)
     for field in FIELDS:
-        b = getattr(ref, field)
-        np.testing.assert_allclose(getattr(fast, field), b, rtol=0,
-                                   atol=1e-9 * max(1.0, float(np.max(np.abs(b)))), err_msg=field)
+        np.testing.assert_array_equal(getattr(fast, field), getattr(ref, field), err_msg=field)
     assert ref.energy.min() >= -1e-9
 
 
-def test_scalar_kernel_is_bit_identical_to_general_kernel():
-    scenario = load_scenario("paper-impulse")
-    rng = np.random.default_rng(7)
-    for kind in ("tcopc", "none"):
-        config = scenario.with_overrides(controller=kind).controller
-        fast = HubCore(ImplicitEulerHub(scenario.hub, scenario.dt), config, 1)
-        general = HubCore(ImplicitEulerHub(scenario.hub, scenario.dt), config, 1)
-        general._scalar = False
-        assert fast._scalar
-        for n in range(3000):
-            f_op = [float(rng.normal() * 30)]
-            rows = [[float(x)] for x in rng.normal(size=3) * rng.choice([0.0, 1.0, 300.0])]
-            if n % 53 == 0:
-                rows[n % 3] = [math.nan]
-            assert repr(fast.step_raw(f_op, rows)) == repr(general.step_raw(f_op, rows))
-        assert fast.energy == general.energy
-        assert fast.operator_work == general.operator_work

@@ -18,14 +18,15 @@ Control claims: ``energy_nonnegative``, ``alpha_nonnegative``,
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from ..sim.summary import energy_tolerance
 from ..wire import topics as T
 from .accounting import Recomputed, device_force_max, render_scale
+from .checks import Check
 from .matching import match_in_order
+from .ports import port_checks
 from .recording import Recording
 
 __all__ = ["Check", "check_all", "SHARE_TOLERANCE", "accounting_tolerance"]
@@ -34,41 +35,6 @@ __all__ = ["Check", "check_all", "SHARE_TOLERANCE", "accounting_tolerance"]
 SHARE_TOLERANCE = 1e-6
 #: Relative tolerance on α_i = c·w_i and on u' = u + α·y (pure round-off).
 RATIO_TOLERANCE = 1e-9
-
-
-@dataclass
-class Check:
-    """Result of one invariant check.
-
-    Attributes
-    ----------
-    name, description : str
-    status : str
-        ``pass``, ``fail``, ``skipped`` or ``inconclusive``.
-    detail : str
-        One line: what was found (and for a failure: where and by how much).
-    tolerance : float or None
-        Allowed deviation, in the unit of the checked quantity.
-    max_deviation : float or None
-        Largest deviation found.
-    violations : int
-        Steps (or messages) that violate the check.
-    first_step : int or None
-        Hub step of the first violation; ``first_time`` = ``first_step·ΔT`` (s).
-    """
-
-    name: str
-    description: str
-    status: str
-    detail: str
-    tolerance: float | None = None
-    max_deviation: float | None = None
-    violations: int = 0
-    first_step: int | None = None
-    first_time: float | None = None
-
-    def as_dict(self) -> dict:
-        return asdict(self)
 
 
 def accounting_tolerance(rec: Recording, rc: Recomputed) -> float:
@@ -565,11 +531,6 @@ def check_all(rec: Recording, rc: Recomputed) -> list[Check]:
         check_diverged(rec),
         check_commands(rec),
         check_forces(rec),
-        *_port_checks(rec),
+        *port_checks(rec),
     ]
 
-
-def _port_checks(rec: Recording) -> list[Check]:
-    from .ports import port_checks
-
-    return port_checks(rec)

@@ -29,7 +29,7 @@ import math
 import numpy as np
 
 from ..sim.summary import energy_tolerance
-from .invariants import Check
+from .checks import Check
 from .recording import Recording
 
 __all__ = ["port_checks", "port_report", "channel_energy", "node_on_hub_steps"]

@@ -150,8 +150,17 @@ class RemoteNode:
     def step(self, velocity_command: np.ndarray) -> np.ndarray:
         """Apply ``v_cmd`` for one period; return the force on the hub side, N (shape (dof,))."""
         u = np.asarray(velocity_command, dtype=float).reshape(self.dof)
-        out = self.c @ self.state + np.outer(self.d, u)
-        self.state = self.a @ self.state + np.outer(self.b, u)
+        if self.dof == 1:
+            out = self.c @ self.state + np.outer(self.d, u)
+            self.state = self.a @ self.state + np.outer(self.b, u)
+        else:   # DOF by DOF: the products in the order of one DOF (the compiled engine's)
+            out = np.empty((3, self.dof))
+            state = np.empty_like(self.state)
+            for k in range(self.dof):
+                column = self.state[:, k:k + 1]
+                out[:, k:k + 1] = self.c @ column + self.d[:, None] * u[k]
+                state[:, k:k + 1] = self.a @ column + self.b[:, None] * u[k]
+            self.state = state
         self.follower_velocity = out[1].copy()
         self.follower_position = out[2].copy()
         return out[0].copy()

@@ -91,6 +91,9 @@ def declare_hub_params(node) -> dict:
                                   "(docs/method.md 7.5; 0 = unlimited)", lower=0.0)
     p["tank_capacity"] = P.get("tank_capacity", 0.0, "tcopc/tdpa: the energy tank's capacity, "
                                "J (docs/method.md 7.4; 0 = no tank)", lower=0.0)
+    p["compiled_step"] = P.get("compiled_step", False, "Run the hub step compiled (numba, "
+                               "loaded from the disk cache at start-up) instead of as plain "
+                               "Python: the same source and results; see docs/ros.md")
     p["bound_policy"] = P.get("bound_policy", "carry", "How damping bounds apply",
                               choices=BOUND_POLICIES)
     p["hub_index"] = P.get("hub_index", "none", "tdpa: 'share' gives the link observers the hub "

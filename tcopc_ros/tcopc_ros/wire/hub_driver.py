@@ -85,7 +85,8 @@ def hub_core_from_params(p: dict) -> HubCore:
                           f"{credited:g} N*s/m", xi)
     return HubCore(ImplicitEulerHub(model, 1.0 / rate), config, dof,
                    device_force_max=_zero_is_none(p, "device_force_max",
-                                                  "a finite force >= 0 N (0: unlimited)"))
+                                                  "a finite force >= 0 N (0: unlimited)"),
+                   compiled=bool(p.get("compiled_step", False)))
 
 
 def _zero_is_none(p: dict, name: str, expected: str) -> float:

@@ -28,7 +28,7 @@ OPTIONAL_PARAMETERS: dict[str, tuple[str, ...]] = {
                  "force_limit", "wait_for_ready", "start_delay", "spin_margin",
                  "diagnostics_period", "max_lag", "fault_energy_offset", "fault_after",
                  "relay_name", "follower_names", "strict_graph", "ready_grace",
-                 "state_batch", "recorders"),
+                 "state_batch", "recorders", "compiled_step"),
     "delay_relay": ("log_period", "publish_log", "spin_margin", "poll_period",
                     "diagnostics_period", "fault.seed", "hub_name", "follower_names",
                     "time_base", "release_window"),

@@ -12,13 +12,13 @@ Layout:
 
 - :mod:`.cache` — the on-disk cache of the compiled code, keyed by its source;
 - :mod:`.schedule` — the delay lines' release schedules (compiled);
-- :mod:`.loop` — the per-step loop: nodes, hub, observer, controllers, metrics
-  (compiled; the damping solves are core's own functions, compiled);
-- :mod:`.prepare` — scenario → arrays → results (Python);
+- :mod:`.loop` — the per-step loop as named stages: nodes, the core's hub step (the one
+  :class:`~tcopc_ros.core.hub_core.HubCore` runs), statistics, trajectories (compiled);
+- :mod:`.prepare` — scenario → records → results (Python);
 - :mod:`.memory` — malloc kept from handing a run's freed memory back (page faults).
 
-A controller or node model added to the project is added to the loop (and to
-the core, which the reference engine and the ROS hub node run).
+A controller option is added to the core's step (:mod:`tcopc_ros.core.step`), which this
+engine, the reference engine and the ROS hub node all run; a node model to the loop.
 """
 
 from __future__ import annotations
@@ -35,17 +35,13 @@ from ..blas import single_threaded_blas
 from ..simulator import SimResult
 from ..summary import RunStats, summary_from_stats
 from .cache import cache_dir, is_compiled
-from .loop import STAT_NAMES
 from .memory import keep_freed_memory
-from .prepare import execute, prepare, stat_dict
+from .prepare import KernelRun, execute, prepare_inputs
 
 keep_freed_memory()
 
-#: Index of each scalar statistic in the kernel's vector.
-STAT_INDEX = {name: i for i, name in enumerate(STAT_NAMES)}
-
 __all__ = ["simulate_compiled", "summarize_compiled", "stats_compiled", "is_compiled",
-           "cache_dir", "warm_up", "announce_compile"]
+           "cache_dir", "warm_up", "announce_compile", "run_totals"]
 
 
 def simulate_compiled(scenario: Scenario,
@@ -56,60 +52,78 @@ def simulate_compiled(scenario: Scenario,
     ``progress(step, total)`` is called before and after the run (a 20 s run takes
     milliseconds).
     """
-    total, dt, dof = scenario.steps, scenario.dt, scenario.dof
+    total, dt = scenario.steps, scenario.dt
     if progress is not None:
         progress(0, total)
     with single_threaded_blas():
-        inputs = prepare(scenario)
-    stats, _, _, traj = execute(inputs, record=True)
-    n_done = int(stats[0])
-    (y, x, _v, received, modified, alpha, energy, energy_unc, hub_energy, operator_work,
-     dissipated, follower_v, follower_x, braked, sent, command, true_energy) = traj
+        inputs = prepare_inputs(scenario)
+    result = execute(inputs, record=True)
+    n, traj, hub = result.steps, result.trajectories, result.hub_state
     if progress is not None:
-        progress(n_done, total)
+        progress(n, total)
     return SimResult(
-        scenario=scenario, time=np.arange(n_done) * dt,
-        operator_force=np.repeat(inputs.f_op[:n_done, None], dof, axis=1),
-        output=y, hub_position=x, forces_received=received, forces_modified=modified,
-        alpha=alpha, energy=energy, energy_uncontrolled=energy_unc, hub_energy=hub_energy,
-        operator_work=operator_work, dissipated=dissipated, follower_velocity=follower_v,
-        follower_position=follower_x, braked=braked, diverged=bool(stats[1]),
-        stale_dropped=inputs.stale_until(n_done), forces_sent=sent, node_command=command,
-        fault_counts=inputs.fault_counts_until(n_done),
-        true_energy=true_energy if scenario.true_energy_apart else None,
-        saturated_steps=int(stats[STAT_INDEX["saturated_steps"]]) if scenario.saturating
-        else None,
-        tank_vented=float(stats[STAT_INDEX["tank_vented"]]) if scenario.controller.tanked
-        else None)
+        scenario=scenario, time=np.arange(n) * dt,
+        operator_force=inputs.run.operator_force[:n].copy(), output=traj.output,
+        hub_position=traj.position, forces_received=traj.received,
+        forces_modified=traj.modified, alpha=traj.alpha, energy=traj.energy,
+        energy_uncontrolled=traj.energy_uncontrolled, hub_energy=traj.hub_energy,
+        operator_work=traj.operator_work, dissipated=traj.dissipated,
+        follower_velocity=traj.follower_velocity, follower_position=traj.follower_position,
+        braked=traj.braked, diverged=bool(result.totals.diverged[0]),
+        stale_dropped=inputs.stale_until(n), forces_sent=result.node_forces[:n],
+        node_command=traj.command, fault_counts=inputs.fault_counts_until(n),
+        true_energy=traj.true_energy if scenario.true_energy_apart else None,
+        saturated_steps=int(hub.saturated_steps[0]) if scenario.saturating else None,
+        tank_vented=float(hub.tank_vented[0]) if scenario.controller.tanked else None)
+
+
+def run_totals(result: KernelRun) -> dict[str, Any]:
+    """The loop's statistics by name (:class:`~.loop.Totals` and the hub's counters); the
+    extremes of a run of no steps are 0, as :func:`~tcopc_ros.sim.summary.stats_from_result`
+    gives them."""
+    totals, hub = result.totals, result.hub_state
+    out: dict[str, Any] = {name: (value[0].item() if value.shape == (1,) else value)
+                           for name, value in zip(totals._fields, totals)}
+    out.update(dissipated=hub.dissipated.copy(), rejected_forces=int(hub.rejected_forces[0]),
+               rejected_operator=int(hub.rejected_operator[0]),
+               saturated_steps=int(hub.saturated_steps[0]),
+               tank_vented=float(hub.tank_vented[0]))
+    if result.steps == 0:
+        m = hub.dissipated.shape[0]
+        for name in ("min_energy", "final_energy", "hub_energy_max", "injected_energy",
+                     "speed_peak", "speed_final", "settling_time", "peak_force_modification",
+                     "true_min_energy"):
+            out[name] = 0.0
+        for name in ("node_energy", "node_energy_min", "node_power_peak", "channel_energy_min"):
+            out[name] = np.zeros(m)
+    return out
 
 
 def stats_compiled(scenario: Scenario) -> RunStats:
     """The :class:`RunStats` of a run, accumulated by the kernel (no trajectories kept)."""
     with single_threaded_blas():
-        inputs = prepare(scenario)
-    stats, node_stats, position, _ = execute(inputs, record=False)
-    s = stat_dict(stats, node_stats)
+        inputs = prepare_inputs(scenario)
+    result = execute(inputs, record=False)
+    s = run_totals(result)
     settling = s["settling_time"]
-    stale = inputs.stale_until(int(s["steps"]))
+    stale = inputs.stale_until(result.steps)
     return RunStats(
-        steps=int(s["steps"]), diverged=bool(s["diverged"]),
+        steps=result.steps, diverged=bool(s["diverged"]),
         stale_dropped=int(sum(stale)), min_energy=s["min_energy"],
         final_energy=s["final_energy"], hub_energy_max=s["hub_energy_max"],
         injected_energy=s["injected_energy"], speed_peak=s["speed_peak"],
         speed_final=s["speed_final"],
         settling_time=None if math.isnan(settling) else settling,
-        final_position=position, dissipated=s["dissipated"].copy(),
+        final_position=result.position, dissipated=s["dissipated"],
         peak_force_modification=s["peak_force_modification"],
-        braked_steps=int(s["braked_steps"]), sum_sq_modification=s["sum_sq_modification"].copy(),
-        sum_sq_received=s["sum_sq_received"].copy(), sum_sq_sync=s["sum_sq_sync"].copy(),
+        braked_steps=int(s["held_steps"]), sum_sq_modification=s["sum_sq_modification"],
+        sum_sq_received=s["sum_sq_received"], sum_sq_sync=s["sum_sq_sync"],
         sum_sq_transparency=s["sum_sq_transparency"], sum_sq_exerted=s["sum_sq_exerted"],
-        node_energy_final=s["node_energy_final"].copy(),
-        node_energy_min=s["node_energy_min"].copy(),
-        node_power_peak=s["node_power_peak"].copy(),
-        channel_energy_min=s["channel_energy_min"].copy(), stale_lines=stale,
-        fault_counts=inputs.fault_counts_until(int(s["steps"])),
+        node_energy_final=s["node_energy"], node_energy_min=s["node_energy_min"],
+        node_power_peak=s["node_power_peak"], channel_energy_min=s["channel_energy_min"],
+        stale_lines=stale, fault_counts=inputs.fault_counts_until(result.steps),
         true_min_energy=s["true_min_energy"] if scenario.true_energy_apart else None,
-        saturated_steps=int(s["saturated_steps"]) if scenario.saturating else None,
+        saturated_steps=s["saturated_steps"] if scenario.saturating else None,
         tank_vented=s["tank_vented"] if scenario.controller.tanked else None)
 
 
@@ -132,14 +146,17 @@ def announce_compile(prog: str) -> None:
     """Tell the user (stderr) when the next run will compile the kernel instead of loading it."""
     if not is_compiled():
         print(f"{prog}: compiling the simulation kernel (first run after an install or an "
-              f"update of its source; ~30-60 s, then cached in {cache_dir()})",
+              f"update of its source; ~1-2 min, then cached in {cache_dir()})",
               file=sys.stderr, flush=True)
 
 
 def warm_up() -> None:
-    """Compile (or load from the cache) every specialization the engine uses."""
+    """Compile (or load from the cache) every specialization the engines use: the kernel's
+    loop and :class:`~tcopc_ros.core.hub_core.HubCore`'s compiled step."""
     from ...scenario import load_scenario
+    from ..simulator import build_network
 
     scenario = load_scenario("paper-impulse").with_overrides(duration=0.01)
     simulate_compiled(scenario)
     stats_compiled(scenario)
+    build_network(scenario)

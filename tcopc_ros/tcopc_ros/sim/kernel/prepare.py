@@ -1,11 +1,9 @@
-"""From a scenario to the kernel's arrays, and from the kernel's arrays to results.
+"""From a scenario to the kernel's records, and from the kernel's records to results.
 
 Everything here is plain Python and NumPy around the compiled
-:func:`~.loop.network_loop`: the core objects a scenario describes (the
-implicit-Euler hub, the controller configuration, the nodes' discrete models,
-the delay profiles, the operator input) are turned into flat arrays once per
-run, and the loop's outputs into a :class:`~tcopc_ros.sim.simulator.SimResult`
-or a :class:`~tcopc_ros.sim.summary.RunStats`.
+:func:`~.loop.network_loop`: the hub's parameters come from the core's one builder
+(:func:`~tcopc_ros.core.step.records.hub_params`), the nodes' discrete models, the delay
+lines' schedules and the operator's forces are turned into the loop's records once per run.
 """
 
 from __future__ import annotations
@@ -16,77 +14,37 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...core.controller import ControllerConfig
-from ...core.delay import SinusoidDelay
+from ...core.delay import ConstantDelay, SinusoidDelay
 from ...core.hub import ImplicitEulerHub
 from ...core.ports import wave_node_denominator
 from ...core.remote import RemoteNode
-from ...core.robust import error_box
-from ...core.sensing import VelocitySensing
+from ...core.step import HubParams, HubState, hub_params
 from ...scenario import Scenario
 from ..faults import COUNT_KEYS, LineFaults
 from ..simulator import hub_sensing
-from .loop import (
-    KIND_NONE,
-    KIND_TCOPC,
-    KIND_TDPA,
-    KIND_TDPN,
-    KIND_WAVE,
-    NODE_STAT_NAMES,
-    STAT_NAMES,
-    network_loop,
-)
+from .loop import NodeModels, RunInputs, Totals, Trajectories, network_loop
 from .schedule import schedule_from_release
 
-__all__ = ["KernelInputs", "prepare", "hub_arrays", "link_schedules", "execute",
-           "reaching_states", "stat_dict"]
-
-_KINDS = {"none": KIND_NONE, "tcopc": KIND_TCOPC, "tdpa": KIND_TDPA, "tdpn": KIND_TDPN,
-          "wave": KIND_WAVE}
-
-
-class _Empty(dict):
-    """``network_loop``'s "no given forces", one (0, 0, dof) array per dof."""
-
-    def __missing__(self, dof: int) -> np.ndarray:
-        self[dof] = np.zeros((0, 0, dof))
-        return self[dof]
-
-
-_NO_FORCES = _Empty()
+__all__ = ["KernelInputs", "KernelRun", "prepare_inputs", "scenario_hub_params", "link_schedules",
+           "execute", "reaching_states", "node_models", "hub_sequence"]
 
 
 @dataclass
 class KernelInputs:
-    """One run's arrays for :func:`~.loop.network_loop` (see its parameters)."""
+    """One run's records for :func:`~.loop.network_loop`, and what the results need."""
 
-    dt: float
-    hub_params: np.ndarray
-    flags: np.ndarray
-    link_params: np.ndarray
-    q: np.ndarray
-    f_op: np.ndarray
-    fwd: np.ndarray
-    bwd: np.ndarray
-    force_n: np.ndarray
-    force_a: np.ndarray
-    force_b: np.ndarray
-    force_c: np.ndarray
-    force_d: np.ndarray
-    follow_n: np.ndarray
-    follow_a: np.ndarray
-    follow_b: np.ndarray
-    follow_c: np.ndarray
-    follow_d: np.ndarray
-    dof: int
-    speed_limit: float
+    hub: HubParams
+    models: NodeModels
+    run: RunInputs
     stale: list[int]
     #: release times of every line (forward links, then backward links) and its poll order
     releases: list[tuple[np.ndarray, bool]]
     #: the injected faults' verdicts per line (:class:`~tcopc_ros.sim.faults.LineFaults`)
     faults: LineFaults | None = None
-    #: the velocity measurement's noise per step, (N, dof) m/s ((0, dof): exact sensing)
-    sense_noise: np.ndarray | None = None
+
+    @property
+    def dt(self) -> float:
+        return self.hub.dt
 
     def fault_counts_until(self, steps: int) -> dict[str, list[int]]:
         """Injected-fault counts per line over the first ``steps`` steps (see ``stale_until``)."""
@@ -97,10 +55,26 @@ class KernelInputs:
     def stale_until(self, steps: int) -> list[int]:
         """Stale counts of the lines over the first ``steps`` steps (a run cut at divergence
         drops only what its polls saw, as the reference engine's delay lines count)."""
-        if steps >= self.f_op.shape[0]:
+        if steps >= self.run.operator_force.shape[0]:
             return list(self.stale)
         return [schedule_from_release(release[:steps], self.dt, first)[1]
                 for release, first in self.releases]
+
+
+@dataclass
+class KernelRun:
+    """What :func:`execute` gives: the loop's records, trajectories cut to the steps run."""
+
+    steps: int
+    totals: object          #: :class:`~.loop.Totals`
+    trajectories: object    #: :class:`~.loop.Trajectories` (empty unless recorded)
+    node_forces: np.ndarray  #: (N, M, dof) the force each node sent per step, N
+    hub_state: object       #: the hub's final :class:`~tcopc_ros.core.step.records.HubState`
+
+    @property
+    def position(self) -> np.ndarray:
+        """The hub's final position, m."""
+        return self.hub_state.position.copy()
 
 
 def link_schedules(scenario: Scenario, faults: LineFaults | None = None
@@ -112,42 +86,57 @@ def link_schedules(scenario: Scenario, faults: LineFaults | None = None
     reads before the hub sends), ``backward[i, n]`` the node step whose force the hub
     holds at step ``n`` (−1: nothing yet); see :mod:`.schedule`. Stale counts: forward
     links, then backward links; the release times ``[(times (N,), receiver first), ...]``
-    in the same order. The sinusoidal profiles' ``sin(ω t)`` is computed once per ω (the
-    paper's links share one). Injected faults (``nodes[i].faults``) change the release
-    times (lost: never); ``faults`` (default: a fresh one) keeps their verdicts.
+    in the same order. Injected faults (``nodes[i].faults``) change the release times
+    (lost: never); ``faults`` (default: a fresh one) keeps their verdicts. A line without
+    faults and with a constant or sinusoidal profile is memoized (a study's variants of a
+    network, repeated runs).
     """
     faults = faults if faults is not None else LineFaults(scenario)
     total, dt = scenario.steps, scenario.dt
     m = len(scenario.nodes)
-    send = np.arange(total) * dt
-    sines: dict[float, np.ndarray] = {}
-
-    def delays(profile) -> np.ndarray:
-        if isinstance(profile, SinusoidDelay):
-            if profile.omega not in sines:
-                sines[profile.omega] = np.sin(profile.omega * send)
-            return profile.delays_from_sine(sines[profile.omega])
-        return profile.delays(send)
-
     fwd = np.empty((m, total), dtype=np.int64)
     bwd = np.empty((m, total), dtype=np.int64)
-    stale_fwd, stale_bwd, rel_fwd, rel_bwd = [], [], [], []
+    stale, releases = [[], []], [[], []]
     for i, spec in enumerate(scenario.nodes):
-        delay = delays(spec.forward)
-        release = send + delay
-        if faults.active:
-            release = faults.apply(i, send, delay, release)
-        fwd[i], st = schedule_from_release(release, dt, True)
-        stale_fwd.append(st)
-        rel_fwd.append((release, True))
-        delay = delays(spec.backward)
-        release = send + delay
-        if faults.active:
-            release = faults.apply(m + i, send, delay, release)
-        bwd[i], st = schedule_from_release(release, dt, False)
-        stale_bwd.append(st)
-        rel_bwd.append((release, False))
-    return fwd, bwd, stale_fwd + stale_bwd, rel_fwd + rel_bwd
+        for direction, (profile, schedule) in enumerate(((spec.forward, fwd),
+                                                         (spec.backward, bwd))):
+            first = direction == 0      # a node reads before the hub sends in a step
+            if faults.active or not isinstance(profile, (SinusoidDelay, ConstantDelay)):
+                send = np.arange(total) * dt
+                delay = profile.delays(send)
+                release = send + delay
+                if faults.active:
+                    release = faults.apply(direction * m + i, send, delay, release)
+                held, count = schedule_from_release(release, dt, first)
+            else:
+                held, count, release = _line_schedule(profile, float(dt), total, first)
+            schedule[i] = held
+            stale[direction].append(count)
+            releases[direction].append((release, first))
+    return fwd, bwd, stale[0] + stale[1], releases[0] + releases[1]
+
+
+@functools.lru_cache(maxsize=64)
+def _line_schedule(profile, dt: float, total: int, first: bool):
+    """``(held, stale, release times)`` of one fault-free line (shared, never written)."""
+    send = _send_times(dt, total)
+    if isinstance(profile, SinusoidDelay):   # the paper's links share one ω: one sine
+        delay = profile.delays_from_sine(_sine(profile.omega, dt, total))
+    else:
+        delay = profile.delays(send)
+    release = send + delay
+    held, count = schedule_from_release(release, dt, first)
+    return held, count, release
+
+
+@functools.lru_cache(maxsize=8)
+def _send_times(dt: float, total: int) -> np.ndarray:
+    return np.arange(total) * dt
+
+
+@functools.lru_cache(maxsize=8)
+def _sine(omega: float, dt: float, total: int) -> np.ndarray:
+    return np.sin(omega * _send_times(dt, total))
 
 
 def reaching_states(a: np.ndarray, c_rows: np.ndarray) -> list[int]:
@@ -168,29 +157,24 @@ def reaching_states(a: np.ndarray, c_rows: np.ndarray) -> list[int]:
     return sorted(members)
 
 
-def _node_arrays(scenario: Scenario) -> tuple[np.ndarray, ...]:
-    """Every node's force and follower parts in the kernel's layout (see ``network_loop``).
-
-    Memoized per process by the nodes' models and ΔT (a study's variants of a network,
-    repeated runs): the arrays are shared, nothing writes to them. (Not flagged
-    read-only: numba would compile the kernel a second time for read-only arrays.)
-    """
-    key = (tuple(spec.model for spec in scenario.nodes), float(scenario.dt))
-    return _node_layout(*key)
+def node_models(scenario: Scenario) -> NodeModels:
+    """Every node's force and follower parts (memoized per process by the nodes' models and
+    ΔT: the arrays are shared by the runs that use them, nothing writes to them)."""
+    return _node_models(tuple(spec.model for spec in scenario.nodes), float(scenario.dt))
 
 
 @functools.lru_cache(maxsize=512)
-def _node_layout(models_in: tuple, dt: float) -> tuple[np.ndarray, ...]:
-    models = [RemoteNode(model, dt) for model in models_in]
-    m = len(models)
-    force = [reaching_states(node.a, node.c[0]) for node in models]
-    follow = [reaching_states(node.a, node.c[1:]) for node in models]
+def _node_models(models_in: tuple, dt: float) -> NodeModels:
+    nodes = [RemoteNode(model, dt) for model in models_in]
+    m = len(nodes)
+    force = [reaching_states(node.a, node.c[0]) for node in nodes]
+    follow = [reaching_states(node.a, node.c[1:]) for node in nodes]
     nf = max(1, max(len(idx) for idx in force))
     npf = max(1, max(len(idx) for idx in follow))
     force_a, force_b, force_c = np.zeros((m, nf, nf)), np.zeros((m, nf)), np.zeros((m, nf))
     follow_a, follow_b = np.zeros((m, npf, npf)), np.zeros((m, npf))
     follow_c = np.zeros((m, 2, npf))
-    for i, node in enumerate(models):
+    for i, node in enumerate(nodes):
         sel, k = force[i], len(force[i])
         force_a[i, :k, :k] = node.a[np.ix_(sel, sel)]
         force_b[i, :k] = node.b[sel]
@@ -199,94 +183,79 @@ def _node_layout(models_in: tuple, dt: float) -> tuple[np.ndarray, ...]:
         follow_a[i, :k, :k] = node.a[np.ix_(sel, sel)]
         follow_b[i, :k] = node.b[sel]
         follow_c[i, :, :k] = node.c[1:, sel]
-    arrays = (np.array([len(i) for i in force], dtype=np.int64), force_a, force_b, force_c,
-              np.array([node.d[0] for node in models]),
-              np.array([len(i) for i in follow], dtype=np.int64), follow_a, follow_b, follow_c,
-              np.ascontiguousarray(np.array([node.d[1:] for node in models])))
-    return arrays   # shared by the runs that use these nodes: never written to
+    return NodeModels(
+        np.array([len(i) for i in force], dtype=np.int64), force_a, force_b, force_c,
+        np.array([node.d[0] for node in nodes]), np.array([len(i) for i in follow],
+                                                          dtype=np.int64),
+        follow_a, follow_b, follow_c, np.ascontiguousarray(np.array([node.d[1:]
+                                                                     for node in nodes])))
 
 
-def hub_arrays(hub: ImplicitEulerHub, config: ControllerConfig,
-               device: ImplicitEulerHub | None = None, device_xi: float | None = None,
-               sensing: VelocitySensing | None = None, device_force_max: float = math.inf
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``(hub_params, flags, link_params, q)`` of ``network_loop`` for a hub and controller
-    (``device``, ``device_xi``, ``sensing``: the simulated hub under ``hub.model_error`` and
-    its velocity sensor, ``device_force_max`` its force limit, as
-    :class:`~tcopc_ros.core.hub_core.HubCore` takes them)."""
-    model = hub.model
-    split = config.bounded_split
-    m = config.n_nodes
-    dev = device if device is not None else hub
-    dev_xi = float(device_xi) if device_xi is not None else config.xi
-    hub_params = np.array([hub.feedthrough, model.mass / hub.dt, model.stiffness, model.mass,
-                           config.xi, config.total_damping_max,
-                           split.total_max if split is not None else math.inf,
-                           config.tdpn_reserve, config.energy_reserve, config.reserve_power,
-                           dev.feedthrough, dev.model.mass / hub.dt, dev.model.stiffness,
-                           dev.model.mass, dev_xi,
-                           *error_box(model.mass, model.damping, model.stiffness, hub.dt,
-                                      config.model_error_bound).ravel(),
-                           sensing.resolution if sensing is not None else 0.0,
-                           config.tank_capacity, float(device_force_max)])
-    flags = np.array([_KINDS[config.kind], config.solver == "exact", split is not None,
-                      split is not None and split.diagonal, config.hub_index == "share",
-                      device is not None and device is not hub, config.robust,
-                      sensing is not None], dtype=np.int64)
-    weights = np.asarray(config.weights, dtype=float)
-    alpha_max = np.asarray(config.alpha_max, dtype=float)
-    if split is not None:
-        brake_gain = np.array(split.brake_shares, dtype=float)
-        brake_alpha = np.where(np.isfinite(alpha_max), alpha_max, math.inf)
-    else:
-        brake_gain, brake_alpha = weights, np.full(m, math.inf)
-    link_params = np.ascontiguousarray(np.stack([
-        weights, alpha_max, brake_gain, brake_alpha,
-        np.asarray(config.wave_impedance, dtype=float),
-        np.asarray(config.force_max, dtype=float)]))
-    return hub_params, flags, link_params, np.ascontiguousarray(config.q, dtype=float)
-
-
-def prepare(scenario: Scenario) -> KernelInputs:
-    """The kernel's arrays for ``scenario``."""
-    dt, total = scenario.dt, scenario.steps
+def scenario_hub_params(scenario: Scenario) -> HubParams:
+    """The hub step's parameters of a scenario (the model the controller believes, the
+    device that moves, its sensor and force limit), as the reference engine builds them."""
+    dt, dof = scenario.dt, scenario.dof
     device = ImplicitEulerHub(scenario.hub, dt)
     sensing = hub_sensing(scenario)
     if scenario.hub_believed is None:
-        hub_params, flags, link_params, q = hub_arrays(
-            device, scenario.controller, sensing=sensing,
-            device_force_max=scenario.device_force_max)
-    else:
-        hub_params, flags, link_params, q = hub_arrays(
-            ImplicitEulerHub(scenario.hub_believed, dt), scenario.controller, device,
-            scenario.device_xi, sensing, scenario.device_force_max)
+        return hub_params(device, scenario.controller, dof, sensing=sensing,
+                          device_force_max=scenario.device_force_max)
+    return hub_params(ImplicitEulerHub(scenario.hub_believed, dt), scenario.controller, dof,
+                      device, scenario.device_xi, sensing, scenario.device_force_max)
+
+
+def prepare_inputs(scenario: Scenario) -> KernelInputs:
+    """The kernel's records for ``scenario``."""
+    dt, total, dof = scenario.dt, scenario.steps, scenario.dof
+    hub = scenario_hub_params(scenario)
     faults = LineFaults(scenario)
     fwd, bwd, stale, releases = link_schedules(scenario, faults)
-    nodes = _node_arrays(scenario)
+    models = node_models(scenario)
     if scenario.controller.kind == "wave":
-        for b, feedthrough in zip(link_params[4], nodes[4]):
+        for b, feedthrough in zip(hub.wave_impedance, models.force_d):
             wave_node_denominator(float(b), float(feedthrough))
-    f_op = np.ascontiguousarray(scenario.operator_input.forces(total, dt), dtype=float)
-    return KernelInputs(float(dt), hub_params, flags, link_params, q, f_op, fwd, bwd,
-                        *nodes, int(scenario.dof), float(scenario.speed_limit), stale,
-                        releases, faults if faults.active else None,
-                        np.ascontiguousarray(sensing.noise) if sensing is not None
-                        else np.zeros((0, scenario.dof)))
+    f_op = scenario.operator_input.forces(total, dt)
+    run = RunInputs(np.ascontiguousarray(np.broadcast_to(f_op[:, None], (total, dof))),
+                    fwd, bwd, _no_messages(len(scenario.nodes), hub.width),
+                    float(scenario.speed_limit), False)
+    return KernelInputs(hub, models, run, stale, releases, faults if faults.active else None)
 
 
-def execute(inputs: KernelInputs, record: bool):
-    """Run the compiled loop on prepared inputs; its raw outputs (see ``network_loop``)."""
-    return network_loop(inputs.dt, inputs.hub_params, inputs.flags, inputs.link_params,
-                        inputs.q, inputs.f_op, inputs.fwd, inputs.bwd, inputs.force_n,
-                        inputs.force_a, inputs.force_b, inputs.force_c, inputs.force_d,
-                        inputs.follow_n, inputs.follow_a, inputs.follow_b, inputs.follow_c,
-                        inputs.follow_d, inputs.dof,
-                        inputs.speed_limit, bool(record), _NO_FORCES[inputs.dof],
-                        inputs.sense_noise)
+@functools.lru_cache(maxsize=64)
+def _no_messages(m: int, width: int) -> np.ndarray:
+    """``RunInputs.given`` meaning "computed from the node models" (shared, never written)."""
+    return np.zeros((0, m, width))
 
 
-def stat_dict(stats: np.ndarray, node_stats: np.ndarray) -> dict[str, object]:
-    """The loop's statistics by name (``STAT_NAMES`` and ``NODE_STAT_NAMES``)."""
-    out: dict[str, object] = dict(zip(STAT_NAMES, stats.tolist()))
-    out.update(zip(NODE_STAT_NAMES, node_stats))
-    return out
+def execute(inputs: KernelInputs, record: bool) -> KernelRun:
+    """Run the compiled loop on prepared records."""
+    run = inputs.run._replace(record=bool(record))
+    totals, traj, sent, hub = network_loop(inputs.hub, inputs.models, run)
+    steps = int(totals[0][0])
+    keep = steps if record else 0
+    return KernelRun(steps, Totals(*totals), Trajectories(*(a[:keep] for a in traj)), sent,
+                     HubState(*hub))
+
+
+def hub_sequence(params: HubParams, f_op: np.ndarray, rows: np.ndarray) -> KernelRun:
+    """The kernel's hub driven by given messages, without delay (the parity tests).
+
+    Parameters
+    ----------
+    params : HubParams
+    f_op : ndarray, shape (N, dof)
+        The operator's force per step, N.
+    rows : ndarray, shape (N, M, width)
+        The messages as received per step (a row with a non-finite value: a lost sample).
+    """
+    total, m = rows.shape[0], rows.shape[1]
+    one, none = np.ones(m, dtype=np.int64), np.zeros((m, 1, 1))
+    models = NodeModels(one, none, np.zeros((m, 1)), np.zeros((m, 1)), np.zeros(m), one, none,
+                        np.zeros((m, 1)), np.zeros((m, 2, 1)), np.zeros((m, 2)))
+    run = RunInputs(np.ascontiguousarray(f_op, dtype=float),
+                    np.full((m, total), -1, dtype=np.int64),
+                    np.ascontiguousarray(np.broadcast_to(np.arange(total), (m, total))),
+                    np.ascontiguousarray(rows, dtype=float), math.inf, True)
+    totals, traj, sent, hub = network_loop(params, models, run)
+    return KernelRun(int(totals[0][0]), Totals(*totals), Trajectories(*traj), sent,
+                     HubState(*hub))

@@ -52,18 +52,28 @@ def held_and_stale(release: np.ndarray, dt: float, receiver_first: bool,
         Samples released after a newer one (both due by the last poll).
     """
     n = release.shape[0]
-    r = release.copy()
-    if receiver_first:
-        for j in range(n):
-            earliest = j * dt + 0.5 * dt
-            if earliest > r[j]:
-                r[j] = earliest
+    # one backward sweep: the suffix minimum of the release times (a receiver that polls
+    # first sees a sample at the earliest half a step after it was sent) and the stale
+    # count (a due sample released after a newer due one)
     suffix_min = np.empty(n)
     low = np.inf
+    later = np.inf          # earliest release among the due samples sent after j
+    last = (n - 1) * dt + eps
+    stale = 0
     for j in range(n - 1, -1, -1):
-        if r[j] < low:
-            low = r[j]
+        r = release[j]
+        if receiver_first:
+            earliest = j * dt + 0.5 * dt
+            if earliest > r:
+                r = earliest
+        if r < low:
+            low = r
         suffix_min[j] = low
+        if r <= last:
+            if later < r:
+                stale += 1
+            elif r < later:
+                later = r
     held = np.empty(n, dtype=np.int64)
     p = 0
     for k in range(n):
@@ -71,16 +81,6 @@ def held_and_stale(release: np.ndarray, dt: float, receiver_first: bool,
         while p < n and suffix_min[p] <= poll:
             p += 1
         held[k] = p - 1
-    stale = 0
-    if n:
-        last = (n - 1) * dt + eps
-        later = np.inf          # earliest release among the due samples sent after j
-        for j in range(n - 1, -1, -1):
-            due = r[j] <= last
-            if due and later < r[j]:
-                stale += 1
-            if due and r[j] < later:
-                later = r[j]
     return held, stale
 
 
