@@ -39,18 +39,76 @@ BIN = Path(sys.executable).parent
 
 @dataclass(frozen=True)
 class Job:
-    """Commands (run from the repository root, ``{out}`` the job's folder) and the pages
-    whose tables they regenerate."""
+    """Commands (run from the repository root, ``{out}`` the job's folder), the pages whose
+    tables they regenerate and the tables the docs derive from the study's results (the
+    name of a function below, which writes them into the job's folder as markdown)."""
 
     commands: tuple[str, ...]
     pages: tuple[str, ...]
+    derived: tuple[str, ...] = ()
+
+
+def _results(folder: Path, columns: list[str]) -> list[dict]:
+    import pyarrow.parquet as pq
+
+    return pq.read_table(folder / "study" / "results.parquet", columns=columns).to_pylist()
+
+
+def _median(values) -> float:
+    import numpy as np
+
+    values = [v for v in values if v is not None and math.isfinite(v)]
+    return float(np.median(values)) if values else math.nan
+
+
+def bounds_tables(folder: Path) -> str:
+    """docs/robustness.md's bound sweep: stable share and median carried deficit per bound
+    and policy, over the first 20 networks and over all."""
+    rows = _results(folder, ["replicate", "variant", "controller.alpha_max", "diverged",
+                             "uncompensated_deficit"])
+    bounds = sorted({r["controller.alpha_max"] for r in rows})
+    out = []
+    for first in (20, None):
+        chosen = [r for r in rows if first is None or r["replicate"] < first]
+        out.append("| alpha_max, N·s/m | " + " | ".join(f"{b:g}" for b in bounds) + " |")
+        for policy in ("carry", "redistribute"):
+            cells_s, cells_d = [], []
+            for b in bounds:
+                runs = [r for r in chosen if r["variant"] == policy
+                        and r["controller.alpha_max"] == b]
+                stable = sum(not r["diverged"] for r in runs) / len(runs)
+                cells_s.append(f"{100 * stable:.4g} %")
+                cells_d.append(f"{_median(r['uncompensated_deficit'] for r in runs):.4g}")
+            out.append(f"| stable, {policy} | " + " | ".join(cells_s) + " |")
+            out.append(f"| median carried deficit, {policy} | " + " | ".join(cells_d) + " |")
+    return "\n".join(out) + "\n"
+
+
+def peak_force_table(folder: Path) -> str:
+    """docs/usable.md's largest damping forces: per variant the median, 10 % and 90 %
+    points and the least of ``peak_force_modification``, and the shares within 40 N, 1 kN."""
+    import numpy as np
+
+    rows = _results(folder, ["variant", "peak_force_modification"])
+    out = []
+    for variant in dict.fromkeys(r["variant"] for r in rows):
+        force = np.array([r["peak_force_modification"] for r in rows
+                          if r["variant"] == variant
+                          and r["peak_force_modification"] is not None], dtype=float)
+        force = force[np.isfinite(force)]
+        if force.size == 0:
+            continue
+        out.append(f"| {variant} | {np.median(force):.6g} | {np.percentile(force, 10):.6g} | "
+                   f"{np.percentile(force, 90):.6g} | {force.min():.6g} | "
+                   f"{100 * np.mean(force <= 40):.4g} % | {100 * np.mean(force <= 1e3):.4g} % |")
+    return "\n".join(out) + "\n"
 
 
 JOBS: dict[str, Job] = {
     "robustness": Job(("tcopc_study --study studies/robustness.yaml --out {out}/study "
                        "--no-figures",), ("robustness.md",)),
     "bounds": Job(("tcopc_study --study studies/bounds.yaml --out {out}/study --no-figures",),
-                  ("robustness.md",)),
+                  ("robustness.md",), ("bounds_tables",)),
     "baselines": Job(("tcopc_study --study studies/baselines.yaml --out {out}/study "
                       "--no-figures",), ("baselines.md",)),
     "baselines-perturbed": Job(("tcopc_study --study studies/baselines-perturbed.yaml "
@@ -60,7 +118,7 @@ JOBS: dict[str, Job] = {
                    "--no-figures",
                    "python scripts/usable_figure.py --results {out}/study",
                    "python scripts/usable_figure.py --results {out}/study "
-                   "--reference tdpa-dev40"), ("usable.md",)),
+                   "--reference tdpa-dev40"), ("usable.md",), ("peak_force_table",)),
     "model_error": Job(("tcopc_study --study studies/model_error.yaml --out {out}/study "
                         "--runs 200 --no-figures",
                         "python scripts/usable_figure.py --results {out}/study"),
@@ -196,6 +254,13 @@ def run_job(name: str, job: Job, out: Path) -> None:
               file=sys.stderr, flush=True)
 
 
+def derive(name: str, job: Job, out: Path) -> None:
+    """Write the job's derived tables (from the study's results) into its folder."""
+    for function in job.derived:
+        (out / name / f"{function}.md").write_text(globals()[function](out / name),
+                                                   encoding="utf-8")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True, help="folder for the regenerated outputs")
@@ -213,6 +278,7 @@ def main(argv: list[str] | None = None) -> int:
             run_job(name, JOBS[name], args.out)
     pages: dict[str, dict] = {}
     for name in names:
+        derive(name, JOBS[name], args.out)
         for page in JOBS[name].pages:
             rows = pages.setdefault(page, {})
             for label, found in regenerated_rows(args.out / name).items():

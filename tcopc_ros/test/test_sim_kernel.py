@@ -202,19 +202,19 @@ def test_kernel_hub_is_hub_core(kind, solver, policy, q_shape, dof):
         run = hub_sequence(params, f_op, rows)
         traj, totals = run.trajectories, run.totals
         assert run.steps == steps
-        out = {name: [] for name in ("output", "received", "modified", "alpha", "energy",
+        out = {name: [] for name in ("output", "forces_received", "forces_modified", "alpha", "energy",
                                      "energy_uncontrolled", "braked", "hub_energy",
-                                     "position", "true_energy")}
+                                     "hub_position", "true_energy")}
         true_min = math.inf
         for n in range(steps):
             y, got, gain, direction, alpha, e, e_unc, held = core.step_raw(
                 f_op[n].tolist(), rows[n].tolist())
             true_min = min(true_min, core.true_energy)
-            for name, value in (("output", y), ("received", got),
-                                ("modified", np.asarray(got) + np.outer(gain, direction)),
+            for name, value in (("output", y), ("forces_received", got),
+                                ("forces_modified", np.asarray(got) + np.outer(gain, direction)),
                                 ("alpha", alpha), ("energy", e), ("energy_uncontrolled", e_unc),
                                 ("braked", held), ("hub_energy", core.hub_energy()),
-                                ("position", core.position), ("true_energy", core.true_energy)):
+                                ("hub_position", core.position), ("true_energy", core.true_energy)):
                 out[name].append(value)
         for name, values in out.items():
             assert same(getattr(traj, name), values), (trial, name)

@@ -48,54 +48,48 @@ def simulate_compiled(scenario: Scenario,
                       progress: Callable[[int, int], None] | None = None) -> SimResult:
     """Run ``scenario`` with the compiled kernel, keeping every trajectory.
 
-    Same result as :func:`~tcopc_ros.sim.simulator.simulate` to round-off.
-    ``progress(step, total)`` is called before and after the run (a 20 s run takes
+    The reference engine's trajectories (:func:`~tcopc_ros.sim.simulator.simulate`), bit
+    for bit. ``progress(step, total)`` is called before and after the run (a 20 s run takes
     milliseconds).
     """
-    total, dt = scenario.steps, scenario.dt
     if progress is not None:
-        progress(0, total)
+        progress(0, scenario.steps)
     with single_threaded_blas():
         inputs = prepare_inputs(scenario)
     result = execute(inputs, record=True)
-    n, traj, hub = result.steps, result.trajectories, result.hub_state
+    n, hub = result.steps, result.hub_state
     if progress is not None:
-        progress(n, total)
+        progress(n, scenario.steps)
+    trajectories = result.trajectories._asdict()
+    if not scenario.true_energy_apart:  # None: the true energy is the observed one
+        trajectories["true_energy"] = None
     return SimResult(
-        scenario=scenario, time=np.arange(n) * dt,
-        operator_force=inputs.run.operator_force[:n].copy(), output=traj.output,
-        hub_position=traj.position, forces_received=traj.received,
-        forces_modified=traj.modified, alpha=traj.alpha, energy=traj.energy,
-        energy_uncontrolled=traj.energy_uncontrolled, hub_energy=traj.hub_energy,
-        operator_work=traj.operator_work, dissipated=traj.dissipated,
-        follower_velocity=traj.follower_velocity, follower_position=traj.follower_position,
-        braked=traj.braked, diverged=bool(result.totals.diverged[0]),
-        stale_dropped=inputs.stale_until(n), forces_sent=result.node_forces[:n],
-        node_command=traj.command, fault_counts=inputs.fault_counts_until(n),
-        true_energy=traj.true_energy if scenario.true_energy_apart else None,
+        scenario=scenario, time=np.arange(n) * scenario.dt,
+        operator_force=inputs.run.operator_force[:n].copy(), **trajectories,
+        diverged=bool(result.totals.diverged[0]), stale_dropped=inputs.stale_until(n),
+        forces_sent=result.node_forces[:n], fault_counts=inputs.fault_counts_until(n),
         saturated_steps=int(hub.saturated_steps[0]) if scenario.saturating else None,
         tank_vented=float(hub.tank_vented[0]) if scenario.controller.tanked else None)
 
 
+#: The totals a run of no steps reports as 0 (``stats_from_result``'s extremes of nothing).
+_ZERO_WHEN_EMPTY = ("min_energy", "final_energy", "hub_energy_max", "injected_energy",
+                    "speed_peak", "speed_final", "settling_time", "peak_force_modification",
+                    "true_min_energy", "node_energy_final", "node_energy_min",
+                    "node_power_peak", "channel_energy_min")
+
+
 def run_totals(result: KernelRun) -> dict[str, Any]:
-    """The loop's statistics by name (:class:`~.loop.Totals` and the hub's counters); the
-    extremes of a run of no steps are 0, as :func:`~tcopc_ros.sim.summary.stats_from_result`
-    gives them."""
-    totals, hub = result.totals, result.hub_state
+    """The loop's statistics by name (:class:`~.loop.Totals` and the hub's counters)."""
+    hub = result.hub_state
     out: dict[str, Any] = {name: (value[0].item() if value.shape == (1,) else value)
-                           for name, value in zip(totals._fields, totals)}
+                           for name, value in zip(result.totals._fields, result.totals)}
     out.update(dissipated=hub.dissipated.copy(), rejected_forces=int(hub.rejected_forces[0]),
                rejected_operator=int(hub.rejected_operator[0]),
                saturated_steps=int(hub.saturated_steps[0]),
                tank_vented=float(hub.tank_vented[0]))
     if result.steps == 0:
-        m = hub.dissipated.shape[0]
-        for name in ("min_energy", "final_energy", "hub_energy_max", "injected_energy",
-                     "speed_peak", "speed_final", "settling_time", "peak_force_modification",
-                     "true_min_energy"):
-            out[name] = 0.0
-        for name in ("node_energy", "node_energy_min", "node_power_peak", "channel_energy_min"):
-            out[name] = np.zeros(m)
+        out.update({name: 0.0 * out[name] for name in _ZERO_WHEN_EMPTY})
     return out
 
 
@@ -105,26 +99,24 @@ def stats_compiled(scenario: Scenario) -> RunStats:
         inputs = prepare_inputs(scenario)
     result = execute(inputs, record=False)
     s = run_totals(result)
-    settling = s["settling_time"]
     stale = inputs.stale_until(result.steps)
     return RunStats(
-        steps=result.steps, diverged=bool(s["diverged"]),
-        stale_dropped=int(sum(stale)), min_energy=s["min_energy"],
-        final_energy=s["final_energy"], hub_energy_max=s["hub_energy_max"],
-        injected_energy=s["injected_energy"], speed_peak=s["speed_peak"],
-        speed_final=s["speed_final"],
-        settling_time=None if math.isnan(settling) else settling,
-        final_position=result.position, dissipated=s["dissipated"],
-        peak_force_modification=s["peak_force_modification"],
-        braked_steps=int(s["held_steps"]), sum_sq_modification=s["sum_sq_modification"],
-        sum_sq_received=s["sum_sq_received"], sum_sq_sync=s["sum_sq_sync"],
-        sum_sq_transparency=s["sum_sq_transparency"], sum_sq_exerted=s["sum_sq_exerted"],
-        node_energy_final=s["node_energy"], node_energy_min=s["node_energy_min"],
-        node_power_peak=s["node_power_peak"], channel_energy_min=s["channel_energy_min"],
-        stale_lines=stale, fault_counts=inputs.fault_counts_until(result.steps),
+        **{name: s[name] for name in _STATS_BY_NAME}, steps=result.steps,
+        diverged=bool(s["diverged"]), braked_steps=int(s["braked_steps"]),
+        stale_dropped=int(sum(stale)), stale_lines=stale,
+        settling_time=None if math.isnan(s["settling_time"]) else s["settling_time"],
+        final_position=result.position, fault_counts=inputs.fault_counts_until(result.steps),
         true_min_energy=s["true_min_energy"] if scenario.true_energy_apart else None,
         saturated_steps=s["saturated_steps"] if scenario.saturating else None,
         tank_vented=s["tank_vented"] if scenario.controller.tanked else None)
+
+
+#: RunStats fields the kernel's totals give as they are.
+_STATS_BY_NAME = ("min_energy", "final_energy", "hub_energy_max", "injected_energy",
+                  "speed_peak", "speed_final", "dissipated", "peak_force_modification",
+                  "sum_sq_modification", "sum_sq_received", "sum_sq_sync", "sum_sq_transparency",
+                  "sum_sq_exerted", "node_energy_final", "node_energy_min", "node_power_peak",
+                  "channel_energy_min")
 
 
 def summarize_compiled(scenarios: Sequence[Scenario],

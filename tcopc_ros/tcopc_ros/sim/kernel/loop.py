@@ -87,8 +87,8 @@ class Lines(NamedTuple):
 
 
 class Totals(NamedTuple):
-    """The run's statistics (:class:`~tcopc_ros.sim.summary.RunStats`'s definitions);
-    one-element arrays are scalars."""
+    """The run's statistics, named as :class:`~tcopc_ros.sim.summary.RunStats` names them
+    (one-element arrays are scalars; (M,) arrays per node), and their scratch."""
 
     steps: np.ndarray
     diverged: np.ndarray
@@ -100,18 +100,18 @@ class Totals(NamedTuple):
     speed_final: np.ndarray
     settling_time: np.ndarray
     peak_force_modification: np.ndarray
-    held_steps: np.ndarray
+    braked_steps: np.ndarray
     sum_sq_transparency: np.ndarray
     sum_sq_exerted: np.ndarray
     true_min_energy: np.ndarray
-    sum_sq_modification: np.ndarray     #: (M,)
-    sum_sq_received: np.ndarray         #: (M,)
-    sum_sq_sync: np.ndarray             #: (M,)
-    node_energy: np.ndarray             #: (M,) J, ΔT Σ u'_iᵀy
-    node_energy_min: np.ndarray         #: (M,)
-    node_power_peak: np.ndarray         #: (M,)
-    channel_energy: np.ndarray          #: (M,) J, the link's energy (hub port − node port)
-    channel_energy_min: np.ndarray      #: (M,)
+    sum_sq_modification: np.ndarray
+    sum_sq_received: np.ndarray
+    sum_sq_sync: np.ndarray
+    node_energy_final: np.ndarray       #: J, ΔT Σ u'_iᵀy
+    node_energy_min: np.ndarray
+    node_power_peak: np.ndarray
+    channel_energy: np.ndarray          #: J, the link's energy (hub port − node port)
+    channel_energy_min: np.ndarray
     speeds: np.ndarray                  #: (N,) |y| per step
     last_exceed: np.ndarray             #: [n] the last step above 1 % of the peak speed
     all_finite: np.ndarray              #: [bool]
@@ -120,13 +120,13 @@ class Totals(NamedTuple):
 
 
 class Trajectories(NamedTuple):
-    """Every signal per step (first axis: step; length 0 unless recorded)."""
+    """Every signal per step, named as :class:`~tcopc_ros.sim.simulator.SimResult` names
+    them (first axis: step; length 0 unless recorded)."""
 
     output: np.ndarray
-    position: np.ndarray
-    velocity: np.ndarray
-    received: np.ndarray
-    modified: np.ndarray
+    hub_position: np.ndarray
+    forces_received: np.ndarray
+    forces_modified: np.ndarray
     alpha: np.ndarray
     energy: np.ndarray
     energy_uncontrolled: np.ndarray
@@ -136,7 +136,7 @@ class Trajectories(NamedTuple):
     follower_velocity: np.ndarray
     follower_position: np.ndarray
     braked: np.ndarray
-    command: np.ndarray
+    node_command: np.ndarray
     true_energy: np.ndarray
 
 
@@ -184,10 +184,10 @@ def new_totals(m: int, dof: int, total: int) -> Totals:
 
 @register_jitable
 def new_trajectories(m: int, dof: int, rec: int) -> Trajectories:
-    return Trajectories(np.empty((rec, dof)), np.empty((rec, dof)), np.empty((rec, dof)),
-                        np.empty((rec, m, dof)), np.empty((rec, m, dof)), np.empty((rec, m)),
-                        np.empty(rec), np.empty(rec), np.empty(rec), np.empty(rec),
-                        np.empty((rec, m)), np.empty((rec, m, dof)), np.empty((rec, m, dof)),
+    return Trajectories(np.empty((rec, dof)), np.empty((rec, dof)), np.empty((rec, m, dof)),
+                        np.empty((rec, m, dof)), np.empty((rec, m)), np.empty(rec),
+                        np.empty(rec), np.empty(rec), np.empty(rec), np.empty((rec, m)),
+                        np.empty((rec, m, dof)), np.empty((rec, m, dof)),
                         np.empty(rec, dtype=np.bool_), np.empty((rec, m, dof)), np.empty(rec))
 
 
@@ -358,7 +358,7 @@ def accumulate(p, s, w, lines, totals, n: int) -> float:
     totals.hub_energy_max[0] = _max_nan(totals.hub_energy_max[0], w.stored_energy[0])
     totals.injected_energy[0] = _max_nan(totals.injected_energy[0], s.operator_work[0])
     if w.braked[0]:
-        totals.held_steps[0] += 1
+        totals.braked_steps[0] += 1
     for k in range(p.dof):
         felt[k] = 0.0
         exerted[k] = 0.0
@@ -384,8 +384,9 @@ def accumulate(p, s, w, lines, totals, n: int) -> float:
         channel = totals.channel_energy[i] + dt * (power - lines.node_power[i])
         totals.channel_energy[i] = channel
         totals.channel_energy_min[i] = _min_nan(totals.channel_energy_min[i], channel)
-        totals.node_energy[i] = totals.node_energy[i] + dt * power
-        totals.node_energy_min[i] = _min_nan(totals.node_energy_min[i], totals.node_energy[i])
+        totals.node_energy_final[i] = totals.node_energy_final[i] + dt * power
+        totals.node_energy_min[i] = _min_nan(totals.node_energy_min[i],
+                                             totals.node_energy_final[i])
         totals.node_power_peak[i] = _max_nan(totals.node_power_peak[i], abs(power))
     totals.peak_force_modification[0] = peak
     transp2 = 0.0
@@ -404,14 +405,13 @@ def record(p, s, w, traj, n: int) -> None:
     """Stage 5: the trajectories of step ``n``."""
     for k in range(p.dof):
         traj.output[n, k] = w.output[k]
-        traj.position[n, k] = s.position[k]
-        traj.velocity[n, k] = s.velocity[k]
+        traj.hub_position[n, k] = s.position[k]
     for i in range(s.forces.shape[0]):
         traj.alpha[n, i] = w.alpha[i]
         traj.dissipated[n, i] = s.dissipated[i]
         for k in range(p.dof):
-            traj.received[n, i, k] = s.forces[i, k]
-            traj.modified[n, i, k] = s.forces[i, k] + w.gain[i] * w.direction[k]
+            traj.forces_received[n, i, k] = s.forces[i, k]
+            traj.forces_modified[n, i, k] = s.forces[i, k] + w.gain[i] * w.direction[k]
     traj.energy[n] = s.energy[0]
     traj.energy_uncontrolled[n] = w.energy_uncontrolled[0]
     traj.hub_energy[n] = w.stored_energy[0]
@@ -528,7 +528,7 @@ def network_loop(params, models, inputs):
                                              ref(held[6]), ref(held[7]))
     n_done = total
     for n in range(total):
-        step_nodes(p, nodes, run, links, n, out.command)
+        step_nodes(p, nodes, run, links, n, out.node_command)
         release_to_hub(p, run, links, n)
         hub_step(p, s, w, run.operator_force[n], links.rows)
         keep_outputs(p, s, w, links, n)
