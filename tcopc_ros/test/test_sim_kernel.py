@@ -202,8 +202,8 @@ def test_kernel_hub_is_hub_core(kind, solver, policy, q_shape, dof):
         run = hub_sequence(params, f_op, rows)
         traj, totals = run.trajectories, run.totals
         assert run.steps == steps
-        out = {name: [] for name in ("output", "forces_received", "forces_modified", "alpha", "energy",
-                                     "energy_uncontrolled", "braked", "hub_energy",
+        out = {name: [] for name in ("output", "forces_received", "forces_modified", "alpha",
+                                     "energy", "energy_uncontrolled", "braked", "hub_energy",
                                      "hub_position", "true_energy")}
         true_min = math.inf
         for n in range(steps):
@@ -214,7 +214,8 @@ def test_kernel_hub_is_hub_core(kind, solver, policy, q_shape, dof):
                                 ("forces_modified", np.asarray(got) + np.outer(gain, direction)),
                                 ("alpha", alpha), ("energy", e), ("energy_uncontrolled", e_unc),
                                 ("braked", held), ("hub_energy", core.hub_energy()),
-                                ("hub_position", core.position), ("true_energy", core.true_energy)):
+                                ("hub_position", core.position),
+                                ("true_energy", core.true_energy)):
                 out[name].append(value)
         for name, values in out.items():
             assert same(getattr(traj, name), values), (trial, name)
