@@ -28,6 +28,7 @@ from .core.traces import MAX_TRACE_BYTES, TraceFiles, read_bounded_text
 from .errors import ConfigError, UnknownKeyError
 
 __all__ = ["BUILTIN_SCENARIOS", "NODE_NAME_RE", "RESERVED_NODE_NAMES", "NodeSpec", "Scenario",
+           "DevicePort",
            "YamlLoader", "check_document", "load_scenario", "load_yaml_file", "load_yaml_text",
            "yaml_safe_load",
            "parse_scenario", "parse_q_text", "validate_node_names"]
@@ -35,7 +36,7 @@ __all__ = ["BUILTIN_SCENARIOS", "NODE_NAME_RE", "RESERVED_NODE_NAMES", "NodeSpec
 BUILTIN_SCENARIOS = ("paper-impulse", "paper-sine")
 
 _TOP_KEYS = {"name", "dt", "duration", "dof", "hub", "input", "controller", "nodes", "divergence",
-             "fault_seed", "files"}
+             "fault_seed", "files", "device"}
 _HUB_KEYS = {"model", "mass", "damping", "stiffness", "xi", "model_error",
              "model_error_bound", "velocity_noise", "velocity_resolution", "force_max"}
 #: The hub parameters ``hub.model_error`` may name (relative errors of each).
@@ -45,6 +46,9 @@ _CONTROLLER_KEYS = {"kind", "solver", "q", "alpha_max", "bound_policy", "hub_ind
                     "reserve_power", "tank_capacity"}
 _NODE_KEYS = {"name", "impedance", "follower_bandwidth", "delay", "faults"}
 _DIVERGENCE_KEYS = {"speed_limit"}
+_DEVICE_KEYS = {"rate", "latency", "operator_force", "watchdog"}
+#: How the hub learns the operator's force at the device port.
+OPERATOR_FORCE_SOURCES = ("estimated", "measured")
 
 #: Node names become ROS topic-name tokens (``link/<name>/cmd_out``) and file names
 #: (``logs/<name>.log``): ASCII letter first, then letters, digits or underscores.
@@ -78,6 +82,35 @@ class NodeSpec:
     @property
     def name(self) -> str:
         return self.model.name
+
+
+@dataclass(frozen=True)
+class DevicePort:
+    """``device:``: the hub drives a device it does not simulate (docs/device.md).
+
+    Attributes
+    ----------
+    rate : float
+        The device's servo rate, Hz (default: the hub's).
+    latency : float
+        How long a command takes from the hub to the device, s (default 0).
+    operator_measured : bool
+        The device measures the operator's force (CRTK ``measured_cf``); else the hub
+        estimates it from the motion (``operator_force: estimated``, the default).
+    watchdog : float
+        A device state older than this is not used: the hub commands the device limp, s
+        (default: 5 hub periods or 2 device periods, the longer).
+    """
+
+    rate: float
+    latency: float
+    operator_measured: bool
+    watchdog: float
+
+    @property
+    def dt(self) -> float:
+        """The device's servo period, s."""
+        return 1.0 / self.rate
 
 
 @dataclass(frozen=True)
@@ -147,6 +180,8 @@ class Scenario:
     velocity_resolution: float = 0.0
     #: ``hub.force_max``: the largest force the device renders, N
     device_force_max: float = math.inf
+    #: ``device:``: the hub drives a device it does not simulate (None: it simulates it)
+    device_port: DevicePort | None = None
 
     @property
     def sensed(self) -> bool:
@@ -165,7 +200,8 @@ class Scenario:
         on its own (``true_min_energy``): the device apart, or a tcopc energy tank (the
         energy it vents was the network's)."""
         c = self.controller
-        return self.device_apart or (c.tanked and c.kind == "tcopc")
+        return self.device_apart or (c.tanked and c.kind == "tcopc") or \
+            self.device_port is not None
 
     @property
     def saturating(self) -> bool:
@@ -617,6 +653,8 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
     div_raw = _check_keys(raw.get("divergence", {}), _DIVERGENCE_KEYS, "divergence")
     speed_limit = _positive(div_raw.get("speed_limit", 1000.0), "divergence.speed_limit", "m/s")
 
+    port = _device_port(raw.get("device"), dt, controller)
+
     fault_seed = raw.get("fault_seed", 0)
     if isinstance(fault_seed, bool) or not isinstance(fault_seed, int) or \
             not 0 <= fault_seed < 2**31:
@@ -632,7 +670,28 @@ def parse_scenario(raw: Any, base_dir: Path | None = None) -> Scenario:
                     fault_seed=fault_seed, trace_texts=dict(traces.texts),
                     hub_believed=believed,
                     device_xi=output_feedback_passivity_index(hub) if believed else None,
-                    **device)
+                    device_port=port, **device)
+
+
+def _device_port(raw: Any, dt: float, controller) -> DevicePort | None:
+    """The scenario's ``device:`` section (None: the hub simulates its device)."""
+    if raw is None:
+        return None
+    raw = _check_keys(raw, _DEVICE_KEYS, "device")
+    rate = _real(raw.get("rate", 1.0 / dt), "device.rate", "a servo rate > 0 and <= 1e5 Hz",
+                 0.0, 1e5, lower_open=True)
+    latency = _real(raw.get("latency", 0.0), "device.latency",
+                    "a command latency >= 0 and <= 1 s", 0.0, 1.0)
+    source = raw.get("operator_force", "estimated")
+    if source not in OPERATOR_FORCE_SOURCES:
+        raise ConfigError("device.operator_force", "one of " + ", ".join(OPERATOR_FORCE_SOURCES),
+                          source)
+    watchdog = _real(raw.get("watchdog", max(5.0 * dt, 2.0 / rate)), "device.watchdog",
+                     "a time > 0 and <= 10 s", 0.0, 10.0, lower_open=True)
+    if controller.kind in ("tdpn", "wave"):
+        raise ConfigError("controller.kind", "tcopc, tdpa or none with a device: section (the "
+                          "tdpn/wave channel ends need the hub's own period)", controller.kind)
+    return DevicePort(rate, latency, source == "measured", watchdog)
 
 
 def _believed_model(hub: HubModel, raw: Any) -> HubModel | None:

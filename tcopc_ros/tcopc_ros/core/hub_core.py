@@ -22,6 +22,8 @@ from .controller import ControllerConfig
 from .hub import ImplicitEulerHub
 from .sensing import VelocitySensing
 from .step import hub_params, hub_step, new_state, new_work
+from .step.records import new_port_sample
+from .step.stages import port_step
 
 __all__ = ["HubStep", "HubCore", "RawStep"]
 
@@ -103,6 +105,9 @@ class HubCore:
     compiled : bool, optional
         Run the step compiled (default: numba, the code loaded from the disk cache) or as
         plain Python (the same source, no numba: a cheaper start, a slower step).
+    device_port : bool, optional
+        The device is outside (docs/device.md): ``hub`` is the model believed of it, at the
+        port's prediction interval; step with :meth:`step_port`.
 
     Attributes
     ----------
@@ -115,13 +120,14 @@ class HubCore:
                  device: ImplicitEulerHub | None = None,
                  device_xi: float | None = None,
                  sensing: VelocitySensing | None = None,
-                 device_force_max: float = math.inf, compiled: bool = True) -> None:
+                 device_force_max: float = math.inf, compiled: bool = True,
+                 device_port: bool = False) -> None:
         self.hub = hub
         self.config = config
         self.dof = int(dof)
         self.device = device if device is not None else hub
         self.params = hub_params(hub, config, self.dof, device, device_xi, sensing,
-                                 device_force_max)
+                                 device_force_max, device_port)
         self.state = new_state(self.params)
         self.work = new_work(self.params)
         #: values per link message: dof, or dof + 1 with the energy element (tdpn, wave)
@@ -130,15 +136,30 @@ class HubCore:
         self._rows = np.zeros((config.n_nodes, self.message_width))
         #: whether the step runs compiled (else the same source as plain Python)
         self.compiled = bool(compiled)
+        #: device port: the newest device state, filled by :meth:`step_port`
+        self.sample = new_port_sample(self.params)
         if self.compiled:
             # numba is imported here, not with the module: only a compiled core pays for it
-            from .step.compiled import entry, hold_records, hub_step_compiled
+            from .step.compiled import (
+                entry,
+                hold_records,
+                hold_sample,
+                hub_step_compiled,
+                port_step_compiled,
+            )
 
             # the compiled step works on the records by reference (core/step/byref.py): the
             # holders borrow the arrays of params/state/work, which this object keeps alive
-            self._args = (*hold_records(self.params, self.state, self.work), self._f_op,
-                          self._rows)
-            self._step = entry(hub_step_compiled, *self._args)
+            held = hold_records(self.params, self.state, self.work)
+            if device_port:
+                self._args = (*held, hold_sample(self.sample), self._rows)
+                self._step = entry(port_step_compiled, *self._args)
+            else:
+                self._args = (*held, self._f_op, self._rows)
+                self._step = entry(hub_step_compiled, *self._args)
+        elif device_port:
+            self._args = (self.params, self.state, self.work, self.sample, self._rows)
+            self._step = port_step
         else:
             self._args = (self.params, self.state, self.work, self._f_op, self._rows)
             self._step = hub_step
@@ -277,6 +298,10 @@ class HubCore:
         HubStep
         """
         self.step_arrays(operator_force, forces)
+        return self.last_step()
+
+    def last_step(self) -> HubStep:
+        """The last step's :class:`HubStep` (of :meth:`step_arrays`, :meth:`step_port`...)."""
         w, s = self.work, self.state
         received = s.forces.copy()
         return HubStep(
@@ -291,6 +316,43 @@ class HubCore:
         :meth:`step`, anything NumPy turns into the shapes (dof,) and (M, width))."""
         self._f_op[:] = operator_force
         self._rows[:] = np.reshape(forces, self._rows.shape)
+        self._step(*self._args)
+
+    def step_port(self, rows, stamp: float = math.nan, velocity=None, position=None,
+                  operator=None, fresh: bool = True, limp: bool = False) -> None:
+        """A device-port step (``device_port``): the newest device state and every link's
+        newest message in, the force the device must render in :attr:`state` ``.command``
+        and the velocity the links are sent in :attr:`work` ``.output``.
+
+        Parameters
+        ----------
+        rows : array_like, shape (M, width)
+            As :meth:`step`'s ``forces``.
+        stamp : float
+            The state's stamp, s (device time; the energy is integrated over the stamps).
+        velocity, position : array_like, shape (dof,)
+            The measured velocity (m/s) and position (m).
+        operator : array_like, shape (dof,), optional
+            The operator's force as the device measures it, N (None: estimated).
+        fresh : bool
+            A state not given before (False: no new state this step).
+        limp : bool
+            No fresh state within the watchdog: command no force.
+        """
+        d = self.sample
+        d.fresh[0], d.limp[0] = fresh, limp
+        if fresh:
+            d.stamp[0] = stamp
+            d.velocity[:] = velocity
+            d.position[:] = position
+            d.operator_measured[0] = operator is not None
+            if operator is not None:
+                d.operator[:] = operator
+        self.step_sample(rows)
+
+    def step_sample(self, rows) -> None:
+        """:meth:`step_port` on the device state already in :attr:`sample`."""
+        self._rows[:] = np.reshape(rows, self._rows.shape)
         self._step(*self._args)
 
     def step_raw(self, f_op: list[float], rows: list[list[float]]) -> RawStep:

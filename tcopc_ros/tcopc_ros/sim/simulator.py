@@ -30,6 +30,8 @@ from ..core.ports import PlainPort, node_port
 from ..core.remote import RemoteNode
 from ..core.sensing import VelocitySensing, noise_sequence
 from ..scenario import Scenario
+from ..core.device import advance_port, port_truth
+from .device_port import port_run
 from .faults import delay_line, line_counts
 
 __all__ = ["SimResult", "simulate", "build_network"]
@@ -97,7 +99,12 @@ def build_network(scenario: Scenario) -> tuple[HubCore, list[RemoteNode], list[D
     dof = scenario.dof
     device = ImplicitEulerHub(scenario.hub, scenario.dt)
     sensing = hub_sensing(scenario)
-    if scenario.hub_believed is None:
+    if scenario.device_port is not None:    # the device is outside: the hub believes a model
+        interval = max(scenario.dt, scenario.device_port.dt)
+        hub = HubCore(ImplicitEulerHub(scenario.hub_believed or scenario.hub, interval),
+                      scenario.controller, dof, device_force_max=scenario.device_force_max,
+                      device_port=True)
+    elif scenario.hub_believed is None:
         hub = HubCore(device, scenario.controller, dof, sensing=sensing,
                       device_force_max=scenario.device_force_max)
     else:       # hub.model_error: the controller solves with the model it believes
@@ -142,6 +149,7 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
     ports = build_ports(scenario, nodes)
     plain = not scenario.controller.ported
     f_op = scenario.operator_input.forces(total, dt)
+    device = port_run(scenario) if scenario.device_port is not None else None
 
     rec = {
         "output": np.zeros((total, dof)), "hub_position": np.zeros((total, dof)),
@@ -182,8 +190,16 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
             rec["follower_position"][n, i] = nodes[i].follower_position
         for i in range(m):
             received[i] = backward[i].receive(t)
-        op[:] = f_op[n]
-        step = hub.step(op, received)
+        if device is not None:      # the device port: the device's state in, a force out
+            dev_p, dev_s, dev_run = device
+            advance_port(dev_p, dev_s, dev_run, n, hub.sample)
+            hub.step_sample(received)
+            dev_run.commands[n] = hub.state.command
+            port_truth(hub.state, hub.work, dev_p, dev_s)
+            step = hub.last_step()
+        else:
+            op[:] = f_op[n]
+            step = hub.step(op, received)
         if plain:
             for i in range(m):
                 forward[i].send(t, step.output)

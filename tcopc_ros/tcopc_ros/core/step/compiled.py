@@ -33,17 +33,17 @@ import numba
 from numba import njit
 from numba.extending import register_jitable
 
-from .. import damping, ports, robust, sensing, weights
+from .. import damping, device, ports, robust, sensing, weights
 from . import records, solve, stages
 from .byref import hold, ref
 
 __all__ = ["CORE_SOURCES", "source_hash", "cache_root", "use_cache", "register_core",
-           "hold_records", "hub_step_compiled", "entry"]
+           "hold_records", "hub_step_compiled", "port_step_compiled", "entry"]
 
 #: The package's folder (source paths below are relative to it).
 PACKAGE = Path(__file__).resolve().parents[2]
 #: The modules whose functions compiled code calls, and their sources.
-COMPILED_MODULES = (damping, weights, ports, robust, sensing, records, solve, stages)
+COMPILED_MODULES = (damping, weights, ports, robust, sensing, device, records, solve, stages)
 #: The step's stages are inlined into their caller (LLVM ``alwaysinline``): a call that is
 #: not costs ~3 ns, and a step makes ~20 (measured: the kernel's loop 8.8 → 4.5 ms a run).
 INLINED = (solve, stages)
@@ -113,6 +113,18 @@ def hold_records(p, s, w):
 def hub_step_compiled(held_p, held_s, held_w, f_op, rows):
     """:func:`~.stages.hub_step`, compiled, on the records :func:`hold_records` holds."""
     stages.hub_step(ref(held_p), ref(held_s), ref(held_w), f_op, rows)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def hold_sample(d):
+    """The holder of a device-port sample (:func:`~.byref.hold`)."""
+    return hold(d)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def port_step_compiled(held_p, held_s, held_w, held_d, rows):
+    """:func:`~.stages.port_step`, compiled, on held records."""
+    stages.port_step(ref(held_p), ref(held_s), ref(held_w), ref(held_d), rows)
 
 
 def entry(dispatcher, *args) -> Callable:

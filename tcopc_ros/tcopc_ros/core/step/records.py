@@ -25,7 +25,8 @@ from ..robust import error_box
 from ..sensing import VelocitySensing
 
 __all__ = ["KIND_NONE", "KIND_TCOPC", "KIND_TDPA", "KIND_TDPN", "KIND_WAVE", "KINDS",
-           "HubParams", "HubState", "StepWork", "hub_params", "new_state", "new_work"]
+           "HubParams", "HubState", "StepWork", "PortSample", "hub_params", "new_state",
+           "new_work", "new_port_sample"]
 
 #: Controller kinds as the step numbers them.
 KIND_NONE, KIND_TCOPC, KIND_TDPA, KIND_TDPN, KIND_WAVE = 0, 1, 2, 3, 4
@@ -49,8 +50,11 @@ class HubParams(NamedTuple):
     width: int                  #: values per link message: dof, or dof + 1 (tdpn, wave)
     feedthrough: float          #: believed hub's d = 1/(m/ΔT + b + kΔT), m/(N·s)
     mass_rate: float            #: believed hub's m/ΔT, kg/s
+    damping: float              #: believed hub's b, N·s/m
     stiffness: float            #: believed hub's k, N/m
     xi: float                   #: the observer's passivity index ξ, N·s/m
+    device_port: bool           #: the device is outside: its measured state comes in
+                                #: (:class:`PortSample`), the force it must render goes out
     device_apart: bool          #: the device moves apart from the controller's prediction
     device_feedthrough: float   #: the device's d, m/(N·s)
     device_mass_rate: float     #: the device's m/ΔT, kg/s
@@ -113,6 +117,24 @@ class HubState(NamedTuple):
     rejected_operator: np.ndarray  #: [n] steps whose operator force was non-finite
     saturated_steps: np.ndarray  #: [n] steps at which the device's force limit bound
     robust_misses: np.ndarray   #: [n] robust solve: steps no damping kept the bound ≥ 0
+    port_stamp: np.ndarray      #: [s] device port: the stamp of the newest state taken
+                                #: (NaN: none yet)
+    port_samples: np.ndarray    #: [n] device port: states taken (intervals accounted + 1)
+    limp_steps: np.ndarray      #: [n] device port: steps the device was commanded limp
+    command: np.ndarray         #: (dof,) device port: the force the device must render, N
+
+
+class PortSample(NamedTuple):
+    """The device port's input of one step: the newest state the device reported."""
+
+    stamp: np.ndarray           #: [s] its stamp, device time
+    fresh: np.ndarray           #: [bool] a state not taken before
+    limp: np.ndarray            #: [bool] no fresh state within the watchdog: command no force
+    velocity: np.ndarray        #: (dof,) measured velocity, m/s
+    position: np.ndarray        #: (dof,) measured position, m
+    operator: np.ndarray        #: (dof,) the operator's force as measured, N
+    operator_measured: np.ndarray  #: [bool] ``operator`` holds a measurement (else the
+                                   #: hub estimates it from the motion)
 
 
 class StepWork(NamedTuple):
@@ -148,7 +170,7 @@ class StepWork(NamedTuple):
 def hub_params(hub: ImplicitEulerHub, config: ControllerConfig, dof: int,
                device: ImplicitEulerHub | None = None, device_xi: float | None = None,
                sensing: VelocitySensing | None = None,
-               device_force_max: float = math.inf) -> HubParams:
+               device_force_max: float = math.inf, device_port: bool = False) -> HubParams:
     """The step's parameters for a hub and its controller.
 
     Parameters
@@ -165,6 +187,9 @@ def hub_params(hub: ImplicitEulerHub, config: ControllerConfig, dof: int,
         The device's velocity sensor.
     device_force_max : float
         ``hub.force_max``, N (``inf``: none).
+    device_port : bool
+        The device is outside (docs/device.md): ``hub`` is the model believed of it,
+        discretized at the port's prediction interval, and no device is simulated here.
     """
     if not device_force_max > 0.0:
         raise ValueError(f"device_force_max must be > 0 N, not {device_force_max!r}")
@@ -180,15 +205,16 @@ def hub_params(hub: ImplicitEulerHub, config: ControllerConfig, dof: int,
     else:
         hold_shares, hold_alpha = weights.copy(), np.full(m, math.inf)
     wave = _floats(config.wave_impedance)
-    apart = (device is not None and device is not hub) or sensing is not None \
-        or device_force_max < math.inf
+    apart = not device_port and ((device is not None and device is not hub)
+                                 or sensing is not None or device_force_max < math.inf)
     noise = _floats(sensing.noise).reshape(-1, dof) if sensing is not None \
         else np.zeros((0, dof))
     return HubParams(
         dt=float(dt), dof=int(dof), kind=KINDS[config.kind], exact=config.solver == "exact",
         width=dof + 1 if config.ported else dof, feedthrough=float(hub.feedthrough),
-        mass_rate=float(model.mass / dt), stiffness=float(model.stiffness),
-        xi=float(config.xi), device_apart=apart, device_feedthrough=float(dev.feedthrough),
+        mass_rate=float(model.mass / dt), damping=float(model.damping),
+        stiffness=float(model.stiffness), xi=float(config.xi), device_port=bool(device_port),
+        device_apart=apart, device_feedthrough=float(dev.feedthrough),
         device_mass_rate=float(dev.model.mass / dt),
         device_stiffness=float(dev.model.stiffness), device_mass=float(dev.model.mass),
         device_xi=float(device_xi) if device_xi is not None else float(config.xi),
@@ -227,7 +253,9 @@ def new_state(p: HubParams) -> HubState:
         saturation_energy=np.zeros(1), steps=np.zeros(1, dtype=np.int64),
         rejected_forces=np.zeros(1, dtype=np.int64),
         rejected_operator=np.zeros(1, dtype=np.int64),
-        saturated_steps=np.zeros(1, dtype=np.int64), robust_misses=np.zeros(1, dtype=np.int64))
+        saturated_steps=np.zeros(1, dtype=np.int64), robust_misses=np.zeros(1, dtype=np.int64),
+        port_stamp=np.full(1, np.nan), port_samples=np.zeros(1, dtype=np.int64),
+        limp_steps=np.zeros(1, dtype=np.int64), command=np.zeros(dof))
 
 
 def new_work(p: HubParams) -> StepWork:
@@ -241,3 +269,11 @@ def new_work(p: HubParams) -> StepWork:
         true_output=np.zeros(dof), moved=np.zeros(dof), measured=np.zeros(dof),
         drive=np.zeros(dof), hold_force=np.zeros(dof), link_budget=np.zeros(m),
         link_drive=np.zeros(m), link_bound=np.zeros(m), link_shares=np.zeros(m))
+
+
+def new_port_sample(p: HubParams) -> PortSample:
+    """A device-port input with no state yet (plain Python and compiled alike)."""
+    dof = p.dof
+    return PortSample(np.full(1, np.nan), np.zeros(1, dtype=np.bool_),
+                      np.zeros(1, dtype=np.bool_), np.zeros(dof), np.zeros(dof), np.zeros(dof),
+                      np.zeros(1, dtype=np.bool_))

@@ -28,11 +28,13 @@ import math
 
 from ..ports import energy_limited_scale
 from ..sensing import measure
-from .records import KIND_TDPA, KIND_TDPN, KIND_WAVE, HubParams, HubState, StepWork
+from ..device import render_scale
+from .records import KIND_TDPA, KIND_TDPN, KIND_WAVE, HubParams, HubState, PortSample, StepWork
 from .solve import dot, solve_exact, solve_explicit
 
 __all__ = ["hub_step", "take_messages", "decode_ports", "free_response", "device_response",
-           "account", "vent", "encode_ports", "advance", "stored_energy", "true_energy"]
+           "account", "vent", "encode_ports", "advance", "stored_energy", "true_energy",
+           "port_step", "take_device_state", "command_device"]
 
 
 def take_messages(p: HubParams, s: HubState, w: StepWork, f_op, rows) -> None:
@@ -141,21 +143,22 @@ def device_response(p: HubParams, s: HubState, w: StepWork) -> None:
     s.index_gap[0] += p.dt * (p.device_xi * dot(true_y, true_y) - p.xi * dot(y, y) + mismatch)
 
 
-def account(p: HubParams, s: HubState, w: StepWork) -> None:
-    """The observer's energy after the step, each link's dissipation and observer.
+def account(p: HubParams, s: HubState, w: StepWork, y, dt: float) -> None:
+    """The observer's energy after an interval ``dt`` (s) closed by the output ``y`` (m/s),
+    each link's dissipation and observer.
 
     ``E⁺ = E + ΔT(ξ yᵀy + Σuᵀy) + ΔT Σ_i gain_i·directionᵀy``; tdpa's link observers and
     tdpn's hub ports count each link's power (its share of the rendered force under
     ``hub.force_max``); the force the device did not render is counted against ``E``.
     """
-    dt, kind, y, gain = p.dt, p.kind, w.output, w.gain
+    kind, gain = p.kind, w.gain
     forces, dissipated = s.forces, s.dissipated
     y2 = dot(y, y)
     energy_unc = s.energy[0] + dt * (p.xi * y2 + dot(w.force_sum, y))
     w.energy_uncontrolled[0] = energy_unc
     dir_y = dot(w.direction, y)
     credit = p.xi * y2 if p.share_xi else 0.0
-    scale = w.render_scale[0] if p.device_apart else 1.0
+    scale = w.render_scale[0] if p.device_apart or p.device_port else 1.0
     dissipated_power = 0.0
     for i in range(gain.shape[0]):
         dp = gain[i] * dir_y
@@ -272,11 +275,99 @@ def hub_step(p: HubParams, s: HubState, w: StepWork, f_op, rows) -> None:
         solve_explicit(p, s, w)
     if p.device_apart:
         device_response(p, s, w)
-    account(p, s, w)
+    account(p, s, w, w.output, p.dt)
     if p.tank < math.inf:
         vent(p, s)
     encode_ports(p, s, w)
     advance(p, s, w)
+
+
+def take_device_state(p: HubParams, s: HubState, w: StepWork, d: PortSample) -> None:
+    """Device port: account the interval the newest device state closes, then hold it.
+
+    The interval (its length from the states' stamps, not the hub's period) is accounted
+    with the force the hub last commanded and the measured velocity that closes it, as
+    :func:`account` accounts a simulated step. Where the device gives no measured operator's
+    force, ``work.operator`` becomes the believed model's estimate of it over the interval:
+    ``m(v⁺ − v)/Δ + b v⁺ + k x⁺ + F_rendered``.
+    """
+    if not d.fresh[0]:
+        return
+    interval = d.stamp[0] - s.port_stamp[0]     # NaN before the first state
+    if interval > 0.0:
+        mass = p.mass_rate * p.dt
+        for k in range(p.dof):
+            if d.operator_measured[0]:
+                w.operator[k] = d.operator[k]
+            else:
+                w.operator[k] = (mass * (d.velocity[k] - s.velocity[k]) / interval
+                                 + p.damping * d.velocity[k] + p.stiffness * d.position[k]
+                                 + w.render_scale[0] * w.asked[k])
+        account(p, s, w, d.velocity, interval)
+        if p.tank < math.inf:
+            vent(p, s)
+        s.operator_work[0] += interval * dot(w.operator, d.velocity)
+    elif d.operator_measured[0]:
+        for k in range(p.dof):
+            w.operator[k] = d.operator[k]
+    s.port_stamp[0] = d.stamp[0]
+    s.port_samples[0] += 1
+    for k in range(p.dof):
+        s.position[k] = d.position[k]
+        s.velocity[k] = d.velocity[k]
+        s.device_velocity[k] = d.velocity[k]
+
+
+def command_device(p: HubParams, s: HubState, w: StepWork, d: PortSample) -> None:
+    """Device port: the force the device must render (``state.command``): the links' forces
+    plus the controller's damping force; none while the device is limp. The links are sent
+    the device's measured velocity (0 while limp)."""
+    total_gain = 0.0
+    for i in range(w.gain.shape[0]):
+        total_gain = total_gain + w.gain[i]
+    limp = d.limp[0]
+    if limp:
+        s.limp_steps[0] += 1
+        for i in range(w.gain.shape[0]):
+            w.gain[i] = 0.0
+    for k in range(p.dof):
+        if limp:
+            w.force_sum[k] = 0.0
+            w.asked[k] = 0.0
+        else:
+            w.asked[k] = w.force_sum[k] + total_gain * w.direction[k]
+        s.command[k] = w.asked[k]
+        w.output[k] = 0.0 if limp else s.velocity[k]
+    w.render_scale[0] = render_scale(w.asked, p.render_max)
+    w.stored_energy[0] = stored_energy(p, s)
+
+
+def port_step(p: HubParams, s: HubState, w: StepWork, d: PortSample, rows) -> None:
+    """One hub step with the device outside (docs/device.md).
+
+    Parameters
+    ----------
+    p : HubParams
+        With ``device_port``; the believed model discretized at the port's interval.
+    s, w : HubState, StepWork
+    d : PortSample
+        The newest device state (``fresh`` when not taken before; ``limp`` when the
+        watchdog found none recent enough).
+    rows : ndarray, shape (M, width)
+        Each link's newest message, as for :func:`hub_step`.
+    """
+    take_device_state(p, s, w, d)
+    take_messages(p, s, w, w.operator, rows)
+    if p.width != p.dof:
+        decode_ports(p, s)
+    free_response(p, s, w)
+    if p.exact:
+        solve_exact(p, s, w)
+    else:
+        solve_explicit(p, s, w)
+    command_device(p, s, w, d)
+    encode_ports(p, s, w)
+    s.steps[0] += 1
 
 
 def stored_energy(p: HubParams, s: HubState) -> float:

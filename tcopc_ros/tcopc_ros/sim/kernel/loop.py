@@ -28,10 +28,11 @@ import numpy as np
 from numba import njit
 from numba.extending import register_jitable
 
+from ...core.device import advance_port, port_truth
 from ...core.ports import energy_limited_scale, tdpn_node_scale
 from ...core.step.byref import as_tuple, hold, keep_alive, ref
-from ...core.step.records import KIND_TDPN, new_state, new_work
-from ...core.step.stages import hub_step, true_energy
+from ...core.step.records import KIND_TDPN, new_port_sample, new_state, new_work
+from ...core.step.stages import hub_step, port_step, true_energy
 from . import cache  # noqa: F401  (the compiled code's cache folder, before any jit)
 
 __all__ = ["NodeModels", "RunInputs", "Totals", "Trajectories", "network_loop"]
@@ -494,8 +495,22 @@ def finish(p, s, totals, n_done: int) -> None:
     totals.settling_time[0] = settling
 
 
+@register_jitable(forceinline=True)
+def step_hub(p, s, w, run, links, n, device, device_state, port, sample) -> None:
+    """Stage 3: the hub step — the core's own, with the device simulated inside, or at the
+    device port with the device ticking at its own rate (:mod:`tcopc_ros.core.device`)."""
+    if not p.device_port:
+        hub_step(p, s, w, run.operator_force[n], links.rows)
+        return
+    advance_port(device, device_state, port, n, sample)
+    port_step(p, s, w, sample, links.rows)
+    for k in range(p.dof):
+        port.commands[n, k] = s.command[k]
+    port_truth(s, w, device, device_state)
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
-def network_loop(params, models, inputs):
+def network_loop(params, models, inputs, device, device_state, port):
     """Step one network for ``len(inputs.operator_force)`` steps (or until it diverges).
 
     Parameters
@@ -503,6 +518,8 @@ def network_loop(params, models, inputs):
     params : HubParams
     models : NodeModels
     inputs : RunInputs
+    device, device_state, port : DeviceParams, DeviceState, PortRun
+        With ``params.device_port``: the device at the hub's port (otherwise unused).
 
     Returns
     -------
@@ -517,7 +534,7 @@ def network_loop(params, models, inputs):
         The fields of the hub's final :class:`~tcopc_ros.core.step.records.HubState`.
     """
     total, m, dof = inputs.operator_force.shape[0], params.weights.shape[0], params.dof
-    state, work = new_state(params), new_work(params)
+    state, work, sample = new_state(params), new_work(params), new_port_sample(params)
     lines = new_lines(params, models, inputs)
     totals = new_totals(m, dof, total)
     traj = new_trajectories(m, dof, total if inputs.record else 0)
@@ -526,11 +543,14 @@ def network_loop(params, models, inputs):
     p, s, w, nodes, run, links, sums, out = (ref(held[0]), ref(held[1]), ref(held[2]),
                                              ref(held[3]), ref(held[4]), ref(held[5]),
                                              ref(held[6]), ref(held[7]))
+    held_port = (hold(device), hold(device_state), hold(port), hold(sample))
+    dev, dev_s, prt, smp = (ref(held_port[0]), ref(held_port[1]), ref(held_port[2]),
+                            ref(held_port[3]))
     n_done = total
     for n in range(total):
         step_nodes(p, nodes, run, links, n, out.node_command)
         release_to_hub(p, run, links, n)
-        hub_step(p, s, w, run.operator_force[n], links.rows)
+        step_hub(p, s, w, run, links, n, dev, dev_s, prt, smp)
         keep_outputs(p, s, w, links, n)
         speed = accumulate(p, s, w, links, sums, n)
         if inputs.record:
@@ -543,5 +563,5 @@ def network_loop(params, models, inputs):
             break
     step_followers(p, nodes, run, links, sums, out, n_done)
     finish(p, s, sums, n_done)
-    keep_alive(held)    # the references above point into the holders
+    keep_alive((held, held_port))    # the references above point into the holders
     return as_tuple(totals), as_tuple(traj), lines.node_forces, as_tuple(state)

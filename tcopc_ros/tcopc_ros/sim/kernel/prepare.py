@@ -15,12 +15,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...core.delay import ConstantDelay, SinusoidDelay
-from ...core.hub import ImplicitEulerHub
+from ...core.device import PortRun, device_params, new_device_state
+from ...core.hub import HubModel, ImplicitEulerHub
 from ...core.ports import wave_node_denominator
 from ...core.remote import RemoteNode
 from ...core.step import HubParams, HubState, hub_params
 from ...scenario import Scenario
 from ..faults import COUNT_KEYS, LineFaults
+from ..device_port import port_run
 from ..simulator import hub_sensing
 from .loop import NodeModels, RunInputs, Totals, Trajectories, network_loop
 from .schedule import schedule_from_release
@@ -36,6 +38,8 @@ class KernelInputs:
     hub: HubParams
     models: NodeModels
     run: RunInputs
+    #: the device at the hub's port, at rest (unused without ``device:``)
+    device: tuple
     stale: list[int]
     #: release times of every line (forward links, then backward links) and its poll order
     releases: list[tuple[np.ndarray, bool]]
@@ -195,6 +199,11 @@ def scenario_hub_params(scenario: Scenario) -> HubParams:
     """The hub step's parameters of a scenario (the model the controller believes, the
     device that moves, its sensor and force limit), as the reference engine builds them."""
     dt, dof = scenario.dt, scenario.dof
+    if scenario.device_port is not None:    # the device is outside: the hub believes a model
+        interval = max(dt, scenario.device_port.dt)
+        return hub_params(ImplicitEulerHub(scenario.hub_believed or scenario.hub, interval),
+                          scenario.controller, dof, device_force_max=scenario.device_force_max,
+                          device_port=True)
     device = ImplicitEulerHub(scenario.hub, dt)
     sensing = hub_sensing(scenario)
     if scenario.hub_believed is None:
@@ -215,10 +224,21 @@ def prepare_inputs(scenario: Scenario) -> KernelInputs:
         for b, feedthrough in zip(hub.wave_impedance, models.force_d):
             wave_node_denominator(float(b), float(feedthrough))
     f_op = scenario.operator_input.forces(total, dt)
-    run = RunInputs(np.ascontiguousarray(np.broadcast_to(f_op[:, None], (total, dof))),
+    run = RunInputs(np.repeat(f_op[:, None], dof, axis=1),
                     fwd, bwd, _no_messages(len(scenario.nodes), hub.width),
                     float(scenario.speed_limit), False)
-    return KernelInputs(hub, models, run, stale, releases, faults if faults.active else None)
+    device = port_run(scenario) if scenario.device_port is not None else no_port(dof)
+    return KernelInputs(hub, models, run, device, stale, releases,
+                        faults if faults.active else None)
+
+
+def no_port(dof: int) -> tuple:
+    """``network_loop``'s device arguments of a run without a device port (never read)."""
+    params = device_params(HubModel(1.0, 0.0, 0.0), 1.0, dof)
+    run = PortRun(np.zeros((0, dof)), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64),
+                  np.zeros((0, dof)), 1.0, 1.0, False, np.full(1, -1, dtype=np.int64),
+                  np.full(1, -1, dtype=np.int64))
+    return params, new_device_state(dof), run
 
 
 @functools.lru_cache(maxsize=64)
@@ -230,7 +250,14 @@ def _no_messages(m: int, width: int) -> np.ndarray:
 def execute(inputs: KernelInputs, record: bool) -> KernelRun:
     """Run the compiled loop on prepared records."""
     run = inputs.run._replace(record=bool(record))
-    totals, traj, sent, hub = network_loop(inputs.hub, inputs.models, run)
+    device, device_state, port = inputs.device
+    if inputs.hub.device_port:      # a fresh device for every execution
+        device_state = new_device_state(inputs.hub.dof)
+        port = port._replace(commands=np.zeros_like(port.commands),
+                             ticked=np.full(1, -1, dtype=np.int64),
+                             seen=np.full(1, -1, dtype=np.int64))
+    totals, traj, sent, hub = network_loop(inputs.hub, inputs.models, run, device,
+                                           device_state, port)
     steps = int(totals[0][0])
     keep = steps if record else 0
     return KernelRun(steps, Totals(*totals), Trajectories(*(a[:keep] for a in traj)), sent,
@@ -256,6 +283,6 @@ def hub_sequence(params: HubParams, f_op: np.ndarray, rows: np.ndarray) -> Kerne
                     np.full((m, total), -1, dtype=np.int64),
                     np.ascontiguousarray(np.broadcast_to(np.arange(total), (m, total))),
                     np.ascontiguousarray(rows, dtype=float), math.inf, True)
-    totals, traj, sent, hub = network_loop(params, models, run)
+    totals, traj, sent, hub = network_loop(params, models, run, *no_port(params.dof))
     return KernelRun(int(totals[0][0]), Totals(*totals), Trajectories(*traj), sent,
                      HubState(*hub))
