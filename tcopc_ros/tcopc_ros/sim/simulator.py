@@ -24,13 +24,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.delay import DelayLine
+from ..core.device import advance_port, port_truth
 from ..core.hub import ImplicitEulerHub
 from ..core.hub_core import HubCore
 from ..core.ports import PlainPort, node_port
 from ..core.remote import RemoteNode
 from ..core.sensing import VelocitySensing, noise_sequence
 from ..scenario import Scenario
-from ..core.device import advance_port, port_truth
 from .device_port import port_run
 from .faults import delay_line, line_counts
 

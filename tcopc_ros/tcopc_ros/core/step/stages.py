@@ -26,9 +26,9 @@ from __future__ import annotations
 
 import math
 
+from ..device import render_scale
 from ..ports import energy_limited_scale
 from ..sensing import measure
-from ..device import render_scale
 from .records import KIND_TDPA, KIND_TDPN, KIND_WAVE, HubParams, HubState, PortSample, StepWork
 from .solve import dot, solve_exact, solve_explicit
 

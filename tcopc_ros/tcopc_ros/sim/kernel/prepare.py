@@ -21,8 +21,8 @@ from ...core.ports import wave_node_denominator
 from ...core.remote import RemoteNode
 from ...core.step import HubParams, HubState, hub_params
 from ...scenario import Scenario
-from ..faults import COUNT_KEYS, LineFaults
 from ..device_port import port_run
+from ..faults import COUNT_KEYS, LineFaults
 from ..simulator import hub_sensing
 from .loop import NodeModels, RunInputs, Totals, Trajectories, network_loop
 from .schedule import schedule_from_release
